@@ -1,0 +1,30 @@
+# Quick start: `make demo` (main job) and `make test` (tests and lint). Both bootstrap .venv.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test lint bench maps clean
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/python -m sitl_harness.demo --scenario scenarios/scenario_one.toml --uavs 3 --log-dir logs
+
+test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	$(BIN)/python -m benchmarks.run_all
+
+maps: $(STAMP)
+	$(BIN)/sitl-harness map scenarios/scenario_one.toml --png docs/scenario_one.png
+	$(BIN)/sitl-harness map scenarios/scenario_two.toml --png docs/scenario_two.png
+
+clean:
+	rm -rf $(VENV) logs
