@@ -1,0 +1,39 @@
+"""The world model shared by the companion and the simulator harness.
+
+Scenario files (:func:`load_scenario`), the known voxel map with collision queries and ray
+casting (:class:`KnownMap`), the exploration grid (:class:`ExplorationGrid`) and a top-view
+renderer (:func:`render_top_view`). World frame: ENU, metres, z = 0 on the floor.
+"""
+
+from companion.world.grid import ExplorationGrid
+from companion.world.known_map import KnownMap, raycast_boxes_analytic
+from companion.world.render import height_color_bgr, render_top_view, top_view_size_px
+from companion.world.scenario import (
+    Box,
+    Door,
+    Hall,
+    Scenario,
+    ScenarioError,
+    StartPose,
+    Target,
+    Wall,
+    load_scenario,
+)
+
+__all__ = [
+    "Box",
+    "Door",
+    "ExplorationGrid",
+    "Hall",
+    "KnownMap",
+    "Scenario",
+    "ScenarioError",
+    "StartPose",
+    "Target",
+    "Wall",
+    "height_color_bgr",
+    "load_scenario",
+    "raycast_boxes_analytic",
+    "render_top_view",
+    "top_view_size_px",
+]

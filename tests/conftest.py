@@ -1,0 +1,103 @@
+"""Shared test helpers: free loopback ports and a real `sitl-harness serve` process."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO_ONE = ROOT / "scenarios" / "scenario_one.toml"
+SCENARIO_TWO = ROOT / "scenarios" / "scenario_two.toml"
+
+
+def free_udp_base(count: int) -> int:
+    """A base port such that base .. base+count-1 are all free UDP ports on 127.0.0.1."""
+    for _ in range(200):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind(("127.0.0.1", 0))
+            base = probe.getsockname()[1]
+        if base + count >= 65535:
+            continue
+        socks = []
+        try:
+            for k in range(count):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no run of free UDP ports found")
+
+
+class HarnessProcess:
+    """A running `sitl-harness serve` subprocess."""
+
+    def __init__(self, proc: subprocess.Popen[str], base_port: int, log_dir: Path, banner: list[str]) -> None:
+        self.proc = proc
+        self.base_port = base_port
+        self.log_dir = log_dir
+        self.banner = banner
+
+    def stop(self, sig: int = signal.SIGINT, timeout_s: float = 20.0) -> str:
+        """Signal the harness and wait for it; return the rest of its output."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        out, _ = self.proc.communicate(timeout=timeout_s)
+        return out
+
+    def log_file(self) -> Path:
+        """The truth MCAP written by this run."""
+        files = sorted(self.log_dir.glob("harness-*.mcap"))
+        assert len(files) == 1, files
+        return files[0]
+
+
+@contextmanager
+def harness_process(tmp_path: Path, *args: str, uavs: int = 1, scenario: Path = SCENARIO_ONE,
+                    gcs_port: int = 0) -> Iterator[HarnessProcess]:
+    """Start `sitl-harness serve` on free ports, wait for its banner, stop it afterwards."""
+    base = free_udp_base(uavs)
+    log_dir = tmp_path / "logs"
+    cmd = [sys.executable, "-m", "sitl_harness.cli", "serve", "--scenario", str(scenario), "--uavs", str(uavs),
+           "--base-port", str(base), "--gcs-port", str(gcs_port), "--log-dir", str(log_dir), *args]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    banner: list[str] = []
+    deadline = time.monotonic() + 60.0
+    assert proc.stdout is not None
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            raise RuntimeError("harness exited early:\n" + "".join(banner))
+        banner.append(line)
+        if line.strip() == "ready":
+            break
+    hp = HarnessProcess(proc, base, log_dir, banner)
+    try:
+        yield hp
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.communicate(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.communicate()
+
+
+@pytest.fixture
+def scenario_one_path() -> Path:
+    return SCENARIO_ONE
