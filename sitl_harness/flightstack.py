@@ -271,7 +271,7 @@ class FlightStack:
                 self.land(nav)
                 self._event("failsafe: landing")
         if self.mode == Px4Mode.TAKEOFF and abs(-nav.d_m - self._takeoff_alt_m) < self.params["NAV_ACC_RAD"]:
-            self._hold(nav)
+            self.mode = Px4Mode.LOITER  # hold at the take-off setpoint, as PX4's navigator does
             self._event("takeoff complete, holding")
         if self.mode == Px4Mode.LAND:
             n, e = self._hold_xy

@@ -1,0 +1,104 @@
+"""``sitl-harness``: serve a simulated UAV team over MAVLink, or render a scenario's map."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+
+from sitl_harness.sensors import OdometryNoise
+
+__all__ = ["main"]
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from companion.world import ScenarioError, load_scenario
+    from sitl_harness.server import Harness, HarnessConfig
+    from sitl_harness.sim import SimConfig
+
+    try:
+        scenario = load_scenario(Path(args.scenario))
+        scenario.starts_for(args.uavs)
+    except ScenarioError as err:
+        print(f"sitl-harness: {err}", file=sys.stderr)
+        return 2
+    noise = OdometryNoise(args.odom_init_sigma_m, args.odom_drift_sigma_m, args.odom_drift_yaw_sigma_deg)
+    params = dict(kv.split("=", 1) for kv in args.param)
+    sim = SimConfig(physics=args.physics, odometry=noise, ranger_max_m=args.ranger_max_m,
+                    ranger_noise_m=args.ranger_noise_m, params={k: float(v) for k, v in params.items()})
+    config = HarnessConfig(
+        scenario=Path(args.scenario), n_uavs=args.uavs, clock=args.clock, seed=args.seed,
+        log_dir=Path(args.log_dir) if args.log_dir else None, base_port=args.base_port,
+        gcs_port=args.gcs_port, speed=args.speed, step_timeout_s=args.step_timeout_s,
+        join_timeout_s=args.join_timeout_s, sim=sim,
+    )
+    with Harness(config, scenario) as harness:
+        signal.signal(signal.SIGINT, lambda *_: harness.stop())
+        signal.signal(signal.SIGTERM, lambda *_: harness.stop())
+        print(f"sitl-harness: scenario {scenario.name}, {args.uavs} UAV(s), clock {args.clock}, seed {args.seed}")
+        for sysid, port in harness.endpoints():
+            print(f"  uav{sysid - 1}: sysid {sysid}, companion udpin://{config.host}:{port}")
+        if config.gcs_port:
+            print(f"  GCS view on udp {config.host}:{config.gcs_port}")
+        if harness.log is not None:
+            print(f"  truth log {harness.log.path}")
+        print("ready", flush=True)
+        harness.run(until_sim_s=args.duration_s if args.duration_s else float("inf"))
+    print("sitl-harness: stopped, log closed", flush=True)
+    return 0
+
+
+def _map(args: argparse.Namespace) -> int:
+    from companion.world import ExplorationGrid, KnownMap, ScenarioError, load_scenario, render_top_view
+
+    try:
+        scenario = load_scenario(Path(args.scenario))
+    except ScenarioError as err:
+        print(f"sitl-harness: {err}", file=sys.stderr)
+        return 2
+    render_top_view(scenario, KnownMap(scenario), ExplorationGrid(scenario), Path(args.png))
+    print(f"wrote {args.png}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (also used to print the CLI reference)."""
+    p = argparse.ArgumentParser(prog="sitl-harness", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("serve", help="run the simulated team behind PX4-like MAVLink endpoints")
+    s.add_argument("--scenario", required=True, help="scenario file (TOML)")
+    s.add_argument("--uavs", type=int, default=3, help="team size (default 3)")
+    s.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--log-dir", default=None, help="write the ground-truth MCAP here")
+    s.add_argument("--base-port", type=int, default=14540, help="UAV i's companion listens on this + i")
+    s.add_argument("--gcs-port", type=int, default=14550, help="GCS link port, 0 to disable")
+    s.add_argument("--physics", choices=("jsbsim", "python"), default="jsbsim")
+    s.add_argument("--speed", type=float, default=1.0, help="realtime: sim seconds per wall second")
+    s.add_argument("--step-timeout-s", type=float, default=10.0, help="lockstep: drop a silent companion")
+    s.add_argument("--join-timeout-s", type=float, default=60.0, help="lockstep: wait for a first commit")
+    s.add_argument("--duration-s", type=float, default=0.0, help="stop after this simulated time (0: never)")
+    s.add_argument("--odom-init-sigma-m", type=float, default=0.5)
+    s.add_argument("--odom-drift-sigma-m", type=float, default=0.2, help="per sqrt(s) of flight")
+    s.add_argument("--odom-drift-yaw-sigma-deg", type=float, default=5.0, help="per sqrt(s) of flight")
+    s.add_argument("--ranger-max-m", type=float, default=4.0)
+    s.add_argument("--ranger-noise-m", type=float, default=0.01)
+    s.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="PX4 parameter override, e.g. COM_OF_LOSS_T=0.5 (repeatable)")
+    s.set_defaults(func=_serve)
+    m = sub.add_parser("map", help="render a scenario's top view to PNG")
+    m.add_argument("scenario")
+    m.add_argument("--png", required=True)
+    m.set_defaults(func=_map)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``sitl-harness`` console script."""
+    args = build_parser().parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

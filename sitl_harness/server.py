@@ -1,0 +1,275 @@
+"""``sitl-harness serve``: the simulated team behind N PX4-like MAVLink endpoints, one event loop.
+
+One thread, one loop: poll every socket without blocking, run the wall-clock duties (heartbeats,
+SYS_STATUS, lockstep time-outs), then advance simulated time: in ``realtime`` to follow the wall clock,
+in ``lockstep`` as far as every companion has committed. Inputs from a companion whose committed step
+is still being simulated wait for the end of that step, so a seed gives the same mission bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+
+from companion.world import KnownMap, Scenario, load_scenario
+from sitl_harness.autopilot import Autopilot
+from sitl_harness.clock import Lockstep
+from sitl_harness.mavlink_io import MavLink, mav
+from sitl_harness.sim import SimConfig, Simulation
+from sitl_harness.truthlog import TruthLog
+
+__all__ = ["Harness", "HarnessConfig"]
+
+_IMMEDIATE = {"HEARTBEAT", "PING"}
+
+
+@dataclass(frozen=True)
+class HarnessConfig:
+    """How to run the harness.
+
+    Attributes
+    ----------
+    scenario : Path
+    n_uavs : int
+    clock : str
+        'realtime' or 'lockstep'.
+    seed : int
+    log_dir : Path or None
+        Where the ground-truth MCAP goes (None: no log).
+    host : str
+        Loopback address the companions listen on.
+    base_port : int
+        UAV i's companion listens on base_port + i (PX4 SITL: 14540).
+    gcs_port : int
+        A GCS listens here (QGroundControl / MAVProxy: 14550); 0 disables the GCS link.
+    speed : float
+        Realtime only: simulated seconds per wall second.
+    step_timeout_s, join_timeout_s : float
+        Lockstep drop time-outs, wall seconds.
+    pose_log_hz : float
+        Truth pose rate in the log, Hz of simulated time.
+    sim : SimConfig
+    """
+
+    scenario: Path
+    n_uavs: int = 3
+    clock: str = "realtime"
+    seed: int = 0
+    log_dir: Path | None = None
+    host: str = "127.0.0.1"
+    base_port: int = 14540
+    gcs_port: int = 14550
+    speed: float = 1.0
+    step_timeout_s: float = 10.0
+    join_timeout_s: float = 60.0
+    pose_log_hz: float = 30.0
+    sim: SimConfig = field(default_factory=SimConfig)
+
+    def __post_init__(self) -> None:
+        if self.clock not in ("realtime", "lockstep"):
+            raise ValueError(f"clock must be 'realtime' or 'lockstep', not {self.clock!r}")
+        if self.n_uavs < 1:
+            raise ValueError(f"n_uavs must be >= 1, not {self.n_uavs}")
+
+
+class Harness:
+    """The running harness (a context manager: sockets and the log are closed on exit).
+
+    Parameters
+    ----------
+    config : HarnessConfig
+    scenario : Scenario, optional
+        Already loaded scenario (else loaded from ``config.scenario``).
+    known_map : KnownMap, optional
+        Already built map, reused.
+    """
+
+    def __init__(self, config: HarnessConfig, scenario: Scenario | None = None,
+                 known_map: KnownMap | None = None) -> None:
+        self.config = config
+        self.scenario = scenario or load_scenario(config.scenario)
+        self.log: TruthLog | None = None
+        if config.log_dir is not None:
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            name = f"harness-{self.scenario.name}-{config.clock}-seed{config.seed}-{stamp}.mcap"
+            self.log = TruthLog(Path(config.log_dir) / name, config.n_uavs)
+        self.sim = Simulation(self.scenario, config.n_uavs, config.sim, config.seed, known_map,
+                              on_event=self._on_event)
+        if self.log is not None:
+            self.log.map(list(self.scenario.boxes))
+        self.lockstep = Lockstep(config.n_uavs, self.sim.dt_s, config.step_timeout_s, config.join_timeout_s) \
+            if config.clock == "lockstep" else None
+        self.autopilots: list[Autopilot] = []
+        self._links: list[tuple[MavLink, int, bool]] = []
+        for v in self.sim.vehicles:
+            link = MavLink(config.host, config.base_port + v.index, v.index + 1)
+            gcs = MavLink(config.host, config.gcs_port, v.index + 1) if config.gcs_port else None
+            self.autopilots.append(Autopilot(v, link, gcs, self._on_commit))
+            self._links.append((link, v.index, False))
+            if gcs is not None:
+                self._links.append((gcs, v.index, True))
+        self._fd_map = {link.fileno(): (link, i, g) for link, i, g in self._links}
+        self._queues: list[deque[mav.MAVLink_message]] = [deque() for _ in self.sim.vehicles]
+        self._commit_src: list[tuple[int, int]] = [(0, 0)] * config.n_uavs
+        self._pose_every = max(1, round(1.0 / (config.pose_log_hz * self.sim.dt_s)))
+        self._last_logged_sp: list[object] = [None] * config.n_uavs
+        self._stop = threading.Event()
+        self.overruns = 0
+
+    # ------------------------------------------------------------------ public
+    def endpoints(self) -> list[tuple[int, int]]:
+        """(sysid, companion UDP port) of every UAV."""
+        return [(v.index + 1, self.config.base_port + v.index) for v in self.sim.vehicles]
+
+    def stop(self) -> None:
+        """Ask the loop to return (thread-safe; signal handlers call it)."""
+        self._stop.set()
+
+    def run(self, until_sim_s: float = math.inf, until_wall_s: float = math.inf) -> None:
+        """Run until :meth:`stop`, or until simulated / wall time reaches a bound."""
+        wall0 = time.monotonic()
+        sim0 = self.sim.t_s
+        dt = self.sim.dt_s
+        while not self._stop.is_set():
+            wall = time.monotonic()
+            if wall - wall0 >= until_wall_s or self.sim.t_s >= until_sim_s - 1e-9:
+                return
+            self._wall_duties(wall)
+            if self.lockstep is None or self.lockstep.limit() == math.inf:
+                target = sim0 + (wall - wall0) * self.config.speed
+                ahead = target - self.sim.t_s
+                if ahead > 0.5:  # fell behind the wall clock: re-base rather than sprint
+                    self.overruns += 1
+                    sim0, wall0 = self.sim.t_s, wall
+                    ahead = 0.0
+                n = int(ahead / dt)
+                if n == 0:
+                    self._poll(timeout_s=min(dt, (dt - ahead) / self.config.speed))
+                    continue
+                for _ in range(min(n, 25)):
+                    self._tick()
+                self._poll(0.0)
+            else:
+                limit = self.lockstep.limit()
+                n = int(min(limit - self.sim.ticks, 25, (until_sim_s - self.sim.t_s) / dt + 0.5))
+                if n <= 0:
+                    self._poll(timeout_s=0.005)
+                    sim0, wall0 = self.sim.t_s, time.monotonic()
+                    continue
+                for _ in range(n):
+                    self._tick()
+                self._poll(0.0)
+                sim0, wall0 = self.sim.t_s, time.monotonic()
+
+    # ------------------------------------------------------------------ loop parts
+    def _tick(self) -> None:
+        sim = self.sim
+        sim.step()
+        t = sim.t_s
+        for ap in self.autopilots:
+            ap.sim_tick(t)
+        if self.log is not None and sim.ticks % self._pose_every == 0:
+            for v in sim.vehicles:
+                s = v.state
+                pos, yaw = sim.truth_enu(v.index)
+                self.log.pose(v.index, t, pos, yaw, s.euler_rad[0], -s.euler_rad[1])
+        if self.lockstep is not None:
+            self._complete_steps()
+
+    def _complete_steps(self) -> None:
+        assert self.lockstep is not None
+        for done in self.lockstep.completed(self.sim.ticks):
+            self._drain_queue(done.uav)
+            ap = self.autopilots[done.uav]
+            ap.sim_tick(self.sim.t_s)
+            ap.ack_step(*self._commit_src[done.uav], done.seq, 0)
+
+    def _wall_duties(self, wall: float) -> None:
+        for ap in self.autopilots:
+            ap.wall_tick(wall)
+        if self.lockstep is not None:
+            for uav in self.lockstep.check_timeouts(self.sim.ticks, wall):
+                self.sim.event(uav, f"lockstep: companion silent, uav{uav} dropped from the lockstep")
+                self.autopilots[uav].statustext("lockstep: dropped, failsafe applies", severity=4)
+                self._drain_queue(uav)
+
+    def _poll(self, timeout_s: float) -> None:
+        try:
+            ready, _, _ = select.select(list(self._fd_map), [], [], max(0.0, timeout_s))
+        except InterruptedError:
+            return
+        wall = time.monotonic()
+        for fd in ready:
+            link, uav, from_gcs = self._fd_map[fd]
+            for msg in link.receive():
+                self._inbound(uav, msg, wall, from_gcs)
+
+    def _inbound(self, uav: int, msg: mav.MAVLink_message, wall: float, from_gcs: bool) -> None:
+        kind = msg.get_type()
+        is_commit = kind == "COMMAND_LONG" and msg.command == 31010
+        if is_commit:
+            self._commit_src[uav] = (msg.get_srcSystem(), msg.get_srcComponent())
+        queued = (
+            self.lockstep is not None and not from_gcs and not is_commit and kind not in _IMMEDIATE
+            and not self.lockstep.accepts_input(uav, self.sim.ticks)
+        )
+        if queued:
+            q = self._queues[uav]
+            if kind == "SET_POSITION_TARGET_LOCAL_NED" and q and q[-1].get_type() == kind:
+                q[-1] = msg  # a stream: only the newest setpoint matters
+            else:
+                q.append(msg)
+            return
+        self._apply(uav, msg, wall, from_gcs)
+
+    def _apply(self, uav: int, msg: mav.MAVLink_message, wall: float, from_gcs: bool) -> None:
+        ap = self.autopilots[uav]
+        ap.handle(msg, wall, from_gcs)
+        v = self.sim.vehicles[uav]
+        if self.log is not None and v.last_setpoint is not self._last_logged_sp[uav]:
+            sp = v.last_setpoint
+            if sp != self._last_logged_sp[uav]:
+                self.log.setpoint(uav, self.sim.t_s, {
+                    "pos_ned_m": sp.pos_ned_m, "vel_ned_m_s": sp.vel_ned_m_s,
+                    "yaw_rad": sp.yaw_rad, "yaw_rate_rad_s": sp.yaw_rate_rad_s,
+                })
+            self._last_logged_sp[uav] = sp
+
+    def _drain_queue(self, uav: int) -> None:
+        q = self._queues[uav]
+        wall = time.monotonic()
+        while q:
+            self._apply(uav, q.popleft(), wall, False)
+
+    def _on_commit(self, uav: int, duration_s: float, seq: int, wall_s: float) -> bool:
+        if self.lockstep is None:
+            return False
+        deadline = self.lockstep.commit(uav, duration_s, seq, self.sim.ticks)
+        self.sim.vehicles[uav].fs.refresh_stream(deadline * self.sim.dt_s, wall_s)
+        return True
+
+    def _on_event(self, uav: int, t_s: float, text: str) -> None:
+        if self.log is not None:
+            self.log.event(uav, t_s, text)
+
+    # ------------------------------------------------------------------ context manager
+    def close(self) -> None:
+        """Close every socket and finish the log."""
+        for link, _, _ in self._links:
+            link.close()
+        self._links.clear()
+        if self.log is not None:
+            self.log.close()
+
+    def __enter__(self) -> Harness:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()

@@ -1,0 +1,132 @@
+"""The harness's ground-truth flight log: one MCAP file per run, Foxglove well-known schemas.
+
+Channels (log time = simulated time):
+
+* ``/map`` (foxglove.SceneUpdate, once): the scenario's obstacles as cubes.
+* ``/truth/uav{i}/pose`` (foxglove.PoseInFrame, frame ``world`` ENU): true pose at the pose rate.
+* ``/truth/uav{i}/setpoint`` (JSON): each new offboard setpoint, local NED as received.
+* ``/events`` (JSON): collisions, mode changes, failsafes, lockstep drops, with the UAV index.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from types import TracebackType
+
+import foxglove
+from foxglove.channels import PoseInFrameChannel, SceneUpdateChannel
+from foxglove.messages import (
+    Color,
+    CubePrimitive,
+    Pose,
+    PoseInFrame,
+    Quaternion,
+    SceneEntity,
+    SceneUpdate,
+    Timestamp,
+    Vector3,
+)
+
+__all__ = ["TruthLog"]
+
+_EVENT_SCHEMA = {
+    "type": "object",
+    "properties": {"t_s": {"type": "number"}, "uav": {"type": "integer"}, "event": {"type": "string"}},
+}
+_SETPOINT_SCHEMA = {"type": "object"}
+
+
+def _stamp(t_s: float) -> Timestamp:
+    sec = int(t_s)
+    return Timestamp(sec=sec, nsec=int((t_s - sec) * 1e9))
+
+
+class TruthLog:
+    """Context manager writing one run's ground truth; flushed at least once per wall second.
+
+    Parameters
+    ----------
+    path : Path
+        The MCAP file to create (its folder is created too).
+    n_uavs : int
+    """
+
+    def __init__(self, path: Path, n_uavs: int) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = path
+        self._ctx = foxglove.Context()
+        self._writer = foxglove.open_mcap(str(path), context=self._ctx, allow_overwrite=True)
+        self._pose = [PoseInFrameChannel(f"/truth/uav{i}/pose", context=self._ctx) for i in range(n_uavs)]
+        self._setpoint = [
+            foxglove.Channel(f"/truth/uav{i}/setpoint", schema=_SETPOINT_SCHEMA, context=self._ctx)
+            for i in range(n_uavs)
+        ]
+        self._events = foxglove.Channel("/events", schema=_EVENT_SCHEMA, context=self._ctx)
+        self._map = SceneUpdateChannel("/map", context=self._ctx)
+        self._last_flush_wall = time.monotonic()
+        self.closed = False
+
+    def map(self, boxes: list[object]) -> None:
+        """Log the static map once: each box has ``name``, ``min_m`` and ``max_m`` (ENU)."""
+        cubes = []
+        for box in boxes:
+            lo, hi = box.min_m, box.max_m
+            centre = Vector3(x=(lo[0] + hi[0]) / 2, y=(lo[1] + hi[1]) / 2, z=(lo[2] + hi[2]) / 2)
+            cubes.append(
+                CubePrimitive(
+                    pose=Pose(position=centre, orientation=Quaternion(x=0, y=0, z=0, w=1)),
+                    size=Vector3(x=hi[0] - lo[0], y=hi[1] - lo[1], z=hi[2] - lo[2]),
+                    color=Color(r=0.6, g=0.6, b=0.65, a=0.8),
+                )
+            )
+        entity = SceneEntity(timestamp=_stamp(0.0), frame_id="world", id="map", cubes=cubes)
+        self._map.log(SceneUpdate(entities=[entity]), log_time=0)
+
+    def pose(self, uav: int, t_s: float, pos_enu_m: tuple[float, float, float], yaw_enu_rad: float,
+             roll_rad: float = 0.0, pitch_rad: float = 0.0) -> None:
+        """Log one true pose (ENU position, ZYX attitude with ENU yaw)."""
+        cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
+        cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
+        cy, sy = math.cos(yaw_enu_rad / 2), math.sin(yaw_enu_rad / 2)
+        q = Quaternion(
+            w=cr * cp * cy + sr * sp * sy,
+            x=sr * cp * cy - cr * sp * sy,
+            y=cr * sp * cy + sr * cp * sy,
+            z=cr * cp * sy - sr * sp * cy,
+        )
+        msg = PoseInFrame(
+            timestamp=_stamp(t_s), frame_id="world",
+            pose=Pose(position=Vector3(x=pos_enu_m[0], y=pos_enu_m[1], z=pos_enu_m[2]), orientation=q),
+        )
+        self._pose[uav].log(msg, log_time=int(t_s * 1e9))
+        self._maybe_flush()
+
+    def setpoint(self, uav: int, t_s: float, fields: dict[str, object]) -> None:
+        """Log an offboard setpoint as received (local NED)."""
+        self._setpoint[uav].log({"t_s": t_s, **fields}, log_time=int(t_s * 1e9))
+
+    def event(self, uav: int, t_s: float, text: str) -> None:
+        """Log an event and flush, so it survives a crash."""
+        self._events.log({"t_s": t_s, "uav": uav, "event": text}, log_time=int(t_s * 1e9))
+        self._writer.flush()
+
+    def _maybe_flush(self) -> None:
+        now = time.monotonic()
+        if now - self._last_flush_wall >= 1.0:
+            self._last_flush_wall = now
+            self._writer.flush()
+
+    def close(self) -> None:
+        """Finish the file (summary and index)."""
+        if not self.closed:
+            self.closed = True
+            self._writer.close()
+
+    def __enter__(self) -> TruthLog:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
