@@ -13,13 +13,14 @@ duration s, param2 = step sequence)``: ACKed IN_PROGRESS at once and ACCEPTED wh
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from sitl_harness.flightstack import FORCE_DISARM_MAGIC, MavResult, SetpointTarget
 from sitl_harness.mavlink_io import MavLink, mav
-from sitl_harness.params import ParamTable
+from sitl_harness.params import PARAM_INT32, ParamTable
 from sitl_harness.sensors import RANGERS
 
 if TYPE_CHECKING:
@@ -200,16 +201,20 @@ class Autopilot:
         if name not in self.params.specs:
             self.statustext(f"unknown parameter {name}", severity=4)
             return
-        if kind == "PARAM_SET" and not self.params.set(name, float(msg.param_value)):
-            self.statustext(f"parameter {name} out of range: {msg.param_value}", severity=4)
+        if kind == "PARAM_SET":
+            value = float(msg.param_value)
+            if self.params.specs[name].mav_type == PARAM_INT32:  # INT32 travels bit-cast in the float field
+                value = float(struct.unpack("<i", struct.pack("<f", msg.param_value))[0])
+            if self.params.set(name, value):
+                self.vehicle.params_changed()
+            else:
+                self.statustext(f"parameter {name} out of range: {msg.param_value}", severity=4)
         self._param_value(name, from_gcs)
 
     def _param_value(self, name: str, from_gcs: bool) -> None:
         spec = self.params.specs[name]
         value = self.params[name]
-        if spec.mav_type == 6:  # INT32 travels bit-cast in the float field, as PX4 does
-            import struct
-
+        if spec.mav_type == PARAM_INT32:  # INT32 travels bit-cast in the float field, as PX4 does
             value = struct.unpack("<f", struct.pack("<i", int(value)))[0]
         self._out(from_gcs).param_value_send(
             name.encode(), value, spec.mav_type, len(self.params), self.params.index(name)

@@ -30,6 +30,8 @@ class MavLink:
             f"udpout:{host}:{port}", source_system=sysid, source_component=1, dialect="common"
         )
         self.mav: mav.MAVLink = self.conn.mav
+        self._out = _Datagrams(self.conn)
+        self.mav.file = self._out  # pymavlink's MAVLink.send() writes packed messages here
         self.bad_packets = 0
 
     def fileno(self) -> int:
@@ -52,6 +54,34 @@ class MavLink:
                 continue
             out.append(msg)
 
+    def flush(self) -> None:
+        """Send what has been queued since the last flush."""
+        self._out.flush()
+
     def close(self) -> None:
         """Close the socket."""
+        self._out.flush()
         self.conn.close()
+
+
+class _Datagrams:
+    """Packs consecutive MAVLink messages into UDP datagrams of at most ``limit`` bytes, as PX4 does
+    on UDP links (one datagram per send cycle); MAVSDK and pymavlink parse several messages per datagram."""
+
+    def __init__(self, conn: mavutil.mavudp, limit: int = 1200) -> None:
+        self.conn = conn
+        self.limit = limit
+        self.parts: list[bytes] = []
+        self.size = 0
+
+    def write(self, buf: bytes) -> None:
+        if self.size + len(buf) > self.limit:
+            self.flush()
+        self.parts.append(buf)
+        self.size += len(buf)
+
+    def flush(self) -> None:
+        if self.parts:
+            self.conn.write(b"".join(self.parts))
+            self.parts.clear()
+            self.size = 0

@@ -35,7 +35,7 @@ _SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("COM_FAIL_ACT_T", 5.0, PARAM_REAL32, 0.0, 25.0, "hold this long before the failsafe action, s"),
     ParamSpec("COM_DISARM_LAND", 2.0, PARAM_REAL32, -1.0, 20.0, "auto-disarm after landing, s (-1 off)"),
     ParamSpec("COM_DISARM_PRFLT", 10.0, PARAM_REAL32, -1.0, 20.0, "auto-disarm if no take-off, s (-1 off)"),
-    ParamSpec("MPC_XY_VEL_MAX", 3.0, PARAM_REAL32, 0.0, 20.0, "maximum horizontal speed, m/s"),
+    ParamSpec("MPC_XY_VEL_MAX", 2.0, PARAM_REAL32, 0.0, 20.0, "maximum horizontal speed, m/s"),
     ParamSpec("MPC_Z_VEL_MAX_UP", 1.5, PARAM_REAL32, 0.5, 8.0, "maximum climb speed, m/s"),
     ParamSpec("MPC_Z_VEL_MAX_DN", 1.0, PARAM_REAL32, 0.5, 4.0, "maximum descent speed, m/s"),
     ParamSpec("NAV_ACC_RAD", 0.1, PARAM_REAL32, 0.05, 10.0, "take-off acceptance radius, m"),

@@ -157,7 +157,8 @@ class Harness:
                 self._poll(0.0)
             else:
                 limit = self.lockstep.limit()
-                n = int(min(limit - self.sim.ticks, 25, (until_sim_s - self.sim.t_s) / dt + 0.5))
+                left = math.ceil((until_sim_s - self.sim.t_s) / dt - 1e-6) if until_sim_s < math.inf else 25
+                n = int(min(limit - self.sim.ticks, 25, left))
                 if n <= 0:
                     self._poll(timeout_s=0.005)
                     sim0, wall0 = self.sim.t_s, time.monotonic()
@@ -193,6 +194,7 @@ class Harness:
     def _wall_duties(self, wall: float) -> None:
         for ap in self.autopilots:
             ap.wall_tick(wall)
+        self._flush()
         if self.lockstep is not None:
             for uav in self.lockstep.check_timeouts(self.sim.ticks, wall):
                 self.sim.event(uav, f"lockstep: companion silent, uav{uav} dropped from the lockstep")
@@ -209,6 +211,12 @@ class Harness:
             link, uav, from_gcs = self._fd_map[fd]
             for msg in link.receive():
                 self._inbound(uav, msg, wall, from_gcs)
+        self._flush()
+
+    def _flush(self) -> None:
+        """Send everything queued on every link (telemetry, ACKs), in the order it was queued."""
+        for link, _, _ in self._links:
+            link.flush()
 
     def _inbound(self, uav: int, msg: mav.MAVLink_message, wall: float, from_gcs: bool) -> None:
         kind = msg.get_type()

@@ -68,7 +68,7 @@ class Vehicle:
         n, e, _ = enu_to_ned(*start_enu)
         self.start_ned_m = (n, e)
         self.state: QuadState = self.physics.reset((n, e, 0.0), yaw_enu_to_ned(yaw_enu_rad))
-        self.controller = Controller(ControllerParams())
+        self.controller = Controller(self._controller_params())
         self.rest_d_m = self.state.pos_ned_m[2]
         self.drift = OdometryDrift((n, e), cfg.odometry, np.random.default_rng(rng.integers(2**63)))
         self.ranger_rng = np.random.default_rng(rng.integers(2**63))
@@ -78,6 +78,17 @@ class Vehicle:
         self.crashed_by: str | None = None
         self._nav_tick = -1
         self._nav: NavEstimate | None = None
+
+    def _controller_params(self) -> ControllerParams:
+        p = self.fs.params
+        return ControllerParams(mpc_xy_vel_max_m_s=p["MPC_XY_VEL_MAX"], mpc_z_vel_max_up_m_s=p["MPC_Z_VEL_MAX_UP"],
+                                mpc_z_vel_max_dn_m_s=p["MPC_Z_VEL_MAX_DN"])
+
+    def params_changed(self) -> None:
+        """A PARAM_SET landed: rebuild the controller when one of its limits changed (PX4 applies them live)."""
+        new = self._controller_params()
+        if new != self.controller.params:
+            self.controller = Controller(new)
 
     @property
     def sim_s(self) -> float:

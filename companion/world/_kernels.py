@@ -118,24 +118,36 @@ def raycast_one(occ, origin_grid, v, p, d, max_range):  # pragma: no cover
     )  # fmt: skip
 
 
+@njit(cache=True, nogil=True)
+def _cast_row(occ, origin_grid, v, p, d, max_range, out, r):  # pragma: no cover
+    """Cast row ``r`` of a batch into ``out[r]`` (direction normalised here)."""
+    nx, ny, nz = occ.shape
+    dx = d[r, 0]
+    dy = d[r, 1]
+    dz = d[r, 2]
+    inv = 1.0 / math.sqrt(dx * dx + dy * dy + dz * dz)
+    out[r] = _cast(
+        occ, nx, ny, nz, origin_grid[0], origin_grid[1], origin_grid[2], v,
+        p[r, 0], p[r, 1], p[r, 2], dx * inv, dy * inv, dz * inv, max_range,
+    )  # fmt: skip
+
+
 @njit(cache=True, nogil=True, parallel=True)
 def raycast_many(occ, origin_grid, v, p, d, max_range, out):  # pragma: no cover
     """Batched rays: ``p`` (N, 3) metres, ``d`` (N, 3) any non-zero length, ``out`` (N,).
 
     Directions are normalised here. Rays are independent, so the parallel loop is deterministic.
     """
-    nx, ny, nz = occ.shape
-    o0 = origin_grid[0]
-    o1 = origin_grid[1]
-    o2 = origin_grid[2]
     for r in prange(p.shape[0]):
-        dx = d[r, 0]
-        dy = d[r, 1]
-        dz = d[r, 2]
-        inv = 1.0 / math.sqrt(dx * dx + dy * dy + dz * dz)
-        out[r] = _cast(
-            occ, nx, ny, nz, o0, o1, o2, v, p[r, 0], p[r, 1], p[r, 2], dx * inv, dy * inv, dz * inv, max_range
-        )
+        _cast_row(occ, origin_grid, v, p, d, max_range, out, r)
+
+
+@njit(cache=True, nogil=True)
+def raycast_many_serial(occ, origin_grid, v, p, d, max_range, out):  # pragma: no cover
+    """:func:`raycast_many` on the calling thread: for small batches, where waking the thread pool
+    costs more than the rays (and can wait milliseconds for a busy core)."""
+    for r in range(p.shape[0]):
+        _cast_row(occ, origin_grid, v, p, d, max_range, out, r)
 
 
 @njit(cache=True, nogil=True)
@@ -213,3 +225,18 @@ def squared_edt(occ):  # pragma: no cover
             for i in range(nx):
                 g[i, j, k] = o[i]
     return g
+
+
+@njit(cache=True, nogil=True)
+def points_occupied(occ, origin_grid, v, p, out):  # pragma: no cover
+    """Occupancy of points ``p`` (N, 3) metres into ``out`` (N,) bool; outside the grid (or NaN) counts as
+    occupied. Voxel index = floor((p - origin) / v), as :meth:`KnownMap.voxel_index`."""
+    nx, ny, nz = occ.shape
+    for r in range(p.shape[0]):
+        gx = math.floor((p[r, 0] - origin_grid[0]) / v)
+        gy = math.floor((p[r, 1] - origin_grid[1]) / v)
+        gz = math.floor((p[r, 2] - origin_grid[2]) / v)
+        if not (0 <= gx < nx and 0 <= gy < ny and 0 <= gz < nz):  # NaN fails every comparison
+            out[r] = True
+        else:
+            out[r] = occ[int(gx), int(gy), int(gz)] != 0

@@ -36,6 +36,9 @@ from companion.world.scenario import Box, Scenario
 __all__ = ["KnownMap", "raycast_boxes_analytic"]
 
 
+PARALLEL_MIN_RAYS = 1024  # smaller batches run on the calling thread
+
+
 class KnownMap:
     """Voxel occupancy of a scenario with collision and ray-casting queries.
 
@@ -140,9 +143,10 @@ class KnownMap:
         -------
         ndarray of bool, shape (N,)
         """
-        idx, inside = self.voxel_index(points_m)
-        occ = self.occupancy[idx[:, 0], idx[:, 1], idx[:, 2]] != 0
-        return occ | ~inside
+        p = np.ascontiguousarray(points_m, dtype=np.float64).reshape(-1, 3)
+        out = np.empty(p.shape[0], dtype=np.bool_)
+        _kernels.points_occupied(self.occupancy, self.origin_m, self.voxel_m, p, out)
+        return out
 
     def point_free(self, x_m: float, y_m: float, z_m: float) -> bool:
         """True when the voxel holding (x, y, z) is free."""
@@ -299,7 +303,8 @@ class KnownMap:
         if not np.all(norms > 0.0) or not np.all(np.isfinite(norms)):
             raise ValueError("every direction must be non-zero and finite")
         out = np.empty(o.shape[0], dtype=np.float64)
-        _kernels.raycast_many(self.occupancy, self.origin_m, self.voxel_m, o, d, float(max_range_m), out)
+        kernel = _kernels.raycast_many if len(o) >= PARALLEL_MIN_RAYS else _kernels.raycast_many_serial
+        kernel(self.occupancy, self.origin_m, self.voxel_m, o, d, float(max_range_m), out)
         return out
 
     def raycast_analytic(
