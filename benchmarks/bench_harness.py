@@ -16,6 +16,7 @@ import cProfile
 import math
 import multiprocessing as mp
 import pstats
+import struct
 import tempfile
 import time
 from pathlib import Path
@@ -29,8 +30,34 @@ SCENARIO = ROOT / "scenarios" / "scenario_one.toml"
 GOAL_RTF = 50.0
 
 
+def _acks(data: bytes) -> list[tuple[int, int, int]]:
+    """(command, result, result_param2) of every COMMAND_ACK in a datagram, without decoding the rest.
+
+    MAVLink 2 frame: 0xFD, len, incompat, compat, seq, sysid, compid, msgid (3 bytes), payload, CRC (2),
+    signature (13) if incompat & 1. COMMAND_ACK (77) payload, zero-truncated: command u16, result u8,
+    progress u8, result_param2 i32.
+    """
+    out, i = [], 0
+    while i + 12 <= len(data):
+        if data[i] != 0xFD:
+            i += 1
+            continue
+        plen, incompat = data[i + 1], data[i + 2]
+        msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+        if msgid == 77:
+            payload = data[i + 10 : i + 10 + plen].ljust(10, b"\0")
+            cmd, result, _progress, param2 = struct.unpack_from("<HBBi", payload)
+            out.append((cmd, result, param2))
+        i += 12 + plen + (13 if incompat & 1 else 0)
+    return out
+
+
 def _companions(base_port: int, n: int, sim_s: float, ready: mp.Event) -> None:
-    """Three raw companions: take off, fly a square offboard, commit 1 s steps until sim_s."""
+    """Three lean companions: take off, fly a square offboard, commit 1 s steps until sim_s.
+
+    They send with pymavlink but only scan datagrams for COMMAND_ACK (a MAVSDK companion parses
+    telemetry in C++), so the figure is the harness's, not a Python telemetry parser's.
+    """
     import os
 
     os.environ.setdefault("MAVLINK20", "1")
@@ -44,20 +71,25 @@ def _companions(base_port: int, n: int, sim_s: float, ready: mp.Event) -> None:
     ready.set()
     for c in conns:
         c.wait_heartbeat(timeout=30)
+        c.port.setblocking(True)
+        c.port.settimeout(30.0)
+
+    def wait_ack(i: int, cmd: int, seq: int | None = None) -> None:
+        while True:
+            for ack_cmd, result, param2 in _acks(conns[i].port.recv(65536)):
+                if ack_cmd == cmd and (seq is None or (result == 0 and param2 == seq)):
+                    return
 
     def command(i: int, cmd: int, *p: float) -> None:
         params = [*p, *([0.0] * (7 - len(p)))]
         conns[i].mav.command_long_send(i + 1, 1, cmd, 0, *params)
-        conns[i].recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
+        wait_ack(i, cmd)
 
     def step(seq: int) -> None:
         for i, c in enumerate(conns):
             c.mav.command_long_send(i + 1, 1, 31010, 0, 1.0, seq, 0, 0, 0, 0, 0)
-        for c in conns:
-            while True:
-                m = c.recv_match(type="COMMAND_ACK", blocking=True, timeout=30)
-                if m is None or (m.command == 31010 and m.result == 0 and m.result_param2 == seq):
-                    break
+        for i in range(n):
+            wait_ack(i, 31010, seq)
 
     for i in range(n):
         command(i, 400, 1)

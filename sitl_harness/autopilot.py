@@ -101,6 +101,7 @@ class Autopilot:
         self.rates = rates or StreamRates()
         self.params: ParamTable = vehicle.fs.params
         self._next: dict[str, float] = {}
+        self._due_s = 0.0  # earliest next send time of any sim-time stream
         self._next_heartbeat_wall = 0.0
         self._next_status_wall = 0.0
         self._last_hb_state: tuple[bool, int] | None = None
@@ -231,6 +232,7 @@ class Autopilot:
         else:
             setattr(self.rates, stream, getattr(StreamRates(), stream))
         self._next.pop(stream, None)
+        self._due_s = 0.0
         return MavResult.ACCEPTED
 
     def _one_shot(self, msg_id: int, from_gcs: bool) -> Callable[[], None] | None:
@@ -278,6 +280,10 @@ class Autopilot:
     # ------------------------------------------------------------------ outbound, simulated time
     def sim_tick(self, sim_s: float) -> None:
         """Send every sim-time stream that is due at ``sim_s``."""
+        if self.vehicle.fs.events:
+            self.flush_events()
+        if sim_s + 1e-9 < self._due_s:
+            return
         rates = self.rates
         out = self.link.mav
         nxt = self._next
@@ -302,7 +308,7 @@ class Autopilot:
             self._local_position(self.gcs_link.mav)
             self._attitude(self.gcs_link.mav)
             self._ext_state(self.gcs_link.mav)
-        self.flush_events()
+        self._due_s = min(nxt.values(), default=math.inf)
 
     def flush_events(self) -> None:
         """Turn the flight stack's new events into STATUSTEXT (and the truth log, via the vehicle)."""

@@ -23,7 +23,10 @@ class OdometryNoise:
     Attributes
     ----------
     initial_sigma_m : float
-        Standard deviation of the initial x, y error, m (paper: 0.5).
+        Standard deviation of the initial x, y localisation error, m (paper: 0.5): the vehicle really
+        stands this far (per axis) from the start the scenario names, while its autopilot boots at the
+        local origin (0, 0, 0) as PX4 does, so a companion that takes the scenario's start as its origin
+        starts with exactly this error.
     drift_sigma_m : float
         Random-walk intensity in x, y per second of flight, m/sqrt(s) (paper: 0.2 m per 1 s manoeuvre).
     drift_yaw_sigma_deg : float
@@ -43,13 +46,14 @@ class OdometryNoise:
 class OdometryDrift:
     r"""Dead-reckoning drift: the estimate is a rigid 2-D transform of truth that random-walks in flight.
 
-    The estimate in the vehicle's local NED frame (origin at its nominal start) is
+    The estimate in the vehicle's local NED frame (origin where it booted, :math:`p_0`) is
 
     .. math::
 
         \hat p = R(e_\psi)\,(p - p_0) + b, \qquad \hat v = R(e_\psi)\,v, \qquad \hat\psi = \psi + e_\psi
 
-    with :math:`b(0) \sim N(0, \sigma_0^2 I_2)` and :math:`e_\psi(0) = 0`. While in the air, every update
+    with :math:`b(0) = 0` and :math:`e_\psi(0) = 0` (the initial error is where the vehicle was put, see
+    :class:`OdometryNoise`). While in the air, every update
     of length :math:`\Delta t` adds :math:`w_\psi \sim N(0, \sigma_\psi^2 \Delta t)` to :math:`e_\psi` and
     :math:`w_p \sim N(0, \sigma_p^2 \Delta t\, I_2)` to the estimate, keeping :math:`\hat p` continuous:
 
@@ -64,7 +68,7 @@ class OdometryDrift:
     Parameters
     ----------
     start_ne_m : tuple of float
-        Nominal start (north, east), m: the local frame's origin.
+        Where the vehicle booted (north, east), world NED, m: the local frame's origin.
     noise : OdometryNoise
     rng : numpy.random.Generator
     """
@@ -73,9 +77,8 @@ class OdometryDrift:
         self.noise = noise
         self._rng = rng
         self._p0n, self._p0e = start_ne_m
-        bn, be = rng.normal(0.0, 1.0, 2) * noise.initial_sigma_m
-        self.bias_n_m = float(bn)
-        self.bias_e_m = float(be)
+        self.bias_n_m = 0.0
+        self.bias_e_m = 0.0
         self.yaw_err_rad = 0.0
         self._c = 1.0
         self._s = 0.0

@@ -67,10 +67,13 @@ class Vehicle:
         self.physics = make_physics(cfg.physics, QuadParams())
         n, e, _ = enu_to_ned(*start_enu)
         self.start_ned_m = (n, e)
+        drift_rng = np.random.default_rng(rng.integers(2**63))
+        n, e = sim.spawn_point(n, e, cfg.odometry.initial_sigma_m, drift_rng)
+        self.spawn_ned_m = (n, e)
         self.state: QuadState = self.physics.reset((n, e, 0.0), yaw_enu_to_ned(yaw_enu_rad))
         self.controller = Controller(self._controller_params())
         self.rest_d_m = self.state.pos_ned_m[2]
-        self.drift = OdometryDrift((n, e), cfg.odometry, np.random.default_rng(rng.integers(2**63)))
+        self.drift = OdometryDrift((n, e), cfg.odometry, drift_rng)
         self.ranger_rng = np.random.default_rng(rng.integers(2**63))
         self.ranger_max_m = cfg.ranger_max_m
         self.setpoint: Setpoint | None = None
@@ -190,6 +193,7 @@ class Simulation:
                                    uav_radius_m=self.config.frame_m / 2)
         root = np.random.default_rng(np.random.SeedSequence(seed))
         starts = scenario.starts_for(n_uavs)
+        self._spawned: list[tuple[float, float]] = []
         self.vehicles = [
             Vehicle(self, i, (s.x_m, s.y_m, s.z_m), s.yaw_rad, np.random.default_rng(root.integers(2**63)))
             for i, s in enumerate(starts)
@@ -198,6 +202,24 @@ class Simulation:
                       for a in np.linspace(0.0, 2 * math.pi, 8, endpoint=False)]
         for v in self.vehicles:
             v.outer_update(0.0)
+
+    def spawn_point(self, n_m: float, e_m: float, sigma_m: float, rng: np.random.Generator) -> tuple[float, float]:
+        """Where a vehicle whose scenario start is (n_m, e_m) really stands: N(0, sigma_m^2) per axis off it.
+
+        Draws that would put the frame within 0.1 m of an obstacle, or within 0.6 m of a vehicle already
+        placed, or beyond 3 sigma, are drawn again (deterministically, from the same stream).
+        """
+        for _ in range(100):
+            dn, de = rng.normal(0.0, sigma_m, 2) if sigma_m > 0 else (0.0, 0.0)
+            if math.hypot(dn, de) > 3 * sigma_m * math.sqrt(2) and sigma_m > 0:
+                continue
+            n, e = n_m + float(dn), e_m + float(de)
+            clear = self.known_map.clearance_m(e, n, 0.5) >= self.config.frame_m / 2 + 0.1
+            apart = all(math.dist((n, e), p) >= 0.6 for p in self._spawned)
+            if (clear and apart) or sigma_m == 0:
+                self._spawned.append((n, e))
+                return n, e
+        raise RuntimeError(f"no safe spawn point near start ({e_m:.2f}, {n_m:.2f})")
 
     @property
     def dt_s(self) -> float:

@@ -22,7 +22,7 @@ def _rot(yaw_ned_rad: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def _box(name: str):  # noqa: ANN202
+def _box(name: str):
     return next(b for b in SCENARIO.boxes if b.name == name)
 
 

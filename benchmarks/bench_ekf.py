@@ -1,0 +1,378 @@
+"""Localisation EKF in closed loop: scripted lawnmower flights in the simulator, EKF vs ground truth.
+
+Run::
+
+    .venv/bin/python -m benchmarks.bench_ekf                       # 20 seeds x 300 s, both scenarios
+    .venv/bin/python -m benchmarks.bench_ekf --quick               # 3 seeds x 60 s
+    .venv/bin/python -m benchmarks.bench_ekf --seeds 5 --duration-s 120 --scenario one --workers 2
+
+Each flight (one UAV, JSBSim physics, the paper's odometry noise: N(0, 0.5 m) initial, 0.2 m/sqrt(s)
+and 5 deg/sqrt(s) in flight; rangers 0.01 m noise, 4 m range) does what the companion does:
+
+1. the EKF starts at the configured start, offset by a draw of its own initial uncertainty
+   (``--init-sigma-m``, default 0.5 m, and ``--init-yaw-sigma-deg``) -- the UAV is put down
+   *about* at its start;
+2. arm, take off to ``--altitude-m``, switch to offboard and hover ``--hover-s`` (5 s) turning to
+   the flight heading: the rangers initialise the filter;
+3. fly the lawnmower path (``companion.planner.lawnmower``) for ``--duration-s`` *on the EKF's
+   estimate*: every ``--refresh-s`` the carrot point on the path (``--speed-m-s`` ahead, at most
+   ``--lookahead-m`` past the estimate's projection) becomes the offboard position setpoint
+   ``target_local = odom_now + R(odom_yaw - ekf_yaw) (target_world - ekf_world)`` (local NED), the
+   yaw setpoint likewise. At the path's end it is flown back.
+
+The EKF is fed as the MAVLink streams would: LOCAL_POSITION_NED + ATTITUDE at 30 Hz, the six
+DISTANCE_SENSOR readings at 10 Hz. Errors are sampled at every ranger update during step 3.
+
+Figures per scenario (all samples of all seeds pooled):
+
+* position RMSE (2-D) and yaw RMSE of the EKF, and of dead reckoning (the odometry mapped from the
+  nominal start, no ranger correction) in the same runs;
+* ``in 2-sigma``: fraction of samples with the 2-D position error inside the filter's own 2-sigma
+  region, i.e. the squared Mahalanobis distance e^T P_xy^-1 e <= 6.18 (the chi-square(2) quantile
+  of 95.45 %, the 2-D equivalent of 2 sigma); per-axis and yaw figures beside it;
+* max position error over all runs (> 1 m counts as divergence), collisions;
+* throughput: horizontal ranger readings per second of wall time spent in ``update_rangers``
+  (each reading with its 7-ray Jacobian stencil; the up/down beams are extra).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import multiprocessing as mp
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from companion.localisation import EkfConfig, RangerEkf, wrap_pi
+from companion.planner.lawnmower import lawnmower_path
+from companion.world import KnownMap, Scenario, load_scenario
+from sitl_harness.flightstack import LandedState, Px4Mode, SetpointTarget
+from sitl_harness.sim import SimConfig, Simulation
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = {"one": ROOT / "scenarios" / "scenario_one.toml", "two": ROOT / "scenarios" / "scenario_two.toml"}
+GOALS = {"one": 0.15, "two": 0.25}
+CHI2_2D_2SIGMA = 6.18  # P(chi2(2) <= 6.18) = 0.9545
+ODOM_PERIOD_S = 1.0 / 30.0
+RANGER_PERIOD_S = 0.1
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    """One scripted flight."""
+
+    scenario: str = "one"
+    seed: int = 0
+    duration_s: float = 300.0
+    altitude_m: float = 1.2
+    hover_s: float = 5.0
+    heading_deg: float = 120.0
+    yaw_mode: str = "spin"
+    spin_deg_s: float = 30.0
+    speed_m_s: float = 0.8
+    lookahead_m: float = 0.5
+    refresh_s: float = 0.5
+    lane_spacing_m: float = 1.2
+    clearance_m: float = 0.5
+    init_sigma_m: float = 0.5
+    init_yaw_sigma_deg: float = 3.0
+    ekf: EkfConfig = field(default_factory=EkfConfig)
+
+
+@dataclass
+class FlightResult:
+    """Samples of one flight (during the lawnmower phase), at each ranger update.
+
+    Arrays: ``t_s`` (M,), ``truth`` / ``ekf`` / ``dr`` (M, 3) as (x, y, yaw), ``cov`` (M, 3, 3).
+    """
+
+    scenario: str
+    seed: int
+    t_s: np.ndarray
+    truth: np.ndarray
+    ekf: np.ndarray
+    dr: np.ndarray
+    cov: np.ndarray
+    crashed_by: str | None
+    horizontal_readings: int
+    update_wall_s: float
+    gated: int
+    used: int
+    path_done_m: float
+
+
+_MAPS: dict[str, tuple[Scenario, KnownMap]] = {}
+
+
+def _world(name: str) -> tuple[Scenario, KnownMap]:
+    if name not in _MAPS:
+        sc = load_scenario(SCENARIOS[name])
+        _MAPS[name] = (sc, KnownMap(sc))
+    return _MAPS[name]
+
+
+class _Carrot:
+    """A point moving along a polyline, kept a bounded distance ahead of the vehicle's estimate."""
+
+    def __init__(self, waypoints_m: np.ndarray) -> None:
+        w = np.asarray(waypoints_m, dtype=float)
+        self.w = np.vstack([w, w[::-1][1:]])  # there and back again
+        seg = np.linalg.norm(np.diff(self.w, axis=0), axis=1)
+        self.s = np.concatenate([[0.0], np.cumsum(seg)])
+        self.s_cmd = 0.0
+
+    def point(self, s: float) -> np.ndarray:
+        s = min(max(s, 0.0), self.s[-1])
+        k = min(int(np.searchsorted(self.s, s, side="right")) - 1, len(self.w) - 2)
+        u = (s - self.s[k]) / max(self.s[k + 1] - self.s[k], 1e-12)
+        return self.w[k] + u * (self.w[k + 1] - self.w[k])
+
+    def advance(self, p_est: np.ndarray, step_m: float, lookahead_m: float) -> np.ndarray:
+        """Move the carrot ``step_m`` on unless that puts it more than ``lookahead_m`` from the estimate."""
+        s_new = min(self.s_cmd + step_m, self.s[-1])
+        if np.linalg.norm(self.point(s_new) - p_est) <= lookahead_m:
+            self.s_cmd = s_new
+        elif np.linalg.norm(self.point(self.s_cmd) - p_est) <= lookahead_m:
+            # partial step: bisect for the farthest point within the lookahead
+            lo, hi = self.s_cmd, s_new
+            for _ in range(12):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if np.linalg.norm(self.point(mid) - p_est) <= lookahead_m else (lo, mid)
+            self.s_cmd = lo
+        return self.point(self.s_cmd)
+
+
+def fly(cfg: FlightConfig, known_map: KnownMap | None = None, scenario: Scenario | None = None,
+        verbose: bool = False, verbose_window: tuple[float, float] = (0.0, -1.0)) -> FlightResult:
+    """Fly one closed-loop lawnmower flight on the EKF; see the module docstring."""
+    if scenario is None or known_map is None:
+        scenario, known_map = _world(cfg.scenario)
+    sim = Simulation(scenario, 1, SimConfig(params={"MIS_TAKEOFF_ALT": cfg.altitude_m, "MPC_XY_VEL_MAX": 1.0}),
+                     seed=cfg.seed, known_map=known_map)
+    v = sim.vehicles[0]
+    start = scenario.starts_for(1)[0]
+    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 7919]))
+    off = rng.normal(0.0, 1.0, 3) * (cfg.init_sigma_m, cfg.init_sigma_m, math.radians(cfg.init_yaw_sigma_deg))
+    ekf = RangerEkf(known_map, (start.x_m + off[0], start.y_m + off[1]), start.yaw_rad + off[2], start.z_m, cfg.ekf)
+    plan = lawnmower_path(known_map, cfg.altitude_m + 0.1, cfg.lane_spacing_m, cfg.clearance_m,
+                          start_xy_m=(start.x_m, start.y_m))
+    carrot = _Carrot(plan.waypoints_m)
+    heading = math.radians(cfg.heading_deg)
+
+    v.fs.arm()
+    v.fs.takeoff(v.nav())
+    t_odom = t_rng = t_sp = 0.0
+    phase = "takeoff"
+    t_phase = 0.0
+    target = np.array([start.x_m, start.y_m])
+    samples: list[tuple[float, ...]] = []
+    covs: list[np.ndarray] = []
+    update_wall = 0.0
+    readings = gated = used = 0
+    t_end = math.inf
+    while sim.t_s < t_end:
+        sim.step()
+        t = sim.t_s
+        if v.crashed_by is not None:
+            break
+        nav = v.nav()
+        if t >= t_odom - 1e-9:
+            t_odom += ODOM_PERIOD_S
+            in_air = v.fs.landed_state != LandedState.ON_GROUND
+            ekf.predict_odometry(t, nav.n_m, nav.e_m, nav.yaw_rad, in_air, nav.d_m)
+        if t >= t_rng - 1e-9:
+            t_rng += RANGER_PERIOD_S
+            ranges = v.read_rangers()
+            roll, pitch, _ = v.state.euler_rad
+            w0 = time.perf_counter()
+            rec = ekf.update_rangers(t, ranges, roll, pitch)
+            update_wall += time.perf_counter() - w0
+            readings += 4
+            gated += sum(1 for i in rec.innovations if i.gated)
+            used += sum(1 for i in rec.innovations if i.used)
+            if phase == "path":
+                (tx, ty, _), tyaw = sim.truth_enu(0)
+                ex, ey, _, eyaw = ekf.pose
+                dr = (start.x_m + nav.e_m, start.y_m + nav.n_m, wrap_pi(math.pi / 2 - nav.yaw_rad))
+                samples.append((t, tx, ty, tyaw, ex, ey, eyaw, *dr))
+                covs.append(rec.covariance)
+            if verbose and (round(t / RANGER_PERIOD_S) % 10 == 0 or verbose_window[0] <= t <= verbose_window[1]):
+                (tx, ty, _), tyaw = sim.truth_enu(0)
+                ex, ey, _, eyaw = ekf.pose
+                sd = np.sqrt(np.diag(rec.covariance))
+                st = " ".join(f"{i.name[0]}:{i.status[:4]}:{i.innovation_m:+.2f}" for i in rec.innovations[:4])
+                print(f"{t:6.1f} {phase:7s} truth {tx:6.2f} {ty:6.2f} {math.degrees(tyaw):7.1f}  "
+                      f"ekf {ex:6.2f} {ey:6.2f} {math.degrees(eyaw):7.1f}  "
+                      f"sd {sd[0]:.2f} {sd[1]:.2f} {math.degrees(sd[2]):4.1f}  "
+                      f"tgt {target[0]:5.2f} {target[1]:5.2f} hdg {math.degrees(heading):6.1f}  {st}")
+        if phase == "takeoff" and v.fs.mode == Px4Mode.LOITER and t > 1.0:
+            phase, t_phase = "hover", t
+            ex, ey, _, _ = ekf.pose
+            target = np.array([ex, ey])
+        elif phase == "hover" and t - t_phase >= cfg.hover_s:
+            phase, t_phase = "path", t
+            t_end = t + cfg.duration_s
+        if phase in ("hover", "path") and t >= t_sp - 1e-9:
+            t_sp = t + cfg.refresh_s
+            ex, ey, ez, eyaw = ekf.pose
+            if phase == "path":
+                target = carrot.advance(np.array([ex, ey]), cfg.speed_m_s * cfg.refresh_s, cfg.lookahead_m)
+                if cfg.yaw_mode == "spin":
+                    heading += math.radians(cfg.spin_deg_s) * cfg.refresh_s
+                elif cfg.yaw_mode == "active":
+                    heading = _choose_heading(ekf, heading, target, cfg.refresh_s)
+            sp = _setpoint(nav, (ex, ey, ez, eyaw), (target[0], target[1], cfg.altitude_m + 0.1), heading)
+            v.fs.on_setpoint(sp, t, t)
+            if v.fs.mode != Px4Mode.OFFBOARD:
+                v.fs.set_mode(6, 0, nav, t)
+    a = np.array(samples).reshape(-1, 10)
+    return FlightResult(cfg.scenario, cfg.seed, a[:, 0], a[:, 1:4], a[:, 4:7], a[:, 7:10],
+                        np.array(covs).reshape(-1, 3, 3), v.crashed_by, readings,
+                        update_wall, gated, used, carrot.s_cmd)
+
+
+def _choose_heading(ekf: RangerEkf, heading: float, target_xy: np.ndarray, dt_s: float) -> float:
+    """Active heading: the candidate (within the yaw-rate reach) with the smallest expected covariance."""
+    step = math.radians(30.0) * dt_s
+    cands = heading + np.array([0.0, -step, step, -2 * step, 2 * step])
+    score = ekf.heading_score(cands, xy_m=target_xy)
+    k = int(np.argmin(score))
+    return float(cands[0] if score[0] <= score[k] * 1.02 else cands[k])
+
+
+def _setpoint(nav: object, est: tuple[float, float, float, float], target_enu: tuple[float, float, float],
+              heading_enu_rad: float) -> SetpointTarget:
+    """World target -> local NED setpoint through the EKF's estimate (what the companion does).
+
+    target_local = odom_now + R(odom_yaw - ekf_yaw_ned) (target_world - ekf_world), NED.
+    """
+    ex, ey, ez, eyaw = est
+    ekf_yaw_ned = math.pi / 2 - eyaw
+    a = nav.yaw_rad - ekf_yaw_ned  # type: ignore[attr-defined]
+    c, s = math.cos(a), math.sin(a)
+    dn, de = target_enu[1] - ey, target_enu[0] - ex
+    n = nav.n_m + c * dn - s * de  # type: ignore[attr-defined]
+    e = nav.e_m + s * dn + c * de  # type: ignore[attr-defined]
+    d = nav.d_m + (ez - target_enu[2])  # type: ignore[attr-defined]
+    yaw = wrap_pi(math.pi / 2 - heading_enu_rad + a)
+    return SetpointTarget((n, e, d), None, yaw, None)
+
+
+# ------------------------------------------------------------------------------------------------
+# statistics
+# ------------------------------------------------------------------------------------------------
+
+
+def _stats(results: list[FlightResult]) -> dict[str, float]:
+    t = np.concatenate([r.truth for r in results])
+    e = np.concatenate([r.ekf for r in results])
+    d = np.concatenate([r.dr for r in results])
+    p = np.concatenate([r.cov for r in results])
+    err = e[:, :2] - t[:, :2]
+    yaw_err = (e[:, 2] - t[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    dr_err = d[:, :2] - t[:, :2]
+    dr_yaw = (d[:, 2] - t[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    pxy = p[:, :2, :2]
+    m2 = np.einsum("ni,nij,nj->n", err, np.linalg.inv(pxy), err)
+    sx, sy, syaw = np.sqrt(p[:, 0, 0]), np.sqrt(p[:, 1, 1]), np.sqrt(p[:, 2, 2])
+    wall = sum(r.update_wall_s for r in results)
+    n_read = sum(r.horizontal_readings for r in results)
+    norm = np.linalg.norm(err, axis=1)
+    return {
+        "runs": len(results),
+        "samples": len(t),
+        "rmse_m": float(np.sqrt(np.mean(np.sum(err**2, axis=1)))),
+        "yaw_rmse_deg": math.degrees(float(np.sqrt(np.mean(yaw_err**2)))),
+        "in2sigma": float(np.mean(m2 <= CHI2_2D_2SIGMA)),
+        "in2sigma_axes": float(np.mean((np.abs(err[:, 0]) <= 2 * sx) & (np.abs(err[:, 1]) <= 2 * sy))),
+        "in2sigma_yaw": float(np.mean(np.abs(yaw_err) <= 2 * syaw)),
+        "p95_m": float(np.percentile(norm, 95)),
+        "max_m": float(norm.max()),
+        "runs_over_1m": sum(1 for r in results if np.max(np.linalg.norm(r.ekf[:, :2] - r.truth[:, :2], axis=1)) > 1),
+        "collisions": sum(1 for r in results if r.crashed_by is not None),
+        "dr_rmse_m": float(np.sqrt(np.mean(np.sum(dr_err**2, axis=1)))),
+        "dr_yaw_rmse_deg": math.degrees(float(np.sqrt(np.mean(dr_yaw**2)))),
+        "dr_max_m": float(np.linalg.norm(dr_err, axis=1).max()),
+        "updates_per_s": n_read / wall if wall > 0 else math.nan,
+        "gated_frac": sum(r.gated for r in results) / max(n_read, 1),
+        "path_m": float(np.mean([r.path_done_m for r in results])),
+    }
+
+
+def _run_one(cfg: FlightConfig) -> FlightResult:
+    try:
+        import numba
+
+        numba.set_num_threads(1)  # one process per core; the 30-ray casts gain nothing from threads
+    except (ImportError, ValueError):
+        pass
+    return fly(cfg)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--duration-s", type=float, default=300.0)
+    ap.add_argument("--scenario", choices=("one", "two", "both"), default="both")
+    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument("--quick", action="store_true", help="3 seeds x 60 s")
+    ap.add_argument("--heading-deg", type=float, default=FlightConfig.heading_deg,
+                    help="world yaw flown (ENU); off-axis headings keep the yaw observable on axis-aligned walls")
+    ap.add_argument("--yaw-mode", choices=("fixed", "spin", "active"), default=FlightConfig.yaw_mode,
+                    help="heading while flying: fixed, constant spin, or active (most informative for the EKF)")
+    ap.add_argument("--altitude-m", type=float, default=FlightConfig.altitude_m)
+    ap.add_argument("--init-sigma-m", type=float, default=FlightConfig.init_sigma_m)
+    ap.add_argument("--range-sigma-m", type=float, default=EkfConfig.range_sigma_m)
+    args = ap.parse_args(argv)
+    seeds, duration = (3, 60.0) if args.quick else (args.seeds, args.duration_s)
+    names = ("one", "two") if args.scenario == "both" else (args.scenario,)
+    ekf_cfg = EkfConfig(range_sigma_m=args.range_sigma_m)
+    cfgs = [FlightConfig(scenario=n, seed=s, duration_s=duration, heading_deg=args.heading_deg, yaw_mode=args.yaw_mode,
+                         altitude_m=args.altitude_m, init_sigma_m=args.init_sigma_m, ekf=ekf_cfg)
+            for n in names for s in range(seeds)]
+    w0 = time.perf_counter()
+    if args.workers > 1:
+        with mp.get_context("fork").Pool(args.workers) as pool:
+            results = pool.map(_run_one, cfgs, chunksize=1)
+    else:
+        results = [_run_one(c) for c in cfgs]
+    wall = time.perf_counter() - w0
+    print(f"bench_ekf: {seeds} seeds x {duration:.0f} s per scenario, heading {args.heading_deg:.0f} deg, "
+          f"{args.workers} workers, {wall:.0f} s wall")
+    rows = [
+        ("position RMSE [m]", "rmse_m", "{:.3f}", "<= {goal}"),
+        ("yaw RMSE [deg]", "yaw_rmse_deg", "{:.2f}", "<= 3"),
+        ("in 2-sigma (2-D chi2) [%]", "in2sigma", "{:.1%}", ">= 95%"),
+        ("in 2-sigma (per axis) [%]", "in2sigma_axes", "{:.1%}", ""),
+        ("yaw in 2-sigma [%]", "in2sigma_yaw", "{:.1%}", ""),
+        ("p95 position error [m]", "p95_m", "{:.3f}", ""),
+        ("max position error [m]", "max_m", "{:.3f}", "< 1"),
+        ("runs with error > 1 m", "runs_over_1m", "{:d}", "0"),
+        ("collisions", "collisions", "{:d}", "0"),
+        ("dead reckoning RMSE [m]", "dr_rmse_m", "{:.3f}", ""),
+        ("dead reckoning yaw RMSE [deg]", "dr_yaw_rmse_deg", "{:.1f}", ""),
+        ("dead reckoning max [m]", "dr_max_m", "{:.2f}", ""),
+        ("ranger updates / s", "updates_per_s", "{:,.0f}", ">= 2,000"),
+        ("gated readings [%]", "gated_frac", "{:.1%}", ""),
+        ("path flown per run [m]", "path_m", "{:.0f}", ""),
+    ]
+    stats = {n: _stats([r for r in results if r.scenario == n]) for n in names}
+    head = f"{'':32s}" + "".join(f"{'scenario ' + n:>16s}" for n in names) + f"{'goal':>22s}"
+    print(head)
+    print("-" * len(head))
+    for label, key, fmt, goal in rows:
+        vals = "".join(f"{fmt.format(stats[n][key]):>16s}" for n in names)
+        g = goal.format(goal="/".join(f"{GOALS[n]:.2f}" for n in names)) if goal else ""
+        print(f"{label:32s}{vals}{g:>22s}")
+    for r in results:
+        if r.crashed_by is not None:
+            t_last = r.t_s[-1] if len(r.t_s) else 0.0
+            print(f"  scenario {r.scenario} seed {r.seed}: {r.crashed_by} at t = {t_last:.1f} s")
+
+
+if __name__ == "__main__":
+    main()

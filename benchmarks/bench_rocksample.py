@@ -1,0 +1,139 @@
+"""RockSample(7,8) benchmark of the generic ABT solver against the TAPIR anchor.
+
+Run::
+
+    .venv/bin/python -m benchmarks.bench_rocksample [--runs 20 --episodes 10000 --seed 0]
+
+Each run samples the true rocks, then repeats: ``improve(episodes=E)``, execute ``best_action()`` in the
+true environment (the model's Python ``step`` with its own generator), ``update(a, o)`` (re-root, prune,
+particle-filter top-up to 1000). A run stops at the exit or after ``--max-steps`` steps (TAPIR's
+``nSteps = 150``). Solver settings follow TAPIR's config: ``ucb(5.0)``, exact-MDP heuristic,
+``maximumDepth = 90``, ``minParticleCount = 1000``, discount 0.95.
+
+Reported: mean discounted return +- SEM over runs, search episodes/s (episodes divided by the time inside
+``improve``), the time per step including the re-root, the solver's tree memory (array bytes at peak), the
+process peak RSS (which includes about 150-250 MB of numba/LLVM that is there before any search), and,
+as an in-run baseline, the episodes/s of the same solver driving the plain-Python version of the model
+(through the interpreter bridge) for a few steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import resource
+import time
+
+import numpy as np
+
+from companion.planner.abt import ABTSolver
+from companion.planner.problems.rocksample import RockSample
+
+TAPIR = {"return": 17.67, "sem": 1.30, "eps_per_s": 75_500.0, "memory_mb": 1700.0}
+
+
+def rss_mb() -> float:
+    """Peak resident set size of this process in MB."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def run_once(model: RockSample, seed: int, episodes: int, max_steps: int, compiled: bool = True,
+             steps_limit: int | None = None, ucb_c: float = 5.0, estimator: str = "max") -> dict[str, float]:
+    """One episode of the real problem.
+
+    Returns
+    -------
+    dict
+        ``return`` (discounted), ``steps``, ``search_episodes``, ``search_s``, ``wall_s``,
+        ``tree_mb`` (peak tree array MB).
+    """
+    rng = np.random.default_rng([seed, 99])
+    state = model.sample_initial(rng)
+    solver = ABTSolver(model, seed=seed, ucb_c=ucb_c, max_depth=90, min_particles=1000, compiled=compiled,
+                       estimator=estimator)
+    ret, disc = 0.0, 1.0
+    eps, search_s, tree_peak = 0, 0.0, 0
+    t0 = time.perf_counter()
+    steps = 0
+    limit = max_steps if steps_limit is None else min(max_steps, steps_limit)
+    for _ in range(limit):
+        ts = time.perf_counter()
+        eps += solver.improve(episodes=episodes)
+        search_s += time.perf_counter() - ts
+        tree_peak = max(tree_peak, solver.memory_bytes())
+        a = solver.best_action()
+        state, obs, r, term = model.step(state, a, rng)
+        ret += disc * r
+        disc *= model.discount
+        steps += 1
+        if term:
+            break
+        solver.update(a, obs)
+    return {
+        "return": ret,
+        "steps": steps,
+        "search_episodes": eps,
+        "search_s": search_s,
+        "wall_s": time.perf_counter() - t0,
+        "tree_mb": tree_peak / 2**20,
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Command-line entry point."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--episodes", type=int, default=10_000)
+    ap.add_argument("--max-steps", type=int, default=150)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--ucb", type=float, default=5.0, help="UCB constant (TAPIR: 5)")
+    ap.add_argument("--estimator", choices=["mean", "max"], default="mean")
+    ap.add_argument("--python-steps", type=int, default=3, help="steps of the plain-Python baseline")
+    args = ap.parse_args(argv)
+
+    model = RockSample()
+    t0 = time.perf_counter()
+    run_once(model, seed=10_000, episodes=200, max_steps=2)  # compile
+    compile_s = time.perf_counter() - t0
+    rss_after_compile = rss_mb()
+
+    results = []
+    for i in range(args.runs):
+        res = run_once(model, seed=args.seed + i, episodes=args.episodes, max_steps=args.max_steps,
+                       ucb_c=args.ucb, estimator=args.estimator)
+        results.append(res)
+        print(f"run {i:3d}: return {res['return']:7.2f}  steps {res['steps']:3d}  "
+              f"{res['search_episodes'] / res['search_s']:9.0f} ep/s  tree {res['tree_mb']:.1f} MB", flush=True)
+    rets = np.array([r["return"] for r in results])
+    sem = rets.std(ddof=1) / math.sqrt(len(rets)) if len(rets) > 1 else float("nan")
+    eps = sum(r["search_episodes"] for r in results)
+    search_s = sum(r["search_s"] for r in results)
+    wall_s = sum(r["wall_s"] for r in results)
+    steps = sum(r["steps"] for r in results)
+    tree_mb = max(r["tree_mb"] for r in results)
+    peak = rss_mb()
+
+    py_model = RockSample()
+    run_once(py_model, seed=20_000, episodes=50, max_steps=1, compiled=False)  # compile the bridge
+    py = run_once(py_model, seed=1, episodes=min(args.episodes, 2000), max_steps=args.max_steps,
+                  compiled=False, steps_limit=args.python_steps)
+
+    rate = eps / search_s
+    print()
+    print(f"RockSample(7,8), {args.runs} runs, {args.episodes} episodes/step, first compile {compile_s:.1f} s")
+    print(f"{'':28s}{'this solver':>18s}{'TAPIR (ABT.md)':>18s}")
+    print(f"{'mean discounted return':28s}{rets.mean():9.2f} +- {sem:5.2f}"
+          f"{TAPIR['return']:10.2f} +- {TAPIR['sem']:4.2f}")
+    print(f"{'episodes/s (search)':28s}{rate:18,.0f}{TAPIR['eps_per_s']:18,.0f}   "
+          f"({100 * rate / TAPIR['eps_per_s']:.0f} % of TAPIR)")
+    print(f"{'episodes/s (incl. re-root)':28s}{eps / wall_s:18,.0f}")
+    print(f"{'tree arrays peak (MB)':28s}{tree_mb:18.1f}")
+    print(f"{'process peak RSS (MB)':28s}{peak:18.1f}{TAPIR['memory_mb']:18,.0f}   "
+          f"(numba/LLVM baseline after compile: {rss_after_compile:.0f} MB)")
+    print(f"{'mean steps per run':28s}{steps / len(results):18.1f}")
+    print(f"{'pure-Python model path':28s}{py['search_episodes'] / py['search_s']:18,.0f}   "
+          f"episodes/s ({py['steps']} steps, {py['search_episodes']} episodes, same core via the bridge)")
+
+
+if __name__ == "__main__":
+    main()

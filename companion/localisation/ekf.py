@@ -1,0 +1,710 @@
+r"""Map-based EKF: the autopilot's drifting odometry corrected by six rangers against the known map.
+
+State and frames
+----------------
+The filter estimates :math:`\mathbf{x} = (x, y, \psi)` in the world frame (ENU, metres; yaw
+counter-clockwise from +x, radians) with covariance :math:`P` (3, 3). The altitude z is not part of
+the state: it comes from the down ranger directly (the paper takes the downward laser as exact),
+see :meth:`RangerEkf.update_rangers`. The inputs are what PX4 streams over MAVLink:
+LOCAL_POSITION_NED (odometry position in the autopilot's local NED frame, drifting) and ATTITUDE
+(roll, pitch and the odometry's drifting yaw, NED: clockwise from north), and one DISTANCE_SENSOR
+per ranger.
+
+Predict (odometry increments)
+-----------------------------
+Between two odometry samples k-1, k the increment is taken in the odometry frame and expressed in
+the odometry's own body-yaw frame (forward f, right r), with the mid-interval odometry yaw
+:math:`\bar\psi_o = \psi_{o,k-1} + \Delta\psi_o / 2` (NED)::
+
+    [dn, de]   = [n_k - n_{k-1}, e_k - e_{k-1}]
+    f          =  cos(psi_o) dn + sin(psi_o) de
+    r          = -sin(psi_o) dn + cos(psi_o) de
+    dpsi_o     = wrap(psi_{o,k} - psi_{o,k-1})          (NED, clockwise)
+
+Because a rigid rotation of the odometry frame changes the increment and the odometry yaw alike,
+(f, r) is the true body increment: the drift of the odometry's yaw does not enter. The increment is
+applied in the world with the *estimated* yaw (mid-interval, :math:`\bar\psi = \psi - d\psi_o / 2`)::
+
+    x' = x + f cos(psi_bar) + r sin(psi_bar)
+    y' = y + f sin(psi_bar) - r cos(psi_bar)
+    psi' = psi - dpsi_o                                  (ENU yaw is counter-clockwise)
+
+    F = d x' / d x = [[1, 0, -(y' - y)],
+                      [0, 1,  (x' - x)],
+                      [0, 0,  1       ]]
+
+    P' = F P F^T + Q,   Q = diag(s_p^2, s_p^2, s_psi^2) * dt   (in the air; Q = 0 on the ground)
+
+with :math:`s_p` = 0.2 m/sqrt(s) and :math:`s_\psi` = 5 deg/sqrt(s) by default (the paper's in-flight
+noise, read as the odometry's random walk per second of flight). ``filterpy``'s
+:class:`~filterpy.kalman.ExtendedKalmanFilter` holds x, P and runs ``predict`` (with the nonlinear
+``predict_x`` above) and ``update``.
+
+Update (rangers against the map)
+--------------------------------
+For each horizontal ranger i the expected range is ray cast in the known map from the estimated
+pose, the beam direction being the body direction rotated by roll, pitch (ATTITUDE) and the
+*estimated* yaw: :math:`h_i(\mathbf{x}) = \mathrm{raycast}(p(\mathbf{x}), R(\phi, \theta, \psi)\,
+d_i)`. The Jacobian is a numerical central difference over (x, y, yaw), taken along the columns
+L_c of the Cholesky factor of P (floored at ``jac_step_m`` / ``jac_step_yaw_deg``) with the step
+gamma = sqrt(3) standard deviations -- the divided-difference (central-difference Kalman filter)
+linearisation, so that a corner or an edge *inside the uncertainty* shows up in the slope and in the
+second-order term instead of only the tangent at the mean. The 7 rays per ranger (nominal and 6
+perturbed) of all rangers go into one ``KnownMap.raycast_batch`` call::
+
+    s_c = (h(x0 + gamma L_c) - h(x0 - gamma L_c)) / (2 gamma),   H_i = s L^-1
+    q_c = sqrt(gamma^2 - 1) / (2 gamma^2) (h(+) + h(-) - 2 h(x0)),   nonlinearity variance = sum_c q_c^2
+
+All rangers are linearised once at the prior :math:`\mathbf{x}_0` and fused one after the other
+(sequential scalar updates, equal to the joint update for independent noise), each with the
+linearised prediction :math:`h_i(\mathbf{x}_0) + H_i(\mathbf{x} - \mathbf{x}_0)`::
+
+    y_i = z_i - h_i                       innovation
+    R_i = sigma_r^2 + sum_c q_c^2         noise + second-order (nonlinearity) term
+    S_i = H_i P H_i^T + R_i               innovation variance
+    d2  = y_i^2 / S_i                     squared Mahalanobis distance
+    K   = P H_i^T / S_i                   gain            (filterpy)
+    x   = x + K y_i
+    P   = (I - K H_i) P (I - K H_i)^T + K R_i K^T   (Joseph form, filterpy)
+
+Rules for each reading (the ``status`` of its :class:`RangerInnovation`):
+
+* ``gated``: d2 > ``gate_sigma``^2 (default 3 sigma). A beam shortened by what the map does not
+  hold (a peer UAV, clutter, a person) or one that hits a different surface than predicted is
+  rejected.
+* ``edge``: the nonlinearity standard deviation over the stencil exceeds ``edge_tol_m`` (the beam
+  sweeps across edges / corners within the uncertainty): the linearisation would be meaningless,
+  so the reading is skipped. Smaller nonlinearity is added to R (second-order term).
+* ``grazing``: the beam meets the surface more obliquely than ``max_incidence_deg`` (for a plane
+  |dh/d(x, y)| = 1 / cos(incidence)); there the range is so nonlinear in yaw that a few degrees of
+  yaw error break the linearisation, so the reading is skipped.
+* max range (the ranger reads >= ``max_range_m``: "nothing within range"): when the prediction is
+  also >= max range there is no information (``max_no_info``); when the map predicts a shorter
+  range the reading is a one-sided constraint "range >= max", fused as a soft update towards
+  ``max_range_m`` with the wide ``max_range_sigma_m`` (``max_soft``) and the same gate, which lets
+  near misses at the end of the range pull the estimate gently and rejects the rest.
+* ``unmodelled``: a return although the map predicts nothing within range (a peer, clutter, or a
+  large estimate error): the linearised model has no slope there, so the reading is skipped.
+* ``altitude``: the down ranger sets z (below); ``not_used``: the up ranger (logged only).
+
+Altitude
+--------
+z = z_prior + (r_down - h_down(x)) cos(roll) cos(pitch), where h_down is the range ray cast down
+from the prior estimate: over the floor this is z = r_down cos(roll) cos(pitch), over furniture
+the map's surface height is added. A jump larger than ``alt_jump_m`` (a surface the estimate does
+not place under the UAV, e.g. at a table's edge) is held off until it persists for
+``alt_jump_persist`` readings.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Literal, Protocol, runtime_checkable
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from companion.localisation.rangers import RANGER_DIRS_FRD, RANGER_GEOMETRY
+
+__all__ = [
+    "EkfConfig",
+    "Localiser",
+    "RangerEkf",
+    "RangerInnovation",
+    "RangerStatus",
+    "RangerUpdate",
+    "beam_dirs_enu",
+    "wrap_pi",
+]
+
+RangerStatus = Literal[
+    "used", "gated", "edge", "grazing", "max_no_info", "max_soft", "unmodelled", "altitude", "not_used"
+]
+
+_HORIZONTAL = np.array([g.horizontal for g in RANGER_GEOMETRY])
+_H_IDX = np.flatnonzero(_HORIZONTAL)
+_UP = next(i for i, g in enumerate(RANGER_GEOMETRY) if g.name == "up")
+_DOWN = next(i for i, g in enumerate(RANGER_GEOMETRY) if g.name == "down")
+_N_STENCIL = 7  # nominal, +-x, +-y, +-yaw
+_GAMMA = math.sqrt(3.0)  # central-difference step in standard deviations (optimal for Gaussians)
+_Q_SCALE = math.sqrt(_GAMMA**2 - 1.0) / (2.0 * _GAMMA**2)
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """Wrap an angle to [-pi, pi), radians."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class EkfConfig:
+    """Tuning of :class:`RangerEkf` (paper defaults where the paper gives one).
+
+    Attributes
+    ----------
+    drift_sigma_m_per_sqrt_s : float
+        Odometry x, y random walk in flight, m/sqrt(s) (paper: 0.2 m per 1 s manoeuvre).
+    drift_yaw_sigma_deg_per_sqrt_s : float
+        Odometry yaw random walk in flight, deg/sqrt(s) (paper: 5 deg per manoeuvre).
+    ground_sigma_m_per_sqrt_s, ground_yaw_sigma_deg_per_sqrt_s : float
+        The same on the ground (default 0: odometry does not drift standing still).
+    initial_sigma_m : float
+        Initial x, y standard deviation, m (paper: 0.5).
+    initial_yaw_sigma_deg : float
+        Initial yaw standard deviation, deg.
+    range_sigma_m : float
+        Ranger noise standard deviation used in R, m (sensor noise plus model error).
+    max_range_m : float
+        Ranger maximum range, m: a reading at or beyond it means "nothing within range".
+    max_range_sigma_m : float
+        Standard deviation of the soft "range >= max" update, m.
+    gate_sigma : float
+        Mahalanobis gate, in standard deviations (1-dof).
+    jac_step_m, jac_step_yaw_deg : float
+        Floor of the central-difference steps (added to P before its Cholesky factor is taken).
+    edge_tol_m : float
+        Largest nonlinearity standard deviation of the range over the stencil for a usable reading, m.
+    max_incidence_deg : float
+        Beams meeting a surface more obliquely than this are skipped: |dh/d(x, y)| = 1 / cos(incidence)
+        for a plane, and near grazing the range is too nonlinear in the pose for a linearisation.
+    second_order : bool
+        Add the second-order (Hessian) term of the range to the innovation variance.
+    alt_jump_m : float
+        Largest accepted altitude change from one down reading to the next, m.
+    alt_jump_persist : int
+        A larger change is accepted once it persists for this many consecutive readings.
+    """
+
+    drift_sigma_m_per_sqrt_s: float = 0.2
+    drift_yaw_sigma_deg_per_sqrt_s: float = 5.0
+    ground_sigma_m_per_sqrt_s: float = 0.0
+    ground_yaw_sigma_deg_per_sqrt_s: float = 0.0
+    initial_sigma_m: float = 0.5
+    initial_yaw_sigma_deg: float = 3.0
+    range_sigma_m: float = 0.03
+    max_range_m: float = 4.0
+    max_range_sigma_m: float = 0.3
+    gate_sigma: float = 3.0
+    jac_step_m: float = 0.01
+    jac_step_yaw_deg: float = 0.2
+    edge_tol_m: float = 0.5
+    max_incidence_deg: float = 60.0
+    second_order: bool = True
+    alt_jump_m: float = 0.3
+    alt_jump_persist: int = 5
+
+
+@dataclass(frozen=True, slots=True)
+class RangerInnovation:
+    """One ranger reading in one update, for the flight log.
+
+    Attributes
+    ----------
+    name : str
+        Ranger name (see :data:`~companion.localisation.rangers.RANGER_GEOMETRY`).
+    measured_m, predicted_m : float
+        Reading and map prediction at the prior estimate, m.
+    innovation_m : float
+        measured - predicted (for ``max_soft``: max_range - predicted), m.
+    s_m2 : float
+        Innovation variance H P H^T + R, m^2 (nan where no Jacobian was formed).
+    mahalanobis2 : float
+        innovation^2 / S (nan where not formed).
+    status : RangerStatus
+        What the filter did with the reading (see the module docstring).
+    """
+
+    name: str
+    measured_m: float
+    predicted_m: float
+    innovation_m: float
+    s_m2: float
+    mahalanobis2: float
+    status: RangerStatus
+
+    @property
+    def gated(self) -> bool:
+        """True when the Mahalanobis gate rejected the reading."""
+        return self.status == "gated"
+
+    @property
+    def used(self) -> bool:
+        """True when the reading changed the x, y, yaw estimate."""
+        return self.status in ("used", "max_soft")
+
+
+@dataclass(frozen=True, slots=True)
+class RangerUpdate:
+    """The outcome of one :meth:`RangerEkf.update_rangers` call, for the flight log.
+
+    Attributes
+    ----------
+    t_s : float
+        Time of the readings, s.
+    innovations : tuple of RangerInnovation, length 6
+        In the order of the ranger table.
+    state : ndarray, shape (3,)
+        Posterior (x_m, y_m, yaw_rad), ENU.
+    z_m : float
+        Altitude after the update, m.
+    covariance : ndarray, shape (3, 3)
+        Posterior covariance of (x, y, yaw), m^2 / m rad / rad^2.
+    """
+
+    t_s: float
+    innovations: tuple[RangerInnovation, ...]
+    state: np.ndarray
+    z_m: float
+    covariance: np.ndarray
+
+
+@runtime_checkable
+class Localiser(Protocol):
+    """What the mission loop needs from a localiser (world frame ENU, metres, radians)."""
+
+    def predict_odometry(self, t_s: float, odom_n_m: float, odom_e_m: float, odom_yaw_rad: float,
+                         in_air: bool, odom_d_m: float | None = None) -> None:
+        """Feed one odometry sample (LOCAL_POSITION_NED x, y[, z] and ATTITUDE yaw, local NED)."""
+        ...
+
+    def update_rangers(self, t_s: float, ranges_m: np.ndarray, roll_rad: float, pitch_rad: float) -> RangerUpdate:
+        """Fuse the six ranger readings (shape (6,), order of the ranger table) taken at ``t_s``."""
+        ...
+
+    @property
+    def pose(self) -> tuple[float, float, float, float]:
+        """(x_m, y_m, z_m, yaw_rad) in the world frame."""
+        ...
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Covariance of (x, y, yaw), shape (3, 3)."""
+        ...
+
+
+def beam_dirs_enu(roll_rad: float, pitch_rad: float, yaw_enu_rad: np.ndarray | float) -> np.ndarray:
+    r"""World (ENU) beam directions of the six rangers for one attitude and one or more yaws.
+
+    The body FRD direction d is rotated by :math:`R_y(\theta) R_x(\phi)` (ZYX Euler, as PX4) into
+    a yaw-free NED frame, then by the NED yaw :math:`\psi_{ned} = \pi/2 - \psi` and converted to
+    ENU, which with :math:`c = \cos\psi, s = \sin\psi` (ENU yaw) reads::
+
+        x_enu = c d1_x + s d1_y,   y_enu = s d1_x - c d1_y,   z_enu = -d1_z
+
+    Parameters
+    ----------
+    roll_rad, pitch_rad : float
+        Body attitude (ATTITUDE.roll, ATTITUDE.pitch), radians.
+    yaw_enu_rad : float or array_like, shape (K,)
+        World yaw(s), ENU, radians.
+
+    Returns
+    -------
+    ndarray, shape (K, 6, 3)
+        Unit directions, ENU, in the order of the ranger table.
+    """
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    m = np.array([[cp, sp * sr, sp * cr], [0.0, cr, -sr], [-sp, cp * sr, cp * cr]])
+    d1 = RANGER_DIRS_FRD @ m.T  # (6, 3), yaw-free NED
+    yaw = np.atleast_1d(np.asarray(yaw_enu_rad, dtype=float))
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    out = np.empty((yaw.size, 6, 3))
+    out[:, :, 0] = c * d1[None, :, 0] + s * d1[None, :, 1]
+    out[:, :, 1] = s * d1[None, :, 0] - c * d1[None, :, 1]
+    out[:, :, 2] = -d1[None, :, 2]
+    return out
+
+
+class _OdometryEKF(ExtendedKalmanFilter):
+    """filterpy's EKF with the nonlinear odometry motion model as ``predict_x``.
+
+    ``u`` = (f_m, r_m, dpsi_ned_rad): body-frame increment and odometry yaw increment.
+    """
+
+    def predict_x(self, u: np.ndarray = 0) -> None:  # type: ignore[override]
+        f, r, dpsi_ned = float(u[0]), float(u[1]), float(u[2])
+        yaw = float(self.x[2, 0])
+        yaw_mid = yaw - 0.5 * dpsi_ned
+        c, s = math.cos(yaw_mid), math.sin(yaw_mid)
+        self.x[0, 0] += f * c + r * s
+        self.x[1, 0] += f * s - r * c
+        self.x[2, 0] = wrap_pi(yaw - dpsi_ned)
+
+
+class RangerEkf:
+    """EKF on (x, y, yaw) fusing odometry increments with ranger hits against the known map.
+
+    Implements :class:`Localiser`. See the module docstring for the equations and rules.
+
+    Parameters
+    ----------
+    known_map : KnownMap-like
+        Anything with ``raycast_batch(origins_m (N, 3), directions (N, 3), max_range_m) -> (N,)``
+        in world ENU metres (:class:`companion.world.KnownMap`).
+    start_xy_m : sequence of float, shape (2,)
+        Configured start (x, y), world ENU, metres: the initial mean.
+    start_yaw_rad : float
+        Configured start yaw, ENU, radians.
+    start_z_m : float
+        Initial altitude guess, m (replaced by the first down reading).
+    config : EkfConfig, optional
+
+    Attributes
+    ----------
+    last_update : RangerUpdate or None
+        The latest ranger update (innovations and covariance), for the flight log.
+    n_range_updates : int
+        Horizontal ranger readings linearised so far (each with its 7-ray stencil).
+    """
+
+    def __init__(self, known_map: object, start_xy_m: Sequence[float], start_yaw_rad: float,
+                 start_z_m: float = 0.0, config: EkfConfig | None = None) -> None:
+        self.config = config or EkfConfig()
+        self.known_map = known_map
+        self._raycast = known_map.raycast_batch  # type: ignore[attr-defined]
+        self._ekf = _OdometryEKF(dim_x=3, dim_z=1)
+        self.last_update: RangerUpdate | None = None
+        self.n_range_updates = 0
+        self.reset(start_xy_m, start_yaw_rad, start_z_m)
+
+    # ---------------------------------------------------------------------------------- state
+    def reset(self, xy_m: Sequence[float], yaw_rad: float, z_m: float = 0.0,
+              sigma_m: float | None = None, yaw_sigma_deg: float | None = None) -> None:
+        """Restart the filter at a pose with a diagonal covariance.
+
+        Parameters
+        ----------
+        xy_m : sequence of float, shape (2,)
+            World position, metres.
+        yaw_rad : float
+            World yaw, ENU, radians.
+        z_m : float
+            Altitude guess, m (the first down reading replaces it).
+        sigma_m, yaw_sigma_deg : float, optional
+            Standard deviations; default the configured initial ones.
+        """
+        cfg = self.config
+        s = cfg.initial_sigma_m if sigma_m is None else sigma_m
+        sy = math.radians(cfg.initial_yaw_sigma_deg if yaw_sigma_deg is None else yaw_sigma_deg)
+        self._ekf.x = np.array([[float(xy_m[0])], [float(xy_m[1])], [wrap_pi(float(yaw_rad))]])
+        self._ekf.P = np.diag([s * s, s * s, sy * sy])
+        self._z_m = float(z_m)
+        self._z_init = False
+        self._alt_jumps = 0
+        self._odom: tuple[float, float, float, float, float | None] | None = None
+
+    @property
+    def pose(self) -> tuple[float, float, float, float]:
+        """(x_m, y_m, z_m, yaw_rad), world ENU."""
+        x = self._ekf.x
+        return float(x[0, 0]), float(x[1, 0]), self._z_m, float(x[2, 0])
+
+    @property
+    def state(self) -> np.ndarray:
+        """(x_m, y_m, yaw_rad), shape (3,) (a copy)."""
+        return self._ekf.x[:, 0].copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Covariance of (x, y, yaw), shape (3, 3) (a copy)."""
+        return self._ekf.P.copy()
+
+    # ---------------------------------------------------------------------------------- predict
+    def predict_odometry(self, t_s: float, odom_n_m: float, odom_e_m: float, odom_yaw_rad: float,
+                         in_air: bool, odom_d_m: float | None = None) -> None:
+        """Propagate with the odometry increment since the previous sample.
+
+        Parameters
+        ----------
+        t_s : float
+            Sample time, s (monotonic).
+        odom_n_m, odom_e_m : float
+            LOCAL_POSITION_NED x (north) and y (east), the odometry's local frame, metres.
+        odom_yaw_rad : float
+            ATTITUDE.yaw, the odometry's yaw (NED, clockwise from north), radians.
+        in_air : bool
+            Process noise grows with time in the air only.
+        odom_d_m : float, optional
+            LOCAL_POSITION_NED z (down), metres: if given, its increment carries z between two
+            down-ranger readings.
+        """
+        prev = self._odom
+        self._odom = (float(t_s), float(odom_n_m), float(odom_e_m), float(odom_yaw_rad),
+                      None if odom_d_m is None else float(odom_d_m))
+        if prev is None:
+            return
+        t0, n0, e0, yaw0, d0 = prev
+        dt = max(float(t_s) - t0, 0.0)
+        dn, de = float(odom_n_m) - n0, float(odom_e_m) - e0
+        dpsi = wrap_pi(float(odom_yaw_rad) - yaw0)
+        ym = yaw0 + 0.5 * dpsi
+        c, s = math.cos(ym), math.sin(ym)
+        f = c * dn + s * de
+        r = -s * dn + c * de
+        yaw = float(self._ekf.x[2, 0])
+        cm, sm = math.cos(yaw - 0.5 * dpsi), math.sin(yaw - 0.5 * dpsi)
+        dx, dy = f * cm + r * sm, f * sm - r * cm
+        cfg = self.config
+        if in_air:
+            sp, syaw = cfg.drift_sigma_m_per_sqrt_s, math.radians(cfg.drift_yaw_sigma_deg_per_sqrt_s)
+        else:
+            sp, syaw = cfg.ground_sigma_m_per_sqrt_s, math.radians(cfg.ground_yaw_sigma_deg_per_sqrt_s)
+        ekf = self._ekf
+        # F = d f(x, u) / d x  (the increment turns with the estimated yaw)
+        ekf.F = np.array([[1.0, 0.0, -dy], [0.0, 1.0, dx], [0.0, 0.0, 1.0]])
+        # Q = diag(s_p^2, s_p^2, s_psi^2) dt
+        ekf.Q = np.diag([sp * sp * dt, sp * sp * dt, syaw * syaw * dt])
+        # x = f(x, u);  P = F P F^T + Q   (filterpy)
+        ekf.predict(u=np.array([f, r, dpsi]))
+        if odom_d_m is not None and d0 is not None:
+            self._z_m -= float(odom_d_m) - d0
+
+    # ---------------------------------------------------------------------------------- update
+    def update_rangers(self, t_s: float, ranges_m: np.ndarray, roll_rad: float, pitch_rad: float) -> RangerUpdate:
+        """Fuse the six ranger readings taken at ``t_s``.
+
+        Parameters
+        ----------
+        t_s : float
+            Reading time, s (for the log; the filter is not propagated to it).
+        ranges_m : array_like, shape (6,)
+            Ranges in the order of :data:`~companion.localisation.rangers.RANGER_GEOMETRY`, metres;
+            nan for a ranger without a fresh reading.
+        roll_rad, pitch_rad : float
+            Body attitude (ATTITUDE), radians.
+
+        Returns
+        -------
+        RangerUpdate
+            Innovations per ranger, the posterior state and covariance (also kept in
+            :attr:`last_update`).
+        """
+        cfg = self.config
+        z = np.asarray(ranges_m, dtype=float).reshape(6)
+        ekf = self._ekf
+        x0 = ekf.x[:, 0].copy()
+        max_r = cfg.max_range_m
+        extra = beam_dirs_enu(roll_rad, pitch_rad, float(x0[2]))[0]
+        # --- one batched ray cast: 7 stencil rays per horizontal ranger + the up and down beams
+        sqrt_p = self._stencil_sqrt(ekf.P)
+        stencil, rays = self._cast_stencil(x0[None, :], sqrt_p, roll_rad, pitch_rad,
+                                           extra=np.stack([extra[_UP], extra[_DOWN]]))
+        stencil = stencil[0]
+        sqrt_p_inv = np.linalg.inv(sqrt_p)
+
+        innovations: list[RangerInnovation | None] = [None] * 6
+        r_var = cfg.range_sigma_m**2
+        gate2 = cfg.gate_sigma**2
+        grazing2 = 1.0 / math.cos(math.radians(cfg.max_incidence_deg)) ** 2
+        for k, i in enumerate(_H_IDX):
+            name = RANGER_GEOMETRY[i].name
+            meas = float(z[i])
+            r = stencil[k]
+            pred = float(r[0])
+            if not math.isfinite(meas):
+                innovations[i] = RangerInnovation(name, meas, pred, math.nan, math.nan, math.nan, "not_used")
+                continue
+            meas_max = meas >= max_r - 1e-6
+            pred_max = pred >= max_r - 1e-6
+            if meas_max and pred_max:
+                innovations[i] = RangerInnovation(name, meas, pred, 0.0, math.nan, math.nan, "max_no_info")
+                continue
+            if pred_max:
+                innovations[i] = RangerInnovation(name, meas, pred, meas - pred, math.nan, math.nan, "unmodelled")
+                continue
+            self.n_range_updates += 1
+            h_row, nonlin_var = _divided_differences(r, sqrt_p_inv)
+            if h_row[0] ** 2 + h_row[1] ** 2 > grazing2:
+                innovations[i] = RangerInnovation(name, meas, pred, meas - pred, math.nan, math.nan, "grazing")
+                continue
+            if nonlin_var > cfg.edge_tol_m**2:
+                innovations[i] = RangerInnovation(name, meas, pred, meas - pred, math.nan, math.nan, "edge")
+                continue
+            rv = (cfg.max_range_sigma_m**2 if meas_max else r_var) + (nonlin_var if cfg.second_order else 0.0)
+            target = max_r if meas_max else meas
+            # linearised prediction at the current (partly updated) state: h0 + H (x - x0)
+            dxs = ekf.x[:, 0] - x0
+            dxs[2] = wrap_pi(dxs[2])
+            pred_lin = pred + float(h_row @ dxs)
+            innov = target - pred_lin
+            # S = H P H^T + R;  d^2 = y^2 / S
+            s_m2 = float(h_row @ ekf.P @ h_row) + rv
+            d2 = innov * innov / s_m2
+            if d2 > gate2:
+                innovations[i] = RangerInnovation(name, meas, pred, innov, s_m2, d2, "gated")
+                continue
+            # K = P H^T S^-1;  x = x + K y;  P = (I - K H) P (I - K H)^T + K R K^T   (filterpy)
+            ekf.update(np.array([[target]]), _const(h_row[None, :]), _const(np.array([[pred_lin]])),
+                       R=np.array([[rv]]))
+            ekf.x[2, 0] = wrap_pi(float(ekf.x[2, 0]))
+            innovations[i] = RangerInnovation(name, meas, pred, innov, s_m2, d2, "max_soft" if meas_max else "used")
+
+        # --- up: logged only;  down: altitude
+        up_pred = float(rays[0])
+        innovations[_UP] = RangerInnovation("up", float(z[_UP]), up_pred, float(z[_UP]) - up_pred,
+                                            math.nan, math.nan, "not_used")
+        innovations[_DOWN] = self._altitude(float(z[_DOWN]), float(rays[1]), roll_rad, pitch_rad)
+        rec = RangerUpdate(float(t_s), tuple(innovations), ekf.x[:, 0].copy(), self._z_m,  # type: ignore[arg-type]
+                           ekf.P.copy())
+        self.last_update = rec
+        return rec
+
+    def _stencil_sqrt(self, p: np.ndarray) -> np.ndarray:
+        """Lower Cholesky factor of P, floored at the minimum steps (so the stencil never collapses)."""
+        cfg = self.config
+        floor = np.diag([cfg.jac_step_m**2, cfg.jac_step_m**2, math.radians(cfg.jac_step_yaw_deg) ** 2])
+        return np.linalg.cholesky(p + floor)
+
+    def _cast_stencil(self, poses: np.ndarray, sqrt_p: np.ndarray, roll_rad: float, pitch_rad: float,
+                      extra: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Ray cast the central-difference stencil of the horizontal rangers for K poses in one batch.
+
+        Stencil j = 0 the pose x0, 2c+1 / 2c+2 the pose x0 +- gamma L[:, c] (c = 0, 1, 2), with
+        L = ``sqrt_p`` and gamma = sqrt(3).
+
+        Parameters
+        ----------
+        poses : ndarray, shape (K, 3)
+            Nominal (x_m, y_m, yaw_rad), ENU.
+        sqrt_p : ndarray, shape (3, 3)
+            Lower square root of the covariance.
+        roll_rad, pitch_rad : float
+            Attitude, radians.
+        extra : ndarray, shape (E, 3), optional
+            Further directions cast from the first pose in the same batch.
+
+        Returns
+        -------
+        stencil : ndarray, shape (K, 4, 7)
+            Ranges, metres.
+        extra_ranges : ndarray, shape (E,)
+        """
+        k = poses.shape[0]
+        nh = _H_IDX.size
+        steps = np.zeros((_N_STENCIL, 3))
+        steps[1::2] = _GAMMA * sqrt_p.T
+        steps[2::2] = -_GAMMA * sqrt_p.T
+        pts = poses[:, None, :] + steps[None, :, :]  # (K, 7, 3)
+        dirs = beam_dirs_enu(roll_rad, pitch_rad, pts[:, :, 2].ravel())[:, _H_IDX].reshape(k, _N_STENCIL, nh, 3)
+        n_st = k * nh * _N_STENCIL
+        n_extra = 0 if extra is None else len(extra)
+        origins = np.empty((n_st + n_extra, 3))
+        directions = np.empty_like(origins)
+        o = origins[:n_st].reshape(k, nh, _N_STENCIL, 3)
+        o[..., 0] = pts[:, None, :, 0]
+        o[..., 1] = pts[:, None, :, 1]
+        o[..., 2] = self._z_m
+        directions[:n_st] = dirs.transpose(0, 2, 1, 3).reshape(-1, 3)
+        if n_extra:
+            origins[n_st:] = (poses[0, 0], poses[0, 1], self._z_m)
+            directions[n_st:] = extra
+        rays = self._raycast(origins, directions, self.config.max_range_m)
+        return rays[:n_st].reshape(k, nh, _N_STENCIL), rays[n_st:]
+
+    def heading_score(self, yaw_candidates_rad: np.ndarray, xy_m: Sequence[float] | None = None,
+                      horizon_s: float = 0.5, yaw_lever_m: float = 2.0) -> np.ndarray:
+        """Expected uncertainty after one ranger update for candidate headings (active sensing).
+
+        For each candidate yaw the stencil is cast from ``xy_m`` (default: the estimate) with level
+        attitude, the covariance is propagated by ``horizon_s`` of flight noise and updated with
+        every usable horizontal ranger (the rules of :meth:`update_rangers` without the gate)::
+
+            P_c = P + Q(horizon);   for each usable H_i:  P_c = P_c - P_c H_i^T H_i P_c / (H_i P_c H_i^T + R_i)
+            score_c = P_c[x,x] + P_c[y,y] + yaw_lever^2 P_c[yaw,yaw]
+
+        Parameters
+        ----------
+        yaw_candidates_rad : array_like, shape (K,)
+            Candidate world yaws, ENU, radians.
+        xy_m : sequence of float, shape (2,), optional
+            Where to evaluate, metres.
+        horizon_s : float
+            Flight time of process noise added before the update, s.
+        yaw_lever_m : float
+            Converts yaw variance into position variance (a typical range), metres.
+
+        Returns
+        -------
+        ndarray, shape (K,)
+            Scores, m^2; lower is better.
+        """
+        cfg = self.config
+        yaws = np.atleast_1d(np.asarray(yaw_candidates_rad, dtype=float))
+        px, py = (float(self._ekf.x[0, 0]), float(self._ekf.x[1, 0])) if xy_m is None else map(float, xy_m)
+        sp, syaw = cfg.drift_sigma_m_per_sqrt_s, math.radians(cfg.drift_yaw_sigma_deg_per_sqrt_s)
+        p0 = self._ekf.P + np.diag([sp * sp, sp * sp, syaw * syaw]) * horizon_s
+        sqrt_p = self._stencil_sqrt(p0)
+        sqrt_p_inv = np.linalg.inv(sqrt_p)
+        poses = np.column_stack([np.full(yaws.size, px), np.full(yaws.size, py), yaws])
+        stencil, _ = self._cast_stencil(poses, sqrt_p, 0.0, 0.0)
+        r_var = cfg.range_sigma_m**2
+        grazing2 = 1.0 / math.cos(math.radians(cfg.max_incidence_deg)) ** 2
+        out = np.empty(yaws.size)
+        for c in range(yaws.size):
+            p = p0.copy()
+            for r in stencil[c]:
+                if r[0] >= cfg.max_range_m - 1e-6:
+                    continue
+                h, nonlin_var = _divided_differences(r, sqrt_p_inv)
+                if h[0] ** 2 + h[1] ** 2 > grazing2 or nonlin_var > cfg.edge_tol_m**2:
+                    continue
+                ph = p @ h
+                p -= np.outer(ph, ph) / (float(h @ ph) + r_var + nonlin_var)
+            out[c] = p[0, 0] + p[1, 1] + yaw_lever_m**2 * p[2, 2]
+        return out
+
+    def _altitude(self, meas: float, pred: float, roll_rad: float, pitch_rad: float) -> RangerInnovation:
+        """z = z_prior + (r_down - h_down) cos(roll) cos(pitch), with the jump rule."""
+        cfg = self.config
+        if not math.isfinite(meas) or meas >= cfg.max_range_m - 1e-6:
+            return RangerInnovation("down", meas, pred, math.nan, math.nan, math.nan, "not_used")
+        vertical = math.cos(roll_rad) * math.cos(pitch_rad)
+        dz = (meas - pred) * vertical
+        if self._z_init and abs(dz) > cfg.alt_jump_m and self._alt_jumps + 1 < cfg.alt_jump_persist:
+            self._alt_jumps += 1
+            return RangerInnovation("down", meas, pred, meas - pred, 0.0, math.inf, "gated")
+        self._alt_jumps = 0
+        self._z_init = True
+        self._z_m += dz
+        return RangerInnovation("down", meas, pred, meas - pred, 0.0, 0.0, "altitude")
+
+
+def _divided_differences(r: np.ndarray, sqrt_p_inv: np.ndarray) -> tuple[np.ndarray, float]:
+    """Jacobian and nonlinearity of one ranger from its 7-ray stencil (central divided differences).
+
+    With L the stencil's covariance square root and gamma = sqrt(3)::
+
+        s_c  = (h(x0 + gamma L_c) - h(x0 - gamma L_c)) / (2 gamma)                   (= H L_c)
+        H    = s L^-1
+        q_c  = sqrt(gamma^2 - 1) / (2 gamma^2) (h(+) + h(-) - 2 h(x0))               (second order)
+        nonlinearity variance = sum_c q_c^2
+
+    Parameters
+    ----------
+    r : ndarray, shape (7,)
+        Stencil ranges (nominal, then +- along each column of L), metres.
+    sqrt_p_inv : ndarray, shape (3, 3)
+        Inverse of L.
+
+    Returns
+    -------
+    h : ndarray, shape (3,)
+        dh / d(x, y, yaw).
+    nonlin_var : float
+        m^2.
+    """
+    plus, minus = r[1::2], r[2::2]
+    s = (plus - minus) / (2.0 * _GAMMA)
+    q = _Q_SCALE * (plus + minus - 2.0 * r[0])
+    return s @ sqrt_p_inv, float(q @ q)
+
+
+def _const(value: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """A callback returning ``value`` whatever the state (filterpy's HJacobian / Hx arguments)."""
+
+    def f(_x: np.ndarray) -> np.ndarray:
+        return value
+
+    return f

@@ -1,0 +1,1 @@
+"""Benchmark problems for the generic planner (:mod:`companion.planner.abt`)."""

@@ -1,0 +1,1 @@
+"""Tests of the localisation EKF and the lawnmower planner."""
