@@ -42,12 +42,13 @@ import math
 import multiprocessing as mp
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from companion.localisation import EkfConfig, RangerEkf, wrap_pi
+from companion.planner.avoidance import avoidance_action
 from companion.planner.lawnmower import lawnmower_path
 from companion.world import KnownMap, Scenario, load_scenario
 from sitl_harness.flightstack import LandedState, Px4Mode, SetpointTarget
@@ -63,21 +64,63 @@ RANGER_PERIOD_S = 0.1
 
 @dataclass(frozen=True)
 class FlightConfig:
-    """One scripted flight."""
+    """One scripted flight (the benchmark's policy; every choice is an option, see the module docstring).
+
+    Attributes
+    ----------
+    scenario, seed : str, int
+        Which hall, and the seed of the simulation (spawn error, odometry drift, ranger noise).
+    duration_s : float
+        Length of the lawnmower phase, s.
+    altitude_m : float
+        Take-off altitude, m (the flight altitude is 0.1 m above it).
+    hover_s : float
+        Initialisation hover after take-off, s (paper: 5 s).
+    init_sweep_deg : float
+        Yaw swept during the hover (from the start heading on), degrees: the beams sweep the walls.
+    yaw_mode : {'fixed', 'spin', 'active'}
+        Heading while flying: ``heading_deg`` (default 45 deg off the axis-aligned walls), a constant
+        spin at ``spin_deg_s``, or the most informative heading reachable (:meth:`RangerEkf.heading_score`).
+    speed_m_s : float
+        Cruise speed along the path, m/s (paper: v_x = 0.8 m/s); position setpoint plus velocity feed-forward.
+    slow_speed_m_s, slow_sigma_m : float
+        Cruise at ``slow_speed_m_s`` while the filter's largest position standard deviation exceeds
+        ``slow_sigma_m`` (inf: never).
+    lookahead_m : float
+        The carrot waits while it is farther than this from the estimate, m.
+    refresh_s : float
+        Offboard setpoint period, s.
+    reflex : bool
+        The avoidance reflex (:func:`companion.planner.avoidance.avoidance_action` with ``d_c_m``): for
+        one ``t_f`` it overrides the path with a back-off on the axis of the ranger inside the zone.
+    init_sigma_m, init_yaw_sigma_deg : float
+        The filter's initial standard deviations; it starts at the scenario's start pose (the harness
+        puts the vehicle N(0, 0.5 m) per axis off it, the yaw as named).
+    """
 
     scenario: str = "one"
     seed: int = 0
     duration_s: float = 300.0
     altitude_m: float = 1.2
     hover_s: float = 5.0
-    heading_deg: float = 120.0
-    yaw_mode: str = "spin"
+    init_sweep_deg: float = 90.0
+    heading_deg: float = 135.0
+    yaw_mode: str = "fixed"
     spin_deg_s: float = 30.0
     speed_m_s: float = 0.8
-    lookahead_m: float = 0.5
-    refresh_s: float = 0.5
+    slow_speed_m_s: float = 0.8
+    slow_sigma_m: float = math.inf
+    lookahead_m: float = 1.0
+    refresh_s: float = 0.1
     lane_spacing_m: float = 1.2
     clearance_m: float = 0.5
+    reflex: bool = True
+    d_c_m: tuple[float, float, float] = (0.3, 0.3, 0.3)
+    t_f_s: float = 1.0
+    v_x_m_s: float = 0.8
+    v_y_m_s: float = 0.4
+    v_z_m_s: float = 0.5
+    v_psi_deg_s: float = 30.0
     init_sigma_m: float = 0.5
     init_yaw_sigma_deg: float = 3.0
     ekf: EkfConfig = field(default_factory=EkfConfig)
@@ -103,6 +146,7 @@ class FlightResult:
     gated: int
     used: int
     path_done_m: float
+    reflexes: int = 0
 
 
 _MAPS: dict[str, tuple[Scenario, KnownMap]] = {}
@@ -125,16 +169,31 @@ class _Carrot:
         self.s = np.concatenate([[0.0], np.cumsum(seg)])
         self.s_cmd = 0.0
 
-    def point(self, s: float) -> np.ndarray:
+    def _segment(self, s: float) -> tuple[int, float]:
         s = min(max(s, 0.0), self.s[-1])
         k = min(int(np.searchsorted(self.s, s, side="right")) - 1, len(self.w) - 2)
-        u = (s - self.s[k]) / max(self.s[k + 1] - self.s[k], 1e-12)
+        return k, (s - self.s[k]) / max(self.s[k + 1] - self.s[k], 1e-12)
+
+    def point(self, s: float) -> np.ndarray:
+        k, u = self._segment(s)
         return self.w[k] + u * (self.w[k + 1] - self.w[k])
 
-    def advance(self, p_est: np.ndarray, step_m: float, lookahead_m: float) -> np.ndarray:
-        """Move the carrot ``step_m`` on unless that puts it more than ``lookahead_m`` from the estimate."""
+    def tangent(self, s: float) -> np.ndarray:
+        """Unit direction of the path at arc length s."""
+        k, _ = self._segment(s)
+        d = self.w[k + 1] - self.w[k]
+        return d / max(float(np.linalg.norm(d)), 1e-12)
+
+    def advance(self, p_est: np.ndarray, step_m: float, lookahead_m: float) -> tuple[np.ndarray, bool]:
+        """Move the carrot ``step_m`` on unless that puts it more than ``lookahead_m`` from the estimate.
+
+        Returns the carrot point and whether it moved the full step (then the path's velocity is fed
+        forward).
+        """
         s_new = min(self.s_cmd + step_m, self.s[-1])
+        moved = False
         if np.linalg.norm(self.point(s_new) - p_est) <= lookahead_m:
+            moved = s_new > self.s_cmd
             self.s_cmd = s_new
         elif np.linalg.norm(self.point(self.s_cmd) - p_est) <= lookahead_m:
             # partial step: bisect for the farthest point within the lookahead
@@ -143,7 +202,17 @@ class _Carrot:
                 mid = 0.5 * (lo + hi)
                 lo, hi = (mid, hi) if np.linalg.norm(self.point(mid) - p_est) <= lookahead_m else (lo, mid)
             self.s_cmd = lo
-        return self.point(self.s_cmd)
+        return self.point(self.s_cmd), moved
+
+
+def _reflex_offset_body(action: str, cfg: FlightConfig) -> tuple[float, float]:
+    """Body (forward, right) displacement of an avoidance action over one t_f, metres (DESIGN *Actions*)."""
+    return {
+        "Backward": (-cfg.v_x_m_s * cfg.t_f_s / 2.0, 0.0),
+        "Forward": (cfg.v_x_m_s * cfg.t_f_s / 2.0, 0.0),  # back ranger: the mirror of Backward
+        "Go-left": (0.0, -cfg.v_y_m_s * cfg.t_f_s),
+        "Go-right": (0.0, cfg.v_y_m_s * cfg.t_f_s),
+    }.get(action, (0.0, 0.0))
 
 
 def fly(cfg: FlightConfig, known_map: KnownMap | None = None, scenario: Scenario | None = None,
@@ -155,13 +224,13 @@ def fly(cfg: FlightConfig, known_map: KnownMap | None = None, scenario: Scenario
                      seed=cfg.seed, known_map=known_map)
     v = sim.vehicles[0]
     start = scenario.starts_for(1)[0]
-    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 7919]))
-    off = rng.normal(0.0, 1.0, 3) * (cfg.init_sigma_m, cfg.init_sigma_m, math.radians(cfg.init_yaw_sigma_deg))
-    ekf = RangerEkf(known_map, (start.x_m + off[0], start.y_m + off[1]), start.yaw_rad + off[2], start.z_m, cfg.ekf)
+    # the companion knows only the scenario's start: the harness spawned the vehicle N(0, 0.5 m) off it
+    ekf = RangerEkf(known_map, (start.x_m, start.y_m), start.yaw_rad, start.z_m,
+                    replace(cfg.ekf, initial_sigma_m=cfg.init_sigma_m, initial_yaw_sigma_deg=cfg.init_yaw_sigma_deg))
     plan = lawnmower_path(known_map, cfg.altitude_m + 0.1, cfg.lane_spacing_m, cfg.clearance_m,
                           start_xy_m=(start.x_m, start.y_m))
     carrot = _Carrot(plan.waypoints_m)
-    heading = math.radians(cfg.heading_deg)
+    heading = start.yaw_rad
 
     v.fs.arm()
     v.fs.takeoff(v.nav())
@@ -172,8 +241,11 @@ def fly(cfg: FlightConfig, known_map: KnownMap | None = None, scenario: Scenario
     samples: list[tuple[float, ...]] = []
     covs: list[np.ndarray] = []
     update_wall = 0.0
-    readings = gated = used = 0
+    readings = gated = used = reflexes = 0
     t_end = math.inf
+    ranges = np.full(6, np.nan)
+    reflex_until = -math.inf
+    reflex_sp: tuple[float, float] | None = None
     while sim.t_s < t_end:
         sim.step()
         t = sim.t_s
@@ -219,25 +291,49 @@ def fly(cfg: FlightConfig, known_map: KnownMap | None = None, scenario: Scenario
         if phase in ("hover", "path") and t >= t_sp - 1e-9:
             t_sp = t + cfg.refresh_s
             ex, ey, ez, eyaw = ekf.pose
-            if phase == "path":
-                target = carrot.advance(np.array([ex, ey]), cfg.speed_m_s * cfg.refresh_s, cfg.lookahead_m)
-                if cfg.yaw_mode == "spin":
-                    heading += math.radians(cfg.spin_deg_s) * cfg.refresh_s
-                elif cfg.yaw_mode == "active":
-                    heading = _choose_heading(ekf, heading, target, cfg.refresh_s)
-            sp = _setpoint(nav, (ex, ey, ez, eyaw), (target[0], target[1], cfg.altitude_m + 0.1), heading)
+            vel = (0.0, 0.0)
+            # --- the avoidance reflex overrides the path for one t_f (paper: priority over the planner)
+            action = avoidance_action(ranges, cfg.d_c_m) if cfg.reflex and phase == "path" else None
+            if action in ("Go-up", "Go-down"):
+                action = None  # vertical: the flight altitude is held by the position loop
+            if action is not None and t >= reflex_until:
+                reflexes += 1
+                reflex_until = t + cfg.t_f_s
+                fwd, right = _reflex_offset_body(action, cfg)
+                c, s = math.cos(nav.yaw_rad), math.sin(nav.yaw_rad)  # body -> local NED
+                reflex_sp = (nav.n_m + c * fwd - s * right, nav.e_m + s * fwd + c * right)
+            if t < reflex_until and reflex_sp is not None:
+                sp = SetpointTarget((reflex_sp[0], reflex_sp[1], nav.d_m + (ez - cfg.altitude_m - 0.1)), None,
+                                    nav.yaw_rad, None)
+            else:
+                if phase == "path":
+                    sd_max = math.sqrt(float(np.linalg.eigvalsh(ekf.covariance[:2, :2])[-1]))
+                    speed = cfg.slow_speed_m_s if sd_max > cfg.slow_sigma_m else cfg.speed_m_s
+                    target, moved = carrot.advance(np.array([ex, ey]), speed * cfg.refresh_s, cfg.lookahead_m)
+                    if moved:
+                        vel = tuple(speed * carrot.tangent(carrot.s_cmd))
+                    if cfg.yaw_mode == "spin":
+                        heading += math.radians(cfg.spin_deg_s) * cfg.refresh_s
+                    elif cfg.yaw_mode == "active":
+                        heading = _choose_heading(ekf, heading, target, cfg.refresh_s, cfg.v_psi_deg_s)
+                    else:
+                        heading = math.radians(cfg.heading_deg)
+                else:  # initialisation hover: sweep the beams over the walls
+                    heading = start.yaw_rad + math.radians(cfg.init_sweep_deg) * min((t - t_phase) / cfg.hover_s, 1.0)
+                sp = _setpoint(nav, (ex, ey, ez, eyaw), (target[0], target[1], cfg.altitude_m + 0.1), heading, vel)
             v.fs.on_setpoint(sp, t, t)
             if v.fs.mode != Px4Mode.OFFBOARD:
                 v.fs.set_mode(6, 0, nav, t)
     a = np.array(samples).reshape(-1, 10)
     return FlightResult(cfg.scenario, cfg.seed, a[:, 0], a[:, 1:4], a[:, 4:7], a[:, 7:10],
                         np.array(covs).reshape(-1, 3, 3), v.crashed_by, readings,
-                        update_wall, gated, used, carrot.s_cmd)
+                        update_wall, gated, used, carrot.s_cmd, reflexes)
 
 
-def _choose_heading(ekf: RangerEkf, heading: float, target_xy: np.ndarray, dt_s: float) -> float:
+def _choose_heading(ekf: RangerEkf, heading: float, target_xy: np.ndarray, dt_s: float,
+                    v_psi_deg_s: float = 30.0) -> float:
     """Active heading: the candidate (within the yaw-rate reach) with the smallest expected covariance."""
-    step = math.radians(30.0) * dt_s
+    step = math.radians(v_psi_deg_s) * dt_s
     cands = heading + np.array([0.0, -step, step, -2 * step, 2 * step])
     score = ekf.heading_score(cands, xy_m=target_xy)
     k = int(np.argmin(score))
@@ -245,10 +341,11 @@ def _choose_heading(ekf: RangerEkf, heading: float, target_xy: np.ndarray, dt_s:
 
 
 def _setpoint(nav: object, est: tuple[float, float, float, float], target_enu: tuple[float, float, float],
-              heading_enu_rad: float) -> SetpointTarget:
+              heading_enu_rad: float, vel_enu_m_s: tuple[float, float] = (0.0, 0.0)) -> SetpointTarget:
     """World target -> local NED setpoint through the EKF's estimate (what the companion does).
 
-    target_local = odom_now + R(odom_yaw - ekf_yaw_ned) (target_world - ekf_world), NED.
+    target_local = odom_now + R(odom_yaw - ekf_yaw_ned) (target_world - ekf_world), NED; the world
+    velocity feed-forward is rotated by the same R.
     """
     ex, ey, ez, eyaw = est
     ekf_yaw_ned = math.pi / 2 - eyaw
@@ -258,8 +355,10 @@ def _setpoint(nav: object, est: tuple[float, float, float, float], target_enu: t
     n = nav.n_m + c * dn - s * de  # type: ignore[attr-defined]
     e = nav.e_m + s * dn + c * de  # type: ignore[attr-defined]
     d = nav.d_m + (ez - target_enu[2])  # type: ignore[attr-defined]
+    vn, ve = vel_enu_m_s[1], vel_enu_m_s[0]
+    vel = (c * vn - s * ve, s * vn + c * ve, 0.0)
     yaw = wrap_pi(math.pi / 2 - heading_enu_rad + a)
-    return SetpointTarget((n, e, d), None, yaw, None)
+    return SetpointTarget((n, e, d), vel, yaw, None)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -300,6 +399,7 @@ def _stats(results: list[FlightResult]) -> dict[str, float]:
         "updates_per_s": n_read / wall if wall > 0 else math.nan,
         "gated_frac": sum(r.gated for r in results) / max(n_read, 1),
         "path_m": float(np.mean([r.path_done_m for r in results])),
+        "reflexes": float(np.mean([r.reflexes for r in results])),
     }
 
 
@@ -311,6 +411,26 @@ def _run_one(cfg: FlightConfig) -> FlightResult:
     except (ImportError, ValueError):
         pass
     return fly(cfg)
+
+
+def _overrides(cls: type, items: list[str]) -> dict[str, object]:
+    """Parse FIELD=VALUE overrides of a dataclass, the value converted to the field's default's type."""
+    defaults = cls()
+    out: dict[str, object] = {}
+    for item in items:
+        key, _, text = item.partition("=")
+        if not hasattr(defaults, key):
+            raise SystemExit(f"{cls.__name__} has no field {key!r}")
+        cur = getattr(defaults, key)
+        if isinstance(cur, bool):
+            out[key] = text.lower() in ("1", "true", "yes", "on")
+        elif isinstance(cur, (int, float, str)):
+            out[key] = type(cur)(text)
+        elif isinstance(cur, tuple):
+            out[key] = tuple(float(x) for x in text.split(","))
+        else:
+            raise SystemExit(f"cannot override {key!r} from the command line")
+    return out
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -327,13 +447,18 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--altitude-m", type=float, default=FlightConfig.altitude_m)
     ap.add_argument("--init-sigma-m", type=float, default=FlightConfig.init_sigma_m)
     ap.add_argument("--range-sigma-m", type=float, default=EkfConfig.range_sigma_m)
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="override any FlightConfig field (repeatable), e.g. --set reflex=False")
+    ap.add_argument("--ekf", action="append", default=[], metavar="FIELD=VALUE",
+                    help="override any EkfConfig field (repeatable), e.g. --ekf iterations=1")
     args = ap.parse_args(argv)
     seeds, duration = (3, 60.0) if args.quick else (args.seeds, args.duration_s)
     names = ("one", "two") if args.scenario == "both" else (args.scenario,)
-    ekf_cfg = EkfConfig(range_sigma_m=args.range_sigma_m)
-    cfgs = [FlightConfig(scenario=n, seed=s, duration_s=duration, heading_deg=args.heading_deg, yaw_mode=args.yaw_mode,
-                         altitude_m=args.altitude_m, init_sigma_m=args.init_sigma_m, ekf=ekf_cfg)
-            for n in names for s in range(seeds)]
+    ekf_cfg = replace(EkfConfig(range_sigma_m=args.range_sigma_m), **_overrides(EkfConfig, args.ekf))
+    base = replace(FlightConfig(duration_s=duration, heading_deg=args.heading_deg, yaw_mode=args.yaw_mode,
+                                altitude_m=args.altitude_m, init_sigma_m=args.init_sigma_m, ekf=ekf_cfg),
+                   **_overrides(FlightConfig, args.set))
+    cfgs = [replace(base, scenario=n, seed=s) for n in names for s in range(seeds)]
     w0 = time.perf_counter()
     if args.workers > 1:
         with mp.get_context("fork").Pool(args.workers) as pool:
@@ -341,8 +466,11 @@ def main(argv: list[str] | None = None) -> None:
     else:
         results = [_run_one(c) for c in cfgs]
     wall = time.perf_counter() - w0
-    print(f"bench_ekf: {seeds} seeds x {duration:.0f} s per scenario, heading {args.heading_deg:.0f} deg, "
+    print(f"bench_ekf: {seeds} seeds x {duration:.0f} s per scenario, yaw mode {base.yaw_mode} "
+          f"(heading {base.heading_deg:.0f} deg), cruise {base.speed_m_s} m/s, reflex {'on' if base.reflex else 'off'}, "
           f"{args.workers} workers, {wall:.0f} s wall")
+    if args.set or args.ekf:
+        print("overrides: " + " ".join(args.set + [f"ekf.{e}" for e in args.ekf]))
     rows = [
         ("position RMSE [m]", "rmse_m", "{:.3f}", "<= {goal}"),
         ("yaw RMSE [deg]", "yaw_rmse_deg", "{:.2f}", "<= 3"),
@@ -359,6 +487,7 @@ def main(argv: list[str] | None = None) -> None:
         ("ranger updates / s", "updates_per_s", "{:,.0f}", ">= 2,000"),
         ("gated readings [%]", "gated_frac", "{:.1%}", ""),
         ("path flown per run [m]", "path_m", "{:.0f}", ""),
+        ("reflex actions per run", "reflexes", "{:.1f}", ""),
     ]
     stats = {n: _stats([r for r in results if r.scenario == n]) for n in names}
     head = f"{'':32s}" + "".join(f"{'scenario ' + n:>16s}" for n in names) + f"{'goal':>22s}"

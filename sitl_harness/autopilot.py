@@ -336,7 +336,8 @@ class Autopilot:
     def _attitude_est(self) -> tuple[float, float, float, tuple[float, float, float]]:
         v = self.vehicle
         roll, pitch, _ = v.state.euler_rad
-        return roll, pitch, v.nav().yaw_rad, v.state.rates_frd_rad_s
+        p, q, r = v.state.rates_frd_rad_s
+        return roll, pitch, v.nav().yaw_rad, (p, q, r + v.drift.yaw_rate_err_rad_s)
 
     def _attitude(self, out: mav.MAVLink) -> None:
         roll, pitch, yaw, (p, q, r) = self._attitude_est()

@@ -24,9 +24,13 @@ def _serve(args: argparse.Namespace) -> int:
         print(f"sitl-harness: {err}", file=sys.stderr)
         return 2
     noise = OdometryNoise(args.odom_init_sigma_m, args.odom_drift_sigma_m, args.odom_drift_yaw_sigma_deg)
-    params = dict(kv.split("=", 1) for kv in args.param)
+    try:
+        params = _parse_params(args.param)
+    except ValueError as err:
+        print(f"sitl-harness: {err}", file=sys.stderr)
+        return 2
     sim = SimConfig(physics=args.physics, odometry=noise, ranger_max_m=args.ranger_max_m,
-                    ranger_noise_m=args.ranger_noise_m, params={k: float(v) for k, v in params.items()})
+                    ranger_noise_m=args.ranger_noise_m, params=params)
     config = HarnessConfig(
         scenario=Path(args.scenario), n_uavs=args.uavs, clock=args.clock, seed=args.seed,
         log_dir=Path(args.log_dir) if args.log_dir else None, base_port=args.base_port,
@@ -47,6 +51,23 @@ def _serve(args: argparse.Namespace) -> int:
         harness.run(until_sim_s=args.duration_s if args.duration_s else float("inf"))
     print("sitl-harness: stopped, log closed", flush=True)
     return 0
+
+
+def _parse_params(pairs: list[str]) -> dict[str, float]:
+    """``NAME=VALUE`` pairs -> overrides, checked against the emulator's parameter table."""
+    from sitl_harness.params import ParamTable
+
+    params: dict[str, float] = {}
+    for pair in pairs:
+        name, sep, value = pair.partition("=")
+        try:
+            params[name] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise ValueError(f"--param {pair!r}: expected NAME=VALUE with a numeric value")
+    ParamTable(params)  # raises naming the parameter
+    return params
 
 
 def _map(args: argparse.Namespace) -> int:

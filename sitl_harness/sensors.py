@@ -53,17 +53,22 @@ class OdometryDrift:
         \hat p = R(e_\psi)\,(p - p_0) + b, \qquad \hat v = R(e_\psi)\,v, \qquad \hat\psi = \psi + e_\psi
 
     with :math:`b(0) = 0` and :math:`e_\psi(0) = 0` (the initial error is where the vehicle was put, see
-    :class:`OdometryNoise`). While in the air, every update
-    of length :math:`\Delta t` adds :math:`w_\psi \sim N(0, \sigma_\psi^2 \Delta t)` to :math:`e_\psi` and
-    :math:`w_p \sim N(0, \sigma_p^2 \Delta t\, I_2)` to the estimate, keeping :math:`\hat p` continuous:
+    :class:`OdometryNoise`). In flight, every second of flight time k draws a drift increment
+    :math:`w_k = (w_n, w_e, w_\psi) \sim N(0, \mathrm{diag}(\sigma_p^2, \sigma_p^2, \sigma_\psi^2))` and
+    spreads it evenly over that second (a constant drift rate for the manoeuvre), keeping :math:`\hat p`
+    continuous when the yaw error turns the frame:
 
     .. math::
 
-        b \leftarrow b + w_p + \big(R(e_\psi^-) - R(e_\psi^+)\big)(p - p_0)
+        e_\psi \leftarrow e_\psi + w_\psi\,\Delta t, \qquad
+        b \leftarrow b + w_{ne}\,\Delta t + \big(R(e_\psi^-) - R(e_\psi^+)\big)(p - p_0)
 
-    so over a flight of T seconds the position error grows like :math:`\sigma_p\sqrt{T}` (plus the
-    rotation error's share), exactly a random walk per second of manoeuvre. z is not drifted: the
-    altitude comes from the downward laser, which the paper takes as exact.
+    At whole seconds of flight T the error is exactly a random walk, :math:`N(0, \sigma_p^2 T)` per axis
+    and :math:`N(0, \sigma_\psi^2 T)` in yaw, the paper's 0.2 m and 5 deg per one-second manoeuvre;
+    within a second it moves smoothly, as a real estimator's drift does, and the estimated velocity
+    includes the drift rate, so the estimate is self-consistent (holding position on it, the vehicle
+    really creeps). z is not drifted: the altitude comes from the downward laser, which the paper takes
+    as exact.
 
     Parameters
     ----------
@@ -82,20 +87,31 @@ class OdometryDrift:
         self.yaw_err_rad = 0.0
         self._c = 1.0
         self._s = 0.0
+        self._rate = (0.0, 0.0, 0.0)  # drift of the current second: (n m/s, e m/s, yaw rad/s)
+        self._left_s = 0.0  # flight time left in the current second
 
     def advance(self, n_m: float, e_m: float, dt_s: float, in_air: bool) -> None:
-        """Random-walk the error over ``dt_s`` of flight at truth position (n_m, e_m)."""
-        if not in_air or dt_s <= 0.0:
+        """Drift the error over ``dt_s`` of flight at truth position (n_m, e_m); nothing on the ground."""
+        if not in_air:
+            self._rate = (0.0, 0.0, 0.0)
+            self._left_s = 0.0
             return
-        wn, we, wy = self._rng.normal(0.0, 1.0, 3)
-        sq = math.sqrt(dt_s)
         rn, re = n_m - self._p0n, e_m - self._p0e
-        c0, s0 = self._c, self._s
-        self.yaw_err_rad += float(wy) * math.radians(self.noise.drift_yaw_sigma_deg) * sq
-        c1, s1 = math.cos(self.yaw_err_rad), math.sin(self.yaw_err_rad)
-        self._c, self._s = c1, s1
-        self.bias_n_m += float(wn) * self.noise.drift_sigma_m * sq + (c0 - c1) * rn - (s0 - s1) * re
-        self.bias_e_m += float(we) * self.noise.drift_sigma_m * sq + (s0 - s1) * rn + (c0 - c1) * re
+        while dt_s > 1e-12:
+            if self._left_s <= 1e-12:
+                wn, we, wy = self._rng.normal(0.0, 1.0, 3)
+                self._rate = (float(wn) * self.noise.drift_sigma_m, float(we) * self.noise.drift_sigma_m,
+                              float(wy) * math.radians(self.noise.drift_yaw_sigma_deg))
+                self._left_s = 1.0
+            step = min(dt_s, self._left_s)
+            dt_s -= step
+            self._left_s -= step
+            c0, s0 = self._c, self._s
+            self.yaw_err_rad += self._rate[2] * step
+            c1, s1 = math.cos(self.yaw_err_rad), math.sin(self.yaw_err_rad)
+            self._c, self._s = c1, s1
+            self.bias_n_m += self._rate[0] * step + (c0 - c1) * rn - (s0 - s1) * re
+            self.bias_e_m += self._rate[1] * step + (s0 - s1) * rn + (c0 - c1) * re
 
     def position(self, n_m: float, e_m: float) -> tuple[float, float]:
         """Estimated local (north, east), m, for the truth position (n_m, e_m)."""
@@ -104,9 +120,15 @@ class OdometryDrift:
         return (c * rn - s * re + self.bias_n_m, s * rn + c * re + self.bias_e_m)
 
     def velocity(self, vn_m_s: float, ve_m_s: float) -> tuple[float, float]:
-        """Estimated local (v_north, v_east), m/s: truth velocity rotated by the yaw error."""
+        r"""Estimated local (v_north, v_east), m/s: the time derivative of :meth:`position`,
+        :math:`R(e_\psi) v + \dot b` (the drift rate's rotation share is left out: it is below 1 mm/s)."""
         c, s = self._c, self._s
-        return (c * vn_m_s - s * ve_m_s, s * vn_m_s + c * ve_m_s)
+        return (c * vn_m_s - s * ve_m_s + self._rate[0], s * vn_m_s + c * ve_m_s + self._rate[1])
+
+    @property
+    def yaw_rate_err_rad_s(self) -> float:
+        """Drift rate of the yaw estimate now, rad/s."""
+        return self._rate[2]
 
     def truth_position(self, n_hat_m: float, e_hat_m: float) -> tuple[float, float]:
         """Inverse of :meth:`position`: where a local estimate really is, world NED, m."""

@@ -10,6 +10,7 @@ Channels (log time = simulated time):
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from pathlib import Path
@@ -28,8 +29,10 @@ from foxglove.messages import (
     Timestamp,
     Vector3,
 )
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
 
-__all__ = ["TruthLog"]
+__all__ = ["TruthLog", "read_truth"]
 
 _EVENT_SCHEMA = {
     "type": "object",
@@ -130,3 +133,30 @@ class TruthLog:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.close()
+
+
+TruthPose = tuple[float, float, float, float, float]  # (t_s, x_m, y_m, z_m, yaw_enu_rad)
+
+
+def read_truth(path: Path) -> tuple[dict[int, list[TruthPose]], list[dict]]:
+    """Poses per UAV as (t_s, x, y, z, yaw_enu_rad) in world ENU, and the /events entries."""
+    poses: dict[int, list[TruthPose]] = {}
+    events: list[dict] = []
+    factory = DecoderFactory()
+    decoders = {}
+    with path.open("rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages():
+            if channel.message_encoding == "json":
+                if channel.topic == "/events":
+                    events.append(json.loads(message.data))
+                continue
+            if not channel.topic.endswith("/pose"):
+                continue
+            if schema.id not in decoders:
+                decoders[schema.id] = factory.decoder_for(channel.message_encoding, schema)
+            decoded = decoders[schema.id](message.data)
+            uav = int(channel.topic.split("/")[2][3:])
+            p, q = decoded.pose.position, decoded.pose.orientation
+            yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+            poses.setdefault(uav, []).append((message.log_time * 1e-9, p.x, p.y, p.z, yaw))
+    return poses, events

@@ -16,7 +16,7 @@ from pymavlink import mavutil
 from tests.conftest import free_udp_base, harness_process
 from tests.harness import mavsdk_client as mc
 from tests.harness.mav_client import RawCompanion
-from tests.harness.truth import read_truth
+from sitl_harness.truthlog import read_truth
 
 pytestmark = pytest.mark.integration
 NO_NOISE = ("--odom-init-sigma-m", "0", "--odom-drift-sigma-m", "0", "--odom-drift-yaw-sigma-deg", "0")
