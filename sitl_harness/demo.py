@@ -25,10 +25,10 @@ from pathlib import Path
 from typing import Any
 
 from mavsdk.asyncio import Configuration, Mavsdk
-from mavsdk.logging import LogLevel, log_subscribe
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+from mavsdk.logging import LogLevel, log_subscribe
 
 __all__ = ["Drone", "body_forward_then_turn", "connect", "go_to", "land", "take_off", "wait_ready", "wait_until"]
 

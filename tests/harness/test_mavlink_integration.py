@@ -13,10 +13,10 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
+from sitl_harness.truthlog import read_truth
 from tests.conftest import free_udp_base, harness_process
 from tests.harness import mavsdk_client as mc
 from tests.harness.mav_client import RawCompanion
-from sitl_harness.truthlog import read_truth
 
 pytestmark = pytest.mark.integration
 NO_NOISE = ("--odom-init-sigma-m", "0", "--odom-drift-sigma-m", "0", "--odom-drift-yaw-sigma-deg", "0")
