@@ -120,7 +120,8 @@ def harness_rtf(physics: str, sim_s: float, profile: bool = False) -> float:
     base = free_udp_base(3)
     with tempfile.TemporaryDirectory() as tmp:
         cfg = HarnessConfig(scenario=SCENARIO, n_uavs=3, clock="lockstep", seed=1, log_dir=Path(tmp),
-                            base_port=base, gcs_port=0, sim=SimConfig(physics=physics))
+                            base_port=base, gcs_port=0, camera_base_port=0,
+                            sim=SimConfig(physics=physics))
         with Harness(cfg) as harness:
             ready = mp.Event()
             proc = mp.Process(target=_companions, args=(base, 3, sim_s, ready))

@@ -209,7 +209,8 @@ class CameraRenderer:
         self.texel_m = float(texel_m)
         self._levels = _floor_pyramid(hall.x_min_m, hall.y_min_m, hall.width_m, hall.depth_m, self.texel_m, seed)
         world_rng = np.random.default_rng(seed + 7_919)
-        self._rng = np.random.default_rng([seed if noise_seed is None else noise_seed, 104_729])
+        self._noise_seed = seed if noise_seed is None else noise_seed
+        self._rng = np.random.default_rng([self._noise_seed, 104_729])
         w, h = self.camera.width_px, self.camera.height_px
         sigma = float(self.camera.noise_sigma)
         if sigma > 0:
@@ -246,6 +247,7 @@ class CameraRenderer:
         pitch_rad: float,
         yaw_enu_rad: float,
         exposure: float = 1.0,
+        frame_index: int | None = None,
     ) -> np.ndarray:
         """One grey frame.
 
@@ -259,6 +261,10 @@ class CameraRenderer:
             True ENU yaw (counter-clockwise from east).
         exposure : float
             Gain applied before noise (1 = nominal), saturating at 255.
+        frame_index : int or None
+            When given, the frame's noise is drawn from (noise seed, frame_index) alone, so a frame's
+            content does not depend on how many frames were rendered before it (lockstep determinism
+            whether or not a client was connected earlier).
 
         Returns
         -------
@@ -270,7 +276,8 @@ class CameraRenderer:
             return np.zeros((h, w), dtype=np.uint8)
         r_wc = camera_rotation(roll_rad, pitch_rad, yaw_enu_rad)
         img = self._draw_clean(c, r_wc)
-        return self._imaging(img, exposure)
+        rng = self._rng if frame_index is None else np.random.default_rng([self._noise_seed, 104_729, frame_index])
+        return self._imaging(img, exposure, rng)
 
     def render_clean(
         self, pos_enu_m: np.ndarray | tuple[float, float, float], roll_rad: float, pitch_rad: float,
@@ -427,15 +434,15 @@ class CameraRenderer:
         cv2.fillConvexPoly(img, pts, round(float(shade)), lineType=cv2.LINE_AA, shift=4)
 
     # ------------------------------------------------------------------ imaging
-    def _imaging(self, img: np.ndarray, exposure: float) -> np.ndarray:
+    def _imaging(self, img: np.ndarray, exposure: float, rng: np.random.Generator) -> np.ndarray:
         cam = self.camera
         if exposure != 1.0:
             img = cv2.convertScaleAbs(img, alpha=float(exposure))
         if cam.blur_sigma_px > 0:
             img = cv2.GaussianBlur(img, (0, 0), cam.blur_sigma_px)
         if self._noise is not None:
-            k = int(self._rng.integers(_NOISE_BANK))
-            oy, ox = (int(v) for v in self._rng.integers(0, _NOISE_PAD, size=2))
+            k = int(rng.integers(_NOISE_BANK))
+            oy, ox = (int(v) for v in rng.integers(0, _NOISE_PAD, size=2))
             noise = self._noise[k, oy : oy + cam.height_px, ox : ox + cam.width_px]
             img = np.clip(img.astype(np.int16) + noise, 0, 255).astype(np.uint8)
         return img

@@ -14,6 +14,7 @@ __all__ = ["main"]
 
 def _serve(args: argparse.Namespace) -> int:
     from companion.world import ScenarioError, load_scenario
+    from sitl_harness.camera import CameraModel
     from sitl_harness.server import Harness, HarnessConfig
     from sitl_harness.sim import SimConfig
 
@@ -35,7 +36,10 @@ def _serve(args: argparse.Namespace) -> int:
         scenario=Path(args.scenario), n_uavs=args.uavs, clock=args.clock, seed=args.seed,
         log_dir=Path(args.log_dir) if args.log_dir else None, base_port=args.base_port,
         gcs_port=args.gcs_port, speed=args.speed, step_timeout_s=args.step_timeout_s,
-        join_timeout_s=args.join_timeout_s, sim=sim,
+        join_timeout_s=args.join_timeout_s, camera_base_port=args.camera_base_port, camera_hz=args.camera_hz,
+        camera=CameraModel(width_px=args.camera_width_px, height_px=args.camera_height_px,
+                           hfov_deg=args.camera_hfov_deg),
+        sim=sim,
     )
     with Harness(config, scenario) as harness:
         signal.signal(signal.SIGINT, lambda *_: harness.stop())
@@ -45,6 +49,10 @@ def _serve(args: argparse.Namespace) -> int:
             print(f"  uav{sysid - 1}: sysid {sysid}, companion udpin://{config.host}:{port}")
         if config.gcs_port:
             print(f"  GCS view on udp {config.host}:{config.gcs_port}")
+        for i, port in enumerate(harness.camera_ports()):
+            cam = config.camera
+            print(f"  uav{i}: downward camera tcp://{config.host}:{port} ({cam.width_px}x{cam.height_px}, "
+                  f"HFOV {cam.hfov_deg:g} deg, {config.camera_hz:g} Hz)")
         if harness.log is not None:
             print(f"  truth log {harness.log.path}")
         print("ready", flush=True)
@@ -105,6 +113,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--odom-drift-yaw-sigma-deg", type=float, default=5.0, help="per sqrt(s) of flight")
     s.add_argument("--ranger-max-m", type=float, default=4.0)
     s.add_argument("--ranger-noise-m", type=float, default=0.01)
+    s.add_argument("--camera-base-port", type=int, default=5600, help="UAV i's camera on TCP this + i; 0: off")
+    s.add_argument("--camera-hz", type=float, default=10.0, help="camera rate, Hz of simulated time")
+    s.add_argument("--camera-width-px", type=int, default=640)
+    s.add_argument("--camera-height-px", type=int, default=480)
+    s.add_argument("--camera-hfov-deg", type=float, default=70.0)
     s.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="PX4 parameter override, e.g. COM_OF_LOSS_T=0.5 (repeatable)")
     s.set_defaults(func=_serve)

@@ -19,6 +19,8 @@ from types import TracebackType
 
 from companion.world import KnownMap, Scenario, load_scenario
 from sitl_harness.autopilot import Autopilot
+from sitl_harness.camera import CameraModel, CameraRenderer
+from sitl_harness.camera_stream import CameraStreamServer
 from sitl_harness.clock import Lockstep
 from sitl_harness.mavlink_io import MavLink, mav
 from sitl_harness.sim import SimConfig, Simulation
@@ -54,6 +56,11 @@ class HarnessConfig:
         Lockstep drop time-outs, wall seconds.
     pose_log_hz : float
         Truth pose rate in the log, Hz of simulated time.
+    camera_base_port : int
+        UAV i's downward camera is served on TCP camera_base_port + i (0 disables the cameras).
+    camera_hz : float
+        Camera frame rate, Hz of simulated time; frames are rendered only while a client is connected.
+    camera : CameraModel
     sim : SimConfig
     """
 
@@ -69,6 +76,9 @@ class HarnessConfig:
     step_timeout_s: float = 10.0
     join_timeout_s: float = 60.0
     pose_log_hz: float = 30.0
+    camera_base_port: int = 5600
+    camera_hz: float = 10.0
+    camera: CameraModel = field(default_factory=CameraModel)
     sim: SimConfig = field(default_factory=SimConfig)
 
     def __post_init__(self) -> None:
@@ -115,6 +125,17 @@ class Harness:
             if gcs is not None:
                 self._links.append((gcs, v.index, True))
         self._fd_map = {link.fileno(): (link, i, g) for link, i, g in self._links}
+        self.cameras: list[CameraStreamServer] = []
+        self._renderers: list[CameraRenderer | None] = []
+        if config.camera_base_port:
+            try:
+                for v in self.sim.vehicles:
+                    self.cameras.append(CameraStreamServer(config.host, config.camera_base_port + v.index))
+            except OSError:
+                self.close()
+                raise
+            self._renderers = [None] * config.n_uavs
+        self._camera_every = max(1, round(1.0 / (config.camera_hz * self.sim.dt_s)))
         self._queues: list[deque[mav.MAVLink_message]] = [deque() for _ in self.sim.vehicles]
         self._commit_src: list[tuple[int, int]] = [(0, 0)] * config.n_uavs
         self._pose_every = max(1, round(1.0 / (config.pose_log_hz * self.sim.dt_s)))
@@ -123,6 +144,10 @@ class Harness:
         self.overruns = 0
 
     # ------------------------------------------------------------------ public
+    def camera_ports(self) -> list[int]:
+        """TCP port of every UAV's camera stream (empty when cameras are off)."""
+        return [cam.port for cam in self.cameras]
+
     def endpoints(self) -> list[tuple[int, int]]:
         """(sysid, companion UDP port) of every UAV."""
         return [(v.index + 1, self.config.base_port + v.index) for v in self.sim.vehicles]
@@ -180,8 +205,26 @@ class Harness:
                 s = v.state
                 pos, yaw = sim.truth_enu(v.index)
                 self.log.pose(v.index, t, pos, yaw, s.euler_rad[0], -s.euler_rad[1])
+        if self.cameras and sim.ticks % self._camera_every == 0:
+            self._render_cameras(sim.ticks // self._camera_every)
         if self.lockstep is not None:
             self._complete_steps()
+
+    def _render_cameras(self, frame_index: int) -> None:
+        """Render and publish each watched UAV's downward camera from its true pose."""
+        sim = self.sim
+        for v, cam in zip(sim.vehicles, self.cameras, strict=True):
+            if not cam.has_clients:
+                continue
+            renderer = self._renderers[v.index]
+            if renderer is None:
+                renderer = CameraRenderer(self.scenario, sim.known_map, self.config.camera, seed=self.config.seed,
+                                          noise_seed=self.config.seed * 1000 + v.index)
+                self._renderers[v.index] = renderer
+            pos, yaw = sim.truth_enu(v.index)
+            roll, pitch, _ = v.state.euler_rad
+            frame = renderer.render(pos, roll, pitch, yaw, frame_index=frame_index)
+            cam.publish(sim.t_s, frame_index, frame)
 
     def _complete_steps(self) -> None:
         assert self.lockstep is not None
@@ -202,12 +245,17 @@ class Harness:
                 self._drain_queue(uav)
 
     def _poll(self, timeout_s: float) -> None:
+        fds = list(self._fd_map) + [fd for cam in self.cameras for fd in cam.fds()]
         try:
-            ready, _, _ = select.select(list(self._fd_map), [], [], max(0.0, timeout_s))
+            ready, _, _ = select.select(fds, [], [], max(0.0, timeout_s))
         except InterruptedError:
             return
+        for cam in self.cameras:
+            cam.poll()
         wall = time.monotonic()
         for fd in ready:
+            if fd not in self._fd_map:
+                continue  # a camera socket: served by poll() above
             link, uav, from_gcs = self._fd_map[fd]
             for msg in link.receive():
                 self._inbound(uav, msg, wall, from_gcs)
@@ -272,6 +320,8 @@ class Harness:
         for link, _, _ in self._links:
             link.close()
         self._links.clear()
+        for cam in getattr(self, "cameras", []):
+            cam.close()
         if self.log is not None:
             self.log.close()
 

@@ -19,10 +19,19 @@ SCENARIO_ONE = ROOT / "scenarios" / "scenario_one.toml"
 SCENARIO_TWO = ROOT / "scenarios" / "scenario_two.toml"
 
 
+def free_tcp_base(count: int) -> int:
+    """A base port such that base .. base+count-1 are all free TCP ports on 127.0.0.1."""
+    return _free_base(count, socket.SOCK_STREAM)
+
+
 def free_udp_base(count: int) -> int:
     """A base port such that base .. base+count-1 are all free UDP ports on 127.0.0.1."""
+    return _free_base(count, socket.SOCK_DGRAM)
+
+
+def _free_base(count: int, kind: int) -> int:
     for _ in range(200):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        with socket.socket(socket.AF_INET, kind) as probe:
             probe.bind(("127.0.0.1", 0))
             base = probe.getsockname()[1]
         if base + count >= 65535:
@@ -30,7 +39,7 @@ def free_udp_base(count: int) -> int:
         socks = []
         try:
             for k in range(count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                s = socket.socket(socket.AF_INET, kind)
                 socks.append(s)
                 s.bind(("127.0.0.1", base + k))
             return base
@@ -67,12 +76,13 @@ class HarnessProcess:
 
 @contextmanager
 def harness_process(tmp_path: Path, *args: str, uavs: int = 1, scenario: Path = SCENARIO_ONE,
-                    gcs_port: int = 0) -> Iterator[HarnessProcess]:
+                    gcs_port: int = 0, camera_base_port: int = 0) -> Iterator[HarnessProcess]:
     """Start `sitl-harness serve` on free ports, wait for its banner, stop it afterwards."""
     base = free_udp_base(uavs)
     log_dir = tmp_path / "logs"
     cmd = [sys.executable, "-m", "sitl_harness.cli", "serve", "--scenario", str(scenario), "--uavs", str(uavs),
-           "--base-port", str(base), "--gcs-port", str(gcs_port), "--log-dir", str(log_dir), *args]
+           "--base-port", str(base), "--gcs-port", str(gcs_port), "--camera-base-port", str(camera_base_port),
+           "--log-dir", str(log_dir), *args]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
     banner: list[str] = []

@@ -13,9 +13,9 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
+from sitl_harness import demo as mc
 from sitl_harness.truthlog import read_truth
 from tests.conftest import free_udp_base, harness_process
-from tests.harness import mavsdk_client as mc
 from tests.harness.mav_client import RawCompanion
 
 pytestmark = pytest.mark.integration
@@ -192,3 +192,27 @@ def test_more_uavs_than_starts_are_laid_out_along_the_start_line(tmp_path: Path)
     starts = [(track[0][1], track[0][2]) for track in poses.values()]
     assert len(starts) == 5
     assert min(math.dist(a, b) for i, a in enumerate(starts) for b in starts[i + 1:]) >= 0.99
+
+
+def test_downward_camera_streams_frames_on_simulated_time(tmp_path: Path) -> None:
+    from companion.vision.camera import SimCameraSource
+    from companion.vision.geometry import CameraIntrinsics
+    from tests.conftest import free_tcp_base
+
+    port = free_tcp_base(2)
+    intr = CameraIntrinsics.from_hfov(640, 480, 70.0)
+    with harness_process(tmp_path, uavs=2, camera_base_port=port) as hp:
+        assert any(f"tcp://127.0.0.1:{port + 1}" in line for line in hp.banner)
+        with SimCameraSource("127.0.0.1", port + 1, intr) as cam:
+            frames = []
+            for _ in range(100):
+                frame = cam.read(timeout_s=2.0)
+                if frame is not None:
+                    frames.append(frame)
+                if len(frames) == 3:
+                    break
+    assert len(frames) == 3
+    assert all(f.image.shape == (480, 640) and f.image.dtype.name == "uint8" for f in frames)
+    assert frames[0].t_s < frames[1].t_s < frames[2].t_s
+    assert frames[0].image.mean() > 30  # the lit floor 10 cm below the camera, not a black frame
+    assert (frames[0].image != frames[1].image).any()  # sensor noise differs frame to frame
