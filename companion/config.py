@@ -285,8 +285,8 @@ class CameraConfig:
 class PlannerConfig:
     """``[planner]``: the motion planner (ABT on the Ob-Dec-POMDP, or the lawnmower baseline)."""
 
-    policy: str = _opt("abt", "abt: ABT on the Ob-Dec-POMDP; lawnmower: coverage baseline",
-                       choices=("abt", "lawnmower"))
+    policy: str = _opt("lawnmower", "lawnmower: coverage baseline (the ABT search model of issue 4 is not in yet)",
+                       choices=("lawnmower",))
     reward_option: str = _opt("A", "reward table of the paper, option A or B", choices=("A", "B"))
     strategy: str = _opt("independent", "team strategy: independent, divided (split the hall) or informed (shared)",
                          choices=("independent", "divided", "informed"))

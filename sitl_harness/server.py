@@ -141,6 +141,7 @@ class Harness:
         self._pose_every = max(1, round(1.0 / (config.pose_log_hz * self.sim.dt_s)))
         self._last_logged_sp: list[object] = [None] * config.n_uavs
         self._stop = threading.Event()
+        self._next_progress_wall = 0.0
         self.overruns = 0
 
     # ------------------------------------------------------------------ public
@@ -237,6 +238,12 @@ class Harness:
     def _wall_duties(self, wall: float) -> None:
         for ap in self.autopilots:
             ap.wall_tick(wall)
+        if self.lockstep is not None and wall >= self._next_progress_wall:
+            # MAVSDK keeps a command open 3 s per IN_PROGRESS ACK: re-send it while a step waits on others
+            self._next_progress_wall = wall + 1.0
+            for uav, seq in enumerate(self.lockstep.pending):
+                if seq is not None:
+                    self.autopilots[uav].ack_step(*self._commit_src[uav], seq, 5)
         self._flush()
         if self.lockstep is not None:
             for uav in self.lockstep.check_timeouts(self.sim.ticks, wall):

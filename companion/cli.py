@@ -1,0 +1,78 @@
+"""``companion``: the onboard process of one UAV.
+
+    companion run --config deploy/config/sim-uav0.toml
+    companion config-reference        # every configuration key, as Markdown
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import signal
+import sys
+from pathlib import Path
+
+__all__ = ["main"]
+
+
+def _run(args: argparse.Namespace) -> int:
+    from companion.config import ConfigError, load_config
+
+    try:
+        config = load_config(Path(args.config))
+    except ConfigError as err:
+        print(f"companion: {err}", file=sys.stderr)
+        return 2
+    logging.basicConfig(level=config.log.level, format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    from mavsdk.logging import LogLevel, log_subscribe
+
+    log_subscribe(lambda level, *_: level < LogLevel.WARN)  # MAVSDK's own chatter: warnings and errors only
+    from companion.mission import Mission
+
+    try:
+        mission = Mission(config)
+    except (ConfigError, ValueError) as err:
+        print(f"companion: {args.config}: {err}", file=sys.stderr)
+        return 2
+
+    async def fly() -> int:
+        task = asyncio.current_task()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, task.cancel)
+        try:
+            result = await mission.run()
+        except asyncio.CancelledError:
+            print("companion: interrupted; the autopilot's offboard-loss failsafe takes over", file=sys.stderr)
+            return 130
+        target = f" at ({result.target_xy_m[0]:.2f}, {result.target_xy_m[1]:.2f}) m" if result.target_xy_m else ""
+        print(f"{config.uav.name}: {result.outcome}{target} after {result.t_s:.1f} s, {result.steps} steps, "
+              f"{result.explored_cells} cells explored, {len(result.faults)} faults", flush=True)
+        return 0 if result.outcome in ("found", "not found", "policy done") else 1
+
+    return asyncio.run(fly())
+
+
+def _reference(_: argparse.Namespace) -> int:
+    from companion.config import config_reference_markdown
+
+    print(config_reference_markdown())
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``companion`` console script."""
+    p = argparse.ArgumentParser(prog="companion", description="onboard process of one search UAV")
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="fly one mission")
+    r.add_argument("--config", required=True, help="configuration file (TOML), see deploy/config/")
+    r.set_defaults(func=_run)
+    c = sub.add_parser("config-reference", help="print every configuration key as Markdown")
+    c.set_defaults(func=_reference)
+    args = p.parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

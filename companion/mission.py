@@ -1,0 +1,422 @@
+"""The mission loop: one decision every t_f, over small interfaces (link, localiser, camera, policy, log).
+
+Phases: connect -> wait for a local position and armable -> arm, take off to the search altitude ->
+hover ``hover_init_s`` (localisation settles) -> stream setpoints, start OFFBOARD -> every step: fuse
+telemetry into the EKF, look for the tag, mark explored cells, pick an action (the avoidance reflex
+first, then the policy), send it as a position setpoint relative to the current estimated pose ->
+land when the target is found, the policy is done or t_max has passed.
+
+Time: in lockstep (the harness, docs/LOCKSTEP.md) each step is committed and the mission clock is
+simulated time; otherwise it is the wall clock and a step is a t_f period. The same code runs both.
+Faults (link lost, offboard refused, a telemetry glitch) are logged to the console and the flight log,
+and handled as configured: the autopilot's own failsafe holds or lands, the companion waits for the
+link to return or exits. No fault raises out of :meth:`Mission.run`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion.actions import Action, ActionSpeeds, Pose, apply_action
+from companion.config import CompanionConfig
+from companion.flightlog import FlightLog, prune_logs
+from companion.frames import wrap_pi, yaw_ned_to_enu
+from companion.link import LinkError, MavsdkLink, OdometrySample, RangerSample
+from companion.localisation import RANGER_INDEX_BY_ORIENTATION, EkfConfig, RangerEkf
+from companion.planner.avoidance import avoidance_action
+from companion.planner.lawnmower import lawnmower_path
+from companion.policy import LawnmowerPolicy, Policy
+from companion.vision import (
+    CameraIntrinsics,
+    SimCameraSource,
+    TagDetector,
+    VideoCaptureSource,
+    footprint_cells,
+    tag_world_position,
+)
+from companion.vision import Pose as CameraPose
+from companion.world import ExplorationGrid, KnownMap
+
+__all__ = ["Mission", "MissionResult"]
+log = logging.getLogger("companion.mission")
+
+
+@dataclass
+class MissionResult:
+    """How a mission ended."""
+
+    outcome: str  # "found", "not found", "policy done", "link lost", "failed"
+    t_s: float = 0.0
+    target_xy_m: tuple[float, float] | None = None
+    target_tag_id: int | None = None
+    explored_cells: int = 0
+    steps: int = 0
+    faults: list[str] = field(default_factory=list)
+
+
+class _Fault(Exception):
+    """Ends the mission with an outcome after the fault has been logged."""
+
+    def __init__(self, outcome: str, detail: str) -> None:
+        super().__init__(detail)
+        self.outcome = outcome
+
+
+class Mission:
+    """One UAV's mission.
+
+    Parameters
+    ----------
+    config : CompanionConfig
+    link_factory : callable(config) -> MavsdkLink-like async context manager
+        Injected for tests; the default connects with MAVSDK to ``config.autopilot.url``.
+    camera_factory : callable(config, intrinsics) -> Camera or None
+    log_factory : callable(config) -> FlightLog
+    """
+
+    def __init__(self, config: CompanionConfig,
+                 link_factory: Callable[[CompanionConfig], MavsdkLink] | None = None,
+                 camera_factory: Callable[[CompanionConfig, CameraIntrinsics], object] | None = None,
+                 log_factory: Callable[[CompanionConfig], FlightLog] | None = None) -> None:
+        self.cfg = config
+        self._link_factory = link_factory or _default_link
+        self._camera_factory = camera_factory or _default_camera
+        self._log_factory = log_factory or _default_log
+        self.scenario = config.load_scenario()
+        self.known_map = KnownMap(self.scenario)
+        self.grid = ExplorationGrid(self.scenario)
+        m = config.mission
+        self.speeds = ActionSpeeds(m.v_x_m_s, m.v_y_m_s, m.v_z_m_s, math.radians(m.v_psi_deg_s), m.t_f_s)
+        self.start = config.start_pose(self.scenario)
+        self.tag_ids = set(config.resolved_target_tag_ids(self.scenario))
+        cam = config.camera
+        self.intrinsics = CameraIntrinsics.from_hfov(cam.width_px, cam.height_px, cam.hfov_deg)
+        loc = config.localisation
+        self.ekf = RangerEkf(self.known_map, (self.start.x_m, self.start.y_m), self.start.yaw_rad,
+                             config=EkfConfig(initial_sigma_m=loc.initial_sigma_m,
+                                              initial_yaw_sigma_deg=loc.initial_yaw_sigma_deg,
+                                              drift_sigma_m_per_sqrt_s=loc.odom_drift_sigma_m,
+                                              drift_yaw_sigma_deg_per_sqrt_s=loc.odom_drift_yaw_sigma_deg,
+                                              range_sigma_m=loc.ranger_sigma_m, gate_sigma=loc.gate_sigma,
+                                              max_range_m=loc.ranger_max_m))
+        self.policy: Policy = self._make_policy()
+        self.detector = TagDetector(self.tag_ids)
+        self.explored: set[int] = set()
+        self.result = MissionResult("failed")
+        self.lockstep = False
+        self.t_s = 0.0
+        self._seq = 0
+        self._last_odom: OdometrySample | None = None
+        self._attitude = (0.0, 0.0, 0.0)  # roll, pitch, odometry yaw NED
+        self._ranges = np.full(6, np.nan)
+        self._pending_rangers: dict[float, dict[int, float]] = {}
+        self._next_wall = 0.0
+
+    def _make_policy(self) -> Policy:
+        planner = self.cfg.planner
+        if planner.policy != "lawnmower":
+            raise ValueError(f"planner.policy = {planner.policy!r}: only 'lawnmower' is available in this build")
+        plan = lawnmower_path(self.known_map, self.cfg.mission.search_altitude_m,
+                              start_xy_m=(self.start.x_m, self.start.y_m))
+        return LawnmowerPolicy(plan.waypoints_m, self.speeds)
+
+    # ------------------------------------------------------------------ the mission
+    async def run(self) -> MissionResult:
+        """Fly the mission; never raises for a fault (the result says how it ended)."""
+        with self._log_factory(self.cfg) as flog:
+            self.flog = flog
+            logging.getLogger("companion").addHandler(flog.handler(clock=lambda: self.t_s))
+            try:
+                camera = self._camera_factory(self.cfg, self.intrinsics)
+            except Exception as err:  # a missing camera is a fault, not a crash
+                self._fault("camera", str(err))
+                camera = None
+            try:
+                async with self._link_factory(self.cfg) as link:
+                    self.link = link
+                    await self._fly(camera)
+            except _Fault as fault:
+                self.result.outcome = fault.outcome
+            except (LinkError, TimeoutError, OSError) as err:
+                self._fault("link", str(err))
+                self.result.outcome = "link lost" if "ACK" in str(err) or "heartbeat" in str(err) else "failed"
+            finally:
+                if camera is not None:
+                    camera.close()
+            self.result.t_s = self.t_s
+            self.result.explored_cells = len(self.explored)
+            log.info("mission ended: %s at t = %.1f s after %d steps, %d cells explored", self.result.outcome,
+                     self.t_s, self.result.steps, self.result.explored_cells)
+        return self.result
+
+    async def _fly(self, camera: object | None) -> None:
+        cfg, link = self.cfg, self.link
+        log.info("connected to autopilot sysid %d on %s", link.autopilot_sysid, cfg.autopilot.url)
+        await link.wait_ready()
+        await self._detect_clock()
+        altitude = cfg.mission.search_altitude_m
+        await link.arm_and_take_off(altitude)
+        await self._wait_state(lambda: self._odom_alt() > altitude - 0.15, 30.0, "take-off")
+        await self._wait_state(lambda: False, cfg.mission.hover_init_s, None)  # initialise localisation
+        await self._start_offboard()
+        while True:
+            if self.t_s >= cfg.mission.t_max_s:
+                self.result.outcome = "not found"
+                break
+            if self._look(camera):
+                break
+            if self.policy.done:
+                self.result.outcome = "policy done"
+                break
+            await self._act()
+            await self._step()
+        await link.land()
+        await self._wait_state(lambda: not link.armed, 60.0, None)
+
+    # ------------------------------------------------------------------ clock
+    async def _detect_clock(self) -> None:
+        mode = self.cfg.clock.mode
+        if mode == "realtime":
+            self.lockstep = False
+        else:
+            self._seq += 1
+            self.lockstep = await self.link.commit_step(self.cfg.mission.t_f_s, self._seq)
+            if mode == "lockstep" and not self.lockstep:
+                raise _Fault("failed", self._fault("clock", "lockstep requested but the autopilot does not support it"))
+        log.info("clock: %s", "lockstep (simulated time)" if self.lockstep else "realtime")
+        self._next_wall = time.monotonic()
+        self._ingest()
+
+    async def _step(self, duration_s: float | None = None) -> None:
+        """One step: commit it (lockstep) or wait for its end (realtime); then fuse what arrived."""
+        dt = self.cfg.mission.t_f_s if duration_s is None else duration_s
+        if self.lockstep:
+            self._seq += 1
+            try:
+                await self.link.commit_step(dt, self._seq)
+            except LinkError as err:
+                await self._link_lost(str(err))
+        else:
+            self._next_wall += dt
+            await asyncio.sleep(max(0.0, self._next_wall - time.monotonic()))
+            if not self.link.link_alive(self.cfg.autopilot.link_loss_timeout_s):
+                await self._link_lost("no telemetry")
+        self._ingest()
+
+    async def _wait_state(self, done: Callable[[], bool], limit_s: float, what: str | None) -> None:
+        """Step (in 0.1 s steps) until ``done()`` or ``limit_s`` of mission time; a fault if ``what``."""
+        t_end = self.t_s + limit_s
+        while not done():
+            if self.t_s >= t_end - 1e-6:
+                if what is not None:
+                    raise _Fault("failed", self._fault(what, f"not done within {limit_s:g} s"))
+                return
+            await self._step(min(0.1, self.cfg.mission.t_f_s))
+
+    async def _link_lost(self, detail: str) -> None:
+        ap = self.cfg.autopilot
+        self._fault("link lost", detail)
+        if ap.on_link_loss == "exit":
+            raise _Fault("link lost", "exiting as configured (autopilot.on_link_loss = exit)")
+        deadline = time.monotonic() + ap.reconnect_wait_s
+        while time.monotonic() < deadline:
+            await asyncio.sleep(0.2)
+            if self.link.link_alive(ap.link_loss_timeout_s):
+                self._fault("link back", "telemetry resumed; the autopilot's failsafe may have changed mode")
+                if self.lockstep:
+                    return
+                await self._start_offboard()
+                return
+        raise _Fault("link lost", f"no link for {ap.reconnect_wait_s:g} s")
+
+    # ------------------------------------------------------------------ sensing
+    def _ingest(self) -> None:
+        """Feed queued telemetry to the EKF in time order; log pose, rangers and the EKF state."""
+        odometry, attitude, rangers, texts = self.link.drain()
+        for text in texts:
+            log.info("autopilot: %s", text)
+        att = iter(attitude)
+        next_att = next(att, None)
+        ranger_sets = self._group_rangers(rangers)
+        events: list[tuple[float, int, object]] = [(o.t_s, 0, o) for o in odometry]
+        events += [(t, 1, r) for t, r in ranger_sets]
+        for t, kind, item in sorted(events, key=lambda e: (e[0], e[1])):
+            while next_att is not None and next_att.t_s <= t:
+                self._attitude = (next_att.roll_rad, next_att.pitch_rad, next_att.yaw_ned_rad)
+                next_att = next(att, None)
+            self.t_s = max(self.t_s, t) if self.lockstep else self.t_s
+            if kind == 0:
+                o = item
+                self._last_odom = o
+                in_air = self.link.armed and self._odom_alt() > 0.05
+                self.ekf.predict_odometry(o.t_s, o.n_m, o.e_m, self._attitude[2], in_air, odom_d_m=o.d_m)
+            else:
+                self._ranges = item
+                upd = self.ekf.update_rangers(t, item, self._attitude[0], self._attitude[1])
+                x, y, z, yaw = self.ekf.pose
+                self.flog.rangers(t, item)
+                self.flog.pose(t, x, y, z, yaw, self.ekf.covariance)
+                self.flog.ekf(t, {"x_m": x, "y_m": y, "z_m": z, "yaw_rad": yaw,
+                                  "covariance": self.ekf.covariance.tolist(),
+                                  "innovations": [_innovation(i) for i in getattr(upd, "innovations", ())]})
+        while next_att is not None:
+            self._attitude = (next_att.roll_rad, next_att.pitch_rad, next_att.yaw_ned_rad)
+            next_att = next(att, None)
+        if not self.lockstep:
+            self.t_s = time.monotonic() - self._t0_wall if hasattr(self, "_t0_wall") else 0.0
+            if not hasattr(self, "_t0_wall"):
+                self._t0_wall = time.monotonic()
+
+    def _group_rangers(self, samples: list[RangerSample]) -> list[tuple[float, np.ndarray]]:
+        """DISTANCE_SENSOR messages -> complete six-ranger sets (forward, back, left, right, up, down)."""
+        for s in samples:
+            idx = RANGER_INDEX_BY_ORIENTATION.get(s.orientation)
+            if idx is not None:
+                self._pending_rangers.setdefault(round(s.t_s, 3), {})[idx] = s.distance_m
+        out = []
+        for t in sorted(self._pending_rangers):
+            readings = self._pending_rangers[t]
+            if len(readings) == 6:
+                out.append((t, np.array([readings[i] for i in range(6)])))
+                del self._pending_rangers[t]
+        for t in [t for t in self._pending_rangers if out and t < out[-1][0]]:
+            del self._pending_rangers[t]  # a set that never completed (a lost message)
+        return out
+
+    def _odom_alt(self) -> float:
+        return -self._last_odom.d_m if self._last_odom is not None else 0.0
+
+    def _pose(self) -> Pose:
+        x, y, z, yaw = self.ekf.pose
+        return Pose(x, y, z, yaw)
+
+    def _look(self, camera: object | None) -> bool:
+        """Newest camera frame: the target's tag? And which cells did the camera really see?"""
+        if camera is None:
+            return False
+        frame = camera.read(timeout_s=0.05)
+        if frame is None:
+            return False
+        x, y, z, yaw = self.ekf.pose
+        cam_pose = CameraPose(x, y, z, self._attitude[0], self._attitude[1], yaw)
+        cells = footprint_cells(cam_pose, frame.intrinsics, self.grid, self.known_map)
+        new = set(int(c) for c in cells) - self.explored
+        self.explored |= new
+        if new:
+            self.flog.explored(self.t_s, (self.grid.n_rows, self.grid.n_cols), self.grid.cell_size_m,
+                               (self.scenario.hall.x_min_m, self.scenario.hall.y_min_m), sorted(self.explored))
+        self.flog.camera_jpeg(self.t_s, frame.image)
+        for det in self.detector.detect(frame.image):
+            fix = tag_world_position(det, cam_pose, frame.intrinsics, self.ekf.covariance)
+            if fix is None:
+                continue
+            tx, ty = float(fix.xy_m[0]), float(fix.xy_m[1])
+            self.flog.detection(self.t_s, det.tag_id, tx, ty, fix.cov_xy_m2)
+            log.info("target tag %d found at (%.2f, %.2f) m", det.tag_id, tx, ty)
+            self.result.outcome = "found"
+            self.result.target_xy_m = (tx, ty)
+            self.result.target_tag_id = det.tag_id
+            return True
+        return False
+
+    # ------------------------------------------------------------------ acting
+    async def _act(self) -> None:
+        """Reflex first, then the policy; the action becomes a setpoint relative to the estimated pose."""
+        pose = self._pose()
+        reflex = avoidance_action(self._ranges, self.cfg.mission.d_c_m)
+        if reflex is not None:
+            action, source, reason = Action(reflex.lower()), "reflex", f"ranges {np.round(self._ranges, 2).tolist()}"
+        else:
+            action, source, reason = self.policy.decide(pose), "policy", ""
+        target = apply_action(pose, action, self.speeds)
+        m = self.cfg.mission
+        target = Pose(target.x_m, target.y_m, min(max(target.z_m, m.min_altitude_m), m.max_altitude_m),
+                      target.yaw_rad)
+        self.result.steps += 1
+        self.flog.action(self.t_s, self.result.steps, action.value, source, reason)
+        await self._send_setpoint(pose, target)
+
+    async def _send_setpoint(self, pose: Pose, target: Pose) -> None:
+        r"""World target -> the autopilot's local NED frame, through the current estimate.
+
+        With the EKF pose (x, y, psi) and the odometry pose (n, e, psi_o) at the same instant, the
+        local frame is the world turned by :math:`\delta = \psi_{o,enu} - \psi`::
+
+            d_local = R(delta) (target_xy - xy)        (ENU components)
+            n' = n + d_local_y,  e' = e + d_local_x,  down' = down - (z_target - z)
+            yaw_ned' = psi_o - (psi_target - psi)
+        """
+        o = self._last_odom
+        if o is None:
+            return
+        psi_o_enu = yaw_ned_to_enu(self._attitude[2])
+        delta = wrap_pi(psi_o_enu - pose.yaw_rad)
+        dx, dy = target.x_m - pose.x_m, target.y_m - pose.y_m
+        c, s = math.cos(delta), math.sin(delta)
+        lx, ly = c * dx - s * dy, s * dx + c * dy
+        n, e = o.n_m + ly, o.e_m + lx
+        d = o.d_m - (target.z_m - pose.z_m)
+        yaw_ned = wrap_pi(self._attitude[2] - wrap_pi(target.yaw_rad - pose.yaw_rad))
+        await self.link.set_position_ned(n, e, d, yaw_ned)
+
+    async def _start_offboard(self) -> None:
+        """Stream the current pose as a setpoint, then OFFBOARD, retrying with backoff."""
+        ap = self.cfg.autopilot
+        pose = self._pose()
+        await self._send_setpoint(pose, pose)
+        await asyncio.sleep(ap.setpoint_stream_lead_s)  # PX4: the stream must live before the switch (wall)
+        backoff = ap.offboard_retry_backoff_s
+        for attempt in range(1, ap.offboard_retry_max + 1):
+            try:
+                await self.link.start_offboard()
+                log.info("offboard started")
+                return
+            except Exception as err:  # OffboardError from MAVSDK: report and retry
+                self._fault("offboard", f"attempt {attempt} refused: {err}")
+                await asyncio.sleep(backoff)
+                backoff *= 2
+        raise _Fault("failed", self._fault("offboard", f"refused {ap.offboard_retry_max} times"))
+
+    def _fault(self, kind: str, detail: str) -> str:
+        text = f"{kind}: {detail}"
+        log.warning(text)
+        self.result.faults.append(text)
+        if hasattr(self, "flog"):
+            self.flog.fault(self.t_s, kind, detail)
+        return text
+
+
+def _innovation(i: object) -> dict[str, object]:
+    keys = ("measured_m", "predicted_m", "innovation_m", "s_m2", "status")
+    return {k: (getattr(i, k) if not isinstance(getattr(i, k, None), float) or math.isfinite(getattr(i, k))
+                else None) for k in keys if hasattr(i, k)}
+
+
+def _default_link(cfg: CompanionConfig) -> MavsdkLink:
+    ap = cfg.autopilot
+    return MavsdkLink(ap.url, cfg.uav.sysid, ap.mavsdk_compid, ap.connect_timeout_s)
+
+
+def _default_camera(cfg: CompanionConfig, intrinsics: CameraIntrinsics) -> object | None:
+    cam = cfg.camera
+    if cam.source == "none":
+        return None
+    if cam.source == "sim":
+        return SimCameraSource(cam.host, cam.port, intrinsics)
+    return VideoCaptureSource(cam.device, intrinsics)
+
+
+def _default_log(cfg: CompanionConfig) -> FlightLog:
+    from companion import __version__
+
+    for old in prune_logs(cfg.log.dir, cfg.log.keep_n - 1, cfg.log.keep_gb):  # room for this mission
+        log.info("log retention: removed %s", old)
+    return FlightLog(cfg.log.dir, cfg.to_dict(), seed=cfg.mission.seed, version=__version__, uav_name=cfg.uav.name,
+                     camera_jpeg_hz=cfg.log.camera_jpeg_hz, flush_s=cfg.log.flush_s)
