@@ -147,6 +147,9 @@ class Mission:
             except (LinkError, TimeoutError, OSError) as err:
                 self._fault("link", str(err))
                 self.result.outcome = "link lost" if "ACK" in str(err) or "heartbeat" in str(err) else "failed"
+            except Exception as err:  # a MAVSDK action/offboard error we did not expect: a fault, not a crash
+                self._fault("autopilot", f"{type(err).__name__}: {err}")
+                self.result.outcome = "failed"
             finally:
                 if camera is not None:
                     camera.close()
@@ -166,19 +169,54 @@ class Mission:
         await self._wait_state(lambda: self._odom_alt() > altitude - 0.15, 30.0, "take-off")
         await self._wait_state(lambda: False, cfg.mission.hover_init_s, None)  # initialise localisation
         await self._start_offboard()
-        while True:
-            if self.t_s >= cfg.mission.t_max_s:
-                self.result.outcome = "not found"
-                break
-            if self._look(camera):
-                break
-            if self.policy.done:
-                self.result.outcome = "policy done"
-                break
-            await self._act()
-            await self._step()
-        await link.land()
+        self.camera = camera
+        while not await self._manoeuvre():
+            pass
+        try:
+            await link.land()
+        except Exception as err:  # e.g. DENIED after a crash: report, do not die
+            self._fault("land", str(err))
+            return
         await self._wait_state(lambda: not link.armed, 60.0, None)
+
+    async def _manoeuvre(self) -> bool:
+        """One decision and its execution over t_f; True when the mission is over.
+
+        The action's world target is fixed when it is chosen; every 1 / setpoint_hz it is re-mapped into
+        the autopilot's frame through the latest estimate (so odometry drift is corrected as soon as the
+        rangers see it), and the reflex is checked on every ranger set (it pre-empts the action).
+        """
+        m = self.cfg.mission
+        if self.t_s >= m.t_max_s:
+            self.result.outcome = "not found"
+            return True
+        if self.policy.done:
+            self.result.outcome = "policy done"
+            return True
+        pose = self._pose()
+        reflex = avoidance_action(self._ranges, m.d_c_m)
+        action = Action(reflex.lower()) if reflex else self.policy.decide(pose)
+        target = self._target(pose, action, "reflex" if reflex else "policy")
+        n_sub = max(1, round(m.t_f_s * m.setpoint_hz))
+        for _ in range(n_sub):
+            if not self.link.armed:
+                raise _Fault("crashed", self._fault("disarmed in flight", "the autopilot disarmed (collision?)"))
+            await self._send_setpoint(self._pose(), target)
+            await self._step(m.t_f_s / n_sub)
+            if self._look(self.camera):
+                return True
+            if reflex is None and (reflex := avoidance_action(self._ranges, m.d_c_m)) is not None:
+                target = self._target(self._pose(), Action(reflex.lower()), "reflex")
+        return False
+
+    def _target(self, pose: Pose, action: Action, source: str) -> Pose:
+        """Log the action and return its world target (altitude kept inside the configured band)."""
+        m = self.cfg.mission
+        t = apply_action(pose, action, self.speeds)
+        self.result.steps += 1
+        reason = f"ranges {np.round(self._ranges, 2).tolist()}" if source == "reflex" else ""
+        self.flog.action(self.t_s, self.result.steps, action.value, source, reason)
+        return Pose(t.x_m, t.y_m, min(max(t.z_m, m.min_altitude_m), m.max_altitude_m), t.yaw_rad)
 
     # ------------------------------------------------------------------ clock
     async def _detect_clock(self) -> None:
@@ -327,22 +365,6 @@ class Mission:
         return False
 
     # ------------------------------------------------------------------ acting
-    async def _act(self) -> None:
-        """Reflex first, then the policy; the action becomes a setpoint relative to the estimated pose."""
-        pose = self._pose()
-        reflex = avoidance_action(self._ranges, self.cfg.mission.d_c_m)
-        if reflex is not None:
-            action, source, reason = Action(reflex.lower()), "reflex", f"ranges {np.round(self._ranges, 2).tolist()}"
-        else:
-            action, source, reason = self.policy.decide(pose), "policy", ""
-        target = apply_action(pose, action, self.speeds)
-        m = self.cfg.mission
-        target = Pose(target.x_m, target.y_m, min(max(target.z_m, m.min_altitude_m), m.max_altitude_m),
-                      target.yaw_rad)
-        self.result.steps += 1
-        self.flog.action(self.t_s, self.result.steps, action.value, source, reason)
-        await self._send_setpoint(pose, target)
-
     async def _send_setpoint(self, pose: Pose, target: Pose) -> None:
         r"""World target -> the autopilot's local NED frame, through the current estimate.
 

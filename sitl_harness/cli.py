@@ -6,45 +6,57 @@ import argparse
 import signal
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from sitl_harness.sensors import OdometryNoise
+
+if TYPE_CHECKING:
+    from sitl_harness.server import HarnessConfig
 
 __all__ = ["main"]
 
 
-def _serve(args: argparse.Namespace) -> int:
+def _harness_config(args: argparse.Namespace) -> HarnessConfig | int:
+    """Options -> HarnessConfig, or exit code 2 after a clear message naming what is wrong."""
     from companion.world import ScenarioError, load_scenario
     from sitl_harness.camera import CameraModel
-    from sitl_harness.server import Harness, HarnessConfig
+    from sitl_harness.server import HarnessConfig
     from sitl_harness.sim import SimConfig
 
     try:
         scenario = load_scenario(Path(args.scenario))
         scenario.starts_for(args.uavs)
-    except ScenarioError as err:
+        params = _parse_params(args.param)
+        if args.target is not None and args.target not in scenario.targets:
+            raise ValueError(f"--target {args.target}: the scenario's targets are {sorted(scenario.targets)}")
+    except (ScenarioError, ValueError) as err:
         print(f"sitl-harness: {err}", file=sys.stderr)
         return 2
     noise = OdometryNoise(args.odom_init_sigma_m, args.odom_drift_sigma_m, args.odom_drift_yaw_sigma_deg)
-    try:
-        params = _parse_params(args.param)
-    except ValueError as err:
-        print(f"sitl-harness: {err}", file=sys.stderr)
-        return 2
     sim = SimConfig(physics=args.physics, odometry=noise, ranger_max_m=args.ranger_max_m,
                     ranger_noise_m=args.ranger_noise_m, params=params)
-    config = HarnessConfig(
+    return HarnessConfig(
         scenario=Path(args.scenario), n_uavs=args.uavs, clock=args.clock, seed=args.seed,
         log_dir=Path(args.log_dir) if args.log_dir else None, base_port=args.base_port,
         gcs_port=args.gcs_port, speed=args.speed, step_timeout_s=args.step_timeout_s,
         join_timeout_s=args.join_timeout_s, camera_base_port=args.camera_base_port, camera_hz=args.camera_hz,
         camera=CameraModel(width_px=args.camera_width_px, height_px=args.camera_height_px,
                            hfov_deg=args.camera_hfov_deg),
-        sim=sim,
+        target=args.target, sim=sim,
     )
-    with Harness(config, scenario) as harness:
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from sitl_harness.server import Harness
+
+    config = _harness_config(args)
+    if isinstance(config, int):
+        return config
+    with Harness(config) as harness:
         signal.signal(signal.SIGINT, lambda *_: harness.stop())
         signal.signal(signal.SIGTERM, lambda *_: harness.stop())
-        print(f"sitl-harness: scenario {scenario.name}, {args.uavs} UAV(s), clock {args.clock}, seed {args.seed}")
+        print(f"sitl-harness: scenario {harness.scenario.name}, {args.uavs} UAV(s), clock {args.clock}, "
+              f"seed {args.seed}")
         for sysid, port in harness.endpoints():
             print(f"  uav{sysid - 1}: sysid {sysid}, companion udpin://{config.host}:{port}")
         if config.gcs_port:
@@ -59,6 +71,23 @@ def _serve(args: argparse.Namespace) -> int:
         harness.run(until_sim_s=args.duration_s if args.duration_s else float("inf"))
     print("sitl-harness: stopped, log closed", flush=True)
     return 0
+
+
+def _mission(args: argparse.Namespace) -> int:
+    from sitl_harness.mission import print_summary, run_mission
+
+    if not args.log_dir:
+        args.log_dir = "logs"
+    config = _harness_config(args)
+    if isinstance(config, int):
+        return config
+    try:
+        summary = run_mission(config, t_max_s=args.t_max_s)
+    except ValueError as err:
+        print(f"sitl-harness: {err}", file=sys.stderr)
+        return 2
+    print_summary(summary)
+    return 0 if all(o.exit_code == 0 for o in summary.uavs) else 1
 
 
 def _parse_params(pairs: list[str]) -> dict[str, float]:
@@ -91,23 +120,20 @@ def _map(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser (also used to print the CLI reference)."""
-    p = argparse.ArgumentParser(prog="sitl-harness", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
-    s = sub.add_parser("serve", help="run the simulated team behind PX4-like MAVLink endpoints")
+def _world_options(s: argparse.ArgumentParser, clock: str) -> None:
+    """Options shared by `serve` and `mission`."""
     s.add_argument("--scenario", required=True, help="scenario file (TOML)")
     s.add_argument("--uavs", type=int, default=3, help="team size (default 3)")
-    s.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime")
+    s.add_argument("--clock", choices=("realtime", "lockstep"), default=clock)
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--log-dir", default=None, help="write the ground-truth MCAP here")
+    s.add_argument("--target", default=None, help="lay only this target's tag on the floor (e.g. P1); default all")
     s.add_argument("--base-port", type=int, default=14540, help="UAV i's companion listens on this + i")
     s.add_argument("--gcs-port", type=int, default=14550, help="GCS link port, 0 to disable")
     s.add_argument("--physics", choices=("jsbsim", "python"), default="jsbsim")
     s.add_argument("--speed", type=float, default=1.0, help="realtime: sim seconds per wall second")
     s.add_argument("--step-timeout-s", type=float, default=10.0, help="lockstep: drop a silent companion")
     s.add_argument("--join-timeout-s", type=float, default=60.0, help="lockstep: wait for a first commit")
-    s.add_argument("--duration-s", type=float, default=0.0, help="stop after this simulated time (0: never)")
     s.add_argument("--odom-init-sigma-m", type=float, default=0.5)
     s.add_argument("--odom-drift-sigma-m", type=float, default=0.2, help="per sqrt(s) of flight")
     s.add_argument("--odom-drift-yaw-sigma-deg", type=float, default=5.0, help="per sqrt(s) of flight")
@@ -120,7 +146,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--camera-hfov-deg", type=float, default=70.0)
     s.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="PX4 parameter override, e.g. COM_OF_LOSS_T=0.5 (repeatable)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (also used to print the CLI reference)."""
+    p = argparse.ArgumentParser(prog="sitl-harness", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("serve", help="run the simulated team behind PX4-like MAVLink endpoints")
+    _world_options(s, clock="realtime")
+    s.add_argument("--duration-s", type=float, default=0.0, help="stop after this simulated time (0: never)")
     s.set_defaults(func=_serve)
+    r = sub.add_parser("mission", help="fly one mission: the harness plus one companion process per UAV")
+    _world_options(r, clock="lockstep")
+    r.add_argument("--t-max-s", type=float, default=600.0, help="mission time limit t_max, s")
+    r.set_defaults(func=_mission, target="P1")
     m = sub.add_parser("map", help="render a scenario's top view to PNG")
     m.add_argument("scenario")
     m.add_argument("--png", required=True)

@@ -8,6 +8,7 @@ is still being simulated wait for the end of that step, so a seed gives the same
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import select
 import threading
@@ -61,6 +62,8 @@ class HarnessConfig:
     camera_hz : float
         Camera frame rate, Hz of simulated time; frames are rendered only while a client is connected.
     camera : CameraModel
+    target : str or None
+        The one scenario target whose AprilTag lies on the floor this mission (e.g. 'P1'); None lays them all.
     sim : SimConfig
     """
 
@@ -79,6 +82,7 @@ class HarnessConfig:
     camera_base_port: int = 5600
     camera_hz: float = 10.0
     camera: CameraModel = field(default_factory=CameraModel)
+    target: str | None = None
     sim: SimConfig = field(default_factory=SimConfig)
 
     def __post_init__(self) -> None:
@@ -104,6 +108,8 @@ class Harness:
                  known_map: KnownMap | None = None) -> None:
         self.config = config
         self.scenario = scenario or load_scenario(config.scenario)
+        if config.target is not None and config.target not in self.scenario.targets:
+            raise ValueError(f"target {config.target!r} is not one of the scenario's {sorted(self.scenario.targets)}")
         self.log: TruthLog | None = None
         if config.log_dir is not None:
             stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -219,7 +225,11 @@ class Harness:
                 continue
             renderer = self._renderers[v.index]
             if renderer is None:
-                renderer = CameraRenderer(self.scenario, sim.known_map, self.config.camera, seed=self.config.seed,
+                scenario = self.scenario
+                if self.config.target is not None:
+                    scenario = dataclasses.replace(scenario, targets={self.config.target:
+                                                                      scenario.targets[self.config.target]})
+                renderer = CameraRenderer(scenario, sim.known_map, self.config.camera, seed=self.config.seed,
                                           noise_seed=self.config.seed * 1000 + v.index)
                 self._renderers[v.index] = renderer
             pos, yaw = sim.truth_enu(v.index)
