@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench maps clean
+.PHONY: demo mission test lint bench maps clean
 
 $(STAMP): pyproject.toml
 	@$(PY) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python 3.11+ is needed (set PY=python3.11)")'
@@ -16,12 +16,20 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/python -m sitl_harness.demo --scenario scenarios/scenario_one.toml --uavs 3 --log-dir logs
 
+mission: $(STAMP)
+	$(BIN)/sitl-harness mission --scenario scenarios/scenario_one.toml --uavs 3 --target P1 --log-dir logs
+
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
-	$(BIN)/python -m benchmarks.run_all
+	$(BIN)/python -m benchmarks.bench_harness
+	$(BIN)/python -m benchmarks.bench_raycast
+	$(BIN)/python -m benchmarks.bench_physics
+	$(BIN)/python -m benchmarks.bench_vision --frames 50 --fp-frames 2000
+	$(BIN)/python -m benchmarks.bench_ekf
+	$(BIN)/python -m benchmarks.bench_rocksample
 
 maps: $(STAMP)
 	$(BIN)/sitl-harness map scenarios/scenario_one.toml --png docs/scenario_one.png

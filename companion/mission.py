@@ -153,7 +153,7 @@ class Mission:
             finally:
                 if camera is not None:
                     camera.close()
-            self.result.t_s = self.t_s
+            self.result.t_s = self.result.t_s or self.t_s
             self.result.explored_cells = len(self.explored)
             log.info("mission ended: %s at t = %.1f s after %d steps, %d cells explored", self.result.outcome,
                      self.t_s, self.result.steps, self.result.explored_cells)
@@ -172,6 +172,7 @@ class Mission:
         self.camera = camera
         while not await self._manoeuvre():
             pass
+        self.result.t_s = self.t_s  # the search ends here; landing follows
         try:
             await link.land()
         except Exception as err:  # e.g. DENIED after a crash: report, do not die

@@ -311,12 +311,20 @@ class Autopilot:
         self._due_s = min(nxt.values(), default=math.inf)
 
     def flush_events(self) -> None:
-        """Turn the flight stack's new events into STATUSTEXT (and the truth log, via the vehicle)."""
+        """Turn the flight stack's new events into STATUSTEXT (and the truth log, via the vehicle).
+
+        Every event is a mode, armed or landed change, so a HEARTBEAT follows at once: MAVSDK updates
+        armed and flight mode only on heartbeats, which run on the wall clock (pitfall P4), and in a fast
+        lockstep a companion would otherwise see a disarm many simulated seconds late.
+        """
         events = self.vehicle.fs.events
+        if not events:
+            return
         while events:
             text = events.pop(0)
             self.vehicle.log_event(text)
             self.statustext(text, severity=2 if text.startswith("crashed") else 6)
+        self.send_heartbeat()
 
     def statustext(self, text: str, severity: int = 6) -> None:
         """STATUSTEXT on both links (severity: MAV_SEVERITY, 6 info, 4 warning, 2 critical)."""

@@ -1,0 +1,87 @@
+"""The real `companion` process flying the real `sitl-harness` over MAVSDK, in lockstep, on loopback."""
+
+from __future__ import annotations
+
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from companion.flightlog import read_flight_log
+from tests.conftest import ROOT, SCENARIO_ONE, free_tcp_base, harness_process
+
+pytestmark = pytest.mark.integration
+
+
+def _config(tmp_path: Path, base_port: int, camera_port: int, **extra: str) -> Path:
+    sections: dict[str, dict[str, str]] = {
+        "uav": {"index": "0"},
+        "scenario": {"path": f'"{SCENARIO_ONE}"'},
+        "autopilot": {"url": f'"udpin://127.0.0.1:{base_port}"'},
+        "clock": {"mode": '"lockstep"'},
+        "mission": {"t_max_s": "25", "seed": "3"},
+        "camera": {"source": '"sim"', "port": str(camera_port)},
+        "log": {"dir": f'"{tmp_path / "companion-logs"}"'},
+    }
+    for key, value in extra.items():
+        section, _, name = key.partition("__")
+        sections.setdefault(section, {})[name] = value
+    path = tmp_path / "uav0.toml"
+    path.write_text("".join(f"[{k}]\n" + "".join(f"{n} = {v}\n" for n, v in kv.items()) for k, kv in sections.items()))
+    return path
+
+
+def _companion(config: Path) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, "-m", "companion.cli", "run", "--config", str(config)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+
+
+def test_companion_flies_a_lockstep_mission_and_logs_it(tmp_path: Path) -> None:
+    cam = free_tcp_base(1)
+    with harness_process(tmp_path, "--clock", "lockstep", "--seed", "3", camera_base_port=cam) as hp:
+        proc = _companion(_config(tmp_path, hp.base_port, cam))
+        out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, out
+    assert "Traceback" not in out
+    assert re.search(r"^uav0: (not found after 2[5-7]\.\d s|found at)", out, re.M), out
+    log = read_flight_log(next((tmp_path / "companion-logs").glob("*.mcap")))
+    assert not log.truncated
+    counts = {t: len(log.topic(t)) for t in ("/uav0/pose", "/uav0/ekf", "/uav0/actions", "/uav0/ranger/forward",
+                                             "/uav0/explored", "/uav0/camera/jpeg", "/uav0/log")}
+    assert counts["/uav0/pose"] >= 200  # ten ranger sets per second of flight
+    assert counts["/uav0/actions"] >= 10 and counts["/uav0/explored"] >= 1 and counts["/uav0/camera/jpeg"] >= 5
+    assert counts["/uav0/ranger/forward"] == counts["/uav0/pose"]
+    times = [m.log_time_ns for m in log.topic("/uav0/pose")]
+    assert times == sorted(times) and 25.0 < times[-1] * 1e-9 < 60.0  # simulated time, landing included
+    assert "config" in log.metadata and log.metadata["mission"]["seed"] == "3"
+    assert not log.topic("/uav0/faults")
+
+
+@pytest.mark.parametrize("on_link_loss", ["exit", "wait"])
+def test_killing_the_harness_mid_flight_is_a_reported_link_loss(tmp_path: Path, on_link_loss: str) -> None:
+    cam = free_tcp_base(1)
+    with harness_process(tmp_path, "--clock", "lockstep", camera_base_port=cam) as hp:
+        config = _config(tmp_path, hp.base_port, cam, autopilot__on_link_loss=f'"{on_link_loss}"',
+                         autopilot__reconnect_wait_s="3", mission__t_max_s="600")
+        proc = _companion(config)
+        assert proc.stdout is not None
+        lines = []
+        for line in proc.stdout:
+            lines.append(line)
+            if "offboard started" in line:
+                break
+        time.sleep(1.0)  # let it fly a moment of wall time
+        hp.proc.send_signal(signal.SIGKILL)
+        hp.proc.wait(timeout=10)
+        rest, _ = proc.communicate(timeout=60)
+    out = "".join(lines) + rest
+    assert "Traceback" not in out
+    assert "link lost" in out
+    assert proc.returncode == 1
+    log = read_flight_log(next((tmp_path / "companion-logs").glob("*.mcap")))
+    faults = [m.message for m in log.topic("/uav0/faults")]
+    assert any(f["kind"] == "link lost" for f in faults), faults
