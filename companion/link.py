@@ -25,7 +25,7 @@ from typing import Any
 
 from mavsdk.asyncio import Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
-from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkMessage
+from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkDirectError, MavlinkMessage
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 
@@ -245,7 +245,10 @@ class MavsdkLink:
                   "confirmation": 0, "param1": float(duration_s), "param2": float(seq), "param3": 0.0,
                   "param4": 0.0, "param5": 0.0, "param6": 0.0, "param7": 0.0}
         msg = MavlinkMessage("COMMAND_LONG", self.sysid, self.compid, self.autopilot_sysid, 1, json.dumps(fields))
-        ack = await self.direct.send_command(msg)
+        try:
+            ack = await self.direct.send_command(msg)
+        except MavlinkDirectError as err:
+            raise LinkError(f"no final ACK for lockstep step {seq}: {err}") from err
         try:
             result = int(json.loads(ack.fields_json)["result"])
         except (ValueError, KeyError, TypeError) as err:

@@ -6,7 +6,6 @@ import re
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -74,13 +73,12 @@ def test_killing_the_harness_mid_flight_is_a_reported_link_loss(tmp_path: Path, 
             lines.append(line)
             if "offboard started" in line:
                 break
-        time.sleep(1.0)  # let it fly a moment of wall time
-        hp.proc.send_signal(signal.SIGKILL)
+        hp.proc.send_signal(signal.SIGKILL)  # mid-flight: the companion is flying its first manoeuvres
         hp.proc.wait(timeout=10)
         rest, _ = proc.communicate(timeout=60)
     out = "".join(lines) + rest
     assert "Traceback" not in out
-    assert "link lost" in out
+    assert "uav0: link lost after" in out, out
     assert proc.returncode == 1
     log = read_flight_log(next((tmp_path / "companion-logs").glob("*.mcap")))
     faults = [m.message for m in log.topic("/uav0/faults")]
