@@ -42,6 +42,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from companion.errors import FileKeyError
+
 if TYPE_CHECKING:  # pragma: no cover
     from companion.world.scenario import Scenario, StartPose
 
@@ -69,27 +71,9 @@ AUTOPILOT_SCHEMES = ("udpin", "udpout", "udp", "tcpin", "tcpout", "tcp", "serial
 _HOST_PORT = re.compile(r"^(?P<host>[A-Za-z0-9_.\-]+|\[[0-9A-Fa-f:]+\]):(?P<port>\d{1,5})$")
 
 
-class ConfigError(ValueError):
-    """An invalid configuration file or override.
-
-    Parameters
-    ----------
-    source : str or Path
-        The configuration file (``"<overrides>"`` for :meth:`CompanionConfig.with_overrides`).
-    key : str
-        Dotted key, e.g. ``mission.t_f_s`` or ``mission.d_c_m[1]``; a section name for a bad section.
-    value : Any
-        The offending value.
-    problem : str
-        What is wrong with it.
-    """
-
-    def __init__(self, source: str | Path, key: str, value: Any, problem: str) -> None:
-        self.source = str(source)
-        self.key = key
-        self.value = value
-        self.problem = problem
-        super().__init__(f"{self.source}: {key} = {value!r}: {problem}")
+class ConfigError(FileKeyError):
+    """An invalid configuration file or override (the source is ``"<overrides>"`` for
+    :meth:`CompanionConfig.with_overrides`)."""
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -52,6 +52,8 @@ from typing import Any
 
 import numpy as np
 
+from companion.errors import FileKeyError
+
 __all__ = [
     "Box",
     "Door",
@@ -73,27 +75,8 @@ START_SEPARATION_MIN_M = 0.6
 _EPS = 1e-9
 
 
-class ScenarioError(ValueError):
-    """An invalid scenario file or request.
-
-    Parameters
-    ----------
-    source : str or Path
-        The scenario file.
-    key : str
-        Dotted path of the offending key, e.g. ``targets.P1`` or ``starts[2]``.
-    value : Any
-        The offending value.
-    problem : str
-        What is wrong with it.
-    """
-
-    def __init__(self, source: str | Path, key: str, value: Any, problem: str) -> None:
-        self.source = str(source)
-        self.key = key
-        self.value = value
-        self.problem = problem
-        super().__init__(f"{self.source}: {key} = {value!r}: {problem}")
+class ScenarioError(FileKeyError):
+    """An invalid scenario file or request (e.g. more starts than the start line holds)."""
 
 
 @dataclass(frozen=True)
