@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 from sitl_harness.flightstack import FORCE_DISARM_MAGIC, MavResult, SetpointTarget
 from sitl_harness.mavlink_io import MavLink, mav
 from sitl_harness.params import PARAM_INT32, ParamTable
+from sitl_harness.physics.model import euler_to_quat
 from sitl_harness.sensors import RANGERS
 
 if TYPE_CHECKING:
@@ -353,12 +354,12 @@ class Autopilot:
 
     def _attitude_quaternion(self, out: mav.MAVLink) -> None:
         roll, pitch, yaw, (p, q, r) = self._attitude_est()
-        out.attitude_quaternion_send(self._boot_ms(), *_quat(roll, pitch, yaw), p, q, r, [0.0] * 4)
+        out.attitude_quaternion_send(self._boot_ms(), *euler_to_quat(roll, pitch, yaw), p, q, r, [0.0] * 4)
 
     def _odometry(self, out: mav.MAVLink) -> None:
         nav = self.vehicle.nav()
         roll, pitch, yaw, (p, q, r) = self._attitude_est()
-        w, x, y, z = _quat(roll, pitch, yaw)
+        w, x, y, z = euler_to_quat(roll, pitch, yaw)
         # velocity in body FRD, as PX4 sends it: v_b = R^T v_ned
         vb = _ned_to_frd(roll, pitch, yaw, nav.vn_m_s, nav.ve_m_s, nav.vd_m_s)
         out.odometry_send(
@@ -423,19 +424,6 @@ def decode_setpoint(msg: mav.MAVLink_message, nav: object) -> SetpointTarget | N
     yaw = None if mask & 0x400 else float(msg.yaw) + (nav.yaw_rad if frame in (9,) else 0.0)
     yaw_rate = None if mask & 0x800 else float(msg.yaw_rate)
     return SetpointTarget(pos, vel, yaw, yaw_rate)
-
-
-def _quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """ZYX Euler -> quaternion (w, x, y, z)."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
 
 
 def _ned_to_frd(roll: float, pitch: float, yaw: float, vn: float, ve: float, vd: float) -> tuple[float, ...]:

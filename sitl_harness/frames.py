@@ -14,15 +14,9 @@ from __future__ import annotations
 
 import math
 
+from sitl_harness.physics.model import wrap_pi
+
 __all__ = ["enu_to_ned", "ned_to_enu", "wrap_pi", "yaw_enu_to_ned", "yaw_ned_to_enu"]
-
-
-def wrap_pi(angle_rad: float) -> float:
-    """Wrap an angle to (-pi, pi]."""
-    wrapped = math.fmod(angle_rad + math.pi, 2.0 * math.pi)
-    if wrapped <= 0.0:
-        wrapped += 2.0 * math.pi
-    return wrapped - math.pi
 
 
 def enu_to_ned(x_m: float, y_m: float, z_m: float) -> tuple[float, float, float]:

@@ -32,6 +32,8 @@ from foxglove.messages import (
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
+from sitl_harness.physics.model import euler_to_quat
+
 __all__ = ["TruthLog", "read_truth"]
 
 _EVENT_SCHEMA = {
@@ -90,15 +92,8 @@ class TruthLog:
     def pose(self, uav: int, t_s: float, pos_enu_m: tuple[float, float, float], yaw_enu_rad: float,
              roll_rad: float = 0.0, pitch_rad: float = 0.0) -> None:
         """Log one true pose (ENU position, ZYX attitude with ENU yaw)."""
-        cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
-        cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
-        cy, sy = math.cos(yaw_enu_rad / 2), math.sin(yaw_enu_rad / 2)
-        q = Quaternion(
-            w=cr * cp * cy + sr * sp * sy,
-            x=sr * cp * cy - cr * sp * sy,
-            y=cr * sp * cy + sr * cp * sy,
-            z=cr * cp * sy - sr * sp * cy,
-        )
+        w, x, y, z = euler_to_quat(roll_rad, pitch_rad, yaw_enu_rad)
+        q = Quaternion(w=w, x=x, y=y, z=z)
         msg = PoseInFrame(
             timestamp=_stamp(t_s), frame_id="world",
             pose=Pose(position=Vector3(x=pos_enu_m[0], y=pos_enu_m[1], z=pos_enu_m[2]), orientation=q),
