@@ -6,19 +6,38 @@ Run::
     .venv/bin/python -m benchmarks.bench_ekf --quick               # 3 seeds x 60 s
     .venv/bin/python -m benchmarks.bench_ekf --seeds 5 --duration-s 120 --scenario one --workers 2
 
-Each flight (one UAV, JSBSim physics, the paper's odometry noise: N(0, 0.5 m) initial, 0.2 m/sqrt(s)
-and 5 deg/sqrt(s) in flight; rangers 0.01 m noise, 4 m range) does what the companion does:
+Each flight (one UAV, JSBSim physics, the paper's noise: the harness spawns the vehicle N(0, 0.5 m) per
+axis off the scenario's start while its autopilot boots at local (0, 0, 0); odometry random walk
+0.2 m/sqrt(s) and 5 deg/sqrt(s) in flight; rangers 0.01 m noise, 4 m range) does what the companion does:
 
-1. the EKF starts at the configured start, offset by a draw of its own initial uncertainty
-   (``--init-sigma-m``, default 0.5 m, and ``--init-yaw-sigma-deg``) -- the UAV is put down
-   *about* at its start;
-2. arm, take off to ``--altitude-m``, switch to offboard and hover ``--hover-s`` (5 s) turning to
-   the flight heading: the rangers initialise the filter;
-3. fly the lawnmower path (``companion.planner.lawnmower``) for ``--duration-s`` *on the EKF's
-   estimate*: every ``--refresh-s`` the carrot point on the path (``--speed-m-s`` ahead, at most
-   ``--lookahead-m`` past the estimate's projection) becomes the offboard position setpoint
-   ``target_local = odom_now + R(odom_yaw - ekf_yaw) (target_world - ekf_world)`` (local NED), the
-   yaw setpoint likewise. At the path's end it is flown back.
+1. the EKF starts at the scenario's start pose with sigma 0.5 m (x, y) and 3 deg (the only prior the
+   companion has; the truth is the spawn draw, so the initial error is exactly the paper's);
+2. arm, take off to ``altitude_m``, switch to offboard and hover ``hover_s`` (5 s) at the scenario's
+   start (clear of obstacles, where the path begins) while yawing ``init_sweep_deg`` (90 deg) so the beams
+   sweep the walls and the filter locks on before moving;
+3. fly the lawnmower path (``companion.planner.lawnmower``, 0.5 m clearance) for ``duration_s`` *on the
+   EKF's estimate*: every ``refresh_s`` (0.1 s) the carrot on the path advances ``speed_m_s``
+   (the paper's v_x = 0.8 m/s) unless that puts it more than ``lookahead_m`` from the estimate, and
+   becomes the offboard position setpoint with the path velocity as feed-forward (braking into corners at
+   ``decel_m_s2``), through ``target_local = odom_now + R(odom_yaw - ekf_yaw) (target_world - ekf_world)``
+   (local NED); at the path's end it is flown back.
+
+Policy choices of the benchmark (each a :class:`FlightConfig` field, ``--set FIELD=VALUE`` on the command
+line; ``--ekf FIELD=VALUE`` for the filter):
+
+* heading: ``yaw_mode='spin'`` (default): the companion turns at the paper's v_psi = 30 deg/s while it
+  flies, so that the four horizontal beams scan every direction each 3 s (a slow 4-beam lidar). Measured
+  (10 seeds x 300 s, scenario one / two): spin 0.29 / 0.69 m RMSE, 4.3 / 3.9 deg; fixed 45 deg off the walls
+  0.82 / 1.75 m, 18 / 33 deg; fixed along the walls 1.11 / 1.37 m; active (``heading_score``) 0.76 / 0.81 m.
+* the avoidance reflex (``reflex``, default on): :func:`companion.planner.avoidance.avoidance_action` with
+  d_c = 0.3 m overrides the path for one t_f with the DESIGN's back-off (Backward -v_x t_f / 2, Go-left /
+  Go-right v_y t_f), so that collisions measure localisation, not the absence of the reflex.
+* ``relocalise`` (default off; measured worse): when the filter's sigma exceeds ``lost_sigma_m`` detour to
+  the nearest :func:`anchor_points` point. With 4 m rangers the anchors that rest on pillars do not
+  re-localise a filter that is already 0.4 m off (the pillar beams are rejected as edge / unmodelled), so the
+  vehicle hovers there and drifts: 1.9 / 2.5 m RMSE.
+* ``slow_sigma_m`` / ``slow_speed_m_s`` (default off): the odometry drifts per second of flight, not per
+  metre, so slowing down in the open makes the error per metre of path larger.
 
 The EKF is fed as the MAVLink streams would: LOCAL_POSITION_NED + ATTITUDE at 30 Hz, the six
 DISTANCE_SENSOR readings at 10 Hz. Errors are sampled at every ranger update during step 3.
@@ -78,9 +97,10 @@ class FlightConfig:
         Initialisation hover after take-off, s (paper: 5 s).
     init_sweep_deg : float
         Yaw swept during the hover (from the start heading on), degrees: the beams sweep the walls.
-    yaw_mode : {'fixed', 'spin', 'active'}
-        Heading while flying: ``heading_deg`` (default 45 deg off the axis-aligned walls), a constant
-        spin at ``spin_deg_s``, or the most informative heading reachable (:meth:`RangerEkf.heading_score`).
+    yaw_mode : {'spin', 'fixed', 'active'}
+        Heading while flying: a constant spin at ``spin_deg_s`` (default, the paper's v_psi: the four beams
+        scan every direction each 3 s), ``heading_deg`` (e.g. 45 deg off the axis-aligned walls), or the
+        most informative heading reachable (:meth:`RangerEkf.heading_score`).
     speed_m_s : float
         Cruise speed along the path, m/s (paper: v_x = 0.8 m/s); position setpoint plus velocity feed-forward.
     slow_speed_m_s, slow_sigma_m : float
@@ -88,11 +108,24 @@ class FlightConfig:
         ``slow_sigma_m`` (inf: never).
     lookahead_m : float
         The carrot waits while it is farther than this from the estimate, m.
+    decel_m_s2 : float
+        The feed-forward velocity brakes at this rate into every corner of the path, m/s^2.
     refresh_s : float
         Offboard setpoint period, s.
+    relocalise : bool
+        When the filter's largest position standard deviation exceeds ``lost_sigma_m``, leave the path
+        for the nearest *anchor* (a free point where one sweep of the rangers fixes x and y, see
+        :func:`anchor_points`, reached in a straight line with the path's clearance) until it is below
+        ``found_sigma_m``, then resume the path where it was left; a path stretch that cannot be flown
+        within the sigma budget (no progress between two detours) is skipped to its next anchored point.
+    lost_sigma_m, found_sigma_m, anchor_min_info : float
+        The hysteresis of the detour, m, and the anchor criterion (see :func:`anchor_points`).
     reflex : bool
         The avoidance reflex (:func:`companion.planner.avoidance.avoidance_action` with ``d_c_m``): for
         one ``t_f`` it overrides the path with a back-off on the axis of the ranger inside the zone.
+    drift_feedforward : bool
+        Add the filter's drift-rate estimate to the velocity feed-forward (see :func:`_setpoint`): the
+        autopilot's velocity includes the odometry's drift rate.
     init_sigma_m, init_yaw_sigma_deg : float
         The filter's initial standard deviations; it starts at the scenario's start pose (the harness
         puts the vehicle N(0, 0.5 m) per axis off it, the yaw as named).
@@ -105,16 +138,22 @@ class FlightConfig:
     hover_s: float = 5.0
     init_sweep_deg: float = 90.0
     heading_deg: float = 135.0
-    yaw_mode: str = "fixed"
+    yaw_mode: str = "spin"
     spin_deg_s: float = 30.0
     speed_m_s: float = 0.8
     slow_speed_m_s: float = 0.8
     slow_sigma_m: float = math.inf
-    lookahead_m: float = 1.0
+    lookahead_m: float = 0.5
+    decel_m_s2: float = 0.5
     refresh_s: float = 0.1
     lane_spacing_m: float = 1.2
     clearance_m: float = 0.5
+    relocalise: bool = False
+    lost_sigma_m: float = 0.3
+    found_sigma_m: float = 0.1
+    anchor_min_info: float = 3.0
     reflex: bool = True
+    drift_feedforward: bool = True
     d_c_m: tuple[float, float, float] = (0.3, 0.3, 0.3)
     t_f_s: float = 1.0
     v_x_m_s: float = 0.8
@@ -147,6 +186,8 @@ class FlightResult:
     used: int
     path_done_m: float
     reflexes: int = 0
+    detours: int = 0
+    skipped_m: float = 0.0
 
 
 _MAPS: dict[str, tuple[Scenario, KnownMap]] = {}
@@ -178,11 +219,17 @@ class _Carrot:
         k, u = self._segment(s)
         return self.w[k] + u * (self.w[k + 1] - self.w[k])
 
-    def tangent(self, s: float) -> np.ndarray:
-        """Unit direction of the path at arc length s."""
+    def velocity(self, s: float, speed_m_s: float, decel_m_s2: float) -> np.ndarray:
+        """Feed-forward velocity at arc length s: ``speed`` along the leg, braking into its end.
+
+        v = min(speed, sqrt(2 a d_end)) along the leg's direction, d_end the distance left on the leg, so
+        the vehicle does not overshoot the lawnmower's turns (the path's clearance is only 0.5 m).
+        """
         k, _ = self._segment(s)
         d = self.w[k + 1] - self.w[k]
-        return d / max(float(np.linalg.norm(d)), 1e-12)
+        left = max(self.s[k + 1] - min(s, self.s[-1]), 0.0)
+        v = min(speed_m_s, math.sqrt(2.0 * decel_m_s2 * left))
+        return v * d / max(float(np.linalg.norm(d)), 1e-12)
 
     def advance(self, p_est: np.ndarray, step_m: float, lookahead_m: float) -> tuple[np.ndarray, bool]:
         """Move the carrot ``step_m`` on unless that puts it more than ``lookahead_m`` from the estimate.
@@ -215,6 +262,66 @@ def _reflex_offset_body(action: str, cfg: FlightConfig) -> tuple[float, float]:
     }.get(action, (0.0, 0.0))
 
 
+_ANCHORS: dict[tuple[str, float, float, float], np.ndarray] = {}
+
+
+def anchor_points(known_map: KnownMap, z_m: float, clearance_m: float, min_info: float = 3.0,
+                  cell_m: float = 0.25, max_range_m: float = 3.0) -> np.ndarray:
+    r"""Free points where one full sweep of a horizontal ranger fixes both x and y.
+
+    On a ``cell_m`` grid at the flight altitude, every point with clearance >= ``clearance_m`` casts 72
+    rays (every 5 deg) and their finite-difference position gradients :math:`g_k = \partial r_k /
+    \partial (x, y)` (exact ray casts against the scenario's boxes, rays that hit within ``max_range_m`` and stay on one
+    surface under a 2 cm shift)
+    form :math:`J = \sum_k g_k g_k^T`; the point is an anchor when :math:`\lambda_{min}(J) \ge`
+    ``min_info`` (about that many sweep rays constrain the weakest direction). ``max_range_m`` is 1 m
+    short of the rangers' 4 m, so that an anchor still holds for an estimate that is off by the
+    detour's sigma budget.
+
+    Returns
+    -------
+    ndarray, shape (M, 2)
+        Anchor points (x, y), metres.
+    """
+    lo, hi = known_map.origin_m[:2], known_map.upper_m[:2]
+    xs = np.arange(lo[0] + cell_m / 2, hi[0], cell_m)
+    ys = np.arange(lo[1] + cell_m / 2, hi[1], cell_m)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    pts = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, z_m)])
+    pts = pts[known_map.clearance_at(pts) >= clearance_m]
+    ang = np.radians(np.arange(0.0, 360.0, 5.0))
+    dirs = np.tile(np.column_stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)]), (len(pts), 1))
+    o = np.repeat(pts, len(ang), axis=0)
+    eps = 0.02
+    cast = known_map.raycast_analytic  # exact boxes: no voxel staircase posing as x-y information
+    r0 = cast(o, dirs, max_range_m)
+    rx = cast(o + np.array([eps, 0.0, 0.0]), dirs, max_range_m)
+    ry = cast(o + np.array([0.0, eps, 0.0]), dirs, max_range_m)
+    hit = (np.maximum(np.maximum(r0, rx), ry) < max_range_m - 1e-6) & (np.abs(rx - r0) < 3 * eps) & (
+        np.abs(ry - r0) < 3 * eps)
+    g = np.where(hit[:, None], np.column_stack([(rx - r0) / eps, (ry - r0) / eps]), 0.0).reshape(len(pts), -1, 2)
+    info = np.einsum("nki,nkj->nij", g, g)
+    return pts[np.linalg.eigvalsh(info)[:, 0] >= min_info, :2]
+
+
+def _anchors(name: str, known_map: KnownMap, z_m: float, clearance_m: float, min_info: float) -> np.ndarray:
+    key = (name, round(z_m, 3), round(clearance_m, 3), round(min_info, 3))
+    if key not in _ANCHORS:
+        _ANCHORS[key] = anchor_points(known_map, z_m, clearance_m, min_info)
+    return _ANCHORS[key]
+
+
+def _nearest_anchor(known_map: KnownMap, anchors: np.ndarray, p_m: np.ndarray, z_m: float,
+                    clearance_m: float) -> np.ndarray | None:
+    """The nearest anchor reachable from p in a straight line with the clearance (None if none of the 30 nearest)."""
+    d = np.linalg.norm(anchors - p_m, axis=1)
+    for k in np.argsort(d)[:30]:
+        a = anchors[k]
+        if known_map.segment_free((p_m[0], p_m[1], z_m), (a[0], a[1], z_m), radius_m=clearance_m):
+            return a
+    return None
+
+
 def fly(cfg: FlightConfig, known_map: KnownMap | None = None, scenario: Scenario | None = None,
         verbose: bool = False, verbose_window: tuple[float, float] = (0.0, -1.0)) -> FlightResult:
     """Fly one closed-loop lawnmower flight on the EKF; see the module docstring."""
@@ -231,6 +338,15 @@ def fly(cfg: FlightConfig, known_map: KnownMap | None = None, scenario: Scenario
                           start_xy_m=(start.x_m, start.y_m))
     carrot = _Carrot(plan.waypoints_m)
     heading = start.yaw_rad
+    z_fly = cfg.altitude_m + 0.1
+    anchors = _anchors(cfg.scenario, known_map, z_fly, cfg.clearance_m, cfg.anchor_min_info) if cfg.relocalise \
+        else np.zeros((0, 2))
+    path_pts = np.array([carrot.point(si) for si in np.arange(0.0, carrot.s[-1], 0.25)])
+    path_s = np.arange(0.0, carrot.s[-1], 0.25)
+    anchored = (np.min(np.linalg.norm(path_pts[:, None] - anchors[None], axis=2), axis=1) <= 0.3
+                if len(anchors) else np.ones(len(path_s), bool))
+    detour: np.ndarray | None = None
+    detours, skipped, s_last_detour = 0, 0.0, -math.inf
 
     v.fs.arm()
     v.fs.takeoff(v.nav())
@@ -282,9 +398,9 @@ def fly(cfg: FlightConfig, known_map: KnownMap | None = None, scenario: Scenario
                       f"sd {sd[0]:.2f} {sd[1]:.2f} {math.degrees(sd[2]):4.1f}  "
                       f"tgt {target[0]:5.2f} {target[1]:5.2f} hdg {math.degrees(heading):6.1f}  {st}")
         if phase == "takeoff" and v.fs.mode == Px4Mode.LOITER and t > 1.0:
+            # hover at the scenario's start (clear of obstacles; the path starts there), whatever the spawn
             phase, t_phase = "hover", t
-            ex, ey, _, _ = ekf.pose
-            target = np.array([ex, ey])
+            target = np.array([start.x_m, start.y_m])
         elif phase == "hover" and t - t_phase >= cfg.hover_s:
             phase, t_phase = "path", t
             t_end = t + cfg.duration_s
@@ -309,9 +425,31 @@ def fly(cfg: FlightConfig, known_map: KnownMap | None = None, scenario: Scenario
                 if phase == "path":
                     sd_max = math.sqrt(float(np.linalg.eigvalsh(ekf.covariance[:2, :2])[-1]))
                     speed = cfg.slow_speed_m_s if sd_max > cfg.slow_sigma_m else cfg.speed_m_s
-                    target, moved = carrot.advance(np.array([ex, ey]), speed * cfg.refresh_s, cfg.lookahead_m)
-                    if moved:
-                        vel = tuple(speed * carrot.tangent(carrot.s_cmd))
+                    est = np.array([ex, ey])
+                    if detour is None and cfg.relocalise and sd_max > cfg.lost_sigma_m:
+                        detour = _nearest_anchor(known_map, anchors, est, z_fly, cfg.clearance_m)
+                        if detour is not None:
+                            detours += 1
+                            if carrot.s_cmd - s_last_detour < 0.3:  # no progress: skip to the next anchored point
+                                ahead = np.flatnonzero((path_s > carrot.s_cmd + 0.5) & anchored)
+                                if len(ahead):
+                                    skipped += path_s[ahead[0]] - carrot.s_cmd
+                                    carrot.s_cmd = float(path_s[ahead[0]])
+                            s_last_detour = carrot.s_cmd
+                    if detour is not None and sd_max < cfg.found_sigma_m:
+                        detour = None
+                    if detour is not None:
+                        # fly to the anchor: carrot-like, lookahead ahead of the estimate on the straight leg
+                        gap = detour - est
+                        dist = float(np.linalg.norm(gap))
+                        step = min(dist, cfg.lookahead_m)
+                        target = est + (gap / dist * step if dist > 1e-9 else 0.0)
+                        vs = min(speed, math.sqrt(2.0 * cfg.decel_m_s2 * dist))
+                        vel = tuple(gap / dist * vs) if dist > 1e-9 else (0.0, 0.0)
+                    else:
+                        target, moved = carrot.advance(est, speed * cfg.refresh_s, cfg.lookahead_m)
+                        if moved:
+                            vel = tuple(carrot.velocity(carrot.s_cmd, speed, cfg.decel_m_s2))
                     if cfg.yaw_mode == "spin":
                         heading += math.radians(cfg.spin_deg_s) * cfg.refresh_s
                     elif cfg.yaw_mode == "active":
@@ -320,14 +458,16 @@ def fly(cfg: FlightConfig, known_map: KnownMap | None = None, scenario: Scenario
                         heading = math.radians(cfg.heading_deg)
                 else:  # initialisation hover: sweep the beams over the walls
                     heading = start.yaw_rad + math.radians(cfg.init_sweep_deg) * min((t - t_phase) / cfg.hover_s, 1.0)
-                sp = _setpoint(nav, (ex, ey, ez, eyaw), (target[0], target[1], cfg.altitude_m + 0.1), heading, vel)
+                drift = tuple(ekf.drift_rate[:2]) if cfg.drift_feedforward else (0.0, 0.0)
+                sp = _setpoint(nav, (ex, ey, ez, eyaw), (target[0], target[1], cfg.altitude_m + 0.1), heading, vel,
+                               drift)
             v.fs.on_setpoint(sp, t, t)
             if v.fs.mode != Px4Mode.OFFBOARD:
                 v.fs.set_mode(6, 0, nav, t)
     a = np.array(samples).reshape(-1, 10)
     return FlightResult(cfg.scenario, cfg.seed, a[:, 0], a[:, 1:4], a[:, 4:7], a[:, 7:10],
                         np.array(covs).reshape(-1, 3, 3), v.crashed_by, readings,
-                        update_wall, gated, used, carrot.s_cmd, reflexes)
+                        update_wall, gated, used, carrot.s_cmd, reflexes, detours, skipped)
 
 
 def _choose_heading(ekf: RangerEkf, heading: float, target_xy: np.ndarray, dt_s: float,
@@ -341,11 +481,14 @@ def _choose_heading(ekf: RangerEkf, heading: float, target_xy: np.ndarray, dt_s:
 
 
 def _setpoint(nav: object, est: tuple[float, float, float, float], target_enu: tuple[float, float, float],
-              heading_enu_rad: float, vel_enu_m_s: tuple[float, float] = (0.0, 0.0)) -> SetpointTarget:
+              heading_enu_rad: float, vel_enu_m_s: tuple[float, float] = (0.0, 0.0),
+              drift_enu_m_s: tuple[float, float] = (0.0, 0.0)) -> SetpointTarget:
     """World target -> local NED setpoint through the EKF's estimate (what the companion does).
 
     target_local = odom_now + R(odom_yaw - ekf_yaw_ned) (target_world - ekf_world), NED; the world
-    velocity feed-forward is rotated by the same R.
+    velocity feed-forward is rotated by the same R. The autopilot's velocity estimate includes the
+    odometry's drift rate b (world frame, :attr:`RangerEkf.drift_rate`), so the velocity that moves the
+    vehicle at v in the world is v_local = R (v + b).
     """
     ex, ey, ez, eyaw = est
     ekf_yaw_ned = math.pi / 2 - eyaw
@@ -355,7 +498,7 @@ def _setpoint(nav: object, est: tuple[float, float, float, float], target_enu: t
     n = nav.n_m + c * dn - s * de  # type: ignore[attr-defined]
     e = nav.e_m + s * dn + c * de  # type: ignore[attr-defined]
     d = nav.d_m + (ez - target_enu[2])  # type: ignore[attr-defined]
-    vn, ve = vel_enu_m_s[1], vel_enu_m_s[0]
+    vn, ve = vel_enu_m_s[1] + drift_enu_m_s[1], vel_enu_m_s[0] + drift_enu_m_s[0]
     vel = (c * vn - s * ve, s * vn + c * ve, 0.0)
     yaw = wrap_pi(math.pi / 2 - heading_enu_rad + a)
     return SetpointTarget((n, e, d), vel, yaw, None)
@@ -366,7 +509,8 @@ def _setpoint(nav: object, est: tuple[float, float, float, float], target_enu: t
 # ------------------------------------------------------------------------------------------------
 
 
-def _stats(results: list[FlightResult]) -> dict[str, float]:
+def _stats(all_results: list[FlightResult]) -> dict[str, float]:
+    results = [r for r in all_results if len(r.t_s)] or all_results
     t = np.concatenate([r.truth for r in results])
     e = np.concatenate([r.ekf for r in results])
     d = np.concatenate([r.dr for r in results])
@@ -382,7 +526,7 @@ def _stats(results: list[FlightResult]) -> dict[str, float]:
     n_read = sum(r.horizontal_readings for r in results)
     norm = np.linalg.norm(err, axis=1)
     return {
-        "runs": len(results),
+        "runs": len(all_results),
         "samples": len(t),
         "rmse_m": float(np.sqrt(np.mean(np.sum(err**2, axis=1)))),
         "yaw_rmse_deg": math.degrees(float(np.sqrt(np.mean(yaw_err**2)))),
@@ -391,8 +535,9 @@ def _stats(results: list[FlightResult]) -> dict[str, float]:
         "in2sigma_yaw": float(np.mean(np.abs(yaw_err) <= 2 * syaw)),
         "p95_m": float(np.percentile(norm, 95)),
         "max_m": float(norm.max()),
-        "runs_over_1m": sum(1 for r in results if np.max(np.linalg.norm(r.ekf[:, :2] - r.truth[:, :2], axis=1)) > 1),
-        "collisions": sum(1 for r in results if r.crashed_by is not None),
+        "runs_over_1m": sum(1 for r in all_results if not len(r.t_s)
+                            or np.max(np.linalg.norm(r.ekf[:, :2] - r.truth[:, :2], axis=1)) > 1),
+        "collisions": sum(1 for r in all_results if r.crashed_by is not None),
         "dr_rmse_m": float(np.sqrt(np.mean(np.sum(dr_err**2, axis=1)))),
         "dr_yaw_rmse_deg": math.degrees(float(np.sqrt(np.mean(dr_yaw**2)))),
         "dr_max_m": float(np.linalg.norm(dr_err, axis=1).max()),
@@ -400,6 +545,8 @@ def _stats(results: list[FlightResult]) -> dict[str, float]:
         "gated_frac": sum(r.gated for r in results) / max(n_read, 1),
         "path_m": float(np.mean([r.path_done_m for r in results])),
         "reflexes": float(np.mean([r.reflexes for r in results])),
+        "detours": float(np.mean([r.detours for r in results])),
+        "skipped_m": float(np.mean([r.skipped_m for r in results])),
     }
 
 
@@ -460,6 +607,9 @@ def main(argv: list[str] | None = None) -> None:
                    **_overrides(FlightConfig, args.set))
     cfgs = [replace(base, scenario=n, seed=s) for n in names for s in range(seeds)]
     w0 = time.perf_counter()
+    if base.relocalise:  # before the workers fork, so that they share the anchor maps
+        for n in names:
+            _anchors(n, _world(n)[1], base.altitude_m + 0.1, base.clearance_m, base.anchor_min_info)
     if args.workers > 1:
         with mp.get_context("fork").Pool(args.workers) as pool:
             results = pool.map(_run_one, cfgs, chunksize=1)
@@ -467,7 +617,8 @@ def main(argv: list[str] | None = None) -> None:
         results = [_run_one(c) for c in cfgs]
     wall = time.perf_counter() - w0
     print(f"bench_ekf: {seeds} seeds x {duration:.0f} s per scenario, yaw mode {base.yaw_mode} "
-          f"(heading {base.heading_deg:.0f} deg), cruise {base.speed_m_s} m/s, reflex {'on' if base.reflex else 'off'}, "
+          f"(heading {base.heading_deg:.0f} deg), cruise {base.speed_m_s} m/s, "
+          f"reflex {'on' if base.reflex else 'off'}, relocalise {'on' if base.relocalise else 'off'}, "
           f"{args.workers} workers, {wall:.0f} s wall")
     if args.set or args.ekf:
         print("overrides: " + " ".join(args.set + [f"ekf.{e}" for e in args.ekf]))
@@ -488,6 +639,8 @@ def main(argv: list[str] | None = None) -> None:
         ("gated readings [%]", "gated_frac", "{:.1%}", ""),
         ("path flown per run [m]", "path_m", "{:.0f}", ""),
         ("reflex actions per run", "reflexes", "{:.1f}", ""),
+        ("relocalisation detours per run", "detours", "{:.1f}", ""),
+        ("path skipped per run [m]", "skipped_m", "{:.1f}", ""),
     ]
     stats = {n: _stats([r for r in results if r.scenario == n]) for n in names}
     head = f"{'':32s}" + "".join(f"{'scenario ' + n:>16s}" for n in names) + f"{'goal':>22s}"

@@ -36,7 +36,26 @@ applied in the world with the *estimated* yaw (mid-interval, :math:`\bar\psi = \
     P' = F P F^T + Q,   Q = diag(s_p^2, s_p^2, s_psi^2) * dt   (in the air; Q = 0 on the ground)
 
 with :math:`s_p` = 0.2 m/sqrt(s) and :math:`s_\psi` = 5 deg/sqrt(s) by default (the paper's in-flight
-noise, read as the odometry's random walk per second of flight). ``filterpy``'s
+noise, read as the odometry's random walk per second of flight).
+
+Drift-rate states (option ``drift_tau_s`` > 0)
+----------------------------------------------
+The state carries three more entries, the odometry's drift rates :math:`b = (b_x, b_y, b_\psi)`
+(world frame, m/s and rad/s: the odometry increment is the true one plus b dt), modelled as
+Gauss-Markov processes with correlation time tau and stationary variance
+:math:`\sigma_b^2 = s^2 / (2\tau)` (so that the long-run diffusion stays :math:`s^2`; tau = 0.5 s
+and sigma_b = 0.2 m/s for a rate redrawn every second)::
+
+    x' = x + dx - g b_x,   y' = y + dy - g b_y,   psi' = psi - dpsi_o - g b_psi,   b' = phi b
+    phi = exp(-dt / tau),  g = tau (1 - phi)
+
+with the exact integrated-OU process noise of :func:`_markov_blocks` (correlated position / rate
+noise: over 0.1 s the position variance grows by about sigma_b^2 dt^2, not s^2 dt). The rangers see
+the rates through the cross-covariance. On the ground b = 0 with its N(0, sigma_b^2) prior.
+Measured (benchmarks.bench_ekf, 40 seeds x 300 s, scenario one / two): random walk 0.32 / 0.77 m
+RMSE, 95.6 / 91.4 % in 2-sigma; tau = 0.5 s 0.38 / 0.69 m, 92.3 / 88.3 %; tau = 0.25 s 0.53 / 0.67
+m -- not better and less consistent (the true rate jumps each second, the exponential correlation
+does not capture that), hence the default tau = 0. ``filterpy``'s
 :class:`~filterpy.kalman.ExtendedKalmanFilter` holds x, P and runs ``predict`` (with the nonlinear
 ``predict_x`` above) and ``update``.
 
@@ -139,14 +158,24 @@ def wrap_pi(angle_rad: float) -> float:
 
 @dataclass(frozen=True)
 class EkfConfig:
-    """Tuning of :class:`RangerEkf` (paper defaults where the paper gives one).
+    r"""Tuning of :class:`RangerEkf` (paper defaults where the paper gives one).
 
     Attributes
     ----------
     drift_sigma_m_per_sqrt_s : float
-        Odometry x, y random walk in flight, m/sqrt(s) (paper: 0.2 m per 1 s manoeuvre).
+        Odometry x, y drift in flight, m/sqrt(s) (paper: 0.2 m per 1 s manoeuvre): the long-run
+        diffusion of the position error, :math:`\mathrm{Var}\,e(T) \to s_p^2 T`.
     drift_yaw_sigma_deg_per_sqrt_s : float
-        Odometry yaw random walk in flight, deg/sqrt(s) (paper: 5 deg per manoeuvre).
+        Odometry yaw drift in flight, deg/sqrt(s) (paper: 5 deg per manoeuvre), likewise.
+    drift_tau_s : float
+        Correlation time of the drift *rate* (Gauss-Markov state of the filter), s. The rate's
+        stationary standard deviation is :math:`s_p / \sqrt{2\tau}` (m/s), so that the diffusion
+        stays :math:`s_p^2`; 0.5 s matches a rate redrawn every second (0.2 m/s). 0 (default) is
+        the white random walk :math:`Q = s_p^2\,dt` with the rate states unused (measured better in
+        closed loop, see the module docstring).
+    drift_white_frac : float
+        White-noise floor on x, y, yaw as a fraction of the diffusion (model mismatch of the
+        Gauss-Markov approximation), :math:`Q_{white} = f\,s_p^2\,dt`.
     ground_sigma_m_per_sqrt_s, ground_yaw_sigma_deg_per_sqrt_s : float
         The same on the ground (default 0: odometry does not drift standing still).
     initial_sigma_m : float
@@ -178,6 +207,8 @@ class EkfConfig:
 
     drift_sigma_m_per_sqrt_s: float = 0.2
     drift_yaw_sigma_deg_per_sqrt_s: float = 5.0
+    drift_tau_s: float = 0.0
+    drift_white_frac: float = 0.0
     ground_sigma_m_per_sqrt_s: float = 0.0
     ground_yaw_sigma_deg_per_sqrt_s: float = 0.0
     initial_sigma_m: float = 0.5
@@ -320,17 +351,64 @@ def beam_dirs_enu(roll_rad: float, pitch_rad: float, yaw_enu_rad: np.ndarray | f
 class _OdometryEKF(ExtendedKalmanFilter):
     """filterpy's EKF with the nonlinear odometry motion model as ``predict_x``.
 
-    ``u`` = (f_m, r_m, dpsi_ned_rad): body-frame increment and odometry yaw increment.
+    State (x, y, yaw, b_x, b_y, b_yaw). ``u`` = (f_m, r_m, dpsi_ned_rad, g_xy_s, g_yaw_s, phi_xy, phi_yaw):
+    body-frame increment, odometry yaw increment, and the Gauss-Markov transition of the drift rates
+    (see :func:`_markov_blocks`).
     """
 
     def predict_x(self, u: np.ndarray = 0) -> None:  # type: ignore[override]
         f, r, dpsi_ned = float(u[0]), float(u[1]), float(u[2])
-        yaw = float(self.x[2, 0])
+        g_xy, g_yaw, phi_xy, phi_yaw = float(u[3]), float(u[4]), float(u[5]), float(u[6])
+        x = self.x
+        yaw = float(x[2, 0])
         yaw_mid = yaw - 0.5 * dpsi_ned
         c, s = math.cos(yaw_mid), math.sin(yaw_mid)
-        self.x[0, 0] += f * c + r * s
-        self.x[1, 0] += f * s - r * c
-        self.x[2, 0] = wrap_pi(yaw - dpsi_ned)
+        # x' = x + R(psi_bar) (f, r) - g b_xy;  psi' = psi - dpsi_o - g b_psi;  b' = phi b
+        x[0, 0] += f * c + r * s - g_xy * x[3, 0]
+        x[1, 0] += f * s - r * c - g_xy * x[4, 0]
+        x[2, 0] = wrap_pi(yaw - dpsi_ned - g_yaw * x[5, 0])
+        x[3, 0] *= phi_xy
+        x[4, 0] *= phi_xy
+        x[5, 0] *= phi_yaw
+
+
+def _markov_blocks(dt_s: float, diff2: float, tau_s: float) -> tuple[float, float, float, float, float]:
+    r"""Exact discretisation of an error e driven by a Gauss-Markov (Ornstein-Uhlenbeck) rate b.
+
+    Continuous model (a = 1 / tau, b stationary with variance :math:`\sigma_b^2 = s^2 / (2\tau)`, so that
+    the long-run diffusion of e is :math:`s^2` per second)::
+
+        de = -b dt,   db = -a b dt + q dW,   q^2 = 2 sigma_b^2 / tau = s^2 / tau^2
+
+    Over dt with phi = exp(-a dt)::
+
+        e' = e - g b + w_e,   g = tau (1 - phi)
+        b' = phi b + w_b
+        Q_ee = q^2 tau^2 (dt - 2 tau (1 - phi) + tau (1 - phi^2) / 2)
+        Q_eb = -q^2 tau^2 ((1 - phi) - (1 - phi^2) / 2)
+        Q_bb = sigma_b^2 (1 - phi^2)
+
+    Parameters
+    ----------
+    dt_s : float
+        Interval, s.
+    diff2 : float
+        Long-run diffusion :math:`s^2` of e, unit^2 / s.
+    tau_s : float
+        Correlation time of the rate, s (> 0).
+
+    Returns
+    -------
+    g, phi, q_ee, q_eb, q_bb : float
+    """
+    phi = math.exp(-dt_s / tau_s)
+    om = -math.expm1(-dt_s / tau_s)  # 1 - phi, without cancellation
+    om2 = -math.expm1(-2.0 * dt_s / tau_s)  # 1 - phi^2
+    q2 = diff2 / (tau_s * tau_s)
+    q_ee = q2 * tau_s * tau_s * (dt_s - 2.0 * tau_s * om + 0.5 * tau_s * om2)
+    q_eb = -q2 * tau_s * tau_s * (om - 0.5 * om2)
+    q_bb = 0.5 * diff2 / tau_s * om2
+    return tau_s * om, phi, max(q_ee, 0.0), q_eb, q_bb
 
 
 class RangerEkf:
@@ -364,7 +442,7 @@ class RangerEkf:
         self.config = config or EkfConfig()
         self.known_map = known_map
         self._raycast = known_map.raycast_batch  # type: ignore[attr-defined]
-        self._ekf = _OdometryEKF(dim_x=3, dim_z=1)
+        self._ekf = _OdometryEKF(dim_x=6, dim_z=1)
         self.last_update: RangerUpdate | None = None
         self.n_range_updates = 0
         self.reset(start_xy_m, start_yaw_rad, start_z_m)
@@ -388,8 +466,9 @@ class RangerEkf:
         cfg = self.config
         s = cfg.initial_sigma_m if sigma_m is None else sigma_m
         sy = math.radians(cfg.initial_yaw_sigma_deg if yaw_sigma_deg is None else yaw_sigma_deg)
-        self._ekf.x = np.array([[float(xy_m[0])], [float(xy_m[1])], [wrap_pi(float(yaw_rad))]])
-        self._ekf.P = np.diag([s * s, s * s, sy * sy])
+        self._ekf.x = np.array([[float(xy_m[0])], [float(xy_m[1])], [wrap_pi(float(yaw_rad))], [0.0], [0.0], [0.0]])
+        self._ekf.P = np.diag([s * s, s * s, sy * sy, 0.0, 0.0, 0.0])
+        self._reset_drift()
         self._z_m = float(z_m)
         self._z_init = False
         self._alt_jumps = 0
@@ -404,12 +483,40 @@ class RangerEkf:
     @property
     def state(self) -> np.ndarray:
         """(x_m, y_m, yaw_rad), shape (3,) (a copy)."""
-        return self._ekf.x[:, 0].copy()
+        return self._ekf.x[:3, 0].copy()
 
     @property
     def covariance(self) -> np.ndarray:
         """Covariance of (x, y, yaw), shape (3, 3) (a copy)."""
+        return self._ekf.P[:3, :3].copy()
+
+    @property
+    def drift_rate(self) -> np.ndarray:
+        """Estimated odometry drift rate (b_x m/s, b_y m/s, b_yaw rad/s), world ENU, shape (3,) (a copy)."""
+        return self._ekf.x[3:, 0].copy()
+
+    @property
+    def full_covariance(self) -> np.ndarray:
+        """Covariance of (x, y, yaw, b_x, b_y, b_yaw), shape (6, 6) (a copy)."""
         return self._ekf.P.copy()
+
+    def _rate_sigma2(self) -> tuple[float, float]:
+        """Stationary variances of the drift rates, sigma_b^2 = s^2 / (2 tau): ((m/s)^2, (rad/s)^2)."""
+        cfg = self.config
+        if cfg.drift_tau_s <= 0.0:
+            return 0.0, 0.0
+        sp, syaw = cfg.drift_sigma_m_per_sqrt_s, math.radians(cfg.drift_yaw_sigma_deg_per_sqrt_s)
+        return sp * sp / (2.0 * cfg.drift_tau_s), syaw * syaw / (2.0 * cfg.drift_tau_s)
+
+    def _reset_drift(self) -> None:
+        """On the ground the odometry does not drift: b = 0, its prior N(0, sigma_b^2) uncorrelated."""
+        ekf = self._ekf
+        vb, vyaw = self._rate_sigma2()
+        ekf.x[3:, 0] = 0.0
+        ekf.P[3:, :] = 0.0
+        ekf.P[:, 3:] = 0.0
+        ekf.P[3, 3] = ekf.P[4, 4] = vb
+        ekf.P[5, 5] = vyaw
 
     # ---------------------------------------------------------------------------------- predict
     def predict_odometry(self, t_s: float, odom_n_m: float, odom_e_m: float, odom_yaw_rad: float,
@@ -446,20 +553,48 @@ class RangerEkf:
         yaw = float(self._ekf.x[2, 0])
         cm, sm = math.cos(yaw - 0.5 * dpsi), math.sin(yaw - 0.5 * dpsi)
         dx, dy = f * cm + r * sm, f * sm - r * cm
-        cfg = self.config
-        if in_air:
-            sp, syaw = cfg.drift_sigma_m_per_sqrt_s, math.radians(cfg.drift_yaw_sigma_deg_per_sqrt_s)
-        else:
-            sp, syaw = cfg.ground_sigma_m_per_sqrt_s, math.radians(cfg.ground_yaw_sigma_deg_per_sqrt_s)
         ekf = self._ekf
-        # F = d f(x, u) / d x  (the increment turns with the estimated yaw)
-        ekf.F = np.array([[1.0, 0.0, -dy], [0.0, 1.0, dx], [0.0, 0.0, 1.0]])
-        # Q = diag(s_p^2, s_p^2, s_psi^2) dt
-        ekf.Q = np.diag([sp * sp * dt, sp * sp * dt, syaw * syaw * dt])
+        if not in_air:
+            self._reset_drift()
+        ekf.F, ekf.Q, g_xy, g_yaw, phi_xy, phi_yaw = self._process_model(dt, dx, dy, in_air)
         # x = f(x, u);  P = F P F^T + Q   (filterpy)
-        ekf.predict(u=np.array([f, r, dpsi]))
+        ekf.predict(u=np.array([f, r, dpsi, g_xy, g_yaw, phi_xy, phi_yaw]))
         if odom_d_m is not None and d0 is not None:
             self._z_m -= float(odom_d_m) - d0
+
+    def _process_model(self, dt: float, dx: float, dy: float, in_air: bool
+                       ) -> tuple[np.ndarray, np.ndarray, float, float, float, float]:
+        """F, Q of one odometry step and the rate transition (g_xy, g_yaw, phi_xy, phi_yaw) (module docstring)."""
+        cfg = self.config
+        q = np.zeros((6, 6))
+        if in_air and cfg.drift_tau_s > 0.0:
+            # drift rates b (Gauss-Markov, tau): e' = e - g b + w_e,  b' = phi b + w_b  (see _markov_blocks)
+            d_xy = cfg.drift_sigma_m_per_sqrt_s**2
+            d_yaw = math.radians(cfg.drift_yaw_sigma_deg_per_sqrt_s) ** 2
+            g_xy, phi_xy, qee, qeb, qbb = _markov_blocks(dt, d_xy, cfg.drift_tau_s)
+            g_yaw, phi_yaw, qee_y, qeb_y, qbb_y = _markov_blocks(dt, d_yaw, cfg.drift_tau_s)
+            wf = cfg.drift_white_frac * dt
+            for i, (qe, qc, qb, w) in enumerate(((qee, qeb, qbb, d_xy), (qee, qeb, qbb, d_xy),
+                                                  (qee_y, qeb_y, qbb_y, d_yaw))):
+                q[i, i], q[i, i + 3], q[i + 3, i], q[i + 3, i + 3] = qe + wf * w, qc, qc, qb
+        else:
+            # white random walk Q = diag(s_p^2, s_p^2, s_psi^2) dt (on the ground: the ground figures, default 0)
+            g_xy = g_yaw = 0.0
+            phi_xy = phi_yaw = 1.0
+            if in_air:
+                sp, syaw = cfg.drift_sigma_m_per_sqrt_s, math.radians(cfg.drift_yaw_sigma_deg_per_sqrt_s)
+            else:
+                sp, syaw = cfg.ground_sigma_m_per_sqrt_s, math.radians(cfg.ground_yaw_sigma_deg_per_sqrt_s)
+            q[0, 0] = q[1, 1] = sp * sp * dt
+            q[2, 2] = syaw * syaw * dt
+        # F = d f(x, u) / d x  (the increment turns with the estimated yaw; the rates are integrated by g)
+        f = np.array([[1.0, 0.0, -dy, -g_xy, 0.0, 0.0],
+                      [0.0, 1.0, dx, 0.0, -g_xy, 0.0],
+                      [0.0, 0.0, 1.0, 0.0, 0.0, -g_yaw],
+                      [0.0, 0.0, 0.0, phi_xy, 0.0, 0.0],
+                      [0.0, 0.0, 0.0, 0.0, phi_xy, 0.0],
+                      [0.0, 0.0, 0.0, 0.0, 0.0, phi_yaw]])
+        return f, q, g_xy, g_yaw, phi_xy, phi_yaw
 
     # ---------------------------------------------------------------------------------- update
     def update_rangers(self, t_s: float, ranges_m: np.ndarray, roll_rad: float, pitch_rad: float) -> RangerUpdate:
@@ -484,11 +619,11 @@ class RangerEkf:
         cfg = self.config
         z = np.asarray(ranges_m, dtype=float).reshape(6)
         ekf = self._ekf
-        x0 = ekf.x[:, 0].copy()
+        x0 = ekf.x[:3, 0].copy()
         max_r = cfg.max_range_m
         extra = beam_dirs_enu(roll_rad, pitch_rad, float(x0[2]))[0]
         # --- one batched ray cast: 7 stencil rays per horizontal ranger + the up and down beams
-        sqrt_p = self._stencil_sqrt(ekf.P)
+        sqrt_p = self._stencil_sqrt(ekf.P[:3, :3])
         stencil, rays = self._cast_stencil(x0[None, :], sqrt_p, roll_rad, pitch_rad,
                                            extra=np.stack([extra[_UP], extra[_DOWN]]))
         stencil = stencil[0]
@@ -525,18 +660,20 @@ class RangerEkf:
             rv = (cfg.max_range_sigma_m**2 if meas_max else r_var) + (nonlin_var if cfg.second_order else 0.0)
             target = max_r if meas_max else meas
             # linearised prediction at the current (partly updated) state: h0 + H (x - x0)
-            dxs = ekf.x[:, 0] - x0
+            dxs = ekf.x[:3, 0] - x0
             dxs[2] = wrap_pi(dxs[2])
             pred_lin = pred + float(h_row @ dxs)
             innov = target - pred_lin
-            # S = H P H^T + R;  d^2 = y^2 / S
-            s_m2 = float(h_row @ ekf.P @ h_row) + rv
+            # S = H P H^T + R;  d^2 = y^2 / S   (H = [h, 0, 0, 0]: the rates are seen through P's cross terms)
+            s_m2 = float(h_row @ ekf.P[:3, :3] @ h_row) + rv
             d2 = innov * innov / s_m2
             if d2 > gate2:
                 innovations[i] = RangerInnovation(name, meas, pred, innov, s_m2, d2, "gated")
                 continue
             # K = P H^T S^-1;  x = x + K y;  P = (I - K H) P (I - K H)^T + K R K^T   (filterpy)
-            ekf.update(np.array([[target]]), _const(h_row[None, :]), _const(np.array([[pred_lin]])),
+            h_full = np.zeros((1, 6))
+            h_full[0, :3] = h_row
+            ekf.update(np.array([[target]]), _const(h_full), _const(np.array([[pred_lin]])),
                        R=np.array([[rv]]))
             ekf.x[2, 0] = wrap_pi(float(ekf.x[2, 0]))
             innovations[i] = RangerInnovation(name, meas, pred, innov, s_m2, d2, "max_soft" if meas_max else "used")
@@ -546,8 +683,8 @@ class RangerEkf:
         innovations[_UP] = RangerInnovation("up", float(z[_UP]), up_pred, float(z[_UP]) - up_pred,
                                             math.nan, math.nan, "not_used")
         innovations[_DOWN] = self._altitude(float(z[_DOWN]), float(rays[1]), roll_rad, pitch_rad)
-        rec = RangerUpdate(float(t_s), tuple(innovations), ekf.x[:, 0].copy(), self._z_m,  # type: ignore[arg-type]
-                           ekf.P.copy())
+        rec = RangerUpdate(float(t_s), tuple(innovations), ekf.x[:3, 0].copy(), self._z_m,  # type: ignore[arg-type]
+                           ekf.P[:3, :3].copy())
         self.last_update = rec
         return rec
 
@@ -633,8 +770,8 @@ class RangerEkf:
         cfg = self.config
         yaws = np.atleast_1d(np.asarray(yaw_candidates_rad, dtype=float))
         px, py = (float(self._ekf.x[0, 0]), float(self._ekf.x[1, 0])) if xy_m is None else map(float, xy_m)
-        sp, syaw = cfg.drift_sigma_m_per_sqrt_s, math.radians(cfg.drift_yaw_sigma_deg_per_sqrt_s)
-        p0 = self._ekf.P + np.diag([sp * sp, sp * sp, syaw * syaw]) * horizon_s
+        f, q, *_ = self._process_model(horizon_s, 0.0, 0.0, True)
+        p0 = (f @ self._ekf.P @ f.T + q)[:3, :3]  # hover for the horizon: P' = F P F^T + Q, (x, y, yaw) block
         sqrt_p = self._stencil_sqrt(p0)
         sqrt_p_inv = np.linalg.inv(sqrt_p)
         poses = np.column_stack([np.full(yaws.size, px), np.full(yaws.size, py), yaws])

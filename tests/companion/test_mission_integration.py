@@ -83,3 +83,28 @@ def test_killing_the_harness_mid_flight_is_a_reported_link_loss(tmp_path: Path, 
     log = read_flight_log(next((tmp_path / "companion-logs").glob("*.mcap")))
     faults = [m.message for m in log.topic("/uav0/faults")]
     assert any(f["kind"] == "link lost" for f in faults), faults
+
+
+def test_companion_waits_for_a_link_that_comes_back(tmp_path: Path) -> None:
+    cam = free_tcp_base(1)
+    with harness_process(tmp_path, camera_base_port=cam) as hp:  # realtime
+        config = _config(tmp_path, hp.base_port, cam, clock__mode='"realtime"', mission__t_max_s="20",
+                         mission__hover_init_s="1", autopilot__on_link_loss='"wait"', autopilot__reconnect_wait_s="30")
+        proc = _companion(config)
+        assert proc.stdout is not None
+        lines = []
+        for line in proc.stdout:
+            lines.append(line)
+            if "offboard started" in line:
+                break
+        hp.proc.send_signal(signal.SIGSTOP)  # the autopilot goes silent ...
+        for line in proc.stdout:
+            lines.append(line)
+            if "link lost" in line:
+                break
+        hp.proc.send_signal(signal.SIGCONT)  # ... and comes back
+        rest, _ = proc.communicate(timeout=90)
+    out = "".join(lines) + rest
+    assert "Traceback" not in out
+    assert "link back" in out, out
+    assert proc.returncode == 0 and re.search(r"^uav0: (not found|found|policy done)", out, re.M), out

@@ -180,3 +180,39 @@ def test_heading_score_prefers_oblique_headings(map_one: KnownMap) -> None:
     score = ekf.heading_score(np.radians([90.0, 135.0]))
     assert score.shape == (2,)
     assert score[1] < score[0]
+
+
+def test_markov_blocks_diffusion_and_short_term_correlation() -> None:
+    from companion.localisation.ekf import _markov_blocks
+
+    # one step of 0.1 s: the position variance grows ~ sigma_b^2 dt^2 (correlated), far below s^2 dt
+    g, phi, qee, qeb, qbb = _markov_blocks(0.1, 0.04, 0.5)
+    assert g == pytest.approx(0.1, rel=0.1) and phi == pytest.approx(math.exp(-0.2))
+    assert qee < 0.1 * 0.04 * 0.1 and qeb < 0.0 < qbb
+    # iterated over 60 s from the stationary prior: Var e -> s^2 (T - tau (1 - exp(-T / tau)))
+    f = np.array([[1.0, -g], [0.0, phi]])
+    q = np.array([[qee, qeb], [qeb, qbb]])
+    p = np.diag([0.0, 0.04 / (2 * 0.5)])
+    for _ in range(600):
+        p = f @ p @ f.T + q
+    assert p[0, 0] == pytest.approx(0.04 * (60.0 - 0.5), rel=1e-3)
+    assert p[1, 1] == pytest.approx(0.04, rel=1e-3)
+
+
+def test_drift_rate_state_observed_through_rangers(map_one: KnownMap) -> None:
+    # hovering in the south-west corner, heading 45 deg off both walls, while the odometry creeps at a
+    # constant 0.1 m/s north-east: the rate states converge on it and the position stays on the truth
+    tx, ty, tz, tyaw = -4.5, -1.2, 1.3, math.radians(135.0)
+    ekf = make_ekf(map_one, (tx, ty), tyaw, initial_sigma_m=0.05, initial_yaw_sigma_deg=1.0, drift_tau_s=0.5)
+    ekf._z_init = True
+    ranges = truth_ranges(map_one, tx, ty, tz, tyaw)
+    yaw_ned = math.pi / 2 - tyaw
+    for k in range(31):
+        t = k / 30.0 * 3.0  # 3 s, odometry at 10 Hz here
+        ekf.predict_odometry(t, 0.1 * t, 0.1 * t, yaw_ned, True)  # drift in n and e: world (x, y) = (e, n)
+        ekf.update_rangers(t, ranges, 0.0, 0.0)
+    b = ekf.drift_rate
+    assert b[0] == pytest.approx(0.1, abs=0.03) and b[1] == pytest.approx(0.1, abs=0.03)
+    x, y, _, _ = ekf.pose
+    assert math.hypot(x - tx, y - ty) < 0.02
+    assert ekf.covariance.shape == (3, 3) and ekf.full_covariance.shape == (6, 6)

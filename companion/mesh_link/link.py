@@ -1,0 +1,654 @@
+"""The observation-sharing transport: one UDP socket, the team's peer table and the paper's double-check.
+
+A :class:`MeshLink` binds a UDP socket on ``(host, port)`` and sends every published message to each
+destination of its peer list: unicast addresses (``mode="unicast"``), broadcast addresses
+(``"broadcast"``, ``SO_BROADCAST`` set) or multicast groups (``"multicast"``: the socket joins every
+group of the list and sends with TTL 1). IPv4 only. :meth:`MeshLink.poll` reads every waiting datagram
+without blocking (:meth:`MeshLink.fileno` serves ``select`` / ``loop.add_reader``), and passes each
+through :func:`~companion.mesh_link.codec.decode`, the sender check and the
+:class:`~companion.mesh_link.guard.ReplayGuard`; a rejected datagram is counted in
+:class:`MeshCounters` and dropped, never raised.
+
+Peer table
+    Keyed by the authenticated sender id: last-heard time on the injected clock, live while heard
+    within ``peer_timeout_s``, lost afterwards (:meth:`MeshLink.peer_status`).
+
+Double-check (paper, Sec. V, uncertainty of the "Shared message")
+    A peer's explored cells are *confirmed* once the two latest messages from that peer (by sequence)
+    both carry them: :meth:`MeshLink.confirmed_cells` is the intersection of the two. Cells newly
+    confirmed are handed out once each, through the ``on_confirmed(peer_id, cells)`` callback and
+    :meth:`MeshLink.take_confirmed`.
+
+Detection repeat and acknowledgement
+    The team searches for one target. A peer *acknowledges* a detection by sending any message with
+    ``target_detected`` set (its own status or the team's). To make that automatic, a link relays the
+    team's detection: once it has heard of a detection, every message it publishes carries it (the
+    first detection heard, or its own), and on first hearing of a detection it re-publishes its latest
+    message at once as the acknowledgement. Every link that has published a detection re-publishes
+    its latest message (fresh sequence and timestamp) every ``detection_repeat_s`` during
+    :meth:`MeshLink.poll` while some live peer has not acknowledged, until :meth:`MeshLink.end_mission`
+    or :meth:`MeshLink.close`.
+
+A link is not thread-safe: use it from one thread (or one asyncio loop).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import ipaddress
+import logging
+import socket
+import struct
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
+from companion.mesh_link.codec import (
+    NO_ID,
+    DecodeReason,
+    MeshDecodeError,
+    ShareMessage,
+    decode,
+    encode,
+    load_key,
+)
+from companion.mesh_link.guard import ReplayGuard
+
+if TYPE_CHECKING:  # pragma: no cover
+    from companion.config import CompanionConfig
+
+__all__ = ["MeshCounters", "MeshLink", "PeerInfo", "parse_peer"]
+
+log = logging.getLogger(__name__)
+
+Mode = Literal["unicast", "broadcast", "multicast"]
+PeerStatus = Literal["live", "lost", "unknown"]
+#: Receive buffer per datagram, bytes (larger than any datagram, so oversized ones are seen whole).
+_RECV_BYTES = 65536
+
+_MALFORMED_REASONS = {
+    DecodeReason.TRUNCATED, DecodeReason.OVERSIZED, DecodeReason.BAD_VERSION, DecodeReason.MALFORMED,
+    DecodeReason.GRID_MISMATCH, DecodeReason.UNKNOWN_SENDER,
+}
+
+
+@dataclass
+class MeshCounters:
+    """Datagram counters of a :class:`MeshLink`.
+
+    Attributes
+    ----------
+    received : int
+        Datagrams read from the socket (or given to :meth:`MeshLink.receive_datagram`).
+    applied : int
+        Messages accepted and applied to the peer table.
+    dropped : int
+        Datagrams rejected, whatever the reason (``received = applied + dropped``).
+    forged : int
+        Rejected: the tag does not match (wrong key or altered bytes).
+    duplicate : int
+        Rejected: sequence already received within the replay window.
+    late : int
+        Rejected: stale timestamp.
+    replayed : int
+        Rejected: sequence below the replay window.
+    malformed : int
+        Rejected: truncated, oversized, bad version, malformed content, grid mismatch or unknown sender.
+    own : int
+        Rejected: this link's own messages heard back (broadcast / multicast loop).
+    sent : int
+        Datagrams sent (one per destination and message).
+    resent : int
+        Detection repeats and acknowledgements published (each also counted in ``sent``).
+    send_errors : int
+        Datagrams that could not be sent (unresolvable host, unreachable network ...).
+    by_reason : dict of str to int
+        Rejections by :class:`~companion.mesh_link.codec.DecodeReason` value (and ``"own"``).
+    """
+
+    received: int = 0
+    applied: int = 0
+    dropped: int = 0
+    forged: int = 0
+    duplicate: int = 0
+    late: int = 0
+    replayed: int = 0
+    malformed: int = 0
+    own: int = 0
+    sent: int = 0
+    resent: int = 0
+    send_errors: int = 0
+    by_reason: dict[str, int] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The counters as a plain dict (for logs)."""
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class PeerInfo:
+    """A snapshot of one peer of the table.
+
+    Attributes
+    ----------
+    peer_id : int
+        The peer's UAV index.
+    address : tuple of (str, int)
+        Source address of its latest message.
+    first_heard_s, last_heard_s : float
+        Receiver clock at its first and latest accepted message, s.
+    live : bool
+        Heard within the peer timeout.
+    messages : int
+        Messages accepted from it.
+    latest : ShareMessage
+        Its latest message (highest sequence).
+    acked_detection : bool
+        It has sent a message with ``target_detected`` set.
+    """
+
+    peer_id: int
+    address: tuple[str, int]
+    first_heard_s: float
+    last_heard_s: float
+    live: bool
+    messages: int
+    latest: ShareMessage
+    acked_detection: bool
+
+
+@dataclass
+class _Peer:
+    address: tuple[str, int]
+    first_heard_s: float
+    last_heard_s: float
+    latest: ShareMessage
+    previous: ShareMessage | None = None
+    messages: int = 1
+    acked_detection: bool = False
+    delivered: set[int] = field(default_factory=set)
+
+
+def parse_peer(peer: str) -> tuple[str, int]:
+    """Split ``"host:port"`` (``"[v6]:port"`` tolerated for the host syntax) into ``(host, port)``.
+
+    Raises
+    ------
+    ValueError
+        Without a port in 1 .. 65535.
+    """
+    host, sep, port = peer.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f'peer must read "host:port", got {peer!r}')
+    return host.strip("[]"), int(port)
+
+
+def _default_first_sequence() -> int:
+    # centiseconds of wall time: a restarted sender starts above what it sent before (at < 100 msg/s)
+    return (time.time_ns() // 10_000_000) & 0xFFFFFFFF
+
+
+class MeshLink:
+    """One UAV's observation-sharing endpoint (a context manager owning a UDP socket).
+
+    Parameters
+    ----------
+    node_id : int
+        This UAV's index (the sender id of its messages), 0 .. 254.
+    key : bytes
+        Team key (see :func:`~companion.mesh_link.codec.load_key`).
+    grid_cells : int
+        Cells of the exploration grid; messages for another grid size are rejected.
+    peers : sequence of str or (str, int)
+        Destinations, ``"host:port"`` or ``(host, port)``: the peers (unicast), broadcast addresses or
+        multicast groups (see ``mode``).
+    host : str
+        Address to bind, e.g. ``"0.0.0.0"`` (all interfaces) or ``"127.0.0.1"``.
+    port : int
+        UDP port to bind (0: any free port, see :attr:`address`).
+    mode : {"unicast", "broadcast", "multicast"}
+        How the destinations are addressed.
+    team_size : int
+        UAV ids ``0 .. team_size - 1`` are accepted; others are rejected as ``unknown_sender``.
+    clock : callable, optional
+        Mission time in seconds, the same time base for the team (stamps, staleness, peer timeout);
+        default: seconds since the link was created (``time.monotonic``).
+    peer_timeout_s : float
+        A peer not heard for longer than this is lost, s.
+    max_age_s : float or None
+        Messages older than this vs ``clock`` are stale, s (``None``: no age check).
+    replay_window : int
+        Width of each sender's replay window, sequences.
+    detection_repeat_s : float
+        Re-publish a detection this often until every live peer has acknowledged it, s.
+    relay_detection : bool
+        Carry the team's detection in every published message and acknowledge a heard one at once.
+    on_confirmed : callable, optional
+        ``on_confirmed(peer_id, cells)`` with cells newly confirmed by the double-check, during :meth:`poll`.
+    first_sequence : int, optional
+        Sequence number of the first message; default from the wall clock (centiseconds, mod 2**32), so
+        that a restarted companion is not taken for a replayer.
+    multicast_interface : str
+        With ``mode="multicast"``: the local interface address joining the groups.
+
+    Attributes
+    ----------
+    counters : MeshCounters
+    """
+
+    def __init__(
+        self,
+        node_id: int,
+        key: bytes,
+        *,
+        grid_cells: int,
+        peers: Iterable[str | tuple[str, int]] = (),
+        host: str = "0.0.0.0",
+        port: int = 0,
+        mode: Mode = "unicast",
+        team_size: int = NO_ID,
+        clock: Callable[[], float] | None = None,
+        peer_timeout_s: float = 3.0,
+        max_age_s: float | None = 5.0,
+        replay_window: int = 64,
+        detection_repeat_s: float = 0.25,
+        relay_detection: bool = True,
+        on_confirmed: Callable[[int, frozenset[int]], None] | None = None,
+        first_sequence: int | None = None,
+        multicast_interface: str = "0.0.0.0",
+    ) -> None:
+        if isinstance(node_id, bool) or not 0 <= node_id < NO_ID:
+            raise ValueError(f"node_id must be within 0 .. {NO_ID - 1}, got {node_id!r}")
+        if not 1 <= team_size <= NO_ID or node_id >= team_size:
+            raise ValueError(f"team_size must be within {node_id + 1} .. {NO_ID}, got {team_size}")
+        if mode not in ("unicast", "broadcast", "multicast"):
+            raise ValueError(f"mode must be unicast, broadcast or multicast, got {mode!r}")
+        if not peer_timeout_s > 0 or not detection_repeat_s > 0:
+            raise ValueError("peer_timeout_s and detection_repeat_s must be > 0")
+        encode(ShareMessage(node_id, n_cells=grid_cells), key)  # checks the key and the grid size
+        self.node_id = int(node_id)
+        self.team_size = int(team_size)
+        self.grid_cells = int(grid_cells)
+        self.mode: Mode = mode
+        self.peer_timeout_s = float(peer_timeout_s)
+        self.detection_repeat_s = float(detection_repeat_s)
+        self.relay_detection = bool(relay_detection)
+        self.on_confirmed = on_confirmed
+        self.counters = MeshCounters()
+        self.destinations: list[tuple[str, int]] = [p if isinstance(p, tuple) else parse_peer(p) for p in peers]
+        self._key = bytes(key)
+        self._guard = ReplayGuard(window=replay_window, max_age_s=max_age_s)
+        if clock is None:
+            t0 = time.monotonic()
+            clock = lambda: time.monotonic() - t0  # noqa: E731
+        self._clock = clock
+        self._sequence = _default_first_sequence() if first_sequence is None else int(first_sequence) & 0xFFFFFFFF
+        self._peers: dict[int, _Peer] = {}
+        self._status: dict[int, PeerStatus] = {}
+        self._pending: dict[int, set[int]] = {}
+        self._resolved: dict[tuple[str, int], tuple[str, int]] = {}
+        self._last_published: ShareMessage | None = None
+        self._last_send_s: float | None = None
+        self._team_detection: tuple[int, float, float] | None = None
+        self._detection_published = False
+        self._ended = False
+        self._sock = self._open(host, port, multicast_interface)
+
+    # -----------------------------------------------------------------------------------------------------
+    # lifecycle
+
+    def _open(self, host: str, port: int, multicast_interface: str) -> socket.socket:
+        with contextlib.ExitStack() as stack:
+            sock = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
+            if self.mode == "broadcast":
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
+            if self.mode == "multicast":
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.bind((host, port))
+            if self.mode == "multicast":
+                sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
+                iface = socket.inet_aton(multicast_interface)
+                for group in sorted({h for h, _ in self.destinations}):
+                    if not ipaddress.ip_address(group).is_multicast:
+                        raise ValueError(f"multicast mode: {group} is not a multicast group")
+                    mreq = struct.pack("4s4s", socket.inet_aton(group), iface)
+                    sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, mreq)
+            sock.setblocking(False)
+            stack.pop_all()  # keep it open: the link owns it from here
+            return sock
+
+    @classmethod
+    def from_config(
+        cls, config: CompanionConfig, *, grid_cells: int, clock: Callable[[], float] | None = None,
+        host: str = "0.0.0.0", **kwargs: Any,
+    ) -> MeshLink:
+        """A link from the ``[uav]`` and ``[mesh]`` sections of a configuration.
+
+        Parameters
+        ----------
+        config : CompanionConfig
+            Its ``uav.index`` is the node id; ``mesh.port``, ``mesh.peers``, ``mesh.team_size`` and
+            ``mesh.key_file`` (loaded with :func:`~companion.mesh_link.codec.load_key`) are used.
+        grid_cells : int
+            ``ExplorationGrid.n_cells``.
+        clock : callable, optional
+            Mission time, s.
+        host : str
+            Address to bind.
+        **kwargs
+            Further :class:`MeshLink` parameters.
+
+        Raises
+        ------
+        ValueError
+            Without ``mesh.key_file``.
+        companion.mesh_link.codec.MeshKeyError
+            For a bad key file.
+        """
+        mesh = config.mesh
+        if mesh.key_file is None:
+            raise ValueError("mesh.key_file is required to share observations")
+        return cls(config.uav.index, load_key(Path(mesh.key_file)), grid_cells=grid_cells, peers=mesh.peers,
+                   host=host, port=mesh.port, team_size=mesh.team_size, clock=clock, **kwargs)
+
+    def __enter__(self) -> MeshLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop repeating and close the socket (idempotent)."""
+        self._ended = True
+        self._sock.close()
+
+    @property
+    def closed(self) -> bool:
+        """The socket is closed."""
+        return self._sock.fileno() < 0
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """The bound ``(host, port)``."""
+        host, port = self._sock.getsockname()[:2]
+        return str(host), int(port)
+
+    def fileno(self) -> int:
+        """The socket's file descriptor (readable when :meth:`poll` has datagrams to read)."""
+        return self._sock.fileno()
+
+    def end_mission(self) -> None:
+        """Stop repeating the detection (the mission is over); the link keeps sending and receiving."""
+        self._ended = True
+
+    # -----------------------------------------------------------------------------------------------------
+    # sending
+
+    def make_message(self, **fields: Any) -> ShareMessage:
+        """A message of this link (its sender id and grid size) with the given other fields."""
+        return ShareMessage(sender_id=self.node_id, n_cells=self.grid_cells, **fields)
+
+    def publish(self, message: ShareMessage) -> ShareMessage:
+        """Stamp and send one message to every destination.
+
+        The link sets ``sender_id`` (its node id), ``sequence`` (the next one) and ``timestamp_s`` (its
+        clock), and, with ``relay_detection``, fills in the team's detection when ``message`` has none.
+
+        Parameters
+        ----------
+        message : ShareMessage
+            The observation; its ``n_cells`` must be the link's ``grid_cells``.
+
+        Returns
+        -------
+        ShareMessage
+            The message as sent.
+
+        Raises
+        ------
+        ValueError
+            For a message of another grid size.
+        """
+        if message.n_cells != self.grid_cells:
+            raise ValueError(f"message for a grid of {message.n_cells} cells, the link's has {self.grid_cells}")
+        if message.target_detected:
+            assert message.detector_id is not None
+            own = message.detector_id == self.node_id
+            if self._team_detection is None or (own and self._team_detection[0] != self.node_id):
+                self._team_detection = (message.detector_id, message.target_x_m, message.target_y_m)
+        elif self.relay_detection and self._team_detection is not None:
+            d, x, y = self._team_detection
+            message = dataclasses.replace(message, target_detected=True, detector_id=d, target_x_m=x, target_y_m=y)
+        return self._send(message)
+
+    def _send(self, message: ShareMessage) -> ShareMessage:
+        now = self._clock()
+        message = dataclasses.replace(message, sender_id=self.node_id, sequence=self._sequence, timestamp_s=now)
+        self._sequence = (self._sequence + 1) & 0xFFFFFFFF
+        data = encode(message, self._key)
+        for dest in self.destinations:
+            try:
+                self._sock.sendto(data, self._resolve(dest))
+                self.counters.sent += 1
+            except OSError as e:
+                self.counters.send_errors += 1
+                log.debug("mesh: cannot send to %s:%d: %s", dest[0], dest[1], e)
+        self._last_published = message
+        self._last_send_s = now
+        if message.target_detected:
+            self._detection_published = True
+        return message
+
+    def _resolve(self, dest: tuple[str, int]) -> tuple[str, int]:
+        addr = self._resolved.get(dest)
+        if addr is None:
+            info = socket.getaddrinfo(dest[0], dest[1], socket.AF_INET, socket.SOCK_DGRAM)
+            addr = self._resolved[dest] = info[0][4][:2]
+        return addr
+
+    def _repeat(self, now: float) -> None:
+        if self._ended or not self._detection_published or self._last_published is None:
+            return
+        if self._last_send_s is not None and now - self._last_send_s < self.detection_repeat_s:
+            return
+        if self.unacked_peers():
+            self._send(self._last_published)
+            self.counters.resent += 1
+
+    # -----------------------------------------------------------------------------------------------------
+    # receiving
+
+    def poll(self, *, max_datagrams: int = 1000, repeat: bool = True) -> list[ShareMessage]:
+        """Read every waiting datagram without blocking; then repeat a pending detection when due.
+
+        Parameters
+        ----------
+        max_datagrams : int
+            Read at most this many datagrams in one call.
+        repeat : bool
+            Re-publish an unacknowledged detection when ``detection_repeat_s`` has passed.
+
+        Returns
+        -------
+        list of ShareMessage
+            The accepted messages, in arrival order (none once the link is closed).
+        """
+        accepted: list[ShareMessage] = []
+        if self.closed:
+            return accepted
+        for _ in range(max_datagrams):
+            try:
+                data, addr = self._sock.recvfrom(_RECV_BYTES)
+            except (BlockingIOError, InterruptedError):
+                break
+            except (ConnectionResetError, ConnectionRefusedError):  # ICMP echo of an earlier send
+                continue
+            m = self.receive_datagram(data, addr)
+            if m is not None:
+                accepted.append(m)
+        now = self._clock()
+        self._update_status(now)
+        if repeat:
+            self._repeat(now)
+        return accepted
+
+    def receive_datagram(self, data: bytes, address: tuple[str, int] = ("", 0)) -> ShareMessage | None:
+        """Check one datagram and apply it to the peer table (what :meth:`poll` does with each).
+
+        Parameters
+        ----------
+        data : bytes
+            The datagram.
+        address : tuple of (str, int)
+            Its source address.
+
+        Returns
+        -------
+        ShareMessage or None
+            The message, or ``None`` when rejected (counted in :attr:`counters`). Never raises for any ``data``.
+        """
+        c = self.counters
+        c.received += 1
+        now = self._clock()
+        try:
+            m = decode(data, self._key, grid_cells=self.grid_cells)
+            if m.sender_id == self.node_id:
+                c.dropped += 1
+                c.own += 1
+                c.by_reason["own"] = c.by_reason.get("own", 0) + 1
+                return None
+            if m.sender_id >= self.team_size:
+                raise MeshDecodeError(DecodeReason.UNKNOWN_SENDER, f"sender {m.sender_id} >= team {self.team_size}")
+            self._guard.accept(m, now)
+        except MeshDecodeError as e:
+            self._count_rejection(e.reason)
+            log.debug("mesh: dropped a datagram from %s: %s", address, e)
+            return None
+        self._apply(m, (str(address[0]), int(address[1])), now)
+        c.applied += 1
+        return m
+
+    def _count_rejection(self, reason: DecodeReason) -> None:
+        c = self.counters
+        c.dropped += 1
+        c.by_reason[reason.value] = c.by_reason.get(reason.value, 0) + 1
+        if reason == DecodeReason.FORGED:
+            c.forged += 1
+        elif reason == DecodeReason.DUPLICATE:
+            c.duplicate += 1
+        elif reason == DecodeReason.REPLAYED:
+            c.replayed += 1
+        elif reason == DecodeReason.STALE:
+            c.late += 1
+        elif reason in _MALFORMED_REASONS:
+            c.malformed += 1
+
+    def _apply(self, m: ShareMessage, address: tuple[str, int], now: float) -> None:
+        p = self._peers.get(m.sender_id)
+        if p is None:
+            p = self._peers[m.sender_id] = _Peer(address, now, now, m)
+        else:
+            p.messages += 1
+            p.last_heard_s = now
+            p.address = address
+            if m.sequence > p.latest.sequence:
+                p.previous, p.latest = p.latest, m
+            elif p.previous is None or m.sequence > p.previous.sequence:
+                p.previous = m  # arrived out of order, still one of the two latest
+        self._status[m.sender_id] = "live"
+        if m.target_detected:
+            p.acked_detection = True
+            if self._team_detection is None:
+                assert m.detector_id is not None
+                self._team_detection = (m.detector_id, m.target_x_m, m.target_y_m)
+                log.info("mesh: target detected by uav %d at (%.2f, %.2f) m, heard from uav %d",
+                         m.detector_id, m.target_x_m, m.target_y_m, m.sender_id)
+                if self.relay_detection and self._last_published is not None and not self._ended:
+                    self._send(dataclasses.replace(self._last_published, target_detected=True,
+                                                   detector_id=m.detector_id, target_x_m=m.target_x_m,
+                                                   target_y_m=m.target_y_m))
+                    self.counters.resent += 1
+        if p.previous is not None:
+            new = (p.latest.explored & p.previous.explored) - p.delivered
+            if new:
+                p.delivered |= new
+                self._pending.setdefault(m.sender_id, set()).update(new)
+                if self.on_confirmed is not None:
+                    self.on_confirmed(m.sender_id, frozenset(new))
+
+    def _update_status(self, now: float) -> None:
+        for pid, p in self._peers.items():
+            status: PeerStatus = "live" if now - p.last_heard_s <= self.peer_timeout_s else "lost"
+            if self._status.get(pid) != status:
+                log.info("mesh: uav %d is %s (last heard %.1f s ago)", pid, status, now - p.last_heard_s)
+                self._status[pid] = status
+
+    # -----------------------------------------------------------------------------------------------------
+    # queries
+
+    def peer_status(self, peer_id: int) -> PeerStatus:
+        """``"live"`` (heard within the timeout), ``"lost"`` (heard before, not since) or ``"unknown"``."""
+        p = self._peers.get(peer_id)
+        if p is None:
+            return "unknown"
+        return "live" if self._clock() - p.last_heard_s <= self.peer_timeout_s else "lost"
+
+    def live_peers(self) -> list[int]:
+        """Ids of the live peers, ascending."""
+        now = self._clock()
+        return sorted(pid for pid, p in self._peers.items() if now - p.last_heard_s <= self.peer_timeout_s)
+
+    def peers(self) -> dict[int, PeerInfo]:
+        """A snapshot of the peer table, by peer id."""
+        now = self._clock()
+        return {
+            pid: PeerInfo(pid, p.address, p.first_heard_s, p.last_heard_s, now - p.last_heard_s <= self.peer_timeout_s,
+                          p.messages, p.latest, p.acked_detection)
+            for pid, p in sorted(self._peers.items())
+        }
+
+    def confirmed_cells(self, peer_id: int) -> frozenset[int]:
+        """Explored cells of a peer confirmed by the double-check: those in both of its two latest messages."""
+        p = self._peers.get(peer_id)
+        if p is None or p.previous is None:
+            return frozenset()
+        return p.latest.explored & p.previous.explored
+
+    def take_confirmed(self) -> dict[int, frozenset[int]]:
+        """Cells newly confirmed since the last call, by peer id (each cell handed out once per peer)."""
+        out = {pid: frozenset(cells) for pid, cells in self._pending.items() if cells}
+        self._pending.clear()
+        return out
+
+    def team_explored(self) -> frozenset[int]:
+        """Union of every peer's confirmed cells."""
+        out: set[int] = set()
+        for pid in self._peers:
+            out |= self.confirmed_cells(pid)
+        return frozenset(out)
+
+    @property
+    def team_detection(self) -> tuple[int, float, float] | None:
+        """The team's detection ``(detector_id, x_m, y_m)``: this link's own or the first heard; ``None``."""
+        return self._team_detection
+
+    def unacked_peers(self) -> list[int]:
+        """Live peers that have not acknowledged the detection (empty without a published detection)."""
+        if not self._detection_published:
+            return []
+        now = self._clock()
+        return sorted(pid for pid, p in self._peers.items()
+                      if now - p.last_heard_s <= self.peer_timeout_s and not p.acked_detection)
+
+    @property
+    def detection_acked(self) -> bool:
+        """A detection was published and every live peer has acknowledged it."""
+        return self._detection_published and not self.unacked_peers()
+
+    @property
+    def last_published(self) -> ShareMessage | None:
+        """The latest message sent (as stamped)."""
+        return self._last_published
