@@ -44,7 +44,10 @@ from companion.vision import (
 from companion.vision import Pose as CameraPose
 from companion.world import ExplorationGrid, KnownMap
 
-__all__ = ["Mission", "MissionResult"]
+__all__ = ["LAWNMOWER_CLEARANCE_M", "Mission", "MissionResult"]
+#: Lanes keep this far from obstacles: d_c (0.3 m) + half the frame (0.15 m) + one second of the paper's drift
+#: (0.2 m) and some overshoot, so that the reflex has room to act before the frame touches.
+LAWNMOWER_CLEARANCE_M = 0.8
 log = logging.getLogger("companion.mission")
 
 
@@ -123,7 +126,7 @@ class Mission:
         planner = self.cfg.planner
         if planner.policy != "lawnmower":
             raise ValueError(f"planner.policy = {planner.policy!r}: only 'lawnmower' is available in this build")
-        plan = lawnmower_path(self.known_map, self.cfg.mission.search_altitude_m,
+        plan = lawnmower_path(self.known_map, self.cfg.mission.search_altitude_m, clearance_m=LAWNMOWER_CLEARANCE_M,
                               start_xy_m=(self.start.x_m, self.start.y_m))
         return LawnmowerPolicy(plan.waypoints_m, self.speeds)
 

@@ -33,7 +33,11 @@ class Policy(Protocol):
 
 
 class LawnmowerPolicy:
-    """Follow waypoints with the paper's actions: turn towards the next one, then fly Forward.
+    """Follow a waypoint path with the paper's actions: turn towards a point ahead on the path, else Forward.
+
+    Steering is pure pursuit: the UAV aims at the point ``lookahead_m`` further along the current path
+    segment than its own projection on it, so a sideways offset from the lane (drift, a reflex) is turned
+    out instead of flown along; a turn is chosen when the bearing error exceeds half a turn step.
 
     Parameters
     ----------
@@ -41,13 +45,18 @@ class LawnmowerPolicy:
         World ENU waypoints (e.g. :func:`companion.planner.lawnmower.lawnmower_path`).
     speeds : ActionSpeeds
     reach_m : float
-        A waypoint counts as reached within this distance (default: one Forward step).
+        A waypoint counts as reached within this distance (default: 0.6 of a Forward step).
+    lookahead_m : float
+        Pure-pursuit look-ahead (default: 1.5 Forward steps).
     """
 
-    def __init__(self, waypoints_m: np.ndarray, speeds: ActionSpeeds, reach_m: float | None = None) -> None:
+    def __init__(self, waypoints_m: np.ndarray, speeds: ActionSpeeds, reach_m: float | None = None,
+                 lookahead_m: float | None = None) -> None:
         self.waypoints_m = np.asarray(waypoints_m, dtype=float).reshape(-1, 2)
         self.speeds = speeds
-        self.reach_m = reach_m if reach_m is not None else 0.6 * speeds.v_x_m_s * speeds.t_f_s
+        step = speeds.v_x_m_s * speeds.t_f_s
+        self.reach_m = reach_m if reach_m is not None else 0.6 * step
+        self.lookahead_m = lookahead_m if lookahead_m is not None else 1.5 * step
         self.index = 0
 
     @property
@@ -55,8 +64,27 @@ class LawnmowerPolicy:
         """All waypoints reached."""
         return self.index >= len(self.waypoints_m)
 
+    def _aim(self, x: float, y: float) -> np.ndarray:
+        r"""The pursuit point on the segment a -> b.
+
+        With :math:`t = \mathrm{clip}((p - a)\cdot(b - a) / |b - a|^2, 0, 1)` it is
+        :math:`a + t (b - a) + L \hat{(b - a)}`, or b itself when less than L remains.
+        """
+        b = self.waypoints_m[self.index]
+        if self.index == 0:
+            return b
+        a = self.waypoints_m[self.index - 1]
+        ab = b - a
+        length = float(np.hypot(*ab))
+        if length < 1e-9:
+            return b
+        t = min(max(float(np.dot((x, y) - a, ab)) / (length * length), 0.0), 1.0)
+        if (1.0 - t) * length <= self.lookahead_m:
+            return b
+        return a + (t + self.lookahead_m / length) * ab
+
     def decide(self, pose: Pose) -> Action:
-        """Turn when the bearing error exceeds half a turn step, else Forward; Hover when done."""
+        """Turn when the bearing error to the pursuit point exceeds half a turn step, else Forward; Hover when done."""
         while not self.done:
             wx, wy = self.waypoints_m[self.index]
             if math.hypot(wx - pose.x_m, wy - pose.y_m) > self.reach_m:
@@ -64,8 +92,8 @@ class LawnmowerPolicy:
             self.index += 1
         if self.done:
             return Action.HOVER
-        wx, wy = self.waypoints_m[self.index]
-        bearing_err = wrap_pi(math.atan2(wy - pose.y_m, wx - pose.x_m) - pose.yaw_rad)
+        ax, ay = self._aim(pose.x_m, pose.y_m)
+        bearing_err = wrap_pi(math.atan2(ay - pose.y_m, ax - pose.x_m) - pose.yaw_rad)
         half_turn = 0.5 * self.speeds.v_psi_rad_s * self.speeds.t_f_s
         if bearing_err > half_turn:
             return Action.TURN_LEFT

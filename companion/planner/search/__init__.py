@@ -1,0 +1,15 @@
+"""The search model (the paper's Ob-Dec-POMDP) for the generic ABT solver, and its policy.
+
+* :class:`SearchModel`: states, search actions, observations, rewards (options A / B), heuristic, as a
+  compiled model of :class:`companion.planner.abt.ABTSolver`.
+* :class:`AbtPolicy`: :class:`companion.policy.Policy` over the model (decide / observe / peer cells).
+* :class:`AbstractSearchSim`: the model's own abstract world (truth pose with the paper's noise, a
+  fixed target), for tests and benchmarks.
+"""
+
+from .model import REWARDS, SearchModel, divided_zone
+from .policy import STRATEGIES, AbtPolicy
+from .sim import AbstractSearchSim, SimResult, run_episode
+
+__all__ = ["REWARDS", "STRATEGIES", "AbstractSearchSim", "AbtPolicy", "SearchModel", "SimResult", "divided_zone",
+           "run_episode"]

@@ -1,0 +1,611 @@
+r"""The paper's Ob-Dec-POMDP search model for one UAV, as a compiled model of the generic ABT solver.
+
+The solver (:mod:`companion.planner.abt`) knows nothing of UAVs; everything about them is here.
+
+State (one ``int64``, bit fields from the least significant bit)
+-----------------------------------------------------------------
+========== ======= ===============================================================================
+field      bits    meaning
+========== ======= ===============================================================================
+``ix``     ``bx``  x lattice index, ``x = x_min + ix * q`` (``q = lattice_m``, default 0.1 m)
+``iy``     ``by``  y lattice index, ``y = y_min + iy * q``
+``iyaw``   7       yaw bin, ``psi = iyaw * dpsi`` (``dpsi = 5 deg``: the turn ``v_psi t_f`` is 6 bins
+                   and the paper's yaw noise N(0, 5 deg) is one bin)
+``iz``     3       altitude level, ``z = z_min + iz * v_z t_f`` (altitude is exact: downward laser)
+``it``     ``bt``  target: index into the searchable cells of the :class:`ExplorationGrid`
+``done``   1       absorbing terminal state (after a detection or a collision)
+``seen``   ``nb``  cells explored *in this simulated history*, as an alias bitset: cell ``(r, c)`` owns
+                   bit ``(r mod A) * B + (c mod B)``
+========== ======= ===============================================================================
+
+The explored set of the mission is too large for the state. It lives in the model data
+(``explored``, one byte per cell) and is fixed within a planning step (documented choice): the policy
+writes the mission's explored cells there before each decision. The ``seen`` bitset only remembers
+what a simulated history explored itself, so a history is not paid twice for one cell. Cells that
+alias (``A`` rows or ``B`` columns apart, ``A x B <= nb``, at least 5 x 5) share a bit: the second one
+seen in a history earns nothing. That errs on the side of less reward, and histories of the tree's
+depth rarely reach it.
+
+Actions (the search actions; avoidance actions belong to the reflex, not to the search)
+-----------------------------------------------------------------------------------------
+``0 FORWARD, 1 TURN_LEFT, 2 TURN_RIGHT, 3 HOVER, 4 GO_UP, 5 GO_DOWN`` (the order of
+:data:`companion.actions.SEARCH_ACTIONS`). The transition is the paper's Eq. (3)-(4)::
+
+    P_r(t+1) = P_r(t) + T_r(t) dP_r(t),    dP_r(t) = V_m(t) dt + P_wt(t)
+
+    T_r = [[cos(psi + psi_w), -sin(psi + psi_w)], [sin(psi + psi_w), cos(psi + psi_w)]]  (x, y block)
+
+    x_w, y_w ~ N(0, sigma_xy = 0.2 m),  psi_w ~ N(0, sigma_psi = 5 deg)   (every manoeuvre)
+    Forward: dx_body = v_x t_f;  Turn: psi += +-v_psi t_f;  Go-up / Go-down: z += +-v_z t_f (exact)
+
+and the new pose is rounded onto the lattice. Numbers come from numba's generator (``np.random``
+inside jitted code), which the solver seeds.
+
+Observations
+------------
+``obs = detected | collision << 1 | out_of_zone << 2 | (first_new_cell + 1) << 3`` where
+``first_new_cell`` is the smallest id among the cells newly explored by this step (``-1``: none).
+
+* Footprint: the camera looks down (70 deg HFOV, 4:3), image width across the body. A point
+  ``p`` is in view when, in the body frame ``(f, l) = R(-psi) (p - (x, y))``,
+  ``|f| <= z tan(vfov / 2)`` and ``|l| <= z tan(hfov / 2)``, ``tan(vfov / 2) = 3/4 tan(hfov / 2)``.
+* A cell is explored when its centre is in view and it is searchable. Occlusion by obstacles is not
+  modelled here (the mission's explored set, from :func:`companion.vision.footprint_cells`, is).
+* The target (at its cell's centre) in view is detected with probability
+  ``p_d(z) = p_0`` for ``z <= z_good`` (0.95, 3.5 m), ``p_0 max(0, 1 - (z - z_good) / z_good)`` above.
+  No false positives.
+
+Rewards (the paper's table, options A / B)
+-------------------------------------------
+``r = c(a) + 60 n_new + 300 [detected] - 700 / 350 [hit an obstacle] - 600 [out of flying zone]`` with
+the action costs ``c``: Forward -10 / -3, Turns -10 / -5, Go-up and Go-down -10 / -10, Hover
+-10 / -50. (The table's +400 rewards belong to the avoidance actions, which the search never picks.)
+
+* Hitting an obstacle: a lattice point of the move (sampled every lattice step) lies within
+  ``uav_radius_m`` of the known map at the new altitude (a precomputed ``blocked[ix, iy, iz]`` lookup,
+  so the step is O(1) per sample). Terminal.
+* Out of flying zone: the new position is outside the zone (the hall shrunk by ``uav_radius_m``, and
+  with strategy *divided* the UAV's assigned rectangle), or the altitude would leave
+  ``[min_altitude_m, max_altitude_m]``. The move is refused (the UAV stays), not terminal.
+* Detection is terminal.
+
+Heuristic
+---------
+``h(s) = max_u gamma^(d(s, u) / (v_x t_f)) U(u) / (1 - gamma^k_c)``, ``U(u) = 60 + 300 p_0 b(u)``, over
+unexplored searchable cells ``u``, with ``d`` the collision-free path length (8-connected Dijkstra on a
+``2 q`` lattice at the state's altitude level, computed in -log space:
+``cost = -ln(U(u) / (1 - gamma^k_c)) + (d / v_x t_f) (-ln gamma)``), ``b`` the target belief and
+``k_c = cell / (v_x t_f)``. It is the discounted value of reaching the nearest valuable unexplored cell
+and then exploring one new cell every ``k_c`` steps (an optimistic continuation, as UCB wants), larger
+near unexplored belief mass. Without the continuation factor its gradient, ``(1 - gamma) h`` per step,
+was below the noise of the action values and the UAV wandered once its surroundings were explored.
+It is recomputed whenever the explored set or the belief changes (:meth:`SearchModel.refresh`).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections.abc import Iterable, Sequence
+
+import numba
+import numpy as np
+
+from companion.actions import ActionSpeeds
+from companion.world import ExplorationGrid, KnownMap
+
+__all__ = [
+    "FORWARD",
+    "GO_DOWN",
+    "GO_UP",
+    "HOVER",
+    "N_ACTIONS",
+    "REWARDS",
+    "TURN_LEFT",
+    "TURN_RIGHT",
+    "SearchModel",
+    "divided_zone",
+    "jit_heuristic",
+    "jit_legal",
+    "jit_step",
+]
+
+FORWARD, TURN_LEFT, TURN_RIGHT, HOVER, GO_UP, GO_DOWN = 0, 1, 2, 3, 4, 5
+N_ACTIONS = 6
+YAW_BITS = 7
+Z_BITS = 3
+
+#: The paper's reward table (Sec. IV-F), per option.
+REWARDS: dict[str, dict[str, float]] = {
+    "A": {"detect": 300.0, "new_cell": 60.0, "hit": -700.0, "out_of_zone": -600.0, "forward": -10.0,
+          "turn": -10.0, "up_down": -10.0, "hover": -10.0, "avoidance": 400.0},
+    "B": {"detect": 300.0, "new_cell": 60.0, "hit": -350.0, "out_of_zone": -600.0, "forward": -3.0,
+          "turn": -5.0, "up_down": -10.0, "hover": -50.0, "avoidance": 400.0},
+}
+
+# ints layout
+(_BX, _BY, _BT, _SH_Y, _SH_YAW, _SH_Z, _SH_T, _SH_DONE, _SH_SEEN, _NX, _NY, _NYAW, _NZ, _NCOLS, _NROWS,
+ _ALIAS_A, _ALIAS_B, _NT, _HX, _HY, _HF) = range(21)
+# fl layout
+(_X0, _Y0, _Q, _GX0, _GY0, _CELL, _VX, _VPSI, _VZ, _SXY, _SPSI, _TANH, _TANV, _PD0, _ZGOOD, _ZMIN, _DYAW,
+ _R_DET, _R_NEW, _R_HIT, _R_OUT) = range(21)
+
+
+def divided_zone(grid: ExplorationGrid, index: int, n_uavs: int, axis: str = "x") -> tuple[float, float, float, float]:
+    """Zone of UAV ``index`` under strategy *divided*: the hall cut into ``n_uavs`` equal strips.
+
+    Parameters
+    ----------
+    grid : ExplorationGrid
+    index, n_uavs : int
+        UAV index (0-based, west to east for ``axis='x'``) and team size.
+    axis : {'x', 'y'}
+        Strips across x (default) or y.
+
+    Returns
+    -------
+    (x0, y0, x1, y1) : tuple of float
+        The zone rectangle, metres.
+    """
+    if not 0 <= index < n_uavs:
+        raise ValueError(f"index {index} not in 0..{n_uavs - 1}")
+    x0, y0, x1, y1 = grid.x_min_m, grid.y_min_m, grid.x_max_m, grid.y_max_m
+    if axis == "x":
+        w = (x1 - x0) / n_uavs
+        return x0 + index * w, y0, x0 + (index + 1) * w, y1
+    h = (y1 - y0) / n_uavs
+    return x0, y0 + index * h, x1, y0 + (index + 1) * h
+
+
+# ------------------------------------------------------------------------------------------------------
+# compiled model functions
+# ------------------------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def _fields(ints, s):
+    ix = s & ((1 << ints[_BX]) - 1)
+    iy = (s >> ints[_SH_Y]) & ((1 << ints[_BY]) - 1)
+    iyaw = (s >> ints[_SH_YAW]) & ((1 << YAW_BITS) - 1)
+    iz = (s >> ints[_SH_Z]) & ((1 << Z_BITS) - 1)
+    it = (s >> ints[_SH_T]) & ((1 << ints[_BT]) - 1)
+    done = (s >> ints[_SH_DONE]) & 1
+    seen = s >> ints[_SH_SEEN]
+    return ix, iy, iyaw, iz, it, done, seen
+
+
+@numba.njit(cache=True)
+def _pack(ints, ix, iy, iyaw, iz, it, done, seen):
+    return np.int64(ix | (iy << ints[_SH_Y]) | (iyaw << ints[_SH_YAW]) | (iz << ints[_SH_Z])
+                    | (it << ints[_SH_T]) | (done << ints[_SH_DONE]) | (seen << ints[_SH_SEEN]))
+
+
+@numba.njit(cache=True)
+def _in_view(fl, x, y, z, c, s, px, py):
+    """Footprint test: ``(f, l) = R(-psi)(p - (x, y))``, ``|f| <= z tan(vfov/2)``, ``|l| <= z tan(hfov/2)``."""
+    dx = px - x
+    dy = py - y
+    f = c * dx + s * dy
+    lat = -s * dx + c * dy
+    return abs(f) <= z * fl[_TANV] and abs(lat) <= z * fl[_TANH]
+
+
+@numba.njit(cache=True)
+def _p_detect(fl, z):
+    """``p_d(z) = p_0`` up to ``z_good``, then falling linearly to 0 at ``2 z_good``."""
+    if z <= fl[_ZGOOD]:
+        return fl[_PD0]
+    return fl[_PD0] * max(0.0, 1.0 - (z - fl[_ZGOOD]) / fl[_ZGOOD])
+
+
+@numba.njit(cache=True)
+def jit_step(data, s, a):
+    """Generative step ``(s, a) -> (s', o, r, terminal)`` of the search model (module docstring)."""
+    ints, fl, cost, blocked, zone, explored, searchable, target_cells, alias, _hfield = data
+    ix, iy, iyaw, iz, it, done, seen = _fields(ints, s)
+    if done == 1:
+        return np.int64(s), np.int64(0), 0.0, True
+    q = fl[_Q]
+    nyaw = ints[_NYAW]
+    r = cost[a]
+    obs = 0
+    # --- transition, Eq. (3)-(4): P(t+1) = P(t) + T_r (V_m dt + P_w)
+    psi = iyaw * fl[_DYAW]
+    psi_w = np.random.normal(0.0, fl[_SPSI])
+    x_w = np.random.normal(0.0, fl[_SXY])
+    y_w = np.random.normal(0.0, fl[_SXY])
+    fwd = fl[_VX] if a == FORWARD else 0.0
+    dpsi = 0.0
+    if a == TURN_LEFT:
+        dpsi = fl[_VPSI]
+    elif a == TURN_RIGHT:
+        dpsi = -fl[_VPSI]
+    c = math.cos(psi + psi_w)
+    sn = math.sin(psi + psi_w)
+    bx = fwd + x_w
+    x = fl[_X0] + ix * q
+    y = fl[_Y0] + iy * q
+    x2 = x + c * bx - sn * y_w
+    y2 = y + sn * bx + c * y_w
+    iyaw2 = round((psi + dpsi + psi_w) / fl[_DYAW]) % nyaw
+    iz2 = iz
+    if a == GO_UP:
+        iz2 = iz + 1
+    elif a == GO_DOWN:
+        iz2 = iz - 1
+    if iz2 < 0 or iz2 >= ints[_NZ]:  # altitude band: refused, out of flying zone
+        return np.int64(s), np.int64(4), r + fl[_R_OUT], False
+    jx = round((x2 - fl[_X0]) / q)
+    jy = round((y2 - fl[_Y0]) / q)
+    if jx < 0 or jy < 0 or jx >= ints[_NX] or jy >= ints[_NY] or zone[jx, jy] == 0:
+        return np.int64(s), np.int64(4), r + fl[_R_OUT], False
+    # collision: every lattice point along the move at the new altitude, O(1) lookups
+    n = max(abs(jx - ix), abs(jy - iy))
+    for k in range(n + 1):
+        kx = ix + round((jx - ix) * k / max(n, 1))
+        ky = iy + round((jy - iy) * k / max(n, 1))
+        if blocked[kx, ky, iz2] != 0:
+            s2 = _pack(ints, kx, ky, iyaw2, iz2, it, 1, seen)
+            return s2, np.int64(2), r + fl[_R_HIT], True
+    # --- observation: explored cells and detection in the footprint at the new pose
+    z = fl[_ZMIN] + iz2 * fl[_VZ]
+    xq = fl[_X0] + jx * q
+    yq = fl[_Y0] + jy * q
+    psi2 = iyaw2 * fl[_DYAW]
+    c2 = math.cos(psi2)
+    s2n = math.sin(psi2)
+    reach = z * math.sqrt(fl[_TANH] * fl[_TANH] + fl[_TANV] * fl[_TANV])
+    cell = fl[_CELL]
+    c0 = max(0, math.floor((xq - reach - fl[_GX0]) / cell))
+    c1 = min(ints[_NCOLS] - 1, math.floor((xq + reach - fl[_GX0]) / cell))
+    r0 = max(0, math.floor((yq - reach - fl[_GY0]) / cell))
+    r1 = min(ints[_NROWS] - 1, math.floor((yq + reach - fl[_GY0]) / cell))
+    first = -1
+    ncols = ints[_NCOLS]
+    for row in range(r0, r1 + 1):
+        for col in range(c0, c1 + 1):
+            cid = row * ncols + col
+            if searchable[cid] == 0 or explored[cid] != 0:
+                continue
+            bit = alias[cid]
+            if (seen >> bit) & 1:
+                continue
+            cx = fl[_GX0] + (col + 0.5) * cell
+            cy = fl[_GY0] + (row + 0.5) * cell
+            if _in_view(fl, xq, yq, z, c2, s2n, cx, cy):
+                seen |= np.int64(1) << bit
+                r += fl[_R_NEW]
+                if first < 0:
+                    first = cid
+    obs = (first + 1) << 3
+    tc = target_cells[it]
+    tr = tc // ncols
+    tcol = tc - tr * ncols
+    tx = fl[_GX0] + (tcol + 0.5) * cell
+    ty = fl[_GY0] + (tr + 0.5) * cell
+    if _in_view(fl, xq, yq, z, c2, s2n, tx, ty) and np.random.random() < _p_detect(fl, z):
+        s2 = _pack(ints, jx, jy, iyaw2, iz2, it, 1, seen)
+        return s2, np.int64(obs | 1), r + fl[_R_DET], True
+    return _pack(ints, jx, jy, iyaw2, iz2, it, 0, seen), np.int64(obs), r, False
+
+
+@numba.njit(cache=True)
+def jit_heuristic(data, s):
+    """``h(s)``: discounted value of reaching the best unexplored cell (0 when terminal)."""
+    ints = data[0]
+    hfield = data[9]
+    ix, iy, _iyaw, iz, _it, done, _seen = _fields(ints, s)
+    if done == 1:
+        return 0.0
+    f = ints[_HF]
+    return hfield[min(ix // f, ints[_HX] - 1), min(iy // f, ints[_HY] - 1), iz]
+
+
+@numba.njit(cache=True)
+def jit_legal(data, s, out):
+    """Legal mask: all search actions, minus Go-up at the top level and Go-down at the bottom one.
+
+    Altitude is exact, so it is a function of the action history, as the solver's legality rule needs.
+    """
+    ints = data[0]
+    _ix, _iy, _iyaw, iz, _it, done, _seen = _fields(ints, s)
+    out[:] = done == 0
+    if done == 0:
+        out[GO_UP] = iz < ints[_NZ] - 1
+        out[GO_DOWN] = iz > 0
+
+
+@numba.njit(cache=True)
+def _dijkstra_value(free, src_cost, step_cost):
+    """Max-product value field by Dijkstra in -log space on an 8-connected lattice.
+
+    ``cost(p) = min_u src_cost(u) + k(p, u) step_cost`` with ``k`` the lattice path length in
+    lattice steps (1 or sqrt 2 per move); returns ``exp(-cost)`` (0 where unreachable).
+    """
+    nx, ny = free.shape
+    cost = np.full((nx, ny), np.inf)
+    heap = [(0.0, 0, 0)]
+    heap.pop()
+    for i in range(nx):
+        for j in range(ny):
+            if np.isfinite(src_cost[i, j]):
+                cost[i, j] = src_cost[i, j]
+                heap.append((src_cost[i, j], i, j))
+    heapq.heapify(heap)
+    d2 = math.sqrt(2.0)
+    while len(heap) > 0:
+        cst, i, j = heapq.heappop(heap)
+        if cst > cost[i, j]:
+            continue
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                if di == 0 and dj == 0:
+                    continue
+                a = i + di
+                b = j + dj
+                if a < 0 or b < 0 or a >= nx or b >= ny or not free[a, b]:
+                    continue
+                nc = cst + step_cost * (d2 if di != 0 and dj != 0 else 1.0)
+                if nc < cost[a, b]:
+                    cost[a, b] = nc
+                    heapq.heappush(heap, (nc, a, b))
+    return np.exp(-cost)
+
+
+# ------------------------------------------------------------------------------------------------------
+# model object
+# ------------------------------------------------------------------------------------------------------
+
+
+class SearchModel:
+    """The search Ob-Dec-POMDP of one UAV (compiled model of :class:`~companion.planner.abt.ABTSolver`).
+
+    Parameters
+    ----------
+    known_map : KnownMap
+        The known map (collisions).
+    grid : ExplorationGrid
+        The exploration grid (cells, searchable mask).
+    speeds : ActionSpeeds
+        ``v_x, v_z, v_psi, t_f`` (v_y belongs to the avoidance actions).
+    reward_option : {'A', 'B'}
+        Row set of the paper's reward table.
+    discount : float
+        ``gamma``.
+    min_altitude_m, max_altitude_m : float
+        Altitude band; the levels are ``min + k v_z t_f`` up to ``max``.
+    search_altitude_m : float
+        Nominal search altitude (recorded; the heuristic has a field per altitude level).
+    lattice_m : float
+        Position lattice step ``q``.
+    yaw_step_deg : float
+        Yaw bin; must divide ``v_psi t_f``.
+    sigma_xy_m, sigma_yaw_deg : float
+        Pose noise per manoeuvre (paper: 0.2 m, 5 deg).
+    hfov_deg, aspect : float
+        Camera horizontal field of view and width / height.
+    p_detect, z_good_m : float
+        Detection probability inside the footprint and the altitude above which it falls.
+    uav_radius_m : float
+        A lattice point closer than this to an obstacle is a hit.
+    zone_m : (x0, y0, x1, y1), optional
+        Assigned zone (strategy *divided*); leaving it is "out of flying zone".
+    """
+
+    n_actions = N_ACTIONS
+
+    def __init__(
+        self,
+        known_map: KnownMap,
+        grid: ExplorationGrid,
+        speeds: ActionSpeeds | None = None,
+        *,
+        reward_option: str = "A",
+        discount: float = 0.95,
+        min_altitude_m: float = 0.5,
+        max_altitude_m: float = 2.5,
+        search_altitude_m: float = 1.5,
+        lattice_m: float = 0.1,
+        yaw_step_deg: float = 5.0,
+        sigma_xy_m: float = 0.2,
+        sigma_yaw_deg: float = 5.0,
+        hfov_deg: float = 70.0,
+        aspect: float = 4.0 / 3.0,
+        p_detect: float = 0.95,
+        z_good_m: float = 3.5,
+        uav_radius_m: float = 0.2,
+        zone_m: Sequence[float] | None = None,
+    ) -> None:
+        if reward_option not in REWARDS:
+            raise ValueError(f"reward_option must be 'A' or 'B', got {reward_option!r}")
+        sp = speeds or ActionSpeeds()
+        self.known_map, self.grid, self.speeds = known_map, grid, sp
+        self.reward_option = reward_option
+        self.rewards = dict(REWARDS[reward_option])
+        self.discount = float(discount)
+        self.lattice_m = q = float(lattice_m)
+        hall = known_map.hall
+        self.x0, self.y0 = hall.x_min_m, hall.y_min_m
+        nx = math.floor(hall.width_m / q + 1e-9) + 1
+        ny = math.floor(hall.depth_m / q + 1e-9) + 1
+        dz = sp.v_z_m_s * sp.t_f_s
+        nz = math.floor((max_altitude_m - min_altitude_m) / dz + 1e-9) + 1
+        if nz > (1 << Z_BITS):
+            raise ValueError("too many altitude levels")
+        self.z_levels = min_altitude_m + dz * np.arange(nz)
+        turn_deg = math.degrees(sp.v_psi_rad_s * sp.t_f_s)
+        self.dyaw = math.radians(yaw_step_deg)
+        nyaw = round(360.0 / yaw_step_deg)
+        if nyaw > (1 << YAW_BITS) or abs(turn_deg / yaw_step_deg - round(turn_deg / yaw_step_deg)) > 1e-6:
+            raise ValueError("yaw_step_deg must divide v_psi t_f and give at most 128 bins")
+        self.target_cells = np.flatnonzero(grid.searchable).astype(np.int64)
+        nt = len(self.target_cells)
+        self.target_index = np.full(grid.n_cells, -1, np.int64)
+        self.target_index[self.target_cells] = np.arange(nt)
+        bx, by, bt = (max(1, int(n - 1).bit_length()) for n in (nx, ny, nt))
+        sh_y = bx
+        sh_yaw = sh_y + by
+        sh_z = sh_yaw + YAW_BITS
+        sh_t = sh_z + Z_BITS
+        sh_done = sh_t + bt
+        sh_seen = sh_done + 1
+        nb = 63 - sh_seen
+        side = math.isqrt(nb)
+        if side < 5:
+            raise ValueError(f"only {nb} bits left for the explored bitset; use a coarser lattice")
+        aa = side
+        ab = nb // side
+        rows, cols = np.divmod(np.arange(grid.n_cells), grid.n_cols)
+        self.alias = ((rows % aa) * ab + (cols % ab)).astype(np.int64)
+        self.seen_bits = nb
+        # occupancy lookups on the lattice at each altitude level
+        gx = self.x0 + q * np.arange(nx)
+        gy = self.y0 + q * np.arange(ny)
+        px, py = np.meshgrid(gx, gy, indexing="ij")
+        blocked = np.zeros((nx, ny, nz), np.uint8)
+        for k, z in enumerate(self.z_levels):
+            pts = np.column_stack([px.ravel(), py.ravel(), np.full(px.size, z)])
+            blocked[:, :, k] = (known_map.clearance_at(pts) < uav_radius_m).reshape(nx, ny)
+        self.blocked = blocked
+        zx0, zy0 = hall.x_min_m + uav_radius_m, hall.y_min_m + uav_radius_m
+        zx1, zy1 = hall.x_max_m - uav_radius_m, hall.y_max_m - uav_radius_m
+        self.zone_m = None if zone_m is None else tuple(float(v) for v in zone_m)
+        if self.zone_m is not None:
+            zx0, zy0 = max(zx0, self.zone_m[0]), max(zy0, self.zone_m[1])
+            zx1, zy1 = min(zx1, self.zone_m[2]), min(zy1, self.zone_m[3])
+        self.zone = ((px >= zx0) & (px <= zx1) & (py >= zy0) & (py <= zy1)).astype(np.uint8)
+        self.explored = np.zeros(grid.n_cells, np.uint8)
+        self.searchable = grid.searchable.astype(np.uint8)
+        # heuristic lattice: 2q, free at each altitude level (a door's lintel blocks the upper levels)
+        hf = 2
+        self.search_altitude_m = float(search_altitude_m)
+        self.h_free = (blocked[::hf, ::hf, :] == 0) & (self.zone[::hf, ::hf, None] != 0)
+        hx, hy = self.h_free.shape[:2]
+        self.hfield = np.zeros((hx, hy, nz))
+        self._h_xy = (px[::hf, ::hf], py[::hf, ::hf])
+        self._h_step = 2 * q / (sp.v_x_m_s * sp.t_f_s)
+        r = self.rewards
+        cost = np.array([r["forward"], r["turn"], r["turn"], r["hover"], r["up_down"], r["up_down"]], np.float64)
+        tan_h = math.tan(math.radians(hfov_deg) / 2)
+        self.tan_h, self.tan_v = tan_h, tan_h / aspect
+        self.p_detect, self.z_good_m = float(p_detect), float(z_good_m)
+        self.ints = np.array([bx, by, bt, sh_y, sh_yaw, sh_z, sh_t, sh_done, sh_seen, nx, ny, nyaw, nz, grid.n_cols,
+                              grid.n_rows, aa, ab, nt, hx, hy, hf], np.int64)
+        self.fl = np.array([self.x0, self.y0, q, grid.x_min_m, grid.y_min_m, grid.cell_size_m, sp.v_x_m_s * sp.t_f_s,
+                            sp.v_psi_rad_s * sp.t_f_s, dz, sigma_xy_m, math.radians(sigma_yaw_deg), self.tan_h,
+                            self.tan_v, p_detect, z_good_m, min_altitude_m, self.dyaw, r["detect"], r["new_cell"],
+                            r["hit"], r["out_of_zone"]], np.float64)
+        self.cost = cost
+        self.jit_data = (self.ints, self.fl, self.cost, self.blocked, self.zone, self.explored, self.searchable,
+                         self.target_cells, self.alias, self.hfield)
+        self.jit_step = jit_step
+        self.jit_heuristic = jit_heuristic
+        self.jit_legal = jit_legal
+        # initial belief source (set by the policy): root pose state and target particles
+        self.root_state = 0
+        self.target_particles = self.target_cells.copy()
+        self.refresh()
+
+    # ---- encoding ------------------------------------------------------------------------------------
+    def encode(self, x_m: float, y_m: float, z_m: float, yaw_rad: float, target_cell: int, seen: int = 0,
+               done: int = 0) -> int:
+        """State of a world pose (snapped onto the lattice, altitude to the nearest level, clipped)."""
+        ix = int(np.clip(round((x_m - self.x0) / self.lattice_m), 0, self.ints[_NX] - 1))
+        iy = int(np.clip(round((y_m - self.y0) / self.lattice_m), 0, self.ints[_NY] - 1))
+        iyaw = round(yaw_rad / self.dyaw) % int(self.ints[_NYAW])
+        iz = int(np.argmin(np.abs(self.z_levels - z_m)))
+        it = int(self.target_index[target_cell])
+        if it < 0:
+            raise ValueError(f"cell {target_cell} is not searchable")
+        return int(_pack(self.ints, ix, iy, iyaw, iz, it, done, seen))
+
+    def decode(self, s: int) -> dict[str, float | int]:
+        """Fields of a state: ``x_m, y_m, z_m, yaw_rad, target_cell, done, seen``."""
+        ix, iy, iyaw, iz, it, done, seen = (int(v) for v in _fields(self.ints, np.int64(s)))
+        return {"x_m": self.x0 + ix * self.lattice_m, "y_m": self.y0 + iy * self.lattice_m,
+                "z_m": float(self.z_levels[iz]), "yaw_rad": iyaw * self.dyaw,
+                "target_cell": int(self.target_cells[it]), "done": done, "seen": seen}
+
+    def with_target(self, s: int, target_cell: int) -> int:
+        """``s`` with its target field replaced."""
+        sh, bt = int(self.ints[_SH_T]), int(self.ints[_BT])
+        return (int(s) & ~(((1 << bt) - 1) << sh)) | (int(self.target_index[target_cell]) << sh)
+
+    # ---- updates between planning steps --------------------------------------------------------------
+    def set_explored(self, cells: Iterable[int]) -> None:
+        """Mark cells explored in place (compiled functions see it without recompiling)."""
+        idx = np.fromiter((int(c) for c in cells), np.int64)
+        if idx.size:
+            self.explored[idx] = 1
+
+    def refresh(self, belief: np.ndarray | None = None) -> None:
+        """Recompute the heuristic field from the explored set and a target belief over cells.
+
+        Parameters
+        ----------
+        belief : float64 (n_cells,), optional
+            Target probability per cell (default uniform over the searchable unexplored cells).
+        """
+        g = self.grid
+        open_cells = (self.searchable != 0) & (self.explored == 0)
+        if belief is None:
+            belief = open_cells / max(1, int(open_cells.sum()))
+        u = self.rewards["new_cell"] + self.rewards["detect"] * self.p_detect * np.asarray(belief, float)
+        hx, hy, nz = self.hfield.shape
+        ids = g.cell_ids(np.column_stack([self._h_xy[0].ravel(), self._h_xy[1].ravel()])).reshape(hx, hy)
+        # continuing exploration: one new cell every k_c = cell / (v_x t_f) steps, U / (1 - gamma^k_c)
+        k_c = g.cell_size_m / self.fl[_VX]
+        step_cost = -math.log(self.discount) * self._h_step
+        for k in range(nz):
+            free = self.h_free[:, :, k]
+            ok = (ids >= 0) & free
+            cells = np.where(ok, ids, 0)
+            valid = ok & open_cells[cells]
+            src = np.full((hx, hy), np.inf)
+            src[valid] = -np.log(u[cells[valid]] / (1.0 - self.discount**k_c))
+            self.hfield[:, :, k] = _dijkstra_value(np.ascontiguousarray(free), src, step_cost)
+
+    # ---- Python protocol (so the model also runs through the plain-Python path) ----------------------
+    def sample_initial(self, rng: np.random.Generator) -> int:
+        """The root pose with a target cell drawn from the target particles."""
+        cell = int(self.target_particles[rng.integers(len(self.target_particles))])
+        return self.with_target(self.root_state, cell)
+
+    def step(self, s: int, a: int, rng: np.random.Generator) -> tuple[int, int, float, bool]:
+        """Generative step (the compiled one; ``rng`` unused: numba's generator draws)."""
+        s2, o, r, t = jit_step(self.jit_data, np.int64(s), np.int64(a))
+        return int(s2), int(o), float(r), bool(t)
+
+    def legal_actions(self, s: int) -> np.ndarray:
+        """Legal-action mask of ``s``."""
+        out = np.zeros(N_ACTIONS, np.bool_)
+        jit_legal(self.jit_data, np.int64(s), out)
+        return out
+
+    def heuristic(self, s: int) -> float:
+        """Leaf value estimate (see module docstring)."""
+        return float(jit_heuristic(self.jit_data, np.int64(s)))
+
+    # ---- geometry shared with the abstract simulator -------------------------------------------------
+    def in_footprint(self, x_m: float, y_m: float, z_m: float, yaw_rad: float, px: float, py: float) -> bool:
+        """Whether floor point ``(px, py)`` is in the camera footprint of pose ``(x, y, z, yaw)``."""
+        return bool(_in_view(self.fl, x_m, y_m, z_m, math.cos(yaw_rad), math.sin(yaw_rad), px, py))
+
+    def footprint_cells(self, x_m: float, y_m: float, z_m: float, yaw_rad: float) -> np.ndarray:
+        """Searchable cells whose centres are in the footprint (int64, sorted)."""
+        c = self.grid.centers_m
+        dx, dy = c[:, 0] - x_m, c[:, 1] - y_m
+        cs, sn = math.cos(yaw_rad), math.sin(yaw_rad)
+        f, lat = cs * dx + sn * dy, -sn * dx + cs * dy
+        ok = (np.abs(f) <= z_m * self.tan_v) & (np.abs(lat) <= z_m * self.tan_h) & self.grid.searchable
+        return np.flatnonzero(ok).astype(np.int64)
+
+    def p_detect_at(self, z_m: float) -> float:
+        """Detection probability at altitude ``z_m``."""
+        return float(_p_detect(self.fl, z_m))
+
+
+@numba.njit(cache=True)
+def _seed_numba(seed):
+    """Seed numba's generator (the one the compiled step draws from); for tests and tools."""
+    np.random.seed(seed)

@@ -1,0 +1,278 @@
+"""``AbtPolicy``: the ABT planner on the search model, behind :class:`companion.policy.Policy`.
+
+One decision per step::
+
+    action = policy.decide(pose)             # EKF estimate -> one of the search actions
+    ... fly it, look ...
+    policy.observe(explored_cells_now, detected)
+    policy.apply_peer_cells(cells)           # strategy 'informed' only; the mesh confirms them first
+
+Belief and tree (documented choices)
+------------------------------------
+* The pose part of the state is observed: each decision starts from the EKF estimate (snapped onto
+  the model's lattice). The target part is a particle set over searchable cells kept here
+  (``target_particles``): uniform over the searchable cells weighted by their free floor fraction at the
+  start; after each step, every particle in a cell the UAV's own camera explored survives with
+  probability ``1 - p_d`` (Bayes with the detection model, no false positives); a peer's cell removes
+  a fraction ``lambda`` of the particles in it (the paper's confidence factor). Removed particles
+  are replaced by resampling the survivors, so the count stays ``n_particles``.
+* The tree is rebuilt every step from that belief (root particles = current pose x target particles).
+  Re-rooting with :meth:`ABTSolver.update` would need the real continuous pose to match a simulated
+  child, which on a 0.1 m lattice with N(0, 0.2 m) noise it almost never does, and the explored set
+  (model data) changes between steps anyway, so reuse would need a repair of most histories. Rebuilding
+  costs one allocation and ``n_root`` heuristic calls.
+* The explored set is fixed within a planning step (model data), see :mod:`.model`.
+
+Budget: ``episodes_per_step`` (lockstep, deterministic per seed), or ``time_budget_s`` (realtime).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+
+from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, Pose
+from companion.planner.abt import ABTSolver
+from companion.planner.abt import core as abt_core
+from companion.world import ExplorationGrid, KnownMap
+
+from .model import SearchModel
+
+__all__ = ["STRATEGIES", "AbtPolicy"]
+
+STRATEGIES = ("independent", "divided", "informed")
+
+
+class AbtPolicy:
+    """ABT on the Ob-Dec-POMDP search model; implements :class:`companion.policy.Policy`.
+
+    Parameters
+    ----------
+    known_map : KnownMap
+    grid : ExplorationGrid
+    speeds : ActionSpeeds
+        From ``mission.v_*`` and ``mission.t_f_s``.
+    reward_option : {'A', 'B'}
+        ``planner.reward_option``.
+    episodes_per_step : int
+        ``planner.episodes_per_step`` (used when ``time_budget_s`` is None).
+    time_budget_s : float, optional
+        ``planner.time_budget_s`` in realtime; None for the episode budget (lockstep).
+    discount, ucb_c : float
+        ``planner.discount``, ``planner.ucb_c``.
+    max_depth : int
+        ``planner.max_depth``.
+    share_confidence : float
+        ``planner.share_confidence`` (lambda).
+    strategy : {'independent', 'divided', 'informed'}
+        ``planner.strategy``. *independent* and *divided* ignore peer cells; *divided* confines the UAV
+        to ``zone_m`` (out-of-zone penalty outside it).
+    zone_m : (x0, y0, x1, y1), optional
+        The assigned zone for *divided* (e.g. :func:`.model.divided_zone`).
+    min_altitude_m, max_altitude_m, search_altitude_m : float
+        ``mission.*``.
+    hfov_deg : float
+        ``camera.hfov_deg`` (aspect from ``camera.width_px / height_px``).
+    aspect : float
+        Image width / height.
+    seed : int
+        ``mission.seed``.
+    n_particles : int
+        Size of the target particle set and of each root belief.
+    model_kwargs
+        Passed to :class:`SearchModel` (lattice, noise, detection, radius).
+    """
+
+    def __init__(
+        self,
+        known_map: KnownMap,
+        grid: ExplorationGrid,
+        speeds: ActionSpeeds | None = None,
+        *,
+        reward_option: str = "A",
+        episodes_per_step: int = 2000,
+        time_budget_s: float | None = None,
+        discount: float = 0.95,
+        ucb_c: float = 1.0,
+        max_depth: int = 90,
+        share_confidence: float = 0.9,
+        strategy: str = "independent",
+        zone_m: Sequence[float] | None = None,
+        min_altitude_m: float = 0.5,
+        max_altitude_m: float = 2.5,
+        search_altitude_m: float = 1.5,
+        hfov_deg: float = 70.0,
+        aspect: float = 4.0 / 3.0,
+        seed: int = 0,
+        n_particles: int = 1000,
+        **model_kwargs: float,
+    ) -> None:
+        if strategy not in STRATEGIES:
+            raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
+        if strategy == "divided" and zone_m is None:
+            raise ValueError("strategy 'divided' needs zone_m")
+        self.strategy = strategy
+        self.model = SearchModel(known_map, grid, speeds, reward_option=reward_option, discount=discount,
+                                 min_altitude_m=min_altitude_m, max_altitude_m=max_altitude_m,
+                                 search_altitude_m=search_altitude_m, hfov_deg=hfov_deg, aspect=aspect,
+                                 zone_m=zone_m if strategy == "divided" else None, **model_kwargs)
+        self.grid = grid
+        self.episodes_per_step = int(episodes_per_step)
+        self.time_budget_s = time_budget_s
+        self.ucb_c = float(ucb_c)
+        self.max_depth = int(max_depth)
+        self.share_confidence = float(share_confidence)
+        self.seed = int(seed)
+        self.n_particles = int(n_particles)
+        self._rng = np.random.default_rng([self.seed, 101])
+        self._step = 0
+        self._found = False
+        self._explored: set[int] = set()
+        self._last_action: Action | None = None
+        self.last_stats: dict[str, float | int | str | None] = {}
+        cells = self.model.target_cells
+        w = grid.free_fraction[cells]
+        if self.model.zone_m is not None:
+            x0, y0, x1, y1 = self.model.zone_m
+            c = grid.centers_m[cells]
+            w = w * ((c[:, 0] >= x0) & (c[:, 0] <= x1) & (c[:, 1] >= y0) & (c[:, 1] <= y1))
+        self.target_particles = self._rng.choice(cells, size=self.n_particles, p=w / w.sum()).astype(np.int64)
+        self._sync_model()
+
+    # ---- Policy protocol ---------------------------------------------------------------------------
+    @property
+    def done(self) -> bool:
+        """True after a detection (the mission then lands)."""
+        return self._found
+
+    def decide(self, pose: Pose) -> Action:
+        """Plan from ``pose`` (world ENU estimate) and the current target belief; return a search action."""
+        t0 = time.perf_counter()
+        if self._found:
+            return Action.HOVER
+        m = self.model
+        cell0 = int(m.target_particles[0])
+        m.root_state = m.encode(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, cell0)
+        seed = int(np.random.SeedSequence([self.seed, self._step]).generate_state(1)[0] >> 1)
+        solver = ABTSolver(m, seed=seed, ucb_c=self.ucb_c, max_depth=self.max_depth,
+                           min_particles=self.n_particles)
+        if self.time_budget_s is not None:
+            left = self.time_budget_s - (time.perf_counter() - t0)
+            solver.improve(time_s=max(left, 1e-3))
+        else:
+            solver.improve(episodes=self.episodes_per_step)
+        a = solver.best_action()
+        a = 3 if a < 0 else a  # no belief: hover
+        q = solver.action_values()
+        st = solver.statistics()
+        self._step += 1
+        self._last_action = SEARCH_ACTIONS[a]
+        self.last_stats = {
+            "step": self._step,
+            "action": self._last_action.value,
+            "value": float(q[a]) if np.isfinite(q[a]) else None,
+            "q": [float(v) if np.isfinite(v) else None for v in q],
+            "visits": [int(v) for v in solver.action_visits()],
+            "episodes": int(st["last_episodes"]),
+            "episodes_per_s": float(st["episodes_per_s"]),
+            "nodes": int(st["nodes"]),
+            "entries": int(st["entries"]),
+            "depth": _tree_depth(solver),
+            "time_s": time.perf_counter() - t0,
+            "tree_bytes": int(st["tree_bytes"]),
+            "peak_rss_bytes": int(st["peak_rss_bytes"]),
+            "belief_cells": int(np.unique(self.target_particles).size),
+            "explored_cells": len(self._explored),
+            "strategy": self.strategy,
+        }
+        return self._last_action
+
+    # ---- observations ------------------------------------------------------------------------------
+    def observe(self, explored_cells_now: Iterable[int], detected: bool) -> None:
+        """Update the belief after a step.
+
+        Parameters
+        ----------
+        explored_cells_now : iterable of int
+            All cells the UAV's own camera has explored so far (the mission's set; only the new ones
+            matter).
+        detected : bool
+            The target was seen this step (the policy is then done).
+        """
+        if detected:
+            self._found = True
+            return
+        now = {int(c) for c in explored_cells_now}
+        new = now - self._explored
+        self._explored |= new
+        if new:
+            self._remove(new, self.model.p_detect)
+        self._sync_model(new)
+
+    def apply_peer_cells(self, cells: Iterable[int]) -> int:
+        """A peer explored ``cells`` (confirmed by the mesh): remove ``lambda`` of the particles in them.
+
+        Only with strategy *informed*; the others have no peer information (returns 0).
+
+        Returns
+        -------
+        int
+            Particles removed (before resampling back to ``n_particles``).
+        """
+        if self.strategy != "informed":
+            return 0
+        cs = {int(c) for c in cells}
+        removed = self._remove(cs, self.share_confidence)
+        self._sync_model(cs)
+        return removed
+
+    def statistics(self) -> dict[str, float | int | str | None]:
+        """Planner statistics of the last decision (for the flight log's planner step)."""
+        return dict(self.last_stats)
+
+    # ---- internals -----------------------------------------------------------------------------------
+    def _remove(self, cells: set[int], fraction: float) -> int:
+        r"""Remove ``round(fraction k_c)`` of the ``k_c`` particles of each cell, then resample to size.
+
+        With ``fraction = p_d`` this is the Bayes update for a miss, ``b'(c) \propto (1 - p_d) b(c)``;
+        with ``fraction = lambda`` the paper's shared-observation rule.
+        """
+        p = self.target_particles
+        keep = np.ones(p.size, bool)
+        for c in cells:
+            idx = np.flatnonzero(p == c)
+            k = round(fraction * idx.size)
+            if k:
+                keep[self._rng.choice(idx, size=k, replace=False)] = False
+        removed = int((~keep).sum())
+        if removed == 0:
+            return 0
+        kept = p[keep]
+        if kept.size == 0:  # belief exhausted: back to uniform over what is not explored
+            open_cells = self.model.target_cells[self.model.explored[self.model.target_cells] == 0]
+            kept = open_cells if open_cells.size else self.model.target_cells
+        self.target_particles = np.concatenate([kept, self._rng.choice(kept, size=removed)])
+        return removed
+
+    def _sync_model(self, explored_new: Iterable[int] = ()) -> None:
+        """Write the explored cells, the particles and the heuristic field into the model."""
+        m = self.model
+        m.set_explored(explored_new)
+        m.target_particles = self.target_particles
+        belief = np.bincount(self.target_particles, minlength=self.grid.n_cells) / self.target_particles.size
+        m.refresh(belief)
+
+
+def _tree_depth(solver: ABTSolver) -> int:
+    """Depth of the deepest belief node (root = 0)."""
+    t = solver.tree
+    n = int(t.meta[abt_core.N_NODES])
+    if n == 0:
+        return 0
+    depth = np.zeros(n, np.int64)
+    par = t.nd_parent[:n]
+    for i in range(1, n):  # parents precede children
+        depth[i] = depth[par[i]] + 1 if par[i] >= 0 else 0
+    return int(depth.max())

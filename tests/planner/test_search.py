@@ -1,0 +1,212 @@
+"""The search model (Ob-Dec-POMDP) and AbtPolicy: kinematics, rewards, footprint, heuristic, peers."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.actions import Action, ActionSpeeds, Pose
+from companion.planner.search import REWARDS, AbstractSearchSim, AbtPolicy, SearchModel, divided_zone
+from companion.planner.search import model as sm
+from companion.world import ExplorationGrid, KnownMap, load_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def world() -> tuple[KnownMap, ExplorationGrid]:
+    sc = load_scenario(ROOT / "scenarios" / "scenario_one.toml")
+    return KnownMap(sc), ExplorationGrid(sc)
+
+
+@pytest.fixture(scope="module")
+def model_a(world) -> SearchModel:
+    return SearchModel(*world, reward_option="A")
+
+
+@pytest.fixture(scope="module")
+def model_b(world) -> SearchModel:
+    return SearchModel(*world, reward_option="B")
+
+
+def _far_cell(m: SearchModel) -> int:
+    """A searchable cell far from the test poses (north-east corner)."""
+    c = m.target_cells
+    return int(c[np.argmax(m.grid.centers_m[c, 0] + m.grid.centers_m[c, 1])])
+
+
+def _steps(m: SearchModel, s: int, a: int, n: int, seed: int = 0) -> list[tuple[int, int, float, bool]]:
+    np.random.seed(seed)  # numba's generator
+    sm._seed_numba(seed)
+    return [sm.jit_step(m.jit_data, np.int64(s), np.int64(a)) for _ in range(n)]
+
+
+def test_encode_decode_roundtrip(model_a: SearchModel) -> None:
+    m = model_a
+    cell = _far_cell(m)
+    s = m.encode(0.3, 1.2, 1.5, math.radians(90), cell)
+    d = m.decode(s)
+    assert d["x_m"] == pytest.approx(0.3) and d["y_m"] == pytest.approx(1.2) and d["z_m"] == 1.5
+    assert d["yaw_rad"] == pytest.approx(math.radians(90)) and d["target_cell"] == cell
+    assert d["done"] == 0 and d["seen"] == 0 and 0 <= s < 2**63
+
+
+def test_kinematics_mean_and_noise(model_a: SearchModel) -> None:
+    m = model_a
+    s = m.encode(0.0, 1.0, 1.5, math.radians(90), _far_cell(m))  # facing north in open floor
+    out = [m.decode(s2) for s2, *_ in _steps(m, s, sm.FORWARD, 400)]
+    dx = np.array([o["x_m"] for o in out])
+    dy = np.array([o["y_m"] for o in out]) - 1.0
+    assert dy.mean() == pytest.approx(0.8, abs=0.04)  # v_x t_f
+    assert dx.mean() == pytest.approx(0.0, abs=0.04)
+    assert dx.std() == pytest.approx(math.hypot(0.2, 0.8 * math.radians(5)), rel=0.2)  # N(0, 0.2) + yaw noise
+    yaw = [m.decode(s2)["yaw_rad"] for s2, *_ in _steps(m, s, sm.TURN_LEFT, 200)]
+    assert np.median(yaw) == pytest.approx(math.radians(120))  # +v_psi t_f
+    z = [m.decode(s2)["z_m"] for s2, *_ in _steps(m, s, sm.GO_UP, 20)]
+    assert set(z) == {2.0}  # altitude exact
+    z = [m.decode(s2)["z_m"] for s2, *_ in _steps(m, s, sm.GO_DOWN, 20)]
+    assert set(z) == {1.0}
+
+
+def test_reward_tables_are_the_papers() -> None:
+    assert REWARDS["A"] == {"detect": 300, "new_cell": 60, "hit": -700, "out_of_zone": -600, "forward": -10,
+                            "turn": -10, "up_down": -10, "hover": -10, "avoidance": 400}
+    assert REWARDS["B"] == {"detect": 300, "new_cell": 60, "hit": -350, "out_of_zone": -600, "forward": -3,
+                            "turn": -5, "up_down": -10, "hover": -50, "avoidance": 400}
+
+
+def test_action_costs_a_vs_b(model_a: SearchModel, model_b: SearchModel) -> None:
+    for m in (model_a, model_b):
+        m.explored[:] = 1  # nothing left to explore: the reward is the action cost alone
+    try:
+        for m, costs in ((model_a, [-10, -10, -10, -10, -10, -10]), (model_b, [-3, -5, -5, -50, -10, -10])):
+            s = m.encode(0.0, 1.0, 1.5, math.radians(90), _far_cell(m))
+            for a, c in enumerate(costs):
+                _s2, _o, r, t = _steps(m, s, a, 1)[0]
+                assert (r, t) == (c, False)
+    finally:
+        model_a.explored[:] = 0
+        model_b.explored[:] = 0
+
+
+def test_new_cells_rewarded_once(model_a: SearchModel) -> None:
+    m = model_a
+    s = m.encode(0.0, 1.0, 1.5, math.radians(90), _far_cell(m))
+    s2, o, r, t = _steps(m, s, sm.HOVER, 1)[0]
+    assert not t and r > 0 and (r + 10) % 60 == 0 and (o >> 3) > 0  # new cells: +60 each, obs names one
+    _s3, _o3, r3, _t = _steps(m, int(s2), sm.HOVER, 1, seed=1)[0]
+    assert r3 <= r - 60 or r3 == -10  # the history's bitset: not paid twice for the same cells
+
+
+def test_terminal_on_detection(model_a: SearchModel) -> None:
+    m = model_a
+    cell = m.grid.cell_id(0.5, 1.5)
+    cx, cy = m.grid.cell_center(cell)  # the target's cell right under the UAV
+    s = m.encode(cx, cy, 1.5, math.radians(90), cell)
+    res = _steps(m, s, sm.HOVER, 200)
+    det = [x for x in res if x[1] & 1]
+    assert 0.85 < len(det) / len(res) <= 1.0  # p_d = 0.95 in the footprint
+    for s2, _o, r, t in det:
+        assert t and r >= 300 - 10 and m.decode(s2)["done"] == 1
+    s2 = det[0][0]
+    assert sm.jit_step(m.jit_data, s2, np.int64(0))[3] and m.heuristic(int(s2)) == 0.0
+
+
+def test_collision_penalty_next_to_pillar(model_a: SearchModel, model_b: SearchModel) -> None:
+    # pillar_sw: centre (-2.0, 2.5), 0.5 m square; 0.6 m south of it, facing north, Forward 0.8 m hits it
+    for m, hit in ((model_a, -700), (model_b, -350)):
+        s = m.encode(-2.0, 1.65, 1.5, math.radians(90), _far_cell(m))
+        res = _steps(m, s, sm.FORWARD, 100)
+        hits = [x for x in res if x[1] & 2]
+        assert len(hits) > 80
+        for _s2, _o, r, t in hits:
+            assert t and r <= hit + 60 * 9 - 3
+        s = m.encode(-2.0, 1.65, 1.5, math.radians(-90), _far_cell(m))  # facing away: free
+        assert not any(x[1] & 2 for x in _steps(m, s, sm.FORWARD, 50))
+
+
+def test_out_of_zone_and_legal(model_a: SearchModel, world) -> None:
+    m = model_a
+    top = m.encode(0.0, 1.0, 2.5, 0.0, _far_cell(m))
+    legal = m.legal_actions(top)
+    assert not legal[sm.GO_UP] and legal[sm.GO_DOWN] and legal[sm.FORWARD]
+    s2, o, r, t = _steps(m, top, sm.GO_UP, 1)[0]
+    assert s2 == top and o & 4 and r == -610 and not t
+    zone = divided_zone(world[1], 0, 3)
+    md = SearchModel(*world, zone_m=zone)
+    s = md.encode(zone[2] - 0.3, 1.0, 1.5, 0.0, _far_cell(md))  # facing east, 0.3 m inside the border
+    res = _steps(md, s, sm.FORWARD, 50)
+    assert sum(1 for x in res if x[1] & 4) > 40 and all(x[0] == s for x in res if x[1] & 4)
+
+
+def test_footprint_detection_geometry(model_a: SearchModel) -> None:
+    m = model_a
+    # 70 deg HFOV, 4:3 at z = 2 m: half-widths 2 tan 35 = 1.40 m across, 1.05 m along the body
+    assert m.in_footprint(0, 0, 2.0, 0.0, 1.0, 1.35) and not m.in_footprint(0, 0, 2.0, 0.0, 1.1, 0.0)
+    assert m.in_footprint(0, 0, 2.0, math.pi / 2, 1.35, 1.0)  # rotated with the yaw
+    assert m.p_detect_at(2.0) == 0.95 and m.p_detect_at(4.0) < 0.95
+
+
+def test_heuristic_finite_and_larger_near_unexplored(world) -> None:
+    m = SearchModel(*world)
+    m.explored[:] = 1
+    open_cell = m.grid.cell_id(-4.5, 8.5)
+    m.explored[open_cell] = 0
+    m.refresh()
+    cell = _far_cell(m)
+    near = m.heuristic(m.encode(-4.5, 8.0, 1.5, 0.0, cell))
+    far = m.heuristic(m.encode(4.0, -1.0, 1.5, 0.0, cell))
+    assert np.all(np.isfinite(m.hfield)) and near > far > 0
+
+
+def _policy(world, **kw) -> AbtPolicy:
+    return AbtPolicy(*world, ActionSpeeds(), episodes_per_step=600, ucb_c=10.0, n_particles=300, **kw)
+
+
+def test_policy_avoids_wall_and_prefers_unexplored(world) -> None:
+    pol = _policy(world, seed=3)
+    # facing the pillar at 0.6 m: Forward would hit it
+    a = pol.decide(Pose(-2.0, 1.65, 1.5, math.radians(90)))
+    assert a is not Action.FORWARD
+    st = pol.statistics()
+    assert st["episodes"] == 600 and st["nodes"] > 1 and st["depth"] >= 2 and st["value"] is not None
+    # everything explored except the west: facing west the UAV flies on, facing east it does not
+    g = world[1]
+    for yaw, want in ((math.pi, True), (0.0, False)):
+        pol = _policy(world, seed=4)
+        pol.observe([c for c in range(g.n_cells) if g.centers_m[c, 0] > -3.0], False)
+        a = pol.decide(Pose(0.0, 1.0, 1.5, yaw))
+        assert (a is Action.FORWARD) == want
+
+
+def test_policy_deterministic_per_seed(world) -> None:
+    def run(seed: int) -> list[Action]:
+        pol = _policy(world, seed=seed)
+        sim = AbstractSearchSim(pol.model, Pose(0.0, -1.0, 1.5, math.radians(90)), (-4.0, 5.0), seed=seed)
+        out = []
+        for _ in range(6):
+            a = pol.decide(sim.pose)
+            found = sim.step(a)
+            pol.observe(sim.explored, found)
+            out.append(a)
+        return out
+
+    assert run(5) == run(5)
+
+
+def test_peer_cells_remove_lambda(world) -> None:
+    pol = _policy(world, seed=2, strategy="informed")
+    pol.target_particles = np.repeat(pol.model.target_cells[:10], 100)  # 100 particles in each of 10 cells
+    cells = [int(c) for c in pol.model.target_cells[:3]]
+    removed = pol.apply_peer_cells(cells)
+    assert removed == 270
+    before_rest = 700
+    in_cells = np.isin(pol.target_particles, cells).sum()
+    # 30 survive of 300; the 270 replacements are drawn from the 730 survivors (30 / 730 of them there)
+    assert in_cells == pytest.approx(30 + 270 * 30 / (before_rest + 30), abs=15)
+    assert pol.target_particles.size == 1000
+    ind = _policy(world, seed=2)
+    assert ind.apply_peer_cells(cells) == 0  # independent: no peer information
