@@ -271,8 +271,8 @@ class CameraConfig:
 class PlannerConfig:
     """``[planner]``: the motion planner (ABT on the Ob-Dec-POMDP, or the lawnmower baseline)."""
 
-    policy: str = _opt("lawnmower", "lawnmower: coverage baseline (the ABT search model of issue 4 is not in yet)",
-                       choices=("lawnmower",))
+    policy: str = _opt("lawnmower", "lawnmower: coverage baseline; abt: ABT on the Ob-Dec-POMDP (in progress: "
+                       "benchmarks/bench_search.py shows where it stands)", choices=("lawnmower", "abt"))
     reward_option: str = _opt("A", "reward table of the paper, option A or B", choices=("A", "B"))
     strategy: str = _opt("independent", "team strategy: independent, divided (split the hall) or informed (shared)",
                          choices=("independent", "divided", "informed"))
@@ -281,7 +281,7 @@ class PlannerConfig:
     time_budget_s: float = _opt(None, "ABT wall-time budget per decision step in realtime (< mission.t_f_s), s",
                                 gt=0.0, auto="0.8 * mission.t_f_s")
     discount: float = _opt(0.95, "discount factor gamma", gt=0.0, lt=1.0)
-    ucb_c: float = _opt(1.0, "UCB exploration constant c", ge=0.0, le=1000.0)
+    ucb_c: float = _opt(10.0, "UCB exploration constant c (rewards are in the hundreds)", ge=0.0, le=1000.0)
     max_depth: int = _opt(90, "longest simulated history, steps", ge=1, le=100_000)
     share_confidence: float = _opt(0.9, "lambda: fraction of particles removed on a peer's explored cell",
                                    ge=0.0, le=1.0)

@@ -32,6 +32,7 @@ from companion.link import LinkError, MavsdkLink, OdometrySample, RangerSample
 from companion.localisation import RANGER_INDEX_BY_ORIENTATION, EkfConfig, RangerEkf
 from companion.planner.avoidance import avoidance_action
 from companion.planner.lawnmower import lawnmower_path
+from companion.planner.search import AbtPolicy, divided_zone
 from companion.policy import LawnmowerPolicy, Policy
 from companion.vision import (
     CameraIntrinsics,
@@ -109,7 +110,6 @@ class Mission:
                                               drift_yaw_sigma_deg_per_sqrt_s=loc.odom_drift_yaw_sigma_deg,
                                               range_sigma_m=loc.ranger_sigma_m, gate_sigma=loc.gate_sigma,
                                               max_range_m=loc.ranger_max_m))
-        self.policy: Policy = self._make_policy()
         self.detector = TagDetector(self.tag_ids)
         self.explored: set[int] = set()
         self.result = MissionResult("failed")
@@ -123,9 +123,18 @@ class Mission:
         self._next_wall = 0.0
 
     def _make_policy(self) -> Policy:
-        planner = self.cfg.planner
-        if planner.policy != "lawnmower":
-            raise ValueError(f"planner.policy = {planner.policy!r}: only 'lawnmower' is available in this build")
+        """The configured policy; built after the clock probe (ABT's budget depends on it)."""
+        pl, m, cam = self.cfg.planner, self.cfg.mission, self.cfg.camera
+        if pl.policy == "abt":
+            zone = divided_zone(self.grid, self.cfg.uav.index, self.cfg.mesh.team_size) \
+                if pl.strategy == "divided" else None
+            return AbtPolicy(self.known_map, self.grid, self.speeds, reward_option=pl.reward_option,
+                             episodes_per_step=pl.episodes_per_step,
+                             time_budget_s=None if self.lockstep else pl.time_budget_s, discount=pl.discount,
+                             ucb_c=pl.ucb_c, max_depth=pl.max_depth, share_confidence=pl.share_confidence,
+                             strategy=pl.strategy, zone_m=zone, min_altitude_m=m.min_altitude_m,
+                             max_altitude_m=m.max_altitude_m, search_altitude_m=m.search_altitude_m,
+                             hfov_deg=cam.hfov_deg, aspect=cam.width_px / cam.height_px, seed=m.seed)
         plan = lawnmower_path(self.known_map, self.cfg.mission.search_altitude_m, clearance_m=LAWNMOWER_CLEARANCE_M,
                               start_xy_m=(self.start.x_m, self.start.y_m))
         return LawnmowerPolicy(plan.waypoints_m, self.speeds)
@@ -167,6 +176,7 @@ class Mission:
         log.info("connected to autopilot sysid %d on %s", link.autopilot_sysid, cfg.autopilot.url)
         await link.wait_ready()
         await self._detect_clock()
+        self.policy: Policy = self._make_policy()
         altitude = cfg.mission.search_altitude_m
         await link.arm_and_take_off(altitude)
         await self._wait_state(lambda: self._odom_alt() > altitude - 0.15, 30.0, "take-off")
@@ -199,7 +209,11 @@ class Mission:
             return True
         pose = self._pose()
         reflex = avoidance_action(self._ranges, m.d_c_m)
-        action = Action(reflex.lower()) if reflex else self.policy.decide(pose)
+        if reflex:
+            action = Action(reflex.lower())
+        else:
+            action = self.policy.decide(pose)
+            self.flog.planner(self.t_s, self.policy.statistics())
         target = self._target(pose, action, "reflex" if reflex else "policy")
         n_sub = max(1, round(m.t_f_s * m.setpoint_hz))
         for _ in range(n_sub):
@@ -207,7 +221,9 @@ class Mission:
                 raise _Fault("crashed", self._fault("disarmed in flight", "the autopilot disarmed (collision?)"))
             await self._send_setpoint(self._pose(), target)
             await self._step(m.t_f_s / n_sub)
-            if self._look(self.camera):
+            found = self._look(self.camera)
+            self.policy.observe(self.explored, found)
+            if found:
                 return True
             if reflex is None and (reflex := avoidance_action(self._ranges, m.d_c_m)) is not None:
                 target = self._target(self._pose(), Action(reflex.lower()), "reflex")

@@ -31,6 +31,14 @@ class Policy(Protocol):
         """True when the policy has nothing left to do (the mission then lands)."""
         ...
 
+    def observe(self, explored_cells_now: set[int], detected: bool) -> None:
+        """What the step showed: every cell explored so far, and whether the target was seen."""
+        ...
+
+    def statistics(self) -> dict[str, object]:
+        """Figures of the last decision, for the flight log's planner channel."""
+        ...
+
 
 class LawnmowerPolicy:
     """Follow a waypoint path with the paper's actions: turn towards a point ahead on the path, else Forward.
@@ -63,6 +71,13 @@ class LawnmowerPolicy:
     def done(self) -> bool:
         """All waypoints reached."""
         return self.index >= len(self.waypoints_m)
+
+    def observe(self, explored_cells_now: set[int], detected: bool) -> None:
+        """Coverage flies its path whatever it sees: nothing to update."""
+
+    def statistics(self) -> dict[str, object]:
+        """Progress along the path."""
+        return {"waypoint": self.index, "waypoints": len(self.waypoints_m)}
 
     def _aim(self, x: float, y: float) -> np.ndarray:
         r"""The pursuit point on the segment a -> b.
