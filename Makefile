@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo mission test lint bench maps clean
+.PHONY: demo flight-demo test lint bench maps clean
 
 $(STAMP): pyproject.toml
 	@$(PY) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python 3.11+ is needed (set PY=python3.11)")'
@@ -14,10 +14,10 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m sitl_harness.demo --scenario scenarios/scenario_one.toml --uavs 3 --log-dir logs
-
-mission: $(STAMP)
 	$(BIN)/sitl-harness mission --scenario scenarios/scenario_one.toml --uavs 3 --target P1 --log-dir logs
+
+flight-demo: $(STAMP)
+	$(BIN)/python -m sitl_harness.demo --scenario scenarios/scenario_one.toml --uavs 3 --log-dir logs
 
 test: $(STAMP)
 	$(BIN)/ruff check .

@@ -121,6 +121,7 @@ class Mission:
         self._ranges = np.full(6, np.nan)
         self._pending_rangers: dict[float, dict[int, float]] = {}
         self._next_wall = 0.0
+        self._clock_s = 0.0  # lockstep: simulated time at the end of the last committed step
 
     def _make_policy(self) -> Policy:
         """The configured policy; built after the clock probe (ABT's budget depends on it)."""
@@ -246,6 +247,7 @@ class Mission:
         else:
             self._seq += 1
             self.lockstep = await self.link.commit_step(self.cfg.mission.t_f_s, self._seq)
+            self._clock_s = self.cfg.mission.t_f_s
             if mode == "lockstep" and not self.lockstep:
                 raise _Fault("failed", self._fault("clock", "lockstep requested but the autopilot does not support it"))
         log.info("clock: %s", "lockstep (simulated time)" if self.lockstep else "realtime")
@@ -261,12 +263,29 @@ class Mission:
                 await self.link.commit_step(dt, self._seq)
             except LinkError as err:
                 await self._link_lost(str(err))
+            self._clock_s += dt
+            await self._telemetry_until(self._clock_s)
         else:
             self._next_wall += dt
             await asyncio.sleep(max(0.0, self._next_wall - time.monotonic()))
             if not self.link.link_alive(self.cfg.autopilot.link_loss_timeout_s):
                 await self._link_lost("no telemetry")
         self._ingest()
+
+    async def _telemetry_until(self, t_s: float) -> None:
+        """Lockstep: wait (a wall second at most) until the step's last odometry sample and ranger set are in.
+
+        MAVSDK hands telemetry and the step's ACK to Python on different threads, so the ACK can overtake the
+        last samples; fusing a step only once its samples are all there keeps a seed's mission the same.
+        """
+        q = self.link.q
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            odom_in = bool(q.odometry) and q.odometry[-1].t_s > t_s - 1.0 / 30.0 - 0.005  # 30 Hz: the last one
+            rangers_in = len(q.rangers) >= 6 and q.rangers[-6].t_s == q.rangers[-1].t_s > t_s - 0.1 - 0.005  # 10 Hz
+            if odom_in and rangers_in:
+                return
+            await asyncio.sleep(0.0005)
 
     async def _wait_state(self, done: Callable[[], bool], limit_s: float, what: str | None) -> None:
         """Step (in 0.1 s steps) until ``done()`` or ``limit_s`` of mission time; a fault if ``what``."""
@@ -313,7 +332,7 @@ class Mission:
             if kind == 0:
                 o = item
                 self._last_odom = o
-                in_air = self.link.armed and self._odom_alt() > 0.05
+                in_air = self._odom_alt() > 0.05  # from the sample itself: heartbeats (armed) run on wall time
                 self.ekf.predict_odometry(o.t_s, o.n_m, o.e_m, self._attitude[2], in_air, odom_d_m=o.d_m)
             else:
                 self._ranges = item
@@ -359,7 +378,7 @@ class Mission:
         """Newest camera frame: the target's tag? And which cells did the camera really see?"""
         if camera is None:
             return False
-        frame = camera.read(timeout_s=0.05)
+        frame = self._frame(camera)
         if frame is None:
             return False
         x, y, z, yaw = self.ekf.pose
@@ -383,6 +402,19 @@ class Mission:
             self.result.target_tag_id = det.tag_id
             return True
         return False
+
+    def _frame(self, camera: object) -> object | None:
+        """The newest camera frame. In lockstep, the one the harness rendered at the end of the step just
+        simulated (waiting up to a wall second for it), so that the same seed sees the same frames."""
+        if not self.lockstep:
+            return camera.read(timeout_s=0.0)
+        frame, deadline = None, time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            newer = camera.read(timeout_s=max(0.0, deadline - time.monotonic()))
+            frame = newer or frame
+            if frame is not None and frame.t_s >= self._clock_s - 0.05:
+                return frame
+        return frame
 
     # ------------------------------------------------------------------ acting
     async def _send_setpoint(self, pose: Pose, target: Pose) -> None:

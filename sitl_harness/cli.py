@@ -82,12 +82,12 @@ def _mission(args: argparse.Namespace) -> int:
     if isinstance(config, int):
         return config
     try:
-        summary = run_mission(config, t_max_s=args.t_max_s)
+        summary = run_mission(config, t_max_s=args.t_max_s, policy=args.policy)
     except ValueError as err:
         print(f"sitl-harness: {err}", file=sys.stderr)
         return 2
     print_summary(summary)
-    return 0 if all(o.exit_code == 0 for o in summary.uavs) else 1
+    return 0 if all(o.outcome != "no report" for o in summary.uavs) else 1  # a crash is an outcome; silence is not
 
 
 def _parse_params(pairs: list[str]) -> dict[str, float]:
@@ -159,6 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("mission", help="fly one mission: the harness plus one companion process per UAV")
     _world_options(r, clock="lockstep")
     r.add_argument("--t-max-s", type=float, default=600.0, help="mission time limit t_max, s")
+    r.add_argument("--policy", choices=("lawnmower", "abt"), default="abt", help="the companions' planner.policy")
     r.set_defaults(func=_mission, target="P1")
     m = sub.add_parser("map", help="render a scenario's top view to PNG")
     m.add_argument("scenario")

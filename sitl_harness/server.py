@@ -142,6 +142,7 @@ class Harness:
                 raise
             self._renderers = [None] * config.n_uavs
         self._camera_every = max(1, round(1.0 / (config.camera_hz * self.sim.dt_s)))
+        self._last_frame_tick = [-self._camera_every] * config.n_uavs
         self._queues: list[deque[mav.MAVLink_message]] = [deque() for _ in self.sim.vehicles]
         self._commit_src: list[tuple[int, int]] = [(0, 0)] * config.n_uavs
         self._pose_every = max(1, round(1.0 / (config.pose_log_hz * self.sim.dt_s)))
@@ -212,35 +213,45 @@ class Harness:
                 s = v.state
                 pos, yaw = sim.truth_enu(v.index)
                 self.log.pose(v.index, t, pos, yaw, s.euler_rad[0], -s.euler_rad[1])
-        if self.cameras and sim.ticks % self._camera_every == 0:
-            self._render_cameras(sim.ticks // self._camera_every)
+        if self.cameras and self.lockstep is None and sim.ticks % self._camera_every == 0:
+            for v in sim.vehicles:
+                self._render_camera(v.index)
         if self.lockstep is not None:
             self._complete_steps()
 
-    def _render_cameras(self, frame_index: int) -> None:
-        """Render and publish each watched UAV's downward camera from its true pose."""
-        sim = self.sim
-        for v, cam in zip(sim.vehicles, self.cameras, strict=True):
-            if not cam.has_clients:
-                continue
-            renderer = self._renderers[v.index]
-            if renderer is None:
-                scenario = self.scenario
-                if self.config.target is not None:
-                    scenario = dataclasses.replace(scenario, targets={self.config.target:
-                                                                      scenario.targets[self.config.target]})
-                renderer = CameraRenderer(scenario, sim.known_map, self.config.camera, seed=self.config.seed,
-                                          noise_seed=self.config.seed * 1000 + v.index)
-                self._renderers[v.index] = renderer
-            pos, yaw = sim.truth_enu(v.index)
-            roll, pitch, _ = v.state.euler_rad
-            frame = renderer.render(pos, roll, pitch, yaw, frame_index=frame_index)
-            cam.publish(sim.t_s, frame_index, frame)
+    def _render_camera(self, uav: int) -> None:
+        """Render and publish a UAV's downward camera from its true pose, if someone watches it.
+
+        Realtime: every 1 / camera_hz. Lockstep: at the end of each committed step (at most camera_hz), before
+        the step's ACK, so the companion always gets the frame of the instant it resumes at and none is
+        dropped for a busy client. The frame's noise is seeded by its tick, so frames do not depend on when
+        a client connected.
+        """
+        sim, cam = self.sim, self.cameras[uav]
+        if not cam.has_clients:
+            return
+        renderer = self._renderers[uav]
+        if renderer is None:
+            scenario = self.scenario
+            if self.config.target is not None:
+                scenario = dataclasses.replace(scenario, targets={self.config.target:
+                                                                  scenario.targets[self.config.target]})
+            renderer = CameraRenderer(scenario, sim.known_map, self.config.camera, seed=self.config.seed,
+                                      noise_seed=self.config.seed * 1000 + uav)
+            self._renderers[uav] = renderer
+        v = sim.vehicles[uav]
+        pos, yaw = sim.truth_enu(uav)
+        roll, pitch, _ = v.state.euler_rad
+        frame = renderer.render(pos, roll, pitch, yaw, frame_index=sim.ticks)
+        cam.publish(sim.t_s, sim.ticks, frame)
+        self._last_frame_tick[uav] = sim.ticks
 
     def _complete_steps(self) -> None:
         assert self.lockstep is not None
         for done in self.lockstep.completed(self.sim.ticks):
             self._drain_queue(done.uav)
+            if self.cameras and self.sim.ticks - self._last_frame_tick[done.uav] >= self._camera_every:
+                self._render_camera(done.uav)
             ap = self.autopilots[done.uav]
             ap.sim_tick(self.sim.t_s)
             ap.ack_step(*self._commit_src[done.uav], done.seq, 0)
