@@ -120,7 +120,7 @@ class Mission:
         self._attitude = (0.0, 0.0, 0.0)  # roll, pitch, odometry yaw NED
         self._ranges = np.full(6, np.nan)
         self._pending_rangers: dict[float, dict[int, float]] = {}
-        self._next_wall = 0.0
+        self._next_wall = self._t0_wall = 0.0
         self._clock_s = 0.0  # lockstep: simulated time at the end of the last committed step
 
     def _make_policy(self) -> Policy:
@@ -251,7 +251,7 @@ class Mission:
             if mode == "lockstep" and not self.lockstep:
                 raise _Fault("failed", self._fault("clock", "lockstep requested but the autopilot does not support it"))
         log.info("clock: %s", "lockstep (simulated time)" if self.lockstep else "realtime")
-        self._next_wall = time.monotonic()
+        self._next_wall = self._t0_wall = time.monotonic()
         self._ingest()
 
     async def _step(self, duration_s: float | None = None) -> None:
@@ -328,7 +328,8 @@ class Mission:
             while next_att is not None and next_att.t_s <= t:
                 self._attitude = (next_att.roll_rad, next_att.pitch_rad, next_att.yaw_ned_rad)
                 next_att = next(att, None)
-            self.t_s = max(self.t_s, t) if self.lockstep else self.t_s
+            if self.lockstep:
+                self.t_s = max(self.t_s, t)
             if kind == 0:
                 o = item
                 self._last_odom = o
@@ -347,9 +348,7 @@ class Mission:
             self._attitude = (next_att.roll_rad, next_att.pitch_rad, next_att.yaw_ned_rad)
             next_att = next(att, None)
         if not self.lockstep:
-            self.t_s = time.monotonic() - self._t0_wall if hasattr(self, "_t0_wall") else 0.0
-            if not hasattr(self, "_t0_wall"):
-                self._t0_wall = time.monotonic()
+            self.t_s = time.monotonic() - self._t0_wall
 
     def _group_rangers(self, samples: list[RangerSample]) -> list[tuple[float, np.ndarray]]:
         """DISTANCE_SENSOR messages -> complete six-ranger sets (forward, back, left, right, up, down)."""
