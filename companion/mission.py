@@ -370,8 +370,14 @@ class Mission:
         return -self._last_odom.d_m if self._last_odom is not None else 0.0
 
     def _pose(self) -> Pose:
-        x, y, z, yaw = self.ekf.pose
-        return Pose(x, y, z, yaw)
+        """The pose flown on: x, y, yaw from the EKF; z the autopilot's own altitude above the take-off floor.
+
+        The autopilot's altitude comes from its downward laser and does not drift (the paper takes it as
+        exact). Taking z from there, rather than from the EKF's down-ranger-versus-map altitude, keeps a wrong
+        x, y estimate over furniture from also commanding a wrong height.
+        """
+        x, y, _, yaw = self.ekf.pose
+        return Pose(x, y, self._odom_alt(), yaw)
 
     def _look(self, camera: object | None) -> bool:
         """Newest camera frame: the target's tag? And which cells did the camera really see?"""
@@ -380,7 +386,7 @@ class Mission:
         frame = self._frame(camera)
         if frame is None:
             return False
-        x, y, z, yaw = self.ekf.pose
+        x, y, z, yaw = self.ekf.pose  # z: the camera's height over the floor from the down ranger
         cam_pose = CameraPose(x, y, z, self._attitude[0], self._attitude[1], yaw)
         cells = footprint_cells(cam_pose, frame.intrinsics, self.grid, self.known_map)
         new = set(int(c) for c in cells) - self.explored
