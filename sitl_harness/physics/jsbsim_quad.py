@@ -31,7 +31,7 @@ from collections.abc import Sequence
 
 import jsbsim
 
-from sitl_harness.physics.model import MotorLag, QuadParams, QuadState, make_state
+from sitl_harness.physics.model import MotorLag, QuadBackend, QuadParams, QuadState, make_state
 
 FT_M = 0.3048
 """Metres per foot."""
@@ -181,7 +181,7 @@ def model_root(params: QuadParams) -> str:
     return root
 
 
-class JSBSimQuad:
+class JSBSimQuad(QuadBackend):
     """Quadrotor physics on JSBSim (see module docstring for frames and units).
 
     Parameters
@@ -388,15 +388,6 @@ class JSBSimQuad:
             on_ground,
         )
 
-    @property
-    def state(self) -> QuadState:
-        """State after the last :meth:`reset` / :meth:`step`."""
-        return self._state
-
-    def stop(self) -> None:
-        """Cut the motors for good: thrust drops to zero, the vehicle falls and rests on its feet."""
-        self._stopped = True
-        self._lag.cut()
 
 
 __all__ = ["JSBSimQuad", "generate_model_xml", "model_root"]

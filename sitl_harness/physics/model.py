@@ -337,3 +337,22 @@ class MotorLag:
         self.u2 = u2 if u2 > 1e-12 else 0.0
         self.u3 = u3 if u3 > 1e-12 else 0.0
         return (tm * u0 * u0, tm * u1 * u1, tm * u2 * u2, tm * u3 * u3)
+
+
+class QuadBackend:
+    """What both backends share: the last state and the motor cut. Subclasses set ``_state``, ``_lag``
+    (a :class:`MotorLag`) and ``_stopped`` in ``reset``."""
+
+    _state: QuadState
+    _lag: MotorLag
+    _stopped: bool
+
+    @property
+    def state(self) -> QuadState:
+        """State after the last :meth:`reset` / :meth:`step`."""
+        return self._state
+
+    def stop(self) -> None:
+        """Cut the motors for good: thrust drops to zero, the vehicle falls and rests on its feet."""
+        self._stopped = True
+        self._lag.cut()

@@ -27,14 +27,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from sitl_harness.physics.model import G_M_S2, MotorLag, QuadParams, QuadState, make_state
+from sitl_harness.physics.model import G_M_S2, MotorLag, QuadBackend, QuadParams, QuadState, make_state
 
 DT_DEFAULT_S = 1.0 / 250.0
 FRICTION_C_N_S_M = 50.0
 """Tangential (viscous) friction coefficient per foot [N/(m/s)], limited by ``mu`` times the load."""
 
 
-class PurePythonQuad:
+class PurePythonQuad(QuadBackend):
     """Quadrotor physics in plain Python (flat earth, ``g = 9.80665``), same API as ``JSBSimQuad``.
 
     Parameters
@@ -263,15 +263,6 @@ class PurePythonQuad:
             on_ground,
         )
 
-    @property
-    def state(self) -> QuadState:
-        """State after the last :meth:`reset` / :meth:`step`."""
-        return self._state
-
-    def stop(self) -> None:
-        """Cut the motors for good: thrust drops to zero, the vehicle falls and rests on its feet."""
-        self._stopped = True
-        self._lag.cut()
 
 
 __all__ = ["PurePythonQuad"]
