@@ -46,10 +46,11 @@ def _run(args: argparse.Namespace) -> int:
         except asyncio.CancelledError:
             print("companion: interrupted; the autopilot's offboard-loss failsafe takes over", file=sys.stderr)
             return 130
+        by = f" {result.found_by}" if result.outcome == "found by peer" else ""
         target = f" at ({result.target_xy_m[0]:.2f}, {result.target_xy_m[1]:.2f}) m" if result.target_xy_m else ""
-        print(f"{config.uav.name}: {result.outcome}{target} after {result.t_s:.1f} s, {result.steps} steps, "
+        print(f"{config.uav.name}: {result.outcome}{by}{target} after {result.t_s:.1f} s, {result.steps} steps, "
               f"{result.explored_cells} cells explored, {len(result.faults)} faults", flush=True)
-        return 0 if result.outcome in ("found", "not found", "policy done") else 1
+        return 0 if result.outcome in ("found", "found by peer", "not found", "policy done") else 1
 
     return asyncio.run(fly())
 

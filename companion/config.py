@@ -150,6 +150,10 @@ def _check_device(device: int | str) -> str | None:
     return None if device.strip() else "a device URL / path must not be empty"
 
 
+def _check_host(host: str) -> str | None:
+    return None if re.fullmatch(r"[A-Za-z0-9.\-:]+", host) else "must be a host name or IP address"
+
+
 def _check_name(name: str) -> str | None:
     if not re.fullmatch(r"[A-Za-z0-9_\-]+", name):
         return "must be non-empty letters, digits, '_' or '-' (it names log topics and files)"
@@ -289,15 +293,28 @@ class PlannerConfig:
 
 @dataclass(frozen=True)
 class MeshConfig:
-    """``[mesh]``: observation sharing over UDP (used by a later issue; validated now)."""
+    """``[mesh]``: observation sharing with the team over UDP (companion.mesh_link)."""
 
-    enabled: bool = _opt(False, "share observations with the team")
+    enabled: bool = _opt(False, "share observations with the team (every strategy reports a detection; only "
+                         "'informed' uses peers' explored cells)")
     team_size: int = _opt(3, "number of UAVs in the team", ge=1, le=255)
+    host: str = _opt("0.0.0.0", "address the mesh socket binds (127.0.0.1 in simulation)", check=_check_host)
     port: int = _opt(None, "UDP port this companion listens on", ge=1, le=65535, auto="15000 + uav.index")
-    peers: tuple[str, ...] = _opt((), 'peers as "host:port"', check=_check_peer)
+    mode: str = _opt("unicast", "how peers are addressed: unicast (peer list), broadcast or multicast (groups)",
+                     choices=("unicast", "broadcast", "multicast"))
+    peers: tuple[str, ...] = _opt((), 'peers as "host:port" (in simulation: the harness relay)', check=_check_peer)
     key_file: Path | None = _opt(  # noqa: RUF009
         None, "file holding the HMAC key (relative to the config file's folder)",
         relative_to_config=True, auto="none: unauthenticated (refused when enabled)")
+    peer_timeout_s: float = _opt(3.0, "a peer not heard for this long is lost, s", gt=0.0)
+    max_age_s: float = _opt(5.0, "messages older than this (mission time) are stale and dropped, s", gt=0.0)
+    detection_repeat_s: float = _opt(0.25, "repeat a detection this often until every live peer acknowledged it, s",
+                                     gt=0.0)
+    ack_wait_s: float = _opt(5.0, "after a detection, hold at most this long for the peers' acknowledgements "
+                             "before landing, s", ge=0.0)
+    peer_safety_m: float = _opt(1.0, "a peer's shared position closer than this (horizontally, at about the same "
+                                "altitude) triggers the avoidance reflex, m", gt=0.0)
+    peer_altitude_band_m: float = _opt(0.5, "a peer counts as at the same altitude within this, m", gt=0.0)
 
 
 @dataclass(frozen=True)

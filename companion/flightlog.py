@@ -93,6 +93,7 @@ __all__ = [
     "ACTION_SCHEMA",
     "EKF_SCHEMA",
     "FAULT_SCHEMA",
+    "MESH_SCHEMA",
     "PLANNER_SCHEMA",
     "RANGER_ORIENTATIONS",
     "FlightLog",
@@ -162,6 +163,14 @@ PLANNER_SCHEMA: dict[str, Any] = {
     "description": "One planner step: free-form statistics (episodes, values, belief summary)",
     "type": "object",
     "properties": {"t_s": {"type": "number"}},
+    "required": ["t_s"],
+}
+MESH_SCHEMA: dict[str, Any] = {
+    "title": "uav_search.MeshStatus",
+    "description": "Observation sharing: counters, peer table, cells applied from peers, team detection",
+    "type": "object",
+    "properties": {"t_s": {"type": "number"}, "counters": {"type": "object"}, "peers": {"type": "object"},
+                   "applied_cells": {"type": "integer"}, "team_detection": {"type": ["array", "null"]}},
     "required": ["t_s"],
 }
 _ACTION_SOURCES = ("planner", "reflex", "policy")
@@ -343,6 +352,7 @@ class FlightLog:
             "pose": f"{p}/pose", "odometry": f"{p}/odometry", "tf": "/tf", "camera": f"{p}/camera/jpeg",
             "explored": f"{p}/explored", "detections": f"{p}/detections", "log": f"{p}/log", "ekf": f"{p}/ekf",
             "actions": f"{p}/actions", "faults": f"{p}/faults", "planner": f"{p}/planner",
+            "mesh": f"{p}/mesh",
             **{f"ranger/{n}": f"{p}/ranger/{n}" for n in RANGER_ORIENTATIONS},
         }
         self.body_frame = f"{uav_name}/base_link"
@@ -378,6 +388,7 @@ class FlightLog:
         self._actions = foxglove.Channel(self.topics["actions"], schema=ACTION_SCHEMA, context=ctx)
         self._faults_ch = foxglove.Channel(self.topics["faults"], schema=FAULT_SCHEMA, context=ctx)
         self._planner = foxglove.Channel(self.topics["planner"], schema=PLANNER_SCHEMA, context=ctx)
+        self._mesh = foxglove.Channel(self.topics["mesh"], schema=MESH_SCHEMA, context=ctx)
 
         if self._writer is not None:
             flat = _flatten(config_dict)
@@ -706,6 +717,10 @@ class FlightLog:
     def planner(self, t_s: float, info: Mapping[str, Any]) -> None:
         """Log one planner step (free-form dict)."""
         self._json("planner", self._planner, t_s, info)
+
+    def mesh(self, t_s: float, status: Mapping[str, Any]) -> None:
+        """Log the observation-sharing status (:data:`MESH_SCHEMA`)."""
+        self._json("mesh", self._mesh, t_s, status)
 
     def log_line(self, t_s: float, level: int | str, message: str, name: str = "", file: str = "",
                  line: int = 0) -> None:

@@ -4,7 +4,14 @@ Phases: connect -> wait for a local position and armable -> arm, take off to the
 hover ``hover_init_s`` (localisation settles) -> stream setpoints, start OFFBOARD -> every step: fuse
 telemetry into the EKF, look for the tag, mark explored cells, pick an action (the avoidance reflex
 first, then the policy), send it as a position setpoint relative to the current estimated pose ->
-land when the target is found, the policy is done or t_max has passed.
+land when the target is found (by this UAV or, heard over the mesh, by a peer), the policy is done or
+t_max has passed. After a detection the UAV holds until every live peer has acknowledged it (or
+``mesh.ack_wait_s``), then lands.
+
+Mesh (``mesh.enabled``): every t_f the companion publishes its explored cells, its position and the
+target status, and polls the peers' messages after each step. Every strategy reports a detection and
+avoids peers; only *informed* feeds the peers' confirmed cells to the planner's belief (and relays
+them in its own messages).
 
 Time: in lockstep (the harness, docs/LOCKSTEP.md) each step is committed and the mission clock is
 simulated time; otherwise it is the wall clock and a step is a t_f period. The same code runs both.
@@ -16,6 +23,7 @@ link to return or exits. No fault raises out of :meth:`Mission.run`.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 import time
@@ -30,7 +38,8 @@ from companion.flightlog import FlightLog, prune_logs
 from companion.frames import wrap_pi, yaw_ned_to_enu
 from companion.link import LinkError, MavsdkLink, OdometrySample, RangerSample
 from companion.localisation import RANGER_INDEX_BY_ORIENTATION, EkfConfig, RangerEkf
-from companion.planner.avoidance import avoidance_action
+from companion.mesh_link import MeshLink
+from companion.planner.avoidance import avoidance_action, peer_avoidance_action
 from companion.planner.lawnmower import lawnmower_path
 from companion.planner.search import AbtPolicy, divided_zone
 from companion.policy import LawnmowerPolicy, Policy
@@ -56,10 +65,11 @@ log = logging.getLogger("companion.mission")
 class MissionResult:
     """How a mission ended."""
 
-    outcome: str  # "found", "not found", "policy done", "link lost", "failed"
+    outcome: str  # "found", "found by peer", "not found", "policy done", "link lost", "crashed", "failed"
     t_s: float = 0.0
     target_xy_m: tuple[float, float] | None = None
     target_tag_id: int | None = None
+    found_by: int | None = None
     explored_cells: int = 0
     steps: int = 0
     faults: list[str] = field(default_factory=list)
@@ -83,16 +93,21 @@ class Mission:
         Injected for tests; the default connects with MAVSDK to ``config.autopilot.url``.
     camera_factory : callable(config, intrinsics) -> Camera or None
     log_factory : callable(config) -> FlightLog
+    mesh_factory : callable(config, grid_cells, clock) -> MeshLink or None
+        The default opens :class:`MeshLink` from ``[mesh]`` when ``mesh.enabled``, on the mission clock.
     """
 
     def __init__(self, config: CompanionConfig,
                  link_factory: Callable[[CompanionConfig], MavsdkLink] | None = None,
                  camera_factory: Callable[[CompanionConfig, CameraIntrinsics], object] | None = None,
-                 log_factory: Callable[[CompanionConfig], FlightLog] | None = None) -> None:
+                 log_factory: Callable[[CompanionConfig], FlightLog] | None = None,
+                 mesh_factory: Callable[[CompanionConfig, int, Callable[[], float]], MeshLink | None] | None = None
+                 ) -> None:
         self.cfg = config
         self._link_factory = link_factory or _default_link
         self._camera_factory = camera_factory or _default_camera
         self._log_factory = log_factory or _default_log
+        self._mesh_factory = mesh_factory or _default_mesh
         self.scenario = config.load_scenario()
         self.known_map = KnownMap(self.scenario)
         self.grid = ExplorationGrid(self.scenario)
@@ -112,6 +127,11 @@ class Mission:
                                               max_range_m=loc.ranger_max_m))
         self.detector = TagDetector(self.tag_ids)
         self.explored: set[int] = set()
+        self.team_cells: set[int] = set()  # peers' confirmed cells applied to the belief (strategy informed)
+        self.mesh: MeshLink | None = None
+        self.policy: Policy | None = None  # built once the clock is known
+        self._latest_cell: int | None = None
+        self._next_publish_s = 0.0
         self.result = MissionResult("failed")
         self.lockstep = False
         self.t_s = 0.0
@@ -152,7 +172,11 @@ class Mission:
                 self._fault("camera", str(err))
                 camera = None
             try:
-                async with self._link_factory(self.cfg) as link:
+                self.mesh = self._mesh_factory(self.cfg, self.grid.n_cells, lambda: self.t_s)
+            except (OSError, ValueError) as err:  # no mesh: the UAV searches alone
+                self._fault("mesh", f"cannot open the mesh link: {err}")
+            try:
+                async with self._link_factory(self.cfg) as link, contextlib.nullcontext(self.mesh):
                     self.link = link
                     await self._fly(camera)
             except _Fault as fault:
@@ -166,6 +190,9 @@ class Mission:
             finally:
                 if camera is not None:
                     camera.close()
+                if self.mesh is not None:
+                    self._log_mesh()
+                    self.mesh.close()
             self.result.t_s = self.result.t_s or self.t_s
             self.result.explored_cells = len(self.explored)
             log.info("mission ended: %s at t = %.1f s after %d steps, %d cells explored", self.result.outcome,
@@ -177,7 +204,9 @@ class Mission:
         log.info("connected to autopilot sysid %d on %s", link.autopilot_sysid, cfg.autopilot.url)
         await link.wait_ready()
         await self._detect_clock()
-        self.policy: Policy = self._make_policy()
+        self.policy = self._make_policy()
+        if self.team_cells:
+            self.policy.apply_peer_cells(self.team_cells)
         altitude = cfg.mission.search_altitude_m
         await link.arm_and_take_off(altitude)
         await self._wait_state(lambda: self._odom_alt() > altitude - 0.15, 30.0, "take-off")
@@ -187,6 +216,11 @@ class Mission:
         while not await self._manoeuvre():
             pass
         self.result.t_s = self.t_s  # the search ends here; landing follows
+        if self.mesh is not None:
+            if self.result.outcome in ("found", "found by peer"):  # hold until the team has heard
+                await self._hold(lambda: self.mesh.detection_acked or not self.mesh.live_peers(),
+                                 self.cfg.mesh.ack_wait_s)
+            self.mesh.end_mission()
         try:
             await link.land()
         except Exception as err:  # e.g. DENIED after a crash: report, do not die
@@ -208,14 +242,16 @@ class Mission:
         if self.policy.done:
             self.result.outcome = "policy done"
             return True
+        if self._peer_found():
+            return True
         pose = self._pose()
-        reflex = avoidance_action(self._ranges, m.d_c_m)
+        reflex = self._reflex(pose)
         if reflex:
-            action = Action(reflex.lower())
+            action = Action(reflex[0].lower())
         else:
             action = self.policy.decide(pose)
             self.flog.planner(self.t_s, self.policy.statistics())
-        target = self._target(pose, action, "reflex" if reflex else "policy")
+        target = self._target(pose, action, "reflex" if reflex else "policy", reflex[1] if reflex else "")
         n_sub = max(1, round(m.t_f_s * m.setpoint_hz))
         for _ in range(n_sub):
             if not self.link.armed:
@@ -224,18 +260,51 @@ class Mission:
             await self._step(m.t_f_s / n_sub)
             found = self._look(self.camera)
             self.policy.observe(self.explored, found)
-            if found:
+            if found or self._peer_found():
                 return True
-            if reflex is None and (reflex := avoidance_action(self._ranges, m.d_c_m)) is not None:
-                target = self._target(self._pose(), Action(reflex.lower()), "reflex")
+            if reflex is None and (reflex := self._reflex(self._pose())) is not None:
+                target = self._target(self._pose(), Action(reflex[0].lower()), "reflex", reflex[1])
         return False
 
-    def _target(self, pose: Pose, action: Action, source: str) -> Pose:
+    def _reflex(self, pose: Pose) -> tuple[str, str] | None:
+        """The avoidance action and why: a ranger inside d_c first, then a peer inside the safety zone."""
+        m = self.cfg.mission
+        action = avoidance_action(self._ranges, m.d_c_m)
+        if action is not None:
+            return action, f"ranges {np.round(self._ranges, 2).tolist()}"
+        if self.mesh is None:
+            return None
+        peers = {pid: (p.latest.x_m, p.latest.y_m, p.latest.altitude_m)
+                 for pid, p in self.mesh.peers().items() if p.live}
+        hit = peer_avoidance_action(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, peers, self.cfg.mesh.peer_safety_m,
+                                    self.cfg.mesh.peer_altitude_band_m)
+        if hit is None:
+            return None
+        px, py, _ = peers[hit[1]]
+        return hit[0], f"peer uav {hit[1]} at {math.hypot(px - pose.x_m, py - pose.y_m):.2f} m"
+
+    def _peer_found(self) -> bool:
+        """A peer's detection heard over the mesh ends this UAV's search."""
+        det = self.mesh.team_detection if self.mesh is not None else None
+        if det is None or det[0] == self.cfg.uav.index:
+            return False
+        self.result.outcome = "found by peer"
+        self.result.found_by, self.result.target_xy_m = det[0], (det[1], det[2])
+        log.info("target found by uav %d at (%.2f, %.2f) m (heard over the mesh)", *det)
+        return True
+
+    async def _hold(self, done: Callable[[], bool], limit_s: float) -> None:
+        """Hover where the UAV is (streaming the setpoint) until ``done()`` or ``limit_s`` of mission time."""
+        hold, t_end = self._pose(), self.t_s + limit_s
+        while not done() and self.t_s < t_end - 1e-6:
+            await self._send_setpoint(self._pose(), hold)
+            await self._step(1.0 / self.cfg.mission.setpoint_hz)
+
+    def _target(self, pose: Pose, action: Action, source: str, reason: str = "") -> Pose:
         """Log the action and return its world target (altitude kept inside the configured band)."""
         m = self.cfg.mission
         t = apply_action(pose, action, self.speeds)
         self.result.steps += 1
-        reason = f"ranges {np.round(self._ranges, 2).tolist()}" if source == "reflex" else ""
         self.flog.action(self.t_s, self.result.steps, action.value, source, reason)
         return Pose(t.x_m, t.y_m, min(max(t.z_m, m.min_altitude_m), m.max_altitude_m), t.yaw_rad)
 
@@ -271,6 +340,7 @@ class Mission:
             if not self.link.link_alive(self.cfg.autopilot.link_loss_timeout_s):
                 await self._link_lost("no telemetry")
         self._ingest()
+        self._share()
 
     async def _telemetry_until(self, t_s: float) -> None:
         """Lockstep: wait (a wall second at most) until the step's last odometry sample and ranger set are in.
@@ -392,6 +462,7 @@ class Mission:
         new = set(int(c) for c in cells) - self.explored
         self.explored |= new
         if new:
+            self._latest_cell = max(new)
             self.flog.explored(self.t_s, (self.grid.n_rows, self.grid.n_cols), self.grid.cell_size_m,
                                (self.scenario.hall.x_min_m, self.scenario.hall.y_min_m), sorted(self.explored))
         self.flog.camera_jpeg(self.t_s, frame.image)
@@ -405,6 +476,8 @@ class Mission:
             self.result.outcome = "found"
             self.result.target_xy_m = (tx, ty)
             self.result.target_tag_id = det.tag_id
+            self.result.found_by = self.cfg.uav.index
+            self._publish()  # at once; the link repeats it until every live peer has acknowledged
             return True
         return False
 
@@ -420,6 +493,49 @@ class Mission:
             if frame is not None and frame.t_s >= self._clock_s - 0.05:
                 return frame
         return frame
+
+    # ------------------------------------------------------------------ sharing
+    def _share(self) -> None:
+        """After each step: read the peers' messages, apply what they confirmed, publish every t_f."""
+        if self.mesh is None:
+            return
+        self.mesh.poll()
+        informed = self.cfg.planner.strategy == "informed"
+        for cells in self.mesh.take_confirmed().values():
+            if informed:
+                new = set(cells) - self.team_cells - self.explored
+                self.team_cells |= new
+                if new and self.policy is not None:  # before take-off they wait in team_cells
+                    self.policy.apply_peer_cells(new)
+        if self.t_s >= self._next_publish_s - 1e-9:
+            self._publish()
+            self._log_mesh()
+            self._next_publish_s = self.t_s + self.cfg.mission.t_f_s
+
+    def _publish(self) -> None:
+        """Publish this UAV's observation: explored cells (and the team's, when informed), pose, target."""
+        if self.mesh is None:
+            return
+        x, y, _, _ = self.ekf.pose
+        r = self.result
+        found = r.outcome == "found" and r.target_xy_m is not None
+        latest = self._latest_cell
+        message = self.mesh.make_message(
+            explored=frozenset(self.explored | self.team_cells), target_detected=found,
+            target_x_m=r.target_xy_m[0] if found else 0.0, target_y_m=r.target_xy_m[1] if found else 0.0,
+            detector_id=self.cfg.uav.index if found else None, latest_cell=latest,
+            explorer_id=None if latest is None else self.cfg.uav.index,
+            x_m=x, y_m=y, altitude_m=self._odom_alt())
+        self.mesh.publish(message)
+
+    def _log_mesh(self) -> None:
+        mesh = self.mesh
+        assert mesh is not None
+        self.flog.mesh(self.t_s, {
+            "counters": mesh.counters.as_dict(),
+            "peers": {str(pid): {"live": p.live, "last_heard_s": p.last_heard_s, "messages": p.messages}
+                      for pid, p in mesh.peers().items()},
+            "applied_cells": len(self.team_cells), "team_detection": mesh.team_detection})
 
     # ------------------------------------------------------------------ acting
     async def _send_setpoint(self, pose: Pose, target: Pose) -> None:
@@ -490,6 +606,10 @@ def _default_camera(cfg: CompanionConfig, intrinsics: CameraIntrinsics) -> objec
     if cam.source == "sim":
         return SimCameraSource(cam.host, cam.port, intrinsics)
     return VideoCaptureSource(cam.device, intrinsics)
+
+
+def _default_mesh(cfg: CompanionConfig, grid_cells: int, clock: Callable[[], float]) -> MeshLink | None:
+    return MeshLink.from_config(cfg, grid_cells=grid_cells, clock=clock) if cfg.mesh.enabled else None
 
 
 def _default_log(cfg: CompanionConfig) -> FlightLog:

@@ -35,6 +35,10 @@ class Policy(Protocol):
         """What the step showed: every cell explored so far, and whether the target was seen."""
         ...
 
+    def apply_peer_cells(self, cells: set[int] | frozenset[int]) -> int:
+        """Cells a peer explored (confirmed by the mesh); returns how much of the belief they removed."""
+        ...
+
     def statistics(self) -> dict[str, object]:
         """Figures of the last decision, for the flight log's planner channel."""
         ...
@@ -74,6 +78,10 @@ class LawnmowerPolicy:
 
     def observe(self, explored_cells_now: set[int], detected: bool) -> None:
         """Coverage flies its path whatever it sees: nothing to update."""
+
+    def apply_peer_cells(self, cells: set[int] | frozenset[int]) -> int:
+        """Coverage ignores the team: nothing removed."""
+        return 0
 
     def statistics(self) -> dict[str, object]:
         """Progress along the path."""

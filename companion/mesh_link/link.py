@@ -323,23 +323,22 @@ class MeshLink:
     @classmethod
     def from_config(
         cls, config: CompanionConfig, *, grid_cells: int, clock: Callable[[], float] | None = None,
-        host: str = "0.0.0.0", **kwargs: Any,
+        **kwargs: Any,
     ) -> MeshLink:
         """A link from the ``[uav]`` and ``[mesh]`` sections of a configuration.
 
         Parameters
         ----------
         config : CompanionConfig
-            Its ``uav.index`` is the node id; ``mesh.port``, ``mesh.peers``, ``mesh.team_size`` and
+            Its ``uav.index`` is the node id; ``mesh.host``, ``mesh.port``, ``mesh.mode``, ``mesh.peers``,
+            ``mesh.team_size``, ``mesh.peer_timeout_s``, ``mesh.max_age_s``, ``mesh.detection_repeat_s`` and
             ``mesh.key_file`` (loaded with :func:`~companion.mesh_link.codec.load_key`) are used.
         grid_cells : int
             ``ExplorationGrid.n_cells``.
         clock : callable, optional
             Mission time, s.
-        host : str
-            Address to bind.
         **kwargs
-            Further :class:`MeshLink` parameters.
+            Further :class:`MeshLink` parameters (they override the configuration's).
 
         Raises
         ------
@@ -351,8 +350,12 @@ class MeshLink:
         mesh = config.mesh
         if mesh.key_file is None:
             raise ValueError("mesh.key_file is required to share observations")
-        return cls(config.uav.index, load_key(Path(mesh.key_file)), grid_cells=grid_cells, peers=mesh.peers,
-                   host=host, port=mesh.port, team_size=mesh.team_size, clock=clock, **kwargs)
+        params: dict[str, Any] = {
+            "peers": mesh.peers, "host": mesh.host, "port": mesh.port, "mode": mesh.mode, "team_size": mesh.team_size,
+            "peer_timeout_s": mesh.peer_timeout_s, "max_age_s": mesh.max_age_s,
+            "detection_repeat_s": mesh.detection_repeat_s, "clock": clock,
+        }
+        return cls(config.uav.index, load_key(Path(mesh.key_file)), grid_cells=grid_cells, **{**params, **kwargs})
 
     def __enter__(self) -> MeshLink:
         return self

@@ -12,6 +12,9 @@ priority over the planner. With the six rangers in the order of
 When several rangers are inside their zone, the one deepest inside it (smallest r_i / d_c,axis(i))
 wins; a reading that is nan (no fresh reading) never fires. The caller decides when the reflex is
 armed (in flight, not during take-off or landing, when the down ranger reads the floor).
+
+Peers (mesh): a peer whose shared position is within ``safety_m`` horizontally and ``band_m`` in altitude
+is avoided like an obstacle on the body axis that points most nearly at it (:func:`peer_avoidance_action`).
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import math
 
 import numpy as np
 
-__all__ = ["AVOIDANCE_ACTIONS", "avoidance_action"]
+__all__ = ["AVOIDANCE_ACTIONS", "avoidance_action", "peer_avoidance_action"]
 
 #: The avoidance action for each ranger (order of RANGER_GEOMETRY), and its axis into d_c (0 x, 1 y, 2 z).
 AVOIDANCE_ACTIONS: tuple[tuple[str, int], ...] = (
@@ -60,3 +63,47 @@ def avoidance_action(ranges_m: np.ndarray, d_c_m: np.ndarray | tuple[float, floa
         if ratio < best_ratio:
             best, best_ratio = action, ratio
     return best
+
+
+def peer_avoidance_action(x_m: float, y_m: float, altitude_m: float, yaw_rad: float,
+                          peers_m: dict[int, tuple[float, float, float]], safety_m: float, band_m: float
+                          ) -> tuple[str, int] | None:
+    r"""The avoidance action for the nearest peer inside the safety zone, or None.
+
+    The peer's offset in the body frame (x forward, y left)::
+
+        b_x =  cos(psi) dx + sin(psi) dy,    b_y = -sin(psi) dx + cos(psi) dy
+
+    picks the axis: ``|b_x| >= |b_y|`` -> Backward (ahead) or Forward (behind), else Go-right (on the left)
+    or Go-left (on the right), as the rangers would for an obstacle there.
+
+    Parameters
+    ----------
+    x_m, y_m, altitude_m, yaw_rad : float
+        Own estimated pose (world ENU, yaw from +x counter-clockwise).
+    peers_m : dict of int -> (x_m, y_m, altitude_m)
+        Live peers' latest shared positions.
+    safety_m : float
+        Horizontal safety distance, m.
+    band_m : float
+        A peer is at the same altitude within this, m.
+
+    Returns
+    -------
+    (str, int) or None
+        The action and the peer's id.
+    """
+    best: tuple[float, int, float, float] | None = None
+    for pid, (px, py, pz) in peers_m.items():
+        dx, dy = px - x_m, py - y_m
+        d = math.hypot(dx, dy)
+        if d < safety_m and abs(pz - altitude_m) < band_m and (best is None or d < best[0]):
+            best = (d, pid, dx, dy)
+    if best is None:
+        return None
+    _, pid, dx, dy = best
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    bx, by = c * dx + s * dy, -s * dx + c * dy
+    if abs(bx) >= abs(by):
+        return ("Backward" if bx > 0 else "Forward"), pid
+    return ("Go-right" if by > 0 else "Go-left"), pid
