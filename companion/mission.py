@@ -58,6 +58,8 @@ __all__ = ["LAWNMOWER_CLEARANCE_M", "Mission", "MissionResult"]
 #: Lanes keep this far from obstacles: d_c (0.3 m) + half the frame (0.15 m) + one second of the paper's drift
 #: (0.2 m) and some overshoot, so that the reflex has room to act before the frame touches.
 LAWNMOWER_CLEARANCE_M = 0.8
+#: Lockstep: wall seconds to wait for a step's telemetry or camera frame before going on without it.
+LOCKSTEP_WAIT_S = 5.0
 log = logging.getLogger("companion.mission")
 
 
@@ -343,19 +345,24 @@ class Mission:
         self._share()
 
     async def _telemetry_until(self, t_s: float) -> None:
-        """Lockstep: wait (a wall second at most) until the step's last odometry sample and ranger set are in.
+        """Lockstep: wait until the step's last odometry, attitude and ranger samples are all in.
 
-        MAVSDK hands telemetry and the step's ACK to Python on different threads, so the ACK can overtake the
-        last samples; fusing a step only once its samples are all there keeps a seed's mission the same.
+        MAVSDK hands each stream and the step's ACK to Python through separate subscriptions, so the ACK
+        can overtake the last samples of any stream; fusing a step only once every stream's last sample is
+        there keeps a seed's mission the same. The harness sends odometry and attitude at 30 Hz and the
+        rangers at 10 Hz of simulated time. A wall-time limit (:data:`LOCKSTEP_WAIT_S`) guards against a
+        harness that stopped sending; running past it is a fault (the step may then differ between runs).
         """
         q = self.link.q
-        deadline = time.monotonic() + 1.0
+        deadline = time.monotonic() + LOCKSTEP_WAIT_S
         while time.monotonic() < deadline:
             odom_in = bool(q.odometry) and q.odometry[-1].t_s > t_s - 1.0 / 30.0 - 0.005  # 30 Hz: the last one
+            att_in = bool(q.attitude) and q.attitude[-1].t_s > t_s - 1.0 / 30.0 - 0.005
             rangers_in = len(q.rangers) >= 6 and q.rangers[-6].t_s == q.rangers[-1].t_s > t_s - 0.1 - 0.005  # 10 Hz
-            if odom_in and rangers_in:
+            if odom_in and att_in and rangers_in:
                 return
             await asyncio.sleep(0.0005)
+        self._fault("lockstep", f"telemetry of the step ending at {t_s:.2f} s incomplete after {LOCKSTEP_WAIT_S:g} s")
 
     async def _wait_state(self, done: Callable[[], bool], limit_s: float, what: str | None) -> None:
         """Step (in 0.1 s steps) until ``done()`` or ``limit_s`` of mission time; a fault if ``what``."""
@@ -483,10 +490,10 @@ class Mission:
 
     def _frame(self, camera: object) -> object | None:
         """The newest camera frame. In lockstep, the one the harness rendered at the end of the step just
-        simulated (waiting up to a wall second for it), so that the same seed sees the same frames."""
+        simulated (waiting up to :data:`LOCKSTEP_WAIT_S` for it), so that the same seed sees the same frames."""
         if not self.lockstep:
             return camera.read(timeout_s=0.0)
-        frame, deadline = None, time.monotonic() + 1.0
+        frame, deadline = None, time.monotonic() + LOCKSTEP_WAIT_S
         while time.monotonic() < deadline:
             newer = camera.read(timeout_s=max(0.0, deadline - time.monotonic()))
             frame = newer or frame

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -14,41 +13,11 @@ from pathlib import Path
 
 import pytest
 
+from sitl_harness.ports import free_tcp_base, free_udp_base  # noqa: F401  (re-exported for the tests)
+
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO_ONE = ROOT / "scenarios" / "scenario_one.toml"
 SCENARIO_TWO = ROOT / "scenarios" / "scenario_two.toml"
-
-
-def free_tcp_base(count: int) -> int:
-    """A base port such that base .. base+count-1 are all free TCP ports on 127.0.0.1."""
-    return _free_base(count, socket.SOCK_STREAM)
-
-
-def free_udp_base(count: int) -> int:
-    """A base port such that base .. base+count-1 are all free UDP ports on 127.0.0.1."""
-    return _free_base(count, socket.SOCK_DGRAM)
-
-
-def _free_base(count: int, kind: int) -> int:
-    for _ in range(200):
-        with socket.socket(socket.AF_INET, kind) as probe:
-            probe.bind(("127.0.0.1", 0))
-            base = probe.getsockname()[1]
-        if base + count >= 65535:
-            continue
-        socks = []
-        try:
-            for k in range(count):
-                s = socket.socket(socket.AF_INET, kind)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no run of free UDP ports found")
 
 
 class HarnessProcess:
