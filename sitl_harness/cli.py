@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -20,6 +21,7 @@ def _harness_config(args: argparse.Namespace) -> HarnessConfig | int:
     """Options -> HarnessConfig, or exit code 2 after a clear message naming what is wrong."""
     from companion.world import ScenarioError, load_scenario
     from sitl_harness.camera import CameraModel
+    from sitl_harness.netem import net_config_from_args
     from sitl_harness.server import HarnessConfig
     from sitl_harness.sim import SimConfig
 
@@ -27,6 +29,7 @@ def _harness_config(args: argparse.Namespace) -> HarnessConfig | int:
         scenario = load_scenario(Path(args.scenario))
         scenario.starts_for(args.uavs)
         params = _parse_params(args.param)
+        net = net_config_from_args(args, scenario)
         if args.target is not None and args.target not in scenario.targets:
             raise ValueError(f"--target {args.target}: the scenario's targets are {sorted(scenario.targets)}")
     except (ScenarioError, ValueError) as err:
@@ -37,12 +40,13 @@ def _harness_config(args: argparse.Namespace) -> HarnessConfig | int:
                     ranger_noise_m=args.ranger_noise_m, params=params)
     return HarnessConfig(
         scenario=Path(args.scenario), n_uavs=args.uavs, clock=args.clock, seed=args.seed,
-        log_dir=Path(args.log_dir) if args.log_dir else None, base_port=args.base_port,
+        log_dir=Path(args.log_dir) if getattr(args, "log_dir", None) else None, base_port=args.base_port,
         gcs_port=args.gcs_port, speed=args.speed, step_timeout_s=args.step_timeout_s,
         join_timeout_s=args.join_timeout_s, camera_base_port=args.camera_base_port, camera_hz=args.camera_hz,
         camera=CameraModel(width_px=args.camera_width_px, height_px=args.camera_height_px,
                            hfov_deg=args.camera_hfov_deg),
-        target=args.target, sim=sim,
+        target=args.target, sim=sim, net=net, relay_base_port=args.relay_base_port,
+        mesh_base_port=args.mesh_base_port,
     )
 
 
@@ -65,6 +69,9 @@ def _serve(args: argparse.Namespace) -> int:
             cam = config.camera
             print(f"  uav{i}: downward camera tcp://{config.host}:{port} ({cam.width_px}x{cam.height_px}, "
                   f"HFOV {cam.hfov_deg:g} deg, {config.camera_hz:g} Hz)")
+        for i, (relay, mesh) in enumerate(harness.relay_endpoints()):
+            print(f"  uav{i}: mesh relay udp {config.host}:{relay} -> companion mesh port {mesh} "
+                  f"(mesh.peers = [\"{config.host}:{relay}\"], mesh.port = {mesh})")
         if harness.log is not None:
             print(f"  truth log {harness.log.path}")
         print("ready", flush=True)
@@ -73,21 +80,22 @@ def _serve(args: argparse.Namespace) -> int:
     return 0
 
 
-def _mission(args: argparse.Namespace) -> int:
-    from sitl_harness.mission import print_summary, run_mission
+def _run(args: argparse.Namespace) -> int:
+    from sitl_harness.run import MissionSpec, print_summary, run_mission
 
-    if not args.log_dir:
-        args.log_dir = "logs"
     config = _harness_config(args)
     if isinstance(config, int):
         return config
+    out = Path(args.out) if args.out else Path("logs") / f"run-{time.strftime('%Y%m%d-%H%M%S')}-seed{args.seed}"
+    spec = MissionSpec(strategy=args.strategy, reward=args.reward, policy=args.policy, t_max_s=args.t_max_s)
     try:
-        summary = run_mission(config, t_max_s=args.t_max_s, policy=args.policy)
-    except ValueError as err:
+        summary = run_mission(config, spec, out)
+    except (ValueError, OSError) as err:
         print(f"sitl-harness: {err}", file=sys.stderr)
         return 2
     print_summary(summary)
-    return 0 if all(o.outcome != "no report" for o in summary.uavs) else 1  # a crash is an outcome; silence is not
+    print(f"summary: {out / 'summary.json'}")
+    return 0 if all(o["outcome"] != "no report" for o in summary["uavs"]) else 1  # a crash is an outcome
 
 
 def _parse_params(pairs: list[str]) -> dict[str, float]:
@@ -120,16 +128,18 @@ def _map(args: argparse.Namespace) -> int:
     return 0
 
 
-def _world_options(s: argparse.ArgumentParser, clock: str) -> None:
-    """Options shared by `serve` and `mission`."""
+def _world_options(s: argparse.ArgumentParser, clock: str, ports: int | None = None) -> None:
+    """Options shared by `serve` and `run` (``ports=0``: free ports chosen for each mission, no GCS link)."""
+    from sitl_harness.netem import add_net_arguments
+
     s.add_argument("--scenario", required=True, help="scenario file (TOML)")
     s.add_argument("--uavs", type=int, default=3, help="team size (default 3)")
     s.add_argument("--clock", choices=("realtime", "lockstep"), default=clock)
     s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--log-dir", default=None, help="write the ground-truth MCAP here")
     s.add_argument("--target", default=None, help="lay only this target's tag on the floor (e.g. P1); default all")
-    s.add_argument("--base-port", type=int, default=14540, help="UAV i's companion listens on this + i")
-    s.add_argument("--gcs-port", type=int, default=14550, help="GCS link port, 0 to disable")
+    s.add_argument("--base-port", type=int, default=14540 if ports is None else ports,
+                   help="UAV i's companion listens on this + i (0: free ports)")
+    s.add_argument("--gcs-port", type=int, default=14550 if ports is None else 0, help="GCS link port, 0 to disable")
     s.add_argument("--physics", choices=("jsbsim", "python"), default="jsbsim")
     s.add_argument("--speed", type=float, default=1.0, help="realtime: sim seconds per wall second")
     s.add_argument("--step-timeout-s", type=float, default=10.0, help="lockstep: drop a silent companion")
@@ -139,13 +149,15 @@ def _world_options(s: argparse.ArgumentParser, clock: str) -> None:
     s.add_argument("--odom-drift-yaw-sigma-deg", type=float, default=5.0, help="per sqrt(s) of flight")
     s.add_argument("--ranger-max-m", type=float, default=4.0)
     s.add_argument("--ranger-noise-m", type=float, default=0.01)
-    s.add_argument("--camera-base-port", type=int, default=5600, help="UAV i's camera on TCP this + i; 0: off")
+    s.add_argument("--camera-base-port", type=int, default=5600 if ports is None else 0,
+                   help="UAV i's camera on TCP this + i (serve: 0 turns them off; run: 0 picks free ports)")
     s.add_argument("--camera-hz", type=float, default=10.0, help="camera rate, Hz of simulated time")
     s.add_argument("--camera-width-px", type=int, default=640)
     s.add_argument("--camera-height-px", type=int, default=480)
     s.add_argument("--camera-hfov-deg", type=float, default=70.0)
     s.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="PX4 parameter override, e.g. COM_OF_LOSS_T=0.5 (repeatable)")
+    add_net_arguments(s)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -155,16 +167,23 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("serve", help="run the simulated team behind PX4-like MAVLink endpoints")
     _world_options(s, clock="realtime")
     s.add_argument("--duration-s", type=float, default=0.0, help="stop after this simulated time (0: never)")
+    s.add_argument("--log-dir", default=None, help="write the ground-truth MCAP here")
     s.set_defaults(func=_serve)
-    r = sub.add_parser("mission", help="fly one mission: the harness plus one companion process per UAV")
-    _world_options(r, clock="lockstep")
+    r = sub.add_parser("run", help="fly one mission: the harness plus one companion process per UAV")
+    _world_options(r, clock="lockstep", ports=0)
+    r.add_argument("--strategy", choices=("independent", "divided", "informed"), default="informed")
+    r.add_argument("--reward", choices=("A", "B"), default="B", help="the paper's reward option")
     r.add_argument("--t-max-s", type=float, default=600.0, help="mission time limit t_max, s")
     r.add_argument("--policy", choices=("lawnmower", "abt"), default="abt", help="the companions' planner.policy")
-    r.set_defaults(func=_mission, target="P1")
+    r.add_argument("--out", default=None, help="folder for summary.json and the logs (default logs/run-<time>-seed<N>)")
+    r.set_defaults(func=_run, target="P1")
     m = sub.add_parser("map", help="render a scenario's top view to PNG")
     m.add_argument("scenario")
     m.add_argument("--png", required=True)
     m.set_defaults(func=_map)
+    from sitl_harness.campaign import add_campaign_parser
+
+    add_campaign_parser(sub)
     return p
 
 

@@ -1,150 +1,323 @@
-"""``sitl-harness mission``: one whole mission: the harness plus one real `companion` process per UAV.
+"""``sitl-harness run``: one whole mission: the harness plus one real `companion` process per UAV.
 
 The harness runs in this process (lockstep by default, so the seed fixes the mission); each companion
-is started as ``companion run --config <generated file>`` with the UAV's ports, the scenario, the
-seed and a log folder, exactly as on a board. When every companion has exited, the harness stops and
-the referee reads the outcome: who found the target, where and when, coverage, collisions.
+is started as ``companion run --config <generated file>`` with its own loopback ports (autopilot,
+camera, mesh), the scenario, the strategy, the seed and a log folder, exactly as on a board. Every
+mesh datagram goes through the harness's network emulator, which hands a copy to the :class:`Referee`:
+it holds the team key and judges the mission as the team sees it (success: a companion reports the
+target over the mesh within :data:`SUCCESS_RADIUS_M` of the truth before t_max).
+
+When every companion has exited (or the simulated time has run out), the harness stops, and the
+summary (:func:`summarise`) is printed and written to ``DIR/summary.json`` beside the truth MCAP and
+every companion's flight log.
 """
 
 from __future__ import annotations
 
+import contextlib
+import json
 import math
+import os
 import re
+import secrets
+import signal
 import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
+import numpy as np
+
+from companion.flightlog import read_flight_log
+from companion.mesh_link import MeshDecodeError, decode
+from companion.world import ExplorationGrid
+from sitl_harness.ports import free_tcp_base, free_udp_base
 from sitl_harness.server import Harness, HarnessConfig
 from sitl_harness.truthlog import read_truth
 
-__all__ = ["MissionSummary", "UavOutcome", "run_mission"]
+__all__ = ["SUCCESS_RADIUS_M", "MissionSpec", "Referee", "print_summary", "run_mission"]
 
-_RESULT = re.compile(r"^(?P<uav>uav\d+): (?P<outcome>[a-z ]+?)(?: at \((?P<x>[-\d.]+), (?P<y>[-\d.]+)\) m)? after "
-                     r"(?P<t>[\d.]+) s, (?P<steps>\d+) steps, (?P<cells>\d+) cells explored")
+#: A reported target position counts as found within this distance of the truth, m (issue 5).
+SUCCESS_RADIUS_M = 0.5
+#: Simulated time allowed after t_max for the companions to land and report, s.
+LANDING_MARGIN_S = 60.0
+
+_RESULT = re.compile(r"^(?P<uav>uav\d+): (?P<outcome>[a-z ]+?)(?: \d+)?(?: at \((?P<x>[-\d.]+), (?P<y>[-\d.]+)\) m)? "
+                     r"after (?P<t>[\d.]+) s, (?P<steps>\d+) steps, (?P<cells>\d+) cells explored")
+
+
+@dataclass(frozen=True)
+class MissionSpec:
+    """What the companions are told: the paper's experiment knobs.
+
+    Attributes
+    ----------
+    strategy : {'independent', 'divided', 'informed'}
+    reward : {'A', 'B'}
+    policy : {'abt', 'lawnmower'}
+    t_max_s : float
+        Mission time limit, s of simulated time.
+    """
+
+    strategy: str = "informed"
+    reward: str = "B"
+    policy: str = "abt"
+    t_max_s: float = 600.0
 
 
 @dataclass
 class UavOutcome:
-    """What one companion reported, and what ground truth says about its flight."""
+    """What one companion printed when it ended."""
 
     uav: int
     outcome: str = "no report"
     t_s: float | None = None
-    target_xy_m: tuple[float, float] | None = None
     cells: int = 0
-    crashed: str | None = None
     exit_code: int | None = None
 
 
 @dataclass
-class MissionSummary:
-    """The referee's view of a mission."""
+class Referee:
+    """Reads every mesh datagram the relay passes (with the team key): the first detection, the coverage.
 
-    found: bool
-    time_to_find_s: float | None
-    target: str
-    target_xy_m: tuple[float, float]
-    error_m: float | None
-    uavs: list[UavOutcome] = field(default_factory=list)
-    harness_log: Path | None = None
+    Parameters
+    ----------
+    key : bytes
+        The team key.
+    grid_cells : int
+        Cells of the exploration grid.
+    """
+
+    key: bytes
+    grid_cells: int
+    detection: tuple[float, int, float, float] | None = None  # (t_s, detector, x_m, y_m): the first report
+    explored: dict[int, frozenset[int]] = field(default_factory=dict)  # latest per sender
+    messages: int = 0
+    undecodable: int = 0
+
+    def on_datagram(self, sender: int, data: bytes, t_s: float) -> None:
+        """One datagram as it entered the relay from UAV ``sender`` at simulated time ``t_s``."""
+        try:
+            m = decode(data, self.key, grid_cells=self.grid_cells)
+        except MeshDecodeError:
+            self.undecodable += 1
+            return
+        self.messages += 1
+        self.explored[m.sender_id] = m.explored | self.explored.get(m.sender_id, frozenset())
+        if m.target_detected and self.detection is None and m.detector_id == m.sender_id:
+            self.detection = (t_s, m.sender_id, m.target_x_m, m.target_y_m)
 
 
-def _companion_config(cfg: HarnessConfig, uav: int, log_dir: Path, t_max_s: float, policy: str) -> Path:
-    scenario = Path(cfg.scenario).resolve()
-    text = f"""# generated by sitl-harness mission
+def _companion_config(cfg: HarnessConfig, spec: MissionSpec, uav: int, out: Path, key_file: Path) -> Path:
+    text = f"""# generated by sitl-harness run
 [uav]
 index = {uav}
 [scenario]
-path = "{scenario}"
+path = "{Path(cfg.scenario).resolve()}"
 [autopilot]
 url = "udpin://{cfg.host}:{cfg.base_port + uav}"
 [clock]
 mode = "{cfg.clock}"
 [mission]
 seed = {cfg.seed * 100 + uav}
-t_max_s = {t_max_s}
+t_max_s = {spec.t_max_s}
 [camera]
 source = "{'sim' if cfg.camera_base_port else 'none'}"
 host = "{cfg.host}"
 port = {cfg.camera_base_port + uav if cfg.camera_base_port else 5600 + uav}
 [planner]
-policy = "{policy}"
+policy = "{spec.policy}"
+strategy = "{spec.strategy}"
+reward_option = "{spec.reward}"
 [mesh]
+enabled = true
 team_size = {cfg.n_uavs}
+host = "{cfg.host}"
+port = {cfg.mesh_base_port + uav}
+peers = ["{cfg.host}:{cfg.relay_base_port + uav}"]
+key_file = "{key_file.resolve()}"
 [log]
-dir = "{log_dir / f'uav{uav}'}"
+dir = "{out / f'uav{uav}'}"
 """
-    path = log_dir / f"uav{uav}.toml"
+    path = out / f"uav{uav}.toml"
     path.write_text(text)
     return path
 
 
-def run_mission(cfg: HarnessConfig, t_max_s: float = 600.0, policy: str = "lawnmower", echo: bool = True
-                ) -> MissionSummary:
-    """Fly one mission with ``cfg.n_uavs`` companion processes; return the referee's summary."""
-    if cfg.target is None or cfg.log_dir is None:
-        raise ValueError("a mission needs a target (e.g. 'P1') and a log folder")
-    log_dir = Path(cfg.log_dir) / f"mission-{time.strftime('%Y%m%d-%H%M%S')}-seed{cfg.seed}"
-    log_dir.mkdir(parents=True, exist_ok=True)
-    cfg = HarnessConfig(**{**cfg.__dict__, "log_dir": log_dir})
+def with_free_ports(cfg: HarnessConfig) -> HarnessConfig:
+    """``cfg`` with every port that is 0 replaced by a free loopback port run (GCS stays as given)."""
+    n = cfg.n_uavs
+    return replace(cfg,
+                   base_port=cfg.base_port or free_udp_base(n, cfg.host),
+                   camera_base_port=cfg.camera_base_port or free_tcp_base(n, cfg.host),
+                   relay_base_port=cfg.relay_base_port or free_udp_base(n, cfg.host),
+                   mesh_base_port=cfg.mesh_base_port or free_udp_base(n, cfg.host))
+
+
+@contextlib.contextmanager
+def _companions(configs: list[Path], out: Path, outcomes: list[UavOutcome], echo: bool
+                ) -> Iterator[list[threading.Thread]]:
+    """Start one `companion run` per config; yield the threads that follow their output; never leave one behind."""
+    procs: list[subprocess.Popen[str]] = []
+
+    def follow(i: int) -> None:
+        p = procs[i]
+        assert p.stdout is not None
+        with (out / f"uav{i}.out").open("w") as log:
+            for line in p.stdout:
+                log.write(line)
+                m = _RESULT.match(line.strip())
+                if m:
+                    o = outcomes[i]
+                    o.outcome, o.t_s, o.cells = m["outcome"], float(m["t"]), int(m["cells"])
+                    if echo:
+                        print(line.strip(), flush=True)
+        outcomes[i].exit_code = p.wait()
+
+    try:
+        for cfg in configs:
+            procs.append(subprocess.Popen([sys.executable, "-m", "companion.cli", "run", "--config", str(cfg)],
+                                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                          start_new_session=True))  # Ctrl-C reaches us; we stop them
+        threads = [threading.Thread(target=follow, args=(i,), daemon=True) for i in range(len(procs))]
+        for t in threads:
+            t.start()
+        yield threads
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + 10.0
+        for p in procs:
+            try:
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+def run_mission(cfg: HarnessConfig, spec: MissionSpec, out: Path, echo: bool = True) -> dict[str, Any]:
+    """Fly one mission with ``cfg.n_uavs`` companion processes; write and return the summary.
+
+    Parameters
+    ----------
+    cfg : HarnessConfig
+        Its ``target`` names the one tag on the floor; ports that are 0 are chosen free.
+    spec : MissionSpec
+    out : Path
+        Folder for summary.json, the truth MCAP, the companions' configs, outputs and flight logs.
+    echo : bool
+        Print the companions' result lines as they come.
+
+    Returns
+    -------
+    dict
+        The summary (:func:`summarise`), also written to ``out / "summary.json"``.
+    """
+    if cfg.target is None:
+        raise ValueError("a mission needs a target (e.g. 'P1')")
+    wall0 = time.monotonic()
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = with_free_ports(replace(cfg, log_dir=out))
+    key_file = out / "mesh.key"
+    key = secrets.token_bytes(32)  # a fresh team key per mission; the seed does not need to fix it
+    key_file.write_text(key.hex())
+    os.chmod(key_file, 0o600)
     outcomes = [UavOutcome(i) for i in range(cfg.n_uavs)]
     with Harness(cfg) as harness:
-        procs = [subprocess.Popen([sys.executable, "-m", "companion.cli", "run", "--config",
-                                   str(_companion_config(cfg, i, log_dir, t_max_s, policy))],
-                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-                 for i in range(cfg.n_uavs)]
-
-        def follow(i: int) -> None:
-            assert procs[i].stdout is not None
-            with (log_dir / f"uav{i}.out").open("w") as out:
-                for line in procs[i].stdout:
-                    out.write(line)
-                    m = _RESULT.match(line.strip())
-                    if m:
-                        o = outcomes[i]
-                        o.outcome, o.t_s, o.cells = m["outcome"], float(m["t"]), int(m["cells"])
-                        if m["x"] is not None:
-                            o.target_xy_m = (float(m["x"]), float(m["y"]))
-                        if echo:
-                            print(line.strip(), flush=True)
-            outcomes[i].exit_code = procs[i].wait()
-
-        readers = [threading.Thread(target=follow, args=(i,), daemon=True) for i in range(cfg.n_uavs)]
-        for r in readers:
-            r.start()
-        watcher = threading.Thread(target=lambda: ([r.join() for r in readers], harness.stop()), daemon=True)
-        watcher.start()
-        try:
-            harness.run()
-        finally:
-            for p in procs:
-                if p.poll() is None:
-                    p.terminate()
-            watcher.join(timeout=30)
+        referee = Referee(key, ExplorationGrid(harness.scenario).n_cells)
+        harness.set_mesh_tap(referee.on_datagram)
+        configs = [_companion_config(cfg, spec, i, out, key_file) for i in range(cfg.n_uavs)]
+        with _companions(configs, out, outcomes, echo) as followers:
+            watcher = threading.Thread(target=lambda: ([f.join() for f in followers], harness.stop()), daemon=True)
+            watcher.start()
+            previous = signal.signal(signal.SIGINT, lambda *_: harness.stop()) \
+                if threading.current_thread() is threading.main_thread() else None
+            try:
+                harness.run(until_sim_s=spec.t_max_s + LANDING_MARGIN_S)
+            finally:
+                if previous is not None:
+                    signal.signal(signal.SIGINT, previous)
         truth_log = harness.log.path if harness.log is not None else None
+        net = harness.net_stats() or {}
+    summary = summarise(cfg, spec, harness, referee, outcomes, truth_log, net, out)
+    summary["wall_time_s"] = round(time.monotonic() - wall0, 2)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def summarise(cfg: HarnessConfig, spec: MissionSpec, harness: Harness, referee: Referee, outcomes: list[UavOutcome],
+              truth_log: Path | None, net: dict[str, Any], out: Path) -> dict[str, Any]:
+    """The figures of issue 5's summary.json (see the README for each key)."""
     target = harness.scenario.targets[cfg.target]
-    _, events = read_truth(truth_log) if truth_log is not None else ({}, [])
-    for e in events:
-        if e["event"].startswith("crashed"):
-            outcomes[e["uav"]].crashed = e["event"]
-    finders = [o for o in outcomes if o.outcome == "found" and o.t_s is not None]
-    first = min(finders, key=lambda o: o.t_s) if finders else None
-    error = math.dist(first.target_xy_m, (target.x_m, target.y_m)) if first and first.target_xy_m else None
-    return MissionSummary(first is not None, first.t_s if first else None, cfg.target, (target.x_m, target.y_m),
-                          error, outcomes, truth_log)
+    truth, events = read_truth(truth_log) if truth_log is not None else ({}, [])
+    det = referee.detection
+    error = math.dist(det[2:], (target.x_m, target.y_m)) if det else None
+    found = det is not None and error is not None and error <= SUCCESS_RADIUS_M and det[0] <= spec.t_max_s
+    total = dict(net.get("total", {}))  # sent: datagrams the companions sent; lost: link copies dropped
+    grid = ExplorationGrid(harness.scenario)
+    searchable = grid.free_fraction > 0
+    team = set().union(*referee.explored.values()) if referee.explored else set()
+    covered = int(searchable[np.fromiter(team, dtype=np.int64, count=len(team))].sum()) if team else 0
+    return {
+        "found": bool(found),
+        "found_by": det[1] if found else None,
+        "time_to_find_s": round(det[0], 2) if found else None,
+        "target_error_m": round(error, 3) if error is not None else None,
+        "reported_by": det[1] if det else None,
+        "coverage_fraction": round(covered / max(1, int(searchable.sum())), 4),
+        "collisions": sum(1 for e in events if "crash" in e["event"] or "collision" in e["event"]),
+        "messages_sent": int(total.get("received", 0)),
+        "messages_lost": int(total.get("dropped_total", 0)),
+        "network": total,
+        "localisation_rmse_m": [_rmse(out / f"uav{i}", truth.get(i, [])) for i in range(cfg.n_uavs)],
+        "uavs": [asdict(o) for o in outcomes],
+        "seed": cfg.seed,
+        "config": {"scenario": str(cfg.scenario), "uavs": cfg.n_uavs, "target": cfg.target, "clock": cfg.clock,
+                   **asdict(spec), "net": asdict(harness.relay.model.spec) if harness.relay else None},
+        "truth_log": str(truth_log) if truth_log else None,
+    }
 
 
-def print_summary(s: MissionSummary) -> None:
+def _rmse(log_dir: Path, truth: list[tuple[float, float, float, float, float]]) -> float | None:
+    """Horizontal RMSE of the companion's EKF (its flight log) against the truth at the same times, m."""
+    logs = sorted(log_dir.glob("*.mcap"))
+    if not logs or len(truth) < 2:
+        return None
+    est = [(m.message["t_s"], m.message["x_m"], m.message["y_m"]) for m in read_flight_log(logs[-1]).messages
+           if m.topic.endswith("/ekf")]
+    if not est:
+        return None
+    t, x, y = (np.asarray(v, dtype=float) for v in zip(*est, strict=True))
+    tt = np.asarray([p[0] for p in truth])
+    inside = (t >= tt[0]) & (t <= tt[-1])
+    if not inside.any():
+        return None
+    ex = x[inside] - np.interp(t[inside], tt, [p[1] for p in truth])
+    ey = y[inside] - np.interp(t[inside], tt, [p[2] for p in truth])
+    return round(float(np.sqrt(np.mean(ex * ex + ey * ey))), 3)
+
+
+def print_summary(s: dict[str, Any]) -> None:
     """The outcome, as a person reads it."""
-    if s.found:
-        print(f"outcome: target {s.target} found after {s.time_to_find_s:.1f} s, placed {s.error_m:.2f} m from "
-              f"its true position {s.target_xy_m}")
+    c = s["config"]
+    if s["found"]:
+        print(f"outcome: target {c['target']} found by uav{s['found_by']} after {s['time_to_find_s']:.1f} s, "
+              f"placed {s['target_error_m']:.2f} m from the truth")
+    elif s["reported_by"] is not None:
+        print(f"outcome: target {c['target']} not found: uav{s['reported_by']} reported it "
+              f"{s['target_error_m']:.2f} m from the truth (> {SUCCESS_RADIUS_M} m)")
     else:
-        print(f"outcome: target {s.target} not found")
-    for o in s.uavs:
-        crash = f"; {o.crashed}" if o.crashed else ""
-        print(f"  uav{o.uav}: {o.outcome}, {o.cells} cells explored, exit {o.exit_code}{crash}")
-    print(f"logs: {s.harness_log.parent if s.harness_log else '-'}")
+        print(f"outcome: target {c['target']} not found within {c['t_max_s']:g} s")
+    rmse = ", ".join(f"uav{i} {r:.2f} m" if r is not None else f"uav{i} -" for i, r in
+                     enumerate(s["localisation_rmse_m"]))
+    print(f"  coverage {100 * s['coverage_fraction']:.1f} %, collisions {s['collisions']}, mesh messages sent "
+          f"{s['messages_sent']}, lost {s['messages_lost']}")
+    print(f"  localisation RMSE: {rmse}")
+    for o in s["uavs"]:
+        print(f"  uav{o['uav']}: {o['outcome']}, {o['cells']} cells explored, exit {o['exit_code']}")
+    print(f"  wall time {s['wall_time_s']:.1f} s, seed {s['seed']}")

@@ -4,6 +4,8 @@ One thread, one loop: poll every socket without blocking, run the wall-clock dut
 SYS_STATUS, lockstep time-outs), then advance simulated time: in ``realtime`` to follow the wall clock,
 in ``lockstep`` as far as every companion has committed. Inputs from a companion whose committed step
 is still being simulated wait for the end of that step, so a seed gives the same mission bit for bit.
+With a mesh relay (``relay_base_port``), every tick reads the relay sockets before it simulates and sends
+the mesh datagrams due after it, before the step ACKs (``sitl_harness.netem``).
 """
 
 from __future__ import annotations
@@ -14,16 +16,21 @@ import select
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 
+import numpy as np
+
 from companion.world import KnownMap, Scenario, load_scenario
+from companion.world.scenario import NetworkSpec
 from sitl_harness.autopilot import Autopilot
 from sitl_harness.camera import CameraModel, CameraRenderer
 from sitl_harness.camera_stream import CameraStreamServer
 from sitl_harness.clock import Lockstep
 from sitl_harness.mavlink_io import MavLink, mav
+from sitl_harness.netem import MeshRelay, NetworkModel
 from sitl_harness.sim import SimConfig, Simulation
 from sitl_harness.truthlog import TruthLog
 
@@ -65,6 +72,12 @@ class HarnessConfig:
     target : str or None
         The one scenario target whose AprilTag lies on the floor this mission (e.g. 'P1'); None lays them all.
     sim : SimConfig
+    net : NetworkSpec or None
+        The emulated mesh network; None: the scenario's ``[network]`` table, or a perfect network without one.
+    relay_base_port : int
+        UAV i's mesh datagrams are relayed from UDP relay_base_port + i (its companion's mesh peer); 0: no relay.
+    mesh_base_port : int
+        UAV i's companion listens for mesh datagrams on UDP mesh_base_port + i (its ``mesh.port``).
     """
 
     scenario: Path
@@ -84,6 +97,9 @@ class HarnessConfig:
     camera: CameraModel = field(default_factory=CameraModel)
     target: str | None = None
     sim: SimConfig = field(default_factory=SimConfig)
+    net: NetworkSpec | None = None
+    relay_base_port: int = 0
+    mesh_base_port: int = 15000
 
     def __post_init__(self) -> None:
         if self.clock not in ("realtime", "lockstep"):
@@ -132,6 +148,15 @@ class Harness:
                 self._links.append((gcs, v.index, True))
         self._fd_map = {link.fileno(): (link, i, g) for link, i, g in self._links}
         self.cameras: list[CameraStreamServer] = []
+        self.relay: MeshRelay | None = None
+        if config.relay_base_port:
+            spec = config.net or self.scenario.network or NetworkSpec()
+            model = NetworkModel(spec, config.n_uavs, config.seed, self._truth_positions, self.sim.known_map)
+            try:
+                self.relay = MeshRelay(model, config.relay_base_port, config.mesh_base_port, config.host)
+            except OSError:
+                self.close()
+                raise
         self._renderers: list[CameraRenderer | None] = []
         if config.camera_base_port:
             try:
@@ -159,6 +184,28 @@ class Harness:
     def endpoints(self) -> list[tuple[int, int]]:
         """(sysid, companion UDP port) of every UAV."""
         return [(v.index + 1, self.config.base_port + v.index) for v in self.sim.vehicles]
+
+    def relay_endpoints(self) -> list[tuple[int, int]]:
+        """(relay UDP port, companion mesh UDP port) of every UAV (empty without a relay)."""
+        return self.relay.endpoints() if self.relay is not None else []
+
+    def net_stats(self) -> dict[str, object] | None:
+        """The mesh relay's counters (:meth:`sitl_harness.netem.NetworkModel.stats`), None without a relay."""
+        return self.relay.stats() if self.relay is not None else None
+
+    def set_mesh_tap(self, tap: Callable[[int, bytes, float], None] | None) -> None:
+        """Show every mesh datagram entering the relay to ``tap(sender, data, t_s)`` (None: stop).
+
+        It is called in the relay's deterministic routing order, with the simulated time the datagram was read at.
+
+        Raises
+        ------
+        ValueError
+            Without a relay (``relay_base_port`` 0).
+        """
+        if self.relay is None:
+            raise ValueError("no mesh relay: set relay_base_port")
+        self.relay.model.tap = tap
 
     def stop(self) -> None:
         """Ask the loop to return (thread-safe; signal handlers call it)."""
@@ -204,8 +251,12 @@ class Harness:
     # ------------------------------------------------------------------ loop parts
     def _tick(self) -> None:
         sim = self.sim
+        if self.relay is not None:
+            self.relay.intake(sim.t_s)  # datagrams read while the clock stood at this instant leave from it
         sim.step()
         t = sim.t_s
+        if self.relay is not None:
+            self.relay.deliver(t)  # before _complete_steps ACKs: a resumed companion has its datagrams
         for ap in self.autopilots:
             ap.sim_tick(t)
         if self.log is not None and sim.ticks % self._pose_every == 0:
@@ -274,6 +325,8 @@ class Harness:
 
     def _poll(self, timeout_s: float) -> None:
         fds = list(self._fd_map) + [fd for cam in self.cameras for fd in cam.fds()]
+        if self.relay is not None:
+            fds += self.relay.fds()
         try:
             ready, _, _ = select.select(fds, [], [], max(0.0, timeout_s))
         except InterruptedError:
@@ -282,6 +335,9 @@ class Harness:
             cam.poll()
         wall = time.monotonic()
         for fd in ready:
+            if self.relay is not None and self.relay.owns(fd):
+                self.relay.receive(self.sim.t_s, fd)
+                continue
             if fd not in self._fd_map:
                 continue  # a camera socket: served by poll() above
             link, uav, from_gcs = self._fd_map[fd]
@@ -338,18 +394,26 @@ class Harness:
         self.sim.vehicles[uav].fs.refresh_stream(deadline * self.sim.dt_s, wall_s)
         return True
 
+    def _truth_positions(self) -> np.ndarray:
+        """True positions of every UAV (world ENU), m, shape (n_uavs, 3)."""
+        return np.array([self.sim.truth_enu(v.index)[0] for v in self.sim.vehicles])
+
     def _on_event(self, uav: int, t_s: float, text: str) -> None:
         if self.log is not None:
             self.log.event(uav, t_s, text)
 
     # ------------------------------------------------------------------ context manager
     def close(self) -> None:
-        """Close every socket and finish the log."""
+        """Close every socket and finish the log (with the mesh relay's final counters)."""
         for link, _, _ in self._links:
             link.close()
         self._links.clear()
         for cam in getattr(self, "cameras", []):
             cam.close()
+        if self.relay is not None:
+            self.relay.close()
+            if self.log is not None and not self.log.closed:
+                self.log.network(self.sim.t_s, self.relay.stats())
         if self.log is not None:
             self.log.close()
 

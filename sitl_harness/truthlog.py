@@ -6,6 +6,7 @@ Channels (log time = simulated time):
 * ``/truth/uav{i}/pose`` (foxglove.PoseInFrame, frame ``world`` ENU): true pose at the pose rate.
 * ``/truth/uav{i}/setpoint`` (JSON): each new offboard setpoint, local NED as received.
 * ``/events`` (JSON): collisions, mode changes, failsafes, lockstep drops, with the UAV index.
+* ``/network`` (JSON, with a mesh relay): the relay's counters (``sitl_harness.netem``), once at the end.
 """
 
 from __future__ import annotations
@@ -34,13 +35,14 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from sitl_harness.physics.model import euler_to_quat
 
-__all__ = ["TruthLog", "read_truth"]
+__all__ = ["TruthLog", "read_network_stats", "read_truth"]
 
 _EVENT_SCHEMA = {
     "type": "object",
     "properties": {"t_s": {"type": "number"}, "uav": {"type": "integer"}, "event": {"type": "string"}},
 }
 _SETPOINT_SCHEMA = {"type": "object"}
+_NETWORK_SCHEMA = {"type": "object"}
 
 
 def _stamp(t_s: float) -> Timestamp:
@@ -70,6 +72,7 @@ class TruthLog:
         ]
         self._events = foxglove.Channel("/events", schema=_EVENT_SCHEMA, context=self._ctx)
         self._map = SceneUpdateChannel("/map", context=self._ctx)
+        self._network: foxglove.Channel | None = None
         self._last_flush_wall = time.monotonic()
         self.closed = False
 
@@ -108,6 +111,13 @@ class TruthLog:
     def event(self, uav: int, t_s: float, text: str) -> None:
         """Log an event and flush, so it survives a crash."""
         self._events.log({"t_s": t_s, "uav": uav, "event": text}, log_time=int(t_s * 1e9))
+        self._writer.flush()
+
+    def network(self, t_s: float, stats: dict[str, object]) -> None:
+        """Log the mesh relay's counters (``{"t_s": t_s, **stats}``) and flush."""
+        if self._network is None:
+            self._network = foxglove.Channel("/network", schema=_NETWORK_SCHEMA, context=self._ctx)
+        self._network.log({"t_s": t_s, **stats}, log_time=int(t_s * 1e9))
         self._writer.flush()
 
     def _maybe_flush(self) -> None:
@@ -155,3 +165,12 @@ def read_truth(path: Path) -> tuple[dict[int, list[TruthPose]], list[dict]]:
             yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
             poses.setdefault(uav, []).append((message.log_time * 1e-9, p.x, p.y, p.z, yaw))
     return poses, events
+
+
+def read_network_stats(path: Path) -> dict | None:
+    """The last ``/network`` record of a truth log (the relay's final counters), None without one."""
+    last = None
+    with path.open("rb") as f:
+        for _, _, message in make_reader(f).iter_messages(topics=["/network"]):
+            last = json.loads(message.data)
+    return last

@@ -1,0 +1,1051 @@
+"""``sitl-harness campaign``: a grid of seeded missions, run concurrently, summarised as in the paper.
+
+The grid is scenario x team size x strategy x reward option x target x run index. Every cell of the grid
+is one mission, run as its own ``sitl-harness run`` process (which picks free loopback ports of its own,
+so several run on one machine at once) from a worker of a :class:`concurrent.futures.Executor`: a
+thread pool on this machine, or a Dask cluster's executor with ``--dask ADDRESS``.
+
+Why threads and not a process pool: the work is already a subprocess in a process group of its own, so a
+worker only waits on it, and a crash or hang cannot reach past that group. Threads in this process can be
+told to stop (Ctrl-C, SIGTERM) and then kill their missions' groups, which a process pool's workers cannot
+be told cleanly; and nothing is pickled or re-imported. The worker function :func:`run_mission` and its
+:class:`MissionSpec` stay picklable, with absolute paths, for Dask: there every worker needs the project
+installed and the scenario files and ``--out`` at the same paths (one machine, or a shared file system),
+and missions still running on the cluster when the campaign is interrupted run on to their end or
+timeout, unrecorded, so a resumed campaign does them again.
+
+Seeds: run index *k* flies with seed ``base_seed + k`` in *every* configuration, so configurations are
+compared on the same seeds (the same initial localisation errors, odometry drift and planner streams
+wherever the configurations let them coincide), as the paper compares them on the same start poses.
+
+Run ids are ``<scenario>-u<uavs>-<strategy>-<reward>-<target>-r<k>``, e.g. ``s1-u3-informed-B-P1-r07``,
+with ``s1`` for ``scenario_one.toml`` (see :func:`scenario_label`). Each run gets ``DIR/runs/<run id>/``,
+the mission's own ``--out`` folder, with the mission's console output in ``mission.log``.
+
+A mission that exits non-zero, ends without a readable ``summary.json``, or outlives its timeout (its
+whole process group is then killed) is recorded as ``failed`` or ``timeout`` with its reason; the other
+missions go on. ``DIR/results.csv`` gets one row per run as it finishes (flushed), so an interrupted
+campaign restarted with the same ``--out`` skips every run id already recorded; a failed or timed-out run
+is done again only with ``--retry-failed``. The mission options (clock, ``t_max``, base seed, extra mission
+arguments) are kept in ``DIR/campaign.json`` and a restart with different ones is refused, so one
+``results.csv`` never mixes incomparable runs.
+
+At the end (and after an interruption) the campaign writes ``DIR/summary.csv`` and ``DIR/summary.md`` (per
+configuration: runs, failures, success rate, median and IQR of the time to find among the runs that found
+the target) and ``DIR/boxplot_<scenario>-<target>-u<uavs>.png``, and prints the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import csv
+import itertools
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterable, Iterator, Sequence
+from concurrent.futures import Executor, Future, ThreadPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+__all__ = [
+    "STRATEGIES",
+    "CampaignConfig",
+    "CampaignError",
+    "CampaignResult",
+    "Configuration",
+    "Grid",
+    "MissionInterrupted",
+    "MissionSpec",
+    "ResultRow",
+    "ResultsFile",
+    "SummaryRow",
+    "add_campaign_parser",
+    "default_timeout_s",
+    "format_summary",
+    "plan",
+    "plot_boxplots",
+    "run_campaign",
+    "run_mission",
+    "scenario_label",
+    "summarise",
+    "write_summary",
+]
+
+STRATEGIES = ("independent", "divided", "informed")
+REWARDS = ("A", "B")
+#: the mission options that the campaign sets itself, so they may not be passed after ``--``
+_OWNED_OPTIONS = ("--scenario", "--uavs", "--target", "--strategy", "--reward", "--seed", "--out", "--clock",
+                  "--t-max-s")
+_NUMBER_WORDS = {"one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7, "eight": 8,
+                 "nine": 9}
+_SUMMARY_KEYS = ("found", "found_by", "time_to_find_s", "target_error_m", "coverage_fraction", "collisions",
+                 "messages_sent", "messages_lost", "localisation_rmse_m")
+_KILL_GRACE_S = 5.0
+_POLL_S = 0.2
+
+
+class CampaignError(Exception):
+    """A campaign that cannot start: bad grid, unknown target, options that differ from a resumed campaign."""
+
+
+class MissionInterrupted(Exception):
+    """The campaign was stopped while this mission ran; its process group was killed and it is not recorded."""
+
+
+def default_timeout_s(t_max_s: float) -> float:
+    """Per-mission wall-time limit used when ``--timeout-s`` is not given: ``2 t_max + 120 s``.
+
+    A lockstep mission of 3 UAVs runs at about real time on a 2-core laptop (40 s of wall time for a 32 s
+    mission, start-up included), so twice the mission limit plus two minutes only catches a hang.
+
+    Parameters
+    ----------
+    t_max_s : float
+        The mission time limit, simulated seconds.
+
+    Returns
+    -------
+    float
+        Seconds of wall time after which a mission is killed and recorded as ``timeout``.
+    """
+    return 2.0 * t_max_s + 120.0
+
+
+def scenario_label(path: Path) -> str:
+    """The short name of a scenario in run ids and file names: ``scenario_one.toml`` -> ``s1``.
+
+    Parameters
+    ----------
+    path : Path
+        The scenario file.
+
+    Returns
+    -------
+    str
+        ``s<N>`` for ``scenario_<N>`` or ``scenario_<number word>``; otherwise the file's stem, with
+        characters other than letters, digits and ``_`` replaced by ``_``.
+    """
+    stem = path.stem
+    prefix, _, rest = stem.partition("_")
+    if prefix == "scenario" and (rest.isdigit() or rest in _NUMBER_WORDS):
+        return f"s{_NUMBER_WORDS.get(rest, rest)}"
+    return "".join(c if c.isalnum() or c == "_" else "_" for c in stem)
+
+
+@dataclass(frozen=True, order=True)
+class Configuration:
+    """One configuration of the grid: what the runs of a box in the box plots share."""
+
+    scenario: str
+    uavs: int
+    strategy: str
+    reward: str
+    target: str
+
+    def sort_key(self) -> tuple[str, int, int, str, str]:
+        """Order of tables and plots: scenario, team size, strategy in the paper's order, reward, target."""
+        return (self.scenario, self.uavs, _strategy_rank(self.strategy), self.reward, self.target)
+
+
+def _strategy_rank(strategy: str) -> int:
+    return STRATEGIES.index(strategy) if strategy in STRATEGIES else len(STRATEGIES)
+
+
+@dataclass(frozen=True)
+class Grid:
+    """The campaign's grid of configurations and runs.
+
+    Attributes
+    ----------
+    scenarios : tuple of Path
+        Scenario files; each is combined only with the ``targets`` it has.
+    uavs, strategies, rewards, targets : tuple
+        Team sizes, strategies (:data:`STRATEGIES`), reward options (A, B) and target names.
+    runs : int
+        Runs per configuration.
+    base_seed : int
+        Run index *k* flies with seed ``base_seed + k`` in every configuration.
+    """
+
+    scenarios: tuple[Path, ...]
+    uavs: tuple[int, ...] = (3,)
+    strategies: tuple[str, ...] = ("informed",)
+    rewards: tuple[str, ...] = ("B",)
+    targets: tuple[str, ...] = ("P1",)
+    runs: int = 40
+    base_seed: int = 0
+
+
+@dataclass(frozen=True)
+class MissionSpec:
+    """Everything a worker needs to run one mission; picklable, with absolute paths, for a Dask worker too.
+
+    Attributes
+    ----------
+    run_id : str
+        Stable, readable id, e.g. ``s1-u3-informed-B-P1-r07``.
+    config : Configuration
+        The configuration this run belongs to.
+    scenario_path : str
+        Absolute path of the scenario file.
+    run_index, seed : int
+        Index of the run within its configuration and the mission's seed.
+    out_dir : str
+        Absolute path of ``DIR/runs/<run id>``: the mission's ``--out``.
+    mission_options : tuple of str
+        Options passed to every mission after the grid's (clock, ``--t-max-s``, extra options).
+    timeout_s : float
+        Wall-time limit of the mission process.
+    command : tuple of str or None
+        The mission command before its options; None: ``python -m sitl_harness.cli run`` with the
+        worker's own interpreter. Tests inject a fake command here.
+    """
+
+    run_id: str
+    config: Configuration
+    scenario_path: str
+    run_index: int
+    seed: int
+    out_dir: str
+    mission_options: tuple[str, ...]
+    timeout_s: float
+    command: tuple[str, ...] | None = None
+
+    def argv(self) -> list[str]:
+        """The mission's command line."""
+        command = list(self.command) if self.command else [sys.executable, "-m", "sitl_harness.cli", "run"]
+        c = self.config
+        return [*command, "--scenario", self.scenario_path, "--uavs", str(c.uavs), "--strategy", c.strategy,
+                "--reward", c.reward, "--target", c.target, "--seed", str(self.seed), "--out", self.out_dir,
+                *self.mission_options]
+
+
+@dataclass
+class ResultRow:
+    """One row of ``results.csv``: one run, whatever its outcome.
+
+    ``status`` is ``ok`` (the mission ran; found or not), ``failed`` (non-zero exit, no readable summary,
+    or a worker error) or ``timeout``; ``reason`` says why for the last two. The mission's figures are
+    None unless ``status`` is ``ok``; ``localisation_rmse_m`` is the mean over the UAVs of each one's
+    RMSE. ``wall_time_s`` is the wall time of the mission process, start-up included.
+    """
+
+    run_id: str
+    scenario: str
+    uavs: int
+    strategy: str
+    reward: str
+    target: str
+    seed: int
+    status: str
+    reason: str = ""
+    found: bool | None = None
+    found_by: int | None = None
+    time_to_find_s: float | None = None
+    target_error_m: float | None = None
+    coverage_fraction: float | None = None
+    collisions: int | None = None
+    messages_sent: int | None = None
+    messages_lost: int | None = None
+    localisation_rmse_m: float | None = None
+    wall_time_s: float | None = None
+
+    @property
+    def configuration(self) -> Configuration:
+        """The configuration of this run."""
+        return Configuration(self.scenario, self.uavs, self.strategy, self.reward, self.target)
+
+    def to_csv(self) -> dict[str, str]:
+        """The row as CSV fields (None -> empty, booleans -> true/false)."""
+        out = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if value is None:
+                out[f.name] = ""
+            elif isinstance(value, bool):
+                out[f.name] = "true" if value else "false"
+            else:
+                out[f.name] = str(value)
+        return out
+
+    @classmethod
+    def from_csv(cls, record: dict[str, str]) -> ResultRow:
+        """Parse a row written by :meth:`to_csv`.
+
+        Raises
+        ------
+        ValueError
+            When a field is missing or does not parse.
+        """
+        kwargs: dict[str, Any] = {}
+        for f in fields(cls):
+            text = record.get(f.name)
+            if text is None:
+                raise ValueError(f"results.csv: no column {f.name!r}")
+            kind = str(f.type)
+            if text == "" and "None" in kind:
+                kwargs[f.name] = None
+            elif kind.startswith("bool"):
+                if text not in ("true", "false"):
+                    raise ValueError(f"results.csv: {f.name} = {text!r} is not true/false")
+                kwargs[f.name] = text == "true"
+            elif kind.startswith("int"):
+                kwargs[f.name] = int(text)
+            elif kind.startswith("float"):
+                kwargs[f.name] = float(text)
+            else:
+                kwargs[f.name] = text
+        return cls(**kwargs)
+
+
+_COLUMNS = [f.name for f in fields(ResultRow)]
+
+
+def plan(config: CampaignConfig) -> list[MissionSpec]:
+    """Expand the campaign's grid into one mission per run, in a stable order.
+
+    Parameters
+    ----------
+    config : CampaignConfig
+        The campaign.
+
+    Returns
+    -------
+    list of MissionSpec
+        Run index outermost, so an interrupted campaign has done about as many runs of every configuration.
+
+    Raises
+    ------
+    CampaignError
+        On an empty or invalid grid, a target that no scenario has, or two scenarios with the same label.
+    """
+    from companion.world import ScenarioError, load_scenario
+
+    g = config.grid
+    if g.runs < 1:
+        raise CampaignError(f"--runs {g.runs}: at least one run is needed")
+    for name, values in (("--scenario", g.scenarios), ("--uavs", g.uavs), ("--strategy", g.strategies),
+                         ("--reward", g.rewards), ("--target", g.targets)):
+        if not values:
+            raise CampaignError(f"{name}: give at least one value")
+        if len(set(values)) != len(values):
+            raise CampaignError(f"{name}: a value is repeated in {', '.join(map(str, values))}")
+    if bad := [u for u in g.uavs if u < 1]:
+        raise CampaignError(f"--uavs {bad[0]}: a team has at least one UAV")
+    if bad := [s for s in g.strategies if s not in STRATEGIES]:
+        raise CampaignError(f"--strategy {bad[0]}: expected one of {', '.join(STRATEGIES)}")
+    if bad := [r for r in g.rewards if r not in REWARDS]:
+        raise CampaignError(f"--reward {bad[0]}: expected one of {', '.join(REWARDS)}")
+    scenarios: list[tuple[str, Path, list[str]]] = []
+    for path in g.scenarios:
+        try:
+            available = load_scenario(path).targets
+        except ScenarioError as err:
+            raise CampaignError(str(err)) from err
+        scenarios.append((scenario_label(path), path.resolve(), [t for t in g.targets if t in available]))
+    labels = [s[0] for s in scenarios]
+    if len(set(labels)) != len(labels):
+        raise CampaignError(f"--scenario: two scenario files have the same short name ({', '.join(labels)})")
+    used = {t for _, _, ts in scenarios for t in ts}
+    if missing := [t for t in g.targets if t not in used]:
+        raise CampaignError(f"--target {missing[0]}: no scenario of the campaign has it")
+    out = config.out.resolve()
+    timeout_s = config.timeout_s if config.timeout_s is not None else default_timeout_s(config.t_max_s)
+    options = ("--clock", config.clock, "--t-max-s", f"{config.t_max_s:g}", *config.mission_args)
+    specs = []
+    for k in range(g.runs):
+        for (label, path, targets), uavs, strategy, reward in itertools.product(scenarios, g.uavs, g.strategies,
+                                                                                g.rewards):
+            for target in targets:
+                c = Configuration(label, uavs, strategy, reward, target)
+                run_id = f"{label}-u{uavs}-{strategy}-{reward}-{target}-r{k:02d}"
+                specs.append(MissionSpec(run_id, c, str(path), k, g.base_seed + k, str(out / "runs" / run_id),
+                                         options, timeout_s, config.command))
+    return specs
+
+
+class _MissionProcess:
+    """The mission as a subprocess in its own process group, which leaving the context always kills."""
+
+    def __init__(self, argv: list[str], log: IO[str]) -> None:
+        self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                     start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+    def __enter__(self) -> _MissionProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.kill_group()
+
+    def wait(self, timeout_s: float, stop: threading.Event | None) -> int | None:
+        """The exit code, or None after ``timeout_s`` (the group is then killed).
+
+        Raises
+        ------
+        MissionInterrupted
+            When ``stop`` is set before the mission ends (the group is then killed).
+        """
+        deadline = time.monotonic() + timeout_s
+        while (left := deadline - time.monotonic()) > 0:
+            if stop is not None and stop.is_set():
+                self.kill_group()
+                raise MissionInterrupted
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                return self.proc.wait(timeout=min(_POLL_S, left))
+        self.kill_group()
+        return None
+
+    def kill_group(self) -> None:
+        """SIGTERM the mission's process group, SIGKILL it after a grace period; reap the leader."""
+        pgid = self.proc.pid
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(pgid, signal.SIGTERM)
+            deadline = time.monotonic() + _KILL_GRACE_S
+            while time.monotonic() < deadline:  # the leader may be gone while its children still clean up
+                try:
+                    self.proc.wait(timeout=_POLL_S)
+                except subprocess.TimeoutExpired:
+                    continue
+                os.killpg(pgid, 0)  # raises ProcessLookupError once the whole group is gone
+                time.sleep(_POLL_S)
+            os.killpg(pgid, signal.SIGKILL)
+        self.proc.wait()
+
+
+def _last_line(path: Path, limit: int = 200) -> str:
+    """The last non-empty line of a log, shortened to ``limit`` characters."""
+    with contextlib.suppress(OSError):
+        lines = [ln.strip() for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+        if lines:
+            return lines[-1][:limit]
+    return "no output"
+
+
+def _exit_reason(code: int, log: Path) -> str:
+    if code < 0:
+        with contextlib.suppress(ValueError):
+            return f"killed by {signal.Signals(-code).name}: {_last_line(log)}"
+    return f"exit {code}: {_last_line(log)}"
+
+
+def _read_summary(path: Path) -> dict[str, Any]:
+    """The mission's summary.json, checked for the keys of the contract with ``sitl-harness run``."""
+    try:
+        summary = json.loads(path.read_text())
+    except FileNotFoundError as err:
+        raise ValueError("exit 0 but no summary.json") from err
+    except (OSError, json.JSONDecodeError) as err:
+        raise ValueError(f"summary.json unreadable: {err}") from err
+    if not isinstance(summary, dict):
+        raise ValueError("summary.json is not an object")
+    if missing := [k for k in _SUMMARY_KEYS if k not in summary]:
+        raise ValueError(f"summary.json lacks {', '.join(missing)}")
+    return summary
+
+
+def _mean_rmse(values: Any) -> float | None:
+    finite = [float(v) for v in values or () if v is not None and math.isfinite(float(v))]
+    return sum(finite) / len(finite) if finite else None
+
+
+def _opt(kind: type, value: Any) -> Any:
+    return None if value is None else kind(value)
+
+
+def run_mission(spec: MissionSpec, stop: threading.Event | None = None) -> ResultRow:
+    """Run one mission to its end, failure or timeout; the worker function of the executor.
+
+    The mission runs in its own process group with its output in ``<out_dir>/mission.log``; whatever
+    happens, that group is killed before this returns, so a crashed or hung mission leaves nothing behind.
+    A previous attempt's folder is removed first.
+
+    Parameters
+    ----------
+    spec : MissionSpec
+        The mission.
+    stop : threading.Event, optional
+        Set by the campaign to stop: the mission is killed and :class:`MissionInterrupted` raised.
+
+    Returns
+    -------
+    ResultRow
+        The run's row (``ok``, ``failed`` or ``timeout``).
+
+    Raises
+    ------
+    MissionInterrupted
+        When ``stop`` was set before the mission ended.
+    """
+    c = spec.config
+    row = ResultRow(spec.run_id, c.scenario, c.uavs, c.strategy, c.reward, c.target, spec.seed, status="failed")
+    out = Path(spec.out_dir)
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir(parents=True)
+    log_path = out / "mission.log"
+    start = time.monotonic()
+    try:
+        with log_path.open("w") as log, _MissionProcess(spec.argv(), log) as mission:
+            code = mission.wait(spec.timeout_s, stop)
+    except OSError as err:
+        row.reason = f"cannot start the mission: {err}"
+        return row
+    finally:
+        row.wall_time_s = round(time.monotonic() - start, 3)
+    if code is None:
+        row.status, row.reason = "timeout", f"no end after {spec.timeout_s:g} s; process group killed"
+        return row
+    if code != 0:
+        row.reason = _exit_reason(code, log_path)
+        return row
+    try:
+        s = _read_summary(out / "summary.json")
+        row.found = bool(s["found"])
+        row.found_by = _opt(int, s["found_by"])
+        row.time_to_find_s = _opt(float, s["time_to_find_s"])
+        row.target_error_m = _opt(float, s["target_error_m"])
+        row.coverage_fraction = _opt(float, s["coverage_fraction"])
+        row.collisions = _opt(int, s["collisions"])
+        row.messages_sent = _opt(int, s["messages_sent"])
+        row.messages_lost = _opt(int, s["messages_lost"])
+        row.localisation_rmse_m = _mean_rmse(s["localisation_rmse_m"])
+    except (ValueError, TypeError) as err:
+        row.found = row.found_by = row.time_to_find_s = None
+        row.reason = str(err)
+        return row
+    row.status = "ok"
+    return row
+
+
+class ResultsFile:
+    """``results.csv``: read the rows recorded so far, append rows one at a time (flushed).
+
+    A last line cut short by a crash of the campaign itself is dropped (and cut from the file) before
+    anything is appended, so a resumed campaign redoes that run.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._lock = threading.Lock()
+        self._repair()
+
+    def _repair(self) -> None:
+        if not self.path.exists():
+            return
+        data = self.path.read_bytes()
+        if data and not data.endswith(b"\n"):
+            with self.path.open("r+b") as f:
+                f.truncate(data.rfind(b"\n") + 1)
+
+    def rows(self) -> dict[str, ResultRow]:
+        """The recorded rows by run id; for a run recorded twice (``--retry-failed``), the later row.
+
+        Raises
+        ------
+        CampaignError
+            When the file is not a results.csv of this version.
+        """
+        if not self.path.exists() or self.path.stat().st_size == 0:
+            return {}
+        with self.path.open(newline="") as f:
+            reader = csv.DictReader(f)
+            if reader.fieldnames != _COLUMNS:
+                raise CampaignError(f"{self.path}: its columns are not those of a campaign's results.csv")
+            try:
+                return {row.run_id: row for row in map(ResultRow.from_csv, reader)}
+            except ValueError as err:
+                raise CampaignError(f"{self.path}: {err}") from err
+
+    def append(self, row: ResultRow) -> None:
+        """Append one row and flush it to disk."""
+        with self._lock:
+            new = not self.path.exists() or self.path.stat().st_size == 0
+            with self.path.open("a", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=_COLUMNS)
+                if new:
+                    writer.writeheader()
+                writer.writerow(row.to_csv())
+                f.flush()
+                os.fsync(f.fileno())
+
+
+@dataclass(frozen=True)
+class SummaryRow:
+    """Per configuration: runs, failures, success rate and the time to find among the runs that found.
+
+    ``success_rate`` is ``found / completed``: a run that failed or timed out is a fault of the software,
+    not a failed search, and is counted in ``failed`` instead. Quartiles are numpy's linear interpolation;
+    they are None when no run found the target.
+    """
+
+    config: Configuration
+    runs: int
+    failed: int
+    found: int
+    success_rate: float | None
+    median_s: float | None
+    q1_s: float | None
+    q3_s: float | None
+
+    @property
+    def iqr_s(self) -> float | None:
+        """Interquartile range of the time to find, s."""
+        return None if self.q1_s is None or self.q3_s is None else self.q3_s - self.q1_s
+
+
+def summarise(rows: Iterable[ResultRow]) -> list[SummaryRow]:
+    """One :class:`SummaryRow` per configuration present in ``rows``.
+
+    Parameters
+    ----------
+    rows : iterable of ResultRow
+        One row per run.
+
+    Returns
+    -------
+    list of SummaryRow
+        Ordered by :meth:`Configuration.sort_key`.
+    """
+    groups: dict[Configuration, list[ResultRow]] = {}
+    for row in rows:
+        groups.setdefault(row.configuration, []).append(row)
+    out = []
+    for config in sorted(groups, key=Configuration.sort_key):
+        runs = groups[config]
+        completed = [r for r in runs if r.status == "ok"]
+        times = [r.time_to_find_s for r in completed if r.found and r.time_to_find_s is not None]
+        q1 = median = q3 = None
+        if times:
+            q1, median, q3 = (float(q) for q in np.percentile(times, [25, 50, 75]))
+        found = sum(1 for r in completed if r.found)
+        out.append(SummaryRow(config, len(runs), len(runs) - len(completed), found,
+                              found / len(completed) if completed else None, median, q1, q3))
+    return out
+
+
+def _fmt(value: float | None, spec: str = ".1f") -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def format_summary(summary: Sequence[SummaryRow]) -> str:
+    """The summary as a Markdown table (also readable in a terminal).
+
+    Parameters
+    ----------
+    summary : sequence of SummaryRow
+        From :func:`summarise`.
+
+    Returns
+    -------
+    str
+        The table, one line per configuration.
+    """
+    head = ["scenario", "UAVs", "strategy", "reward", "target", "runs", "failed", "found", "success",
+            "median time to find (s)", "IQR (s)", "Q1-Q3 (s)"]
+    lines = [head]
+    for s in summary:
+        c = s.config
+        rate = "-" if s.success_rate is None else f"{100 * s.success_rate:.1f} %"
+        quartiles = "-" if s.q1_s is None else f"{s.q1_s:.1f}-{s.q3_s:.1f}"
+        lines.append([c.scenario, str(c.uavs), c.strategy, c.reward, c.target, str(s.runs), str(s.failed),
+                      str(s.found), rate, _fmt(s.median_s), _fmt(s.iqr_s), quartiles])
+    widths = [max(len(line[i]) for line in lines) for i in range(len(head))]
+    rows = ["| " + " | ".join(cell.ljust(w) for cell, w in zip(line, widths, strict=True)) + " |" for line in lines]
+    rows.insert(1, "|" + "|".join("-" * (w + 2) for w in widths) + "|")
+    return "\n".join(rows)
+
+
+def write_summary(summary: Sequence[SummaryRow], out: Path) -> tuple[Path, Path]:
+    """Write ``out/summary.csv`` and ``out/summary.md``.
+
+    Parameters
+    ----------
+    summary : sequence of SummaryRow
+        From :func:`summarise`.
+    out : Path
+        The campaign folder.
+
+    Returns
+    -------
+    tuple of Path
+        The CSV and the Markdown file.
+    """
+    csv_path, md_path = out / "summary.csv", out / "summary.md"
+    columns = ["scenario", "uavs", "strategy", "reward", "target", "runs", "failed", "found", "success_rate",
+               "median_time_to_find_s", "q1_time_to_find_s", "q3_time_to_find_s", "iqr_time_to_find_s"]
+    with csv_path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(columns)
+        for s in summary:
+            values = [s.success_rate, s.median_s, s.q1_s, s.q3_s, s.iqr_s]
+            writer.writerow([*asdict(s.config).values(), s.runs, s.failed, s.found,
+                             *("" if v is None else f"{v:.6g}" for v in values)])
+    md_path.write_text("# Campaign summary\n\nSuccess rate: runs that found the target among the runs that "
+                       "completed (`failed` counts crashed and timed-out missions). Time to find: among the "
+                       "runs that found the target.\n\n" + format_summary(summary) + "\n")
+    return csv_path, md_path
+
+
+def plot_boxplots(rows: Iterable[ResultRow], out: Path, t_max_s: float | None = None) -> list[Path]:
+    """Box plots of the time to find, in the shape of the paper's figures.
+
+    One figure per scenario, target and team size (``out/boxplot_<scenario>-<target>-u<uavs>.png``): the
+    reward options along the x axis, one box per strategy within each, over the runs that found the target;
+    above each box, how many of its completed runs found it.
+
+    Parameters
+    ----------
+    rows : iterable of ResultRow
+        One row per run.
+    out : Path
+        The campaign folder.
+    t_max_s : float, optional
+        The mission time limit, drawn as a dashed line.
+
+    Returns
+    -------
+    list of Path
+        The PNG files written.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
+
+    panels: dict[tuple[str, str, int], list[ResultRow]] = {}
+    for row in rows:
+        panels.setdefault((row.scenario, row.target, row.uavs), []).append(row)
+    colours = dict(zip(STRATEGIES, ("tab:orange", "tab:blue", "tab:green"), strict=True))
+    written = []
+    for (scenario, target, uavs), panel in sorted(panels.items()):
+        configs = {r.configuration for r in panel}
+        rewards = sorted({c.reward for c in configs})
+        strategies = sorted({c.strategy for c in configs}, key=_strategy_rank)
+        fig = Figure(figsize=(1.6 + 1.1 * len(rewards) * len(strategies), 4.2), layout="constrained")
+        FigureCanvasAgg(fig)
+        ax = fig.add_subplot()
+        width = 0.8 / len(strategies)
+        for gi, reward in enumerate(rewards):
+            for si, strategy in enumerate(strategies):
+                x = gi + (si - (len(strategies) - 1) / 2) * width
+                runs = [r for r in panel if r.reward == reward and r.strategy == strategy and r.status == "ok"]
+                times = [r.time_to_find_s for r in runs if r.found and r.time_to_find_s is not None]
+                if times:
+                    box = ax.boxplot(times, positions=[x], widths=width * 0.85, patch_artist=True,
+                                     medianprops={"color": "black"})
+                    box["boxes"][0].set_facecolor(colours.get(strategy, "tab:gray"))
+                ax.annotate(f"{len(times)}/{len(runs)}", (x, 1.0), xycoords=("data", "axes fraction"),
+                            xytext=(0, 2), textcoords="offset points", ha="center", va="bottom", fontsize=8)
+        if t_max_s is not None:
+            ax.axhline(t_max_s, color="gray", linestyle="--", linewidth=0.8)
+        ax.set_xticks(range(len(rewards)), [f"reward option {r}" for r in rewards])
+        ax.set_xlim(-0.6, len(rewards) - 0.4)
+        ax.set_ylim(bottom=0)
+        ax.set_ylabel("time to find the target (s)")
+        ax.set_title(f"{scenario}, target {target}, {uavs} UAVs (found/completed above each box)", fontsize=9,
+                     pad=14)
+        ax.legend(handles=[Patch(facecolor=colours.get(s, "tab:gray"), label=s) for s in strategies],
+                  loc="best", fontsize=8)
+        ax.grid(axis="y", alpha=0.3)
+        path = out / f"boxplot_{scenario}-{target}-u{uavs}.png"
+        fig.savefig(path, dpi=120)
+        written.append(path)
+    return written
+
+
+class _Progress:
+    """A progress bar on a stream: redrawn in place on a terminal, one line per finished run otherwise."""
+
+    def __init__(self, total: int, done: int, stream: IO[str]) -> None:
+        self.total, self.done, self.stream = total, done, stream
+        self.tty = stream.isatty()
+        self.found = 0
+        self.faults = {"failed": 0, "timeout": 0}
+        self.start, self.started = time.monotonic(), done
+
+    def update(self, row: ResultRow) -> None:
+        self.done += 1
+        self.found += bool(row.found)
+        if row.status in self.faults:
+            self.faults[row.status] += 1
+            self._write(f"{row.run_id}: {row.status}: {row.reason}\n")
+        self.draw()
+
+    def draw(self) -> None:
+        n = 24
+        filled = n * self.done // max(1, self.total)
+        elapsed = time.monotonic() - self.start
+        finished = self.done - self.started
+        eta = _clock(elapsed / finished * (self.total - self.done)) if finished else "--:--"
+        f = self.faults
+        line = (f"campaign [{'#' * filled}{'.' * (n - filled)}] {self.done}/{self.total}  found {self.found}  "
+                f"failed {f['failed']}  timeout {f['timeout']}  elapsed {_clock(elapsed)}  eta {eta}")
+        self._write(line if self.tty else line + "\n")
+
+    def _write(self, text: str) -> None:
+        self.stream.write(("\r\033[K" + text) if self.tty else text)
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _clock(seconds: float) -> str:
+    minutes, s = divmod(int(seconds), 60)
+    h, m = divmod(minutes, 60)
+    return f"{h}:{m:02d}:{s:02d}" if h else f"{m:02d}:{s:02d}"
+
+
+@dataclass(frozen=True)
+class CampaignConfig:
+    """A campaign: its grid, where it writes, and how its missions run.
+
+    Attributes
+    ----------
+    grid : Grid
+        Configurations and runs.
+    out : Path
+        Campaign folder (results.csv, summaries, plots, ``runs/<run id>/``).
+    workers : int
+        Missions at once (thread pool size; ignored with ``dask_address``, where the cluster decides).
+    clock : str
+        ``lockstep`` or ``realtime``, passed to every mission.
+    t_max_s : float
+        Mission time limit, passed to every mission.
+    timeout_s : float or None
+        Wall-time limit per mission; None: :func:`default_timeout_s`.
+    mission_args : tuple of str
+        Further options for every mission (e.g. the network emulator's).
+    dask_address : str or None
+        Run on this Dask scheduler (``tcp://HOST:8786``) instead of a local thread pool.
+    retry_failed : bool
+        Redo runs recorded as failed or timeout.
+    command : tuple of str or None
+        Mission command before its options (see :attr:`MissionSpec.command`).
+    """
+
+    grid: Grid
+    out: Path
+    workers: int = 2
+    clock: str = "lockstep"
+    t_max_s: float = 600.0
+    timeout_s: float | None = None
+    mission_args: tuple[str, ...] = ()
+    dask_address: str | None = None
+    retry_failed: bool = False
+    command: tuple[str, ...] | None = None
+
+    def mission_options(self) -> dict[str, Any]:
+        """What must not change when a campaign is resumed (kept in ``campaign.json``)."""
+        return {"clock": self.clock, "t_max_s": self.t_max_s, "base_seed": self.grid.base_seed,
+                "mission_args": list(self.mission_args)}
+
+
+@dataclass
+class CampaignResult:
+    """What a campaign left: every recorded row, those recorded this time, the summary and the files."""
+
+    rows: list[ResultRow]
+    new: list[ResultRow]
+    summary: list[SummaryRow]
+    skipped: int
+    interrupted: bool
+    files: list[Path] = field(default_factory=list)
+
+    @property
+    def ran(self) -> int:
+        """Runs recorded by this invocation."""
+        return len(self.new)
+
+
+def _check_resume(config: CampaignConfig) -> None:
+    path = config.out / "campaign.json"
+    options = config.mission_options()
+    if path.exists():
+        recorded = json.loads(path.read_text())
+        if diff := [k for k in options if recorded.get(k) != options[k]]:
+            k = diff[0]
+            raise CampaignError(f"{config.out} holds a campaign run with {k} = {recorded.get(k)!r}, not "
+                                f"{options[k]!r}: use another --out, or the same mission options")
+    else:
+        path.write_text(json.dumps(options, indent=2) + "\n")
+
+
+@contextlib.contextmanager
+def _executor(config: CampaignConfig) -> Iterator[tuple[Executor, bool]]:
+    """The executor, and whether its workers share this process (and so take the stop event)."""
+    if config.dask_address is None:
+        with ThreadPoolExecutor(max_workers=config.workers, thread_name_prefix="mission") as pool:
+            yield pool, True
+        return
+    try:
+        from distributed import Client
+    except ImportError as err:
+        raise CampaignError("--dask needs Dask's distributed scheduler: pip install -e '.[dask]'") from err
+    try:
+        client = Client(config.dask_address, timeout=30)
+    except OSError as err:
+        raise CampaignError(f"--dask {config.dask_address}: {err}") from err
+    with client, client.get_executor(pure=False) as pool:
+        yield pool, False
+
+
+def run_campaign(config: CampaignConfig, progress: IO[str] | None = None) -> CampaignResult:
+    """Run every mission of the grid not yet in ``results.csv``, then write the summary and the plots.
+
+    Parameters
+    ----------
+    config : CampaignConfig
+        The campaign.
+    progress : IO[str], optional
+        Where the progress bar goes; default ``sys.stderr``.
+
+    Returns
+    -------
+    CampaignResult
+        The rows of ``results.csv`` (also those of earlier invocations), the summary and the files.
+
+    Raises
+    ------
+    CampaignError
+        When the campaign cannot start (see :func:`plan`, and a resumed folder with other mission options).
+    """
+    stream = progress if progress is not None else sys.stderr
+    if config.workers < 1:
+        raise CampaignError(f"--workers {config.workers}: at least one is needed")
+    specs = plan(config)
+    config.out.mkdir(parents=True, exist_ok=True)
+    _check_resume(config)
+    results = ResultsFile(config.out / "results.csv")
+    recorded = results.rows()
+    todo = [s for s in specs if s.run_id not in recorded
+            or (config.retry_failed and recorded[s.run_id].status != "ok")]
+    where = f"Dask at {config.dask_address}" if config.dask_address else f"{config.workers} workers"
+    stream.write(f"campaign: {len(specs)} runs, {len(specs) - len(todo)} already in {results.path}, "
+                 f"{len(todo)} to run on {where}\n")
+    bar = _Progress(len(specs), len(specs) - len(todo), stream)
+    bar.draw()
+    stop = threading.Event()
+    interrupted = False
+    new: list[ResultRow] = []
+    try:
+        with _executor(config) as (pool, local):
+            futures: dict[Future[ResultRow], MissionSpec] = {
+                pool.submit(run_mission, s, stop) if local else pool.submit(run_mission, s): s for s in todo}
+            try:
+                for future in as_completed(futures):
+                    spec = futures[future]
+                    try:
+                        row = future.result()
+                    except MissionInterrupted:
+                        continue
+                    except Exception as err:  # a worker lost (Dask) is that run's failure, not the campaign's
+                        c = spec.config
+                        row = ResultRow(spec.run_id, c.scenario, c.uavs, c.strategy, c.reward, c.target, spec.seed,
+                                        "failed", f"worker error: {type(err).__name__}: {err}")
+                    results.append(row)
+                    new.append(row)
+                    bar.update(row)
+            except KeyboardInterrupt:  # local missions see `stop` and are killed; Dask's are cancelled
+                interrupted = True
+                stop.set()
+                for future in futures:
+                    future.cancel()
+                if not local:
+                    pool.shutdown(wait=False)
+    finally:
+        bar.close()
+    rows = sorted(results.rows().values(), key=lambda r: (r.configuration.sort_key(), r.run_id))
+    summary = summarise(rows)
+    files = [*write_summary(summary, config.out), *plot_boxplots(rows, config.out, config.t_max_s)]
+    return CampaignResult(rows, new, summary, len(specs) - len(todo), interrupted, files)
+
+
+def _split(text: str) -> tuple[str, ...]:
+    return tuple(v.strip() for v in text.split(",") if v.strip())
+
+
+def _campaign_command(args: argparse.Namespace) -> int:
+    mission_args = list(args.mission_args)
+    if mission_args and mission_args[0] == "--":
+        mission_args = mission_args[1:]
+    elif mission_args:
+        print(f"sitl-harness campaign: put mission options after --, not {mission_args[0]!r}", file=sys.stderr)
+        return 2
+    if owned := [a.split("=")[0] for a in mission_args if a.split("=")[0] in _OWNED_OPTIONS]:
+        print(f"sitl-harness campaign: {owned[0]} is set by the campaign itself, not after --", file=sys.stderr)
+        return 2
+    try:
+        grid = Grid(scenarios=tuple(Path(p) for p in _split(args.scenario)),
+                    uavs=tuple(int(u) for u in _split(args.uavs)), strategies=_split(args.strategy),
+                    rewards=_split(args.reward), targets=_split(args.target), runs=args.runs, base_seed=args.seed)
+    except ValueError as err:
+        print(f"sitl-harness campaign: --uavs {args.uavs}: {err}", file=sys.stderr)
+        return 2
+    config = CampaignConfig(grid=grid, out=Path(args.out), workers=args.workers, clock=args.clock,
+                            t_max_s=args.t_max_s, timeout_s=args.timeout_s, mission_args=tuple(mission_args),
+                            dask_address=args.dask, retry_failed=args.retry_failed)
+    previous = signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM stops as Ctrl-C does
+    try:
+        result = run_campaign(config)
+    except CampaignError as err:
+        print(f"sitl-harness campaign: {err}", file=sys.stderr)
+        return 2
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    print(format_summary(result.summary))
+    print(f"wrote {', '.join(str(f) for f in result.files)}")
+    if result.interrupted:
+        print(f"interrupted: {result.ran} run(s) recorded this time; the same command resumes", file=sys.stderr)
+        return 130
+    return 1 if any(r.status != "ok" for r in result.rows) else 0
+
+
+def add_campaign_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add the ``campaign`` command to ``sitl-harness``'s subcommands.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        From ``ArgumentParser.add_subparsers``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The ``campaign`` parser.
+    """
+    c = subparsers.add_parser(
+        "campaign", help="run a grid of seeded missions concurrently; write results.csv, summaries, box plots",
+        description="Run scenario x uavs x strategy x reward x target x runs missions (`sitl-harness run`), "
+                    "resumable; options after -- go to every mission. Exit status: 0 every run ok, 1 some run "
+                    "failed or timed out, 2 bad options, 130 interrupted (the same command resumes).")
+    c.add_argument("--scenario", required=True, help="scenario file(s), comma-separated")
+    c.add_argument("--uavs", default="3", help="team sizes, comma-separated (default 3)")
+    c.add_argument("--strategy", default="informed", help=f"comma-separated, of {', '.join(STRATEGIES)}")
+    c.add_argument("--reward", default="B", help="reward options, comma-separated, of A, B (default B)")
+    c.add_argument("--target", default="P1", help="targets, comma-separated; each scenario flies those it has")
+    c.add_argument("--runs", type=int, default=40, help="runs per configuration (default 40)")
+    c.add_argument("--seed", type=int, default=0, help="base seed: run k flies seed + k in every configuration")
+    c.add_argument("--workers", type=int, default=2, help="missions at once on this machine (default 2)")
+    c.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="run on this Dask scheduler, e.g. tcp://HOST:8786 (needs the dask extra)")
+    c.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    c.add_argument("--t-max-s", type=float, default=600.0, help="mission time limit t_max, s (default 600)")
+    c.add_argument("--timeout-s", type=float, default=None,
+                   help="kill a mission after this wall time, s (default 2 t_max + 120)")
+    c.add_argument("--retry-failed", action="store_true", help="redo runs recorded as failed or timeout")
+    c.add_argument("--out", required=True, help="campaign folder; the same folder resumes a campaign")
+    c.add_argument("mission_args", nargs=argparse.REMAINDER, help="-- then options for every `sitl-harness run`")
+    c.set_defaults(func=_campaign_command)
+    return c

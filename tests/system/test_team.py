@@ -1,0 +1,155 @@
+"""Team play end to end: `sitl-harness run` with real companion processes, the mesh through the relay."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import tomllib
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from companion.flightlog import read_flight_log
+from companion.mesh_link import ShareMessage, encode, load_key
+from companion.world import ExplorationGrid, load_scenario
+from tests.conftest import SCENARIO_ONE
+
+MISSION_WALL_S = 600  # a hung mission fails the test instead of hanging CI
+
+
+@contextmanager
+def mission(out: Path, *args: str, seed: int = 3, target: str = "P1") -> Iterator[subprocess.Popen[str]]:
+    """A running `sitl-harness run` (3 UAVs, scenario one, lockstep); stopped if the test leaves early."""
+    cmd = [sys.executable, "-m", "sitl_harness.cli", "run", "--scenario", str(SCENARIO_ONE), "--uavs", "3",
+           "--target", target, "--seed", str(seed), "--out", str(out), *args]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def finish(proc: subprocess.Popen[str], out: Path) -> dict:
+    text, _ = proc.communicate(timeout=MISSION_WALL_S)
+    assert proc.returncode == 0, text
+    assert "Traceback" not in text
+    for f in out.glob("uav*.out"):
+        assert "Traceback" not in f.read_text(), f
+    return json.loads((out / "summary.json").read_text())
+
+
+def run(out: Path, *args: str, **kw: object) -> dict:
+    with mission(out, *args, **kw) as proc:
+        return finish(proc, out)
+
+
+def mesh_status(out: Path, uav: int) -> list[dict]:
+    """The mesh channel of a companion's flight log (also while it is being written)."""
+    logs = sorted((out / f"uav{uav}").glob("*.mcap"))
+    if not logs:
+        return []
+    return [m.message for m in read_flight_log(logs[-1]).messages if m.topic == f"/uav{uav}/mesh"]
+
+
+def wait_for(what: str, predicate: object, timeout_s: float = 300.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.5)
+
+
+def test_informed_team_finds_p1_and_the_same_seed_gives_the_same_mission(tmp_path: Path) -> None:
+    a = run(tmp_path / "a", "--strategy", "informed")
+    b = run(tmp_path / "b", "--strategy", "informed")
+    assert a["found"], a
+    assert a["target_error_m"] <= 0.5
+    assert a["collisions"] == 0
+    assert a["messages_sent"] > 0
+    assert (a["found_by"], a["time_to_find_s"]) == (b["found_by"], b["time_to_find_s"])
+    assert a["coverage_fraction"] == b["coverage_fraction"]
+    assert all(r is not None and r < 1.0 for r in a["localisation_rmse_m"]), a["localisation_rmse_m"]
+    # every UAV heard the detection: the finder reports found, the others found by peer
+    outcomes = sorted(u["outcome"] for u in a["uavs"])
+    assert outcomes.count("found") >= 1 and all(o in ("found", "found by peer") for o in outcomes), outcomes
+    assert (tmp_path / "a" / a["truth_log"]).exists() or Path(a["truth_log"]).exists()
+    assert all(list((tmp_path / "a" / f"uav{i}").glob("*.mcap")) for i in range(3))
+
+
+def test_lossy_network_still_finds_and_a_blackout_degrades_to_independent(tmp_path: Path) -> None:
+    lossy = run(tmp_path / "lossy", "--strategy", "informed", "--net-loss", "0.3", "--net-latency-ms", "100")
+    assert lossy["found"], lossy
+    assert 0.2 < lossy["messages_lost"] / max(1, 2 * lossy["messages_sent"]) < 0.4  # 2 destinations each
+    dark = run(tmp_path / "dark", "--strategy", "informed", "--net-blackout", "0:10000", "--t-max-s", "120")
+    assert dark["messages_sent"] > 0 and dark["network"]["delivered"] == 0 and dark["messages_lost"] > 0
+    for u in dark["uavs"]:
+        assert u["outcome"] in ("found", "not found"), u  # nobody hears a peer's detection
+        status = mesh_status(tmp_path / "dark", u["uav"])
+        assert status and status[-1]["applied_cells"] == 0 and not status[-1]["peers"]
+
+
+def test_a_killed_companion_is_marked_lost_and_its_cells_stay_applied(tmp_path: Path) -> None:
+    out = tmp_path / "kill"
+    with mission(out, "--strategy", "informed", "--t-max-s", "90", target="P2", seed=5) as proc:
+        def heard_uav1() -> bool:
+            s = mesh_status(out, 0)
+            return bool(s) and s[-1]["peers"].get("1", {}).get("messages", 0) >= 8 and s[-1]["applied_cells"] > 0
+        wait_for("uav0 to apply uav1's cells", heard_uav1)
+        applied_at_kill = mesh_status(out, 0)[-1]["applied_cells"]
+        victim = _pid_of_companion(out / "uav1.toml")
+        os.kill(victim, signal.SIGKILL)
+        summary = finish(proc, out)
+    by_uav = {u["uav"]: u for u in summary["uavs"]}
+    assert by_uav[1]["exit_code"] == -signal.SIGKILL
+    for i in (0, 2):
+        assert by_uav[i]["exit_code"] == 0 and by_uav[i]["outcome"] in ("found", "found by peer", "not found")
+        last = mesh_status(out, i)[-1]
+        assert last["peers"]["1"]["live"] is False
+    assert mesh_status(out, 0)[-1]["applied_cells"] >= applied_at_kill
+
+
+def test_forged_replayed_truncated_and_random_datagrams_are_counted_and_dropped(tmp_path: Path) -> None:
+    out = tmp_path / "attack"
+    with mission(out, "--strategy", "informed", "--t-max-s", "60") as proc:
+        wait_for("uav0's mesh", lambda: len(mesh_status(out, 0)) >= 3)
+        cfg = tomllib.loads((out / "uav0.toml").read_text())
+        port, key = cfg["mesh"]["port"], load_key(out / "mesh.key")
+        n_cells = ExplorationGrid(load_scenario(SCENARIO_ONE)).n_cells
+        genuine_old = encode(ShareMessage(1, sequence=1, timestamp_s=1.0, n_cells=n_cells), key)
+        forged = encode(ShareMessage(1, sequence=2**31, timestamp_s=1.0, n_cells=n_cells), b"x" * 32)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            for k in range(20):
+                s.sendto(os.urandom(5 + 7 * k), ("127.0.0.1", port))  # random
+                s.sendto(genuine_old[: len(genuine_old) - 1 - k], ("127.0.0.1", port))  # truncated
+                s.sendto(forged, ("127.0.0.1", port))  # wrong key
+                s.sendto(genuine_old, ("127.0.0.1", port))  # an old sequence, replayed
+        summary = finish(proc, out)
+    counters = mesh_status(out, 0)[-1]["counters"]
+    assert counters["forged"] >= 20
+    assert counters["malformed"] >= 20
+    assert counters["replayed"] + counters["duplicate"] + counters["late"] >= 19
+    assert counters["dropped"] >= 79
+    assert summary["uavs"][0]["exit_code"] == 0
+
+
+def _pid_of_companion(config: Path) -> int:
+    """The pid of the `companion run --config <config>` process (from /proc)."""
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            argv = (proc / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if str(config).encode() in argv and b"companion.cli" in argv:
+            return int(proc.name)
+    raise AssertionError(f"no companion process runs {config}")
