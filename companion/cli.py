@@ -29,9 +29,11 @@ def _run(args: argparse.Namespace) -> int:
 
     log_subscribe(lambda level, *_: level < LogLevel.WARN)  # MAVSDK's own chatter: warnings and errors only
     from companion.mission import Mission
+    from companion.service import ServiceNotifier
 
+    notifier = ServiceNotifier()  # systemd readiness and watchdog; a no-op from a shell
     try:
-        mission = Mission(config)
+        mission = Mission(config, notifier=notifier)
     except (ConfigError, ValueError) as err:
         print(f"companion: {args.config}: {err}", file=sys.stderr)
         return 2
@@ -44,6 +46,7 @@ def _run(args: argparse.Namespace) -> int:
         try:
             result = await mission.run()
         except asyncio.CancelledError:
+            notifier.stopping("interrupted")
             print("companion: interrupted; the autopilot's offboard-loss failsafe takes over", file=sys.stderr)
             return 130
         by = f" {result.found_by}" if result.outcome == "found by peer" else ""
@@ -52,7 +55,8 @@ def _run(args: argparse.Namespace) -> int:
               f"{result.explored_cells} cells explored, {len(result.faults)} faults", flush=True)
         return 0 if result.outcome in ("found", "found by peer", "not found", "policy done") else 1
 
-    return asyncio.run(fly())
+    with notifier:
+        return asyncio.run(fly())
 
 
 def _reference(_: argparse.Namespace) -> int:

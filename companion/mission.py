@@ -43,6 +43,7 @@ from companion.planner.avoidance import avoidance_action, peer_avoidance_action
 from companion.planner.lawnmower import lawnmower_path
 from companion.planner.search import AbtPolicy, divided_zone
 from companion.policy import LawnmowerPolicy, Policy
+from companion.service import ServiceNotifier
 from companion.vision import (
     CameraIntrinsics,
     SimCameraSource,
@@ -58,6 +59,8 @@ __all__ = ["LAWNMOWER_CLEARANCE_M", "Mission", "MissionResult"]
 #: Lanes keep this far from obstacles: d_c (0.3 m) + half the frame (0.15 m) + one second of the paper's drift
 #: (0.2 m) and some overshoot, so that the reflex has room to act before the frame touches.
 LAWNMOWER_CLEARANCE_M = 0.8
+#: Land only where nothing is closer than this to the descent column (UAV half-size 0.25 m + estimate error), m.
+LANDING_CLEARANCE_M = 0.6
 #: Lockstep: wall seconds to wait for a step's telemetry or camera frame before going on without it.
 LOCKSTEP_WAIT_S = 5.0
 log = logging.getLogger("companion.mission")
@@ -97,15 +100,18 @@ class Mission:
     log_factory : callable(config) -> FlightLog
     mesh_factory : callable(config, grid_cells, clock) -> MeshLink or None
         The default opens :class:`MeshLink` from ``[mesh]`` when ``mesh.enabled``, on the mission clock.
+    notifier : ServiceNotifier, optional
+        systemd readiness and watchdog (fed on every step); the default is a no-op outside systemd.
     """
 
     def __init__(self, config: CompanionConfig,
                  link_factory: Callable[[CompanionConfig], MavsdkLink] | None = None,
                  camera_factory: Callable[[CompanionConfig, CameraIntrinsics], object] | None = None,
                  log_factory: Callable[[CompanionConfig], FlightLog] | None = None,
-                 mesh_factory: Callable[[CompanionConfig, int, Callable[[], float]], MeshLink | None] | None = None
-                 ) -> None:
+                 mesh_factory: Callable[[CompanionConfig, int, Callable[[], float]], MeshLink | None] | None = None,
+                 notifier: ServiceNotifier | None = None) -> None:
         self.cfg = config
+        self.notifier = notifier or ServiceNotifier(environ={})
         self._link_factory = link_factory or _default_link
         self._camera_factory = camera_factory or _default_camera
         self._log_factory = log_factory or _default_log
@@ -197,6 +203,8 @@ class Mission:
                     self.mesh.close()
             self.result.t_s = self.result.t_s or self.t_s
             self.result.explored_cells = len(self.explored)
+            self.result.faults += [f"flight log: {n} {kind} error(s)" for kind, n in flog.faults.items()]
+            self.notifier.stopping(f"{self.result.outcome} after {self.result.steps} steps")
             log.info("mission ended: %s at t = %.1f s after %d steps, %d cells explored", self.result.outcome,
                      self.t_s, self.result.steps, self.result.explored_cells)
         return self.result
@@ -204,6 +212,7 @@ class Mission:
     async def _fly(self, camera: object | None) -> None:
         cfg, link = self.cfg, self.link
         log.info("connected to autopilot sysid %d on %s", link.autopilot_sysid, cfg.autopilot.url)
+        self.notifier.ready(f"connected to autopilot sysid {link.autopilot_sysid} on {cfg.autopilot.url}")
         await link.wait_ready()
         await self._detect_clock()
         self.policy = self._make_policy()
@@ -223,6 +232,8 @@ class Mission:
                 await self._hold(lambda: self.mesh.detection_acked or not self.mesh.live_peers(),
                                  self.cfg.mesh.ack_wait_s)
             self.mesh.end_mission()
+        await self._to_landing_spot()
+        self.notifier.status("landing")
         try:
             await link.land()
         except Exception as err:  # e.g. DENIED after a crash: report, do not die
@@ -295,12 +306,23 @@ class Mission:
         log.info("target found by uav %d at (%.2f, %.2f) m (heard over the mesh)", *det)
         return True
 
-    async def _hold(self, done: Callable[[], bool], limit_s: float) -> None:
-        """Hover where the UAV is (streaming the setpoint) until ``done()`` or ``limit_s`` of mission time."""
-        hold, t_end = self._pose(), self.t_s + limit_s
+    async def _hold(self, done: Callable[[], bool], limit_s: float, at: Pose | None = None) -> None:
+        """Hover where the UAV is, or fly to ``at`` (streaming the setpoint), until ``done()`` or ``limit_s``."""
+        hold, t_end = at or self._pose(), self.t_s + limit_s
         while not done() and self.t_s < t_end - 1e-6:
             await self._send_setpoint(self._pose(), hold)
             await self._step(1.0 / self.cfg.mission.setpoint_hz)
+
+    async def _to_landing_spot(self) -> None:
+        """Move over clear floor first when furniture is under (or beside) the descent from here."""
+        pose = self._pose()
+        x, y = self.known_map.landing_spot(pose.x_m, pose.y_m, pose.z_m + 0.1, LANDING_CLEARANCE_M)
+        if math.hypot(x - pose.x_m, y - pose.y_m) < 0.05:
+            return
+        log.info("landing spot: moving %.2f m to (%.2f, %.2f) m, clear of obstacles",
+                 math.hypot(x - pose.x_m, y - pose.y_m), x, y)
+        spot = Pose(x, y, pose.z_m, pose.yaw_rad)
+        await self._hold(lambda: math.hypot(self._pose().x_m - x, self._pose().y_m - y) < 0.15, 20.0, at=spot)
 
     def _target(self, pose: Pose, action: Action, source: str, reason: str = "") -> Pose:
         """Log the action and return its world target (altitude kept inside the configured band)."""
@@ -328,6 +350,7 @@ class Mission:
     async def _step(self, duration_s: float | None = None) -> None:
         """One step: commit it (lockstep) or wait for its end (realtime); then fuse what arrived."""
         dt = self.cfg.mission.t_f_s if duration_s is None else duration_s
+        self.notifier.watchdog()
         if self.lockstep:
             self._seq += 1
             try:
@@ -380,7 +403,9 @@ class Mission:
         if ap.on_link_loss == "exit":
             raise _Fault("link lost", "exiting as configured (autopilot.on_link_loss = exit)")
         deadline = time.monotonic() + ap.reconnect_wait_s
+        self.notifier.status(f"link lost ({detail}), waiting up to {ap.reconnect_wait_s:g} s")
         while time.monotonic() < deadline:
+            self.notifier.watchdog()
             await asyncio.sleep(0.2)
             if self.link.link_alive(ap.link_loss_timeout_s):
                 self._fault("link back", "telemetry resumed; the autopilot's failsafe may have changed mode")
@@ -576,6 +601,7 @@ class Mission:
         await asyncio.sleep(ap.setpoint_stream_lead_s)  # PX4: the stream must live before the switch (wall)
         backoff = ap.offboard_retry_backoff_s
         for attempt in range(1, ap.offboard_retry_max + 1):
+            self.notifier.watchdog()
             try:
                 await self.link.start_offboard()
                 log.info("offboard started")

@@ -211,6 +211,43 @@ class KnownMap:
         """Clearance of one point, metres (see :attr:`clearance_field_m`)."""
         return float(self.clearance_at(np.array([[x_m, y_m, z_m]]))[0])
 
+    def landing_spot(self, x_m: float, y_m: float, top_m: float, margin_m: float) -> tuple[float, float]:
+        r"""The nearest point to (x, y) where a UAV can descend from ``top_m`` to the floor with ``margin_m`` spare.
+
+        A floor column is blocked when any voxel of it below ``top_m`` is occupied; its clearance is the
+        2-D distance transform of the blocked columns (walls beyond the hall count as blocked),
+        :math:`c = (\sqrt{D} - 1/2) v`; the answer is the centre of the nearest column with
+        :math:`c \ge` ``margin_m`` (x, y itself when its own column qualifies, or when none does).
+
+        Parameters
+        ----------
+        x_m, y_m : float
+            Where the UAV is (world), m.
+        top_m : float
+            Height it descends from, m.
+        margin_m : float
+            Horizontal distance to keep from anything in the way, m.
+
+        Returns
+        -------
+        (float, float)
+            World x, y of the landing spot, m.
+        """
+        v = self.voxel_m
+        k = max(1, min(self.shape[2], math.ceil(top_m / v)))
+        padded = np.ones((self.shape[0] + 2, self.shape[1] + 2, 1), dtype=np.uint8)
+        padded[1:-1, 1:-1, 0] = (self.occupancy[:, :, :k] != 0).any(axis=2)
+        clear = (np.sqrt(_kernels.squared_edt(padded)[1:-1, 1:-1, 0]) - 0.5) * v
+        ok = clear >= margin_m
+        (idx, inside) = self.voxel_index(np.array([[x_m, y_m, 0.0]]))
+        if not ok.any() or (inside[0] and ok[idx[0, 0], idx[0, 1]]):
+            return x_m, y_m
+        ii, jj = np.nonzero(ok)
+        cx = self.origin_m[0] + (ii + 0.5) * v
+        cy = self.origin_m[1] + (jj + 0.5) * v
+        best = int(np.argmin((cx - x_m) ** 2 + (cy - y_m) ** 2))
+        return float(cx[best]), float(cy[best])
+
     # ----------------------------------------------------------------------------------------
     # segments and rays
     # ----------------------------------------------------------------------------------------
