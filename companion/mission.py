@@ -215,6 +215,11 @@ class Mission:
         self.notifier.ready(f"connected to autopilot sysid {link.autopilot_sysid} on {cfg.autopilot.url}")
         await link.wait_ready()
         await self._detect_clock()
+        if link.armed:  # e.g. the watchdog restarted this process in flight: do not start a new mission
+            self._fault("armed at start", "the autopilot is already armed (a restart in flight?): landing")
+            await link.land()
+            await self._wait_state(lambda: not link.armed, 60.0, None)
+            raise _Fault("failed", "landed instead of starting a mission in flight")
         self.policy = self._make_policy()
         if self.team_cells:
             self.policy.apply_peer_cells(self.team_cells)

@@ -120,7 +120,7 @@ systemctl_() {
     fi
 }
 
-# board.toml adapted to UAV $1: uav.index, the flight-log folder, the installed paths in its comments
+# board.toml adapted to UAV $1: uav.index and the flight-log folder
 adapt_config() {
     awk -v idx="$1" -v logdir="/var/lib/$APP/logs" '
         /^\[/ { section = $1 }
@@ -129,9 +129,7 @@ adapt_config() {
             next
         }
         section == "[log]" && /^dir[ \t]*=/ { print "dir = \"" logdir "\""; next }
-        { gsub("/etc/uav-companion/companion.toml", "/etc/'"$APP"'/uav" idx ".toml")
-          gsub("/etc/uav-companion/", "/etc/'"$APP"'/")
-          print }
+        { print }
     ' "$SCRIPT_DIR/config/board.toml"
 }
 

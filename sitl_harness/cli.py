@@ -157,7 +157,7 @@ def _world_options(s: argparse.ArgumentParser, clock: str, ports: int | None = N
     s.add_argument("--camera-hfov-deg", type=float, default=70.0)
     s.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="PX4 parameter override, e.g. COM_OF_LOSS_T=0.5 (repeatable)")
-    add_net_arguments(s)
+    add_net_arguments(s, free_ports=ports is not None)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -510,16 +510,19 @@ def _partition(text: str) -> Partition:
         raise argparse.ArgumentTypeError(f"{text!r}: expected START:END:GROUPS, e.g. 30:40:0,1/2") from None
 
 
-def add_net_arguments(parser: argparse.ArgumentParser) -> None:
+def add_net_arguments(parser: argparse.ArgumentParser, free_ports: bool = False) -> None:
     """Add the network emulator's options (``--net-*``, ``--relay-base-port``, ``--mesh-base-port``).
 
     The ``--net-*`` options default to None (not given): the scenario's ``[network]`` value applies.
+    With ``free_ports`` (``sitl-harness run``) the relay is always on and a port 0 means a free one.
     """
     g = parser.add_argument_group("mesh network emulator (override the scenario's [network] table)")
     g.add_argument("--relay-base-port", type=int, default=0, metavar="PORT",
-                   help="relay UAV i's mesh datagrams from UDP this + i (companion i's mesh peer); 0: no relay")
-    g.add_argument("--mesh-base-port", type=int, default=15000, metavar="PORT",
-                   help="companion i listens for mesh datagrams on UDP this + i (default 15000)")
+                   help="relay UAV i's mesh datagrams from UDP this + i (companion i's mesh peer); 0: "
+                   + ("free ports" if free_ports else "no relay"))
+    g.add_argument("--mesh-base-port", type=int, default=0 if free_ports else 15000, metavar="PORT",
+                   help="companion i listens for mesh datagrams on UDP this + i (default "
+                   + ("free ports)" if free_ports else "15000)"))
     for key, kind, metavar, text in _SCALAR_OPTIONS:
         g.add_argument(_option(key), type=kind, default=None, metavar=metavar, help=text)
     g.add_argument("--net-blackout", type=_window, action="append", default=None, metavar="START:END",
