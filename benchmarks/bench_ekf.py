@@ -15,7 +15,9 @@ axis off the scenario's start while its autopilot boots at local (0, 0, 0); odom
 2. arm, take off to ``altitude_m``, switch to offboard and hover ``hover_s`` (5 s) at the scenario's
    start (clear of obstacles, where the path begins) while yawing ``init_sweep_deg`` (90 deg) so the beams
    sweep the walls and the filter locks on before moving;
-3. fly the lawnmower path (``companion.planner.lawnmower``, 0.5 m clearance) for ``duration_s`` *on the
+3. fly the lawnmower path (``route='structure'``, default: the boustrophedon cut to where the rangers fix x and y,
+   see :func:`_route`; ``--set route=hall`` for ``companion.planner.lawnmower`` over the whole hall; 0.8 m
+   clearance, as the mission) for ``duration_s`` *on the
    EKF's estimate*: every ``refresh_s`` (0.1 s) the carrot on the path advances ``speed_m_s``
    (the paper's v_x = 0.8 m/s) unless that puts it more than ``lookahead_m`` from the estimate, and
    becomes the offboard position setpoint with the path velocity as feed-forward (braking into corners at
@@ -147,7 +149,10 @@ class FlightConfig:
     decel_m_s2: float = 0.5
     refresh_s: float = 0.1
     lane_spacing_m: float = 1.2
-    clearance_m: float = 0.5
+    clearance_m: float = 0.8
+    route: str = "structure"
+    route_range_m: float = 3.0
+    route_min_info: float = 3.0
     relocalise: bool = False
     lost_sigma_m: float = 0.3
     found_sigma_m: float = 0.1
@@ -311,6 +316,83 @@ def _anchors(name: str, known_map: KnownMap, z_m: float, clearance_m: float, min
     return _ANCHORS[key]
 
 
+def _localisable_grid(known_map: KnownMap, z_m: float, range_m: float, min_info: float,
+                      cell_m: float = 0.2) -> np.ndarray:
+    """Boolean (nx, ny) grid of ``cell_m`` cells over the hall: one full sweep of the horizontal rangers, cut
+    at ``range_m``, fixes both x and y there (:func:`anchor_points`' criterion, lambda_min(J) >= ``min_info``)."""
+    lo, hi = known_map.origin_m[:2], known_map.upper_m[:2]
+    nx, ny = math.ceil((hi[0] - lo[0]) / cell_m - 1e-9), math.ceil((hi[1] - lo[1]) / cell_m - 1e-9)
+    good = anchor_points(known_map, z_m, 0.0, min_info, cell_m, range_m)
+    ok = np.zeros((nx, ny), bool)
+    ij = np.clip(np.floor((good - lo) / cell_m).astype(int), 0, [nx - 1, ny - 1])
+    ok[ij[:, 0], ij[:, 1]] = True
+    return ok
+
+
+_ROUTES: dict[tuple[object, ...], np.ndarray] = {}
+
+
+def _route(cfg: FlightConfig, known_map: KnownMap, start_xy_m: tuple[float, float]) -> np.ndarray:
+    """The lawnmower waypoints (N, 2) flown, from the start: over all free space or near structure.
+
+    ``route='hall'``: :func:`companion.planner.lawnmower.lawnmower_path` over the hall's free space.
+    ``route='structure'`` (default): the same boustrophedon (lanes along x, ``lane_spacing_m`` apart, free
+    with ``clearance_m``, each lane cut to its *localisable* runs -- where one sweep of the rangers cut at
+    ``route_range_m`` fixes x and y, see :func:`_localisable_grid` -- runs shorter than 1 m dropped), visited
+    nearest-first and joined by the lawnmower's collision-free A* connections (which may cross open space).
+    The issue's premise: the odometry drift accumulates in open space and the rangers correct near
+    structure, so a localisation benchmark flies where the rangers keep seeing it.
+    """
+    z = cfg.altitude_m + 0.1
+    key = (cfg.scenario, cfg.route, round(z, 3), cfg.lane_spacing_m, cfg.clearance_m, cfg.route_range_m,
+           cfg.route_min_info, start_xy_m)
+    if key in _ROUTES:
+        return _ROUTES[key]
+    if cfg.route == "hall":
+        wp = lawnmower_path(known_map, z, cfg.lane_spacing_m, cfg.clearance_m, start_xy_m=start_xy_m).waypoints_m
+    elif cfg.route == "structure":
+        from companion.planner.lawnmower import _dedupe, _Grid, _runs
+
+        ok = _localisable_grid(known_map, z, cfg.route_range_m, cfg.route_min_info)
+        lo, hi, cell = known_map.origin_m[:2], known_map.upper_m[:2], 0.2
+        band = (lo[1] + cfg.clearance_m, hi[1] - cfg.clearance_m)
+        n = math.floor((band[1] - band[0]) / cfg.lane_spacing_m + 1e-9) + 1
+        first = band[0] + 0.5 * ((band[1] - band[0]) - (n - 1) * cfg.lane_spacing_m)
+        xs = lo[0] + (np.arange(math.ceil((hi[0] - lo[0]) / known_map.voxel_m - 1e-9)) + 0.5) * known_map.voxel_m
+        segments: list[np.ndarray] = []
+        for k in range(n):
+            yl = first + k * cfg.lane_spacing_m
+            pts = np.column_stack([xs, np.full(xs.size, yl), np.full(xs.size, z)])
+            ij = np.clip(np.floor((pts[:, :2] - lo) / cell).astype(int), 0, [ok.shape[0] - 1, ok.shape[1] - 1])
+            usable = (known_map.clearance_at(pts) >= cfg.clearance_m) & ok[ij[:, 0], ij[:, 1]]
+            for i0, i1 in _runs(usable):
+                x0, x1 = xs[i0] + 0.1, xs[i1] - 0.1
+                if x1 - x0 >= 1.0:
+                    segments.append(np.array([[x0, yl], [x1, yl]]))
+        grid = _Grid(known_map, z, cfg.clearance_m, 0.1)
+        pos = np.asarray(start_xy_m, dtype=float)
+        waypoints, remaining = [pos], list(range(len(segments)))
+        while remaining:  # nearest-first by path length, as lawnmower_path orders its lanes
+            goals: dict[tuple[int, int], list[tuple[int, int]]] = {}
+            for si in remaining:
+                for end in (0, 1):
+                    goals.setdefault(grid.cell(segments[si][end]), []).append((si, end))
+            cells, goal_cell = grid.search(grid.cell(pos), set(goals))
+            if goal_cell is None:
+                break
+            si, end = min(goals[goal_cell])
+            seg = segments[si] if end == 0 else segments[si][::-1]
+            waypoints.extend(grid.connect(pos, seg[0], cells))
+            waypoints.append(seg[1])
+            pos = seg[1]
+            remaining.remove(si)
+        wp = _dedupe(np.array(waypoints))
+    else:
+        raise ValueError(f"route must be 'hall' or 'structure', got {cfg.route!r}")
+    _ROUTES[key] = wp
+    return wp
+
+
 def _nearest_anchor(known_map: KnownMap, anchors: np.ndarray, p_m: np.ndarray, z_m: float,
                     clearance_m: float) -> np.ndarray | None:
     """The nearest anchor reachable from p in a straight line with the clearance (None if none of the 30 nearest)."""
@@ -334,9 +416,8 @@ def fly(cfg: FlightConfig, known_map: KnownMap | None = None, scenario: Scenario
     # the companion knows only the scenario's start: the harness spawned the vehicle N(0, 0.5 m) off it
     ekf = RangerEkf(known_map, (start.x_m, start.y_m), start.yaw_rad, start.z_m,
                     replace(cfg.ekf, initial_sigma_m=cfg.init_sigma_m, initial_yaw_sigma_deg=cfg.init_yaw_sigma_deg))
-    plan = lawnmower_path(known_map, cfg.altitude_m + 0.1, cfg.lane_spacing_m, cfg.clearance_m,
-                          start_xy_m=(start.x_m, start.y_m))
-    carrot = _Carrot(plan.waypoints_m)
+    plan = _route(cfg, known_map, (start.x_m, start.y_m))
+    carrot = _Carrot(plan)
     heading = start.yaw_rad
     z_fly = cfg.altitude_m + 0.1
     anchors = _anchors(cfg.scenario, known_map, z_fly, cfg.clearance_m, cfg.anchor_min_info) if cfg.relocalise \

@@ -106,6 +106,19 @@ Rules for each reading (the ``status`` of its :class:`RangerInnovation`):
   large estimate error): the linearised model has no slope there, so the reading is skipped.
 * ``altitude``: the down ranger sets z (below); ``not_used``: the up ranger (logged only).
 
+Relocaliser and lock-out recovery
+---------------------------------
+Root cause of the divergences measured before it: after a stretch of open space (no structure within
+the 4 m range) the estimate is tenths of a metre and several degrees off; the stencil straddles edges
+(``edge``), the gate rejects the true readings or a pillar reading is associated with the wrong face,
+and the filter locks onto a wrong pose. Two remedies (:meth:`RangerEkf.relocalise`):
+
+* while the position sigma exceeds ``reloc_sigma_m`` (or yaw ``reloc_yaw_sigma_deg``), or after a set
+  with ``reloc_bad_readings`` rejected readings, a bounded coarse-to-fine grid search of (x, y, yaw)
+  scores the last ``reloc_window`` ranger sets (chained by odometry) against the map with a robust
+  truncated-quadratic score plus the prior; a unique, clearly better hypothesis replaces the estimate;
+* lock-out: ``lockout_sets`` consecutive sets with rejected readings multiply P by ``lockout_inflate``.
+
 Altitude
 --------
 z = z_prior + (r_down - h_down(x)) cos(roll) cos(pitch), where h_down is the range ray cast down
@@ -203,6 +216,33 @@ class EkfConfig:
         Largest accepted altitude change from one down reading to the next, m.
     alt_jump_persist : int
         A larger change is accepted once it persists for this many consecutive readings.
+    reloc : bool
+        Enable the scan-window relocaliser (see :meth:`RangerEkf.relocalise`).
+    reloc_window : int
+        Ranger sets in the relocaliser's window (the latest one included), chained by odometry.
+    reloc_sigma_m, reloc_yaw_sigma_deg : float
+        The relocaliser runs while the largest x, y standard deviation or the yaw standard deviation
+        exceeds these, or after a set with ``reloc_bad_readings`` gated / unexplained readings.
+    reloc_every : int
+        Run it at most every this many ranger sets.
+    reloc_bad_readings : int
+        Gated, edge or unmodelled horizontal readings in one set that also trigger a search.
+    reloc_span_sigma : float
+        Half-width of the search box in standard deviations of P (clipped to ``reloc_span_m`` /
+        ``reloc_span_yaw_deg``).
+    reloc_span_m, reloc_span_yaw_deg : tuple of float, length 2
+        Smallest and largest half-width of the search box, m / deg.
+    reloc_robust_m, reloc_cap_m : float
+        Residual scale and truncation of the robust (truncated quadratic) scan score, m.
+    reloc_margin : float
+        The best hypothesis replaces the estimate only if its score is lower than the estimate's by
+        this much (units of chi-square).
+    reloc_cov_scale : float
+        Factor on the relocalised covariance (the window's odometry chaining drifts too).
+    lockout_sets, lockout_inflate, lockout_max_sigma_m : int, float, float
+        Lock-out recovery: after ``lockout_sets`` consecutive sets with ``reloc_bad_readings`` rejected
+        readings, P (x, y, yaw) is multiplied by ``lockout_inflate`` (while the position standard
+        deviation is below ``lockout_max_sigma_m``), which widens the gate and the relocaliser's box.
     """
 
     drift_sigma_m_per_sqrt_s: float = 0.2
@@ -224,6 +264,22 @@ class EkfConfig:
     second_order: bool = True
     alt_jump_m: float = 0.3
     alt_jump_persist: int = 5
+    reloc: bool = True
+    reloc_window: int = 10
+    reloc_sigma_m: float = 0.2
+    reloc_yaw_sigma_deg: float = 6.0
+    reloc_every: int = 2
+    reloc_bad_readings: int = 2
+    reloc_span_sigma: float = 3.0
+    reloc_span_m: tuple[float, float] = (0.1, 1.2)
+    reloc_span_yaw_deg: tuple[float, float] = (3.0, 25.0)
+    reloc_robust_m: float = 0.05
+    reloc_cap_m: float = 0.25
+    reloc_margin: float = 9.0
+    reloc_cov_scale: float = 1.0
+    lockout_sets: int = 3
+    lockout_inflate: float = 4.0
+    lockout_max_sigma_m: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -281,6 +337,8 @@ class RangerUpdate:
         Altitude after the update, m.
     covariance : ndarray, shape (3, 3)
         Posterior covariance of (x, y, yaw), m^2 / m rad / rad^2.
+    relocalised : bool
+        True when the scan-window relocaliser replaced the estimate in this update.
     """
 
     t_s: float
@@ -288,6 +346,12 @@ class RangerUpdate:
     state: np.ndarray
     z_m: float
     covariance: np.ndarray
+    relocalised: bool = False
+
+    @property
+    def pose(self) -> tuple[float, float, float, float]:
+        """Posterior (x_m, y_m, z_m, yaw_rad), world ENU."""
+        return float(self.state[0]), float(self.state[1]), self.z_m, float(self.state[2])
 
 
 @runtime_checkable
@@ -445,6 +509,8 @@ class RangerEkf:
         self._ekf = _OdometryEKF(dim_x=6, dim_z=1)
         self.last_update: RangerUpdate | None = None
         self.n_range_updates = 0
+        self.n_relocalised = 0
+        self.n_reloc_searches = 0
         self.reset(start_xy_m, start_yaw_rad, start_z_m)
 
     # ---------------------------------------------------------------------------------- state
@@ -473,6 +539,9 @@ class RangerEkf:
         self._z_init = False
         self._alt_jumps = 0
         self._odom: tuple[float, float, float, float, float | None] | None = None
+        self._window: list[tuple[float, float, float, float, float, np.ndarray]] = []
+        self._sets_since_reloc = 0
+        self._bad_run = 0
 
     @property
     def pose(self) -> tuple[float, float, float, float]:
@@ -683,10 +752,153 @@ class RangerEkf:
         innovations[_UP] = RangerInnovation("up", float(z[_UP]), up_pred, float(z[_UP]) - up_pred,
                                             math.nan, math.nan, "not_used")
         innovations[_DOWN] = self._altitude(float(z[_DOWN]), float(rays[1]), roll_rad, pitch_rad)
+        relocalised = self._maybe_relocalise(z, roll_rad, pitch_rad, innovations) if cfg.reloc else False
         rec = RangerUpdate(float(t_s), tuple(innovations), ekf.x[:3, 0].copy(), self._z_m,  # type: ignore[arg-type]
-                           ekf.P[:3, :3].copy())
+                           ekf.P[:3, :3].copy(), relocalised)
         self.last_update = rec
         return rec
+
+    # ---------------------------------------------------------------------------------- relocaliser
+    def _maybe_relocalise(self, z: np.ndarray, roll_rad: float, pitch_rad: float,
+                          innovations: Sequence[RangerInnovation | None]) -> bool:
+        """Push the set into the scan window and run :meth:`relocalise` when the trigger holds."""
+        cfg = self.config
+        o = self._odom
+        n, e, yo = (0.0, 0.0, 0.0) if o is None else (o[1], o[2], o[3])
+        self._window.append((n, e, yo, float(roll_rad), float(pitch_rad), z[_H_IDX].astype(float)))
+        del self._window[:-cfg.reloc_window]
+        self._sets_since_reloc += 1
+        bad = sum(1 for i in _H_IDX if innovations[i] is not None
+                  and innovations[i].status in ("gated", "edge", "unmodelled"))  # type: ignore[union-attr]
+        lost = bad >= cfg.reloc_bad_readings
+        # lock-out: the gate keeps rejecting what the map explains at another pose -> widen P
+        self._bad_run = self._bad_run + 1 if lost else 0
+        p = self._ekf.P[:3, :3]
+        if self._bad_run >= cfg.lockout_sets and p[0, 0] + p[1, 1] < 2.0 * cfg.lockout_max_sigma_m**2:
+            self._ekf.P[:3, :3] *= cfg.lockout_inflate
+            self._bad_run = 0
+        p = self._ekf.P[:3, :3]
+        sd_pos = math.sqrt(float(np.linalg.eigvalsh(p[:2, :2])[-1]))
+        if not (lost or sd_pos > cfg.reloc_sigma_m or p[2, 2] > math.radians(cfg.reloc_yaw_sigma_deg) ** 2):
+            return False
+        if self._sets_since_reloc < cfg.reloc_every or len(self._window) < min(2, cfg.reloc_window):
+            return False
+        self._sets_since_reloc = 0
+        return self.relocalise(wide=lost)
+
+    def relocalise(self, wide: bool = False) -> bool:
+        r"""Bounded grid search of the pose against the scan window; replace the estimate if clearly better.
+
+        The window holds the latest ``reloc_window`` ranger sets with the odometry sample at each; the
+        set k's pose under a hypothesis :math:`h = (x, y, \psi)` for *now* is chained by the odometry's
+        body-frame increment from set k to now (f_k, r_k, :math:`\Delta\psi_{o,k}`, as in the predict)::
+
+            psi_k = psi + dpsi_o,k,   p_k = (x, y) + R(psi) (f_k, -r_k)
+
+        Every horizontal beam of every set is ray cast from every hypothesis (one batch) and scored with a
+        truncated quadratic (robust to a peer or clutter in a beam), plus the prior::
+
+            e     = z - h(p_k, psi_k)               (max-range reading vs a predicted wall: max - h;
+                                                     a return where nothing is predicted: the cap c)
+            J(h)  = sum min(e^2, c^2) / s^2  +  (h - x)^T P^-1 (h - x)
+
+        The search is coarse to fine: a 5 x 5 x 5 grid over +-``reloc_span_sigma`` standard deviations
+        (clipped to ``reloc_span_m`` / ``reloc_span_yaw_deg``; ``wide``: 7 x 7 x 7 and at least 0.4 m /
+        8 deg, for a filter locked out by its own gate), then a 3 x 3 x 3 grid of half the step around the
+        best. The best must be unique (every coarse hypothesis more than 1.5 steps from it scores worse by
+        ``reloc_margin``: no jump to a look-alike place), and if :math:`J(x) - J(h^*) >` ``reloc_margin``
+        the estimate becomes :math:`h^*` and P the spread
+        of the fine grid's weights :math:`w \propto \exp(-J / 2)` plus the fine step squared per axis
+        (the drift-rate states are reset).
+
+        Parameters
+        ----------
+        wide : bool
+            Search at least +-0.4 m and +-8 deg.
+
+        Returns
+        -------
+        bool
+            True when the estimate was replaced.
+        """
+        cfg = self.config
+        ekf = self._ekf
+        if not self._window:
+            return False
+        self.n_reloc_searches += 1
+        x0 = ekf.x[:3, 0].copy()
+        p = ekf.P[:3, :3].copy()
+        p_inv = np.linalg.inv(p + np.diag([1e-6, 1e-6, 1e-8]))
+        sd = np.sqrt(np.diag(p))
+        lo_m, hi_m = cfg.reloc_span_m
+        lo_y, hi_y = (math.radians(a) for a in cfg.reloc_span_yaw_deg)
+        if wide:
+            lo_m, lo_y = max(lo_m, 0.4), max(lo_y, math.radians(8.0))
+        span = np.array([np.clip(cfg.reloc_span_sigma * sd[0], lo_m, hi_m),
+                         np.clip(cfg.reloc_span_sigma * sd[1], lo_m, hi_m),
+                         np.clip(cfg.reloc_span_sigma * sd[2], lo_y, hi_y)])
+        n_c = 7 if wide else 5
+        g = np.linspace(-1.0, 1.0, n_c)
+        offs = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3) * span
+        cost = self._scan_cost(x0 + offs, x0, p_inv)
+        c0 = float(cost[len(offs) // 2])  # the centre of the odd grid: the estimate itself
+        kb = int(np.argmin(cost))
+        best = offs[kb]
+        coarse_step = 2.0 * span / (n_c - 1)
+        # unique: every coarse hypothesis more than 1.5 steps away from the best scores clearly worse
+        far = np.max(np.abs(offs - best) / coarse_step, axis=1) > 1.5
+        if far.any() and float(cost[far].min()) - float(cost[kb]) <= cfg.reloc_margin:
+            return False
+        step = coarse_step / 2.0
+        g3 = np.linspace(-1.0, 1.0, 3)
+        fine = best + np.stack(np.meshgrid(g3, g3, g3, indexing="ij"), axis=-1).reshape(-1, 3) * step
+        cost_f = self._scan_cost(x0 + fine, x0, p_inv)
+        k = int(np.argmin(cost_f))
+        if c0 - float(cost_f[k]) <= cfg.reloc_margin:
+            return False
+        w = np.exp(-0.5 * (cost_f - cost_f[k]))
+        w /= w.sum()
+        mean = w @ fine
+        d = fine - mean
+        cov = cfg.reloc_cov_scale * ((d * w[:, None]).T @ d + np.diag(step**2))
+        ekf.x[:3, 0] = x0 + fine[k]
+        ekf.x[2, 0] = wrap_pi(float(ekf.x[2, 0]))
+        self._reset_drift()
+        ekf.P[:3, :3] = cov
+        self.n_relocalised += 1
+        return True
+
+    def _scan_cost(self, hyps: np.ndarray, x0: np.ndarray, p_inv: np.ndarray) -> np.ndarray:
+        """Robust scan score J(h) of :meth:`relocalise` for hypotheses (H, 3); returns (H,)."""
+        cfg = self.config
+        win = self._window
+        n_now, e_now, yo_now = win[-1][0], win[-1][1], win[-1][2]
+        c, s = math.cos(yo_now), math.sin(yo_now)
+        nh, nw, nb = len(hyps), len(win), _H_IDX.size
+        origins = np.empty((nh, nw, nb, 3))
+        dirs = np.empty((nh, nw, nb, 3))
+        ch, sh = np.cos(hyps[:, 2]), np.sin(hyps[:, 2])
+        for k, (n, e, yo, roll, pitch, _) in enumerate(win):
+            dn, de = n - n_now, e - e_now
+            f, r = c * dn + s * de, -s * dn + c * de  # odometry body frame of *now*
+            dpsi = wrap_pi(yo - yo_now)  # NED, clockwise
+            origins[:, k, :, 0] = (hyps[:, 0] + f * ch + r * sh)[:, None]
+            origins[:, k, :, 1] = (hyps[:, 1] + f * sh - r * ch)[:, None]
+            dirs[:, k] = beam_dirs_enu(roll, pitch, hyps[:, 2] - dpsi)[:, _H_IDX]
+        origins[..., 2] = self._z_m
+        max_r = cfg.max_range_m
+        pred = self._raycast(origins.reshape(-1, 3), dirs.reshape(-1, 3), max_r).reshape(nh, nw, nb)
+        meas = np.stack([w[5] for w in win])[None, :, :]
+        m_max = meas >= max_r - 1e-6
+        p_max = pred >= max_r - 1e-6
+        cap = cfg.reloc_cap_m
+        err = np.where(m_max, max_r - pred, meas - pred)
+        err = np.where(m_max & p_max, 0.0, np.where(~m_max & p_max, cap, err))
+        err = np.where(np.isfinite(meas), err, 0.0)
+        scan = np.minimum(err * err, cap * cap).sum(axis=(1, 2)) / cfg.reloc_robust_m**2
+        d = hyps - x0
+        d[:, 2] = (d[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+        return scan + np.einsum("ni,ij,nj->n", d, p_inv, d)
 
     def _stencil_sqrt(self, p: np.ndarray) -> np.ndarray:
         """Lower Cholesky factor of P, floored at the minimum steps (so the stencil never collapses)."""

@@ -15,6 +15,7 @@ from companion.localisation import (
     RangerEkf,
     beam_dirs_enu,
     ranger_index,
+    wrap_pi,
 )
 from companion.world import KnownMap
 
@@ -216,3 +217,49 @@ def test_drift_rate_state_observed_through_rangers(map_one: KnownMap) -> None:
     x, y, _, _ = ekf.pose
     assert math.hypot(x - tx, y - ty) < 0.02
     assert ekf.covariance.shape == (3, 3) and ekf.full_covariance.shape == (6, 6)
+
+
+def _hover(ekf: RangerEkf, km: KnownMap, truth: tuple[float, float, float, float], seconds: float,
+           rng: np.random.Generator, spin_deg_s: float = 30.0) -> int:
+    """Hover spinning at a true position (as the benchmark flies): odometry at 30 Hz (exact increments),
+    noisy rangers at 10 Hz; returns the number of relocalisations."""
+    tx, ty, tz, yaw0 = truth
+    n = 0
+    for k in range(int(seconds * 30)):
+        t = k / 30.0
+        tyaw = yaw0 + math.radians(spin_deg_s) * t
+        ekf.predict_odometry(t, 0.0, 0.0, math.pi / 2 - tyaw, True)
+        if k % 3 == 0:
+            ranges = truth_ranges(km, tx, ty, tz, tyaw)
+            ranges[:4] = np.where(ranges[:4] < MAX_R, ranges[:4] + rng.normal(0.0, 0.01, 4), MAX_R)
+            n += ekf.update_rangers(t, ranges, 0.0, 0.0).relocalised
+    return n
+
+
+def test_lockout_recovery_from_a_wrong_confident_start(map_one: KnownMap) -> None:
+    # near the south-west corner, oblique to both walls; the filter starts 0.78 m and 6 deg off with a
+    # wrongly small covariance (sigma 5 cm, 1 deg): the gate rejects the true readings (lock-out) until
+    # the covariance is widened and the scan-window search re-localises
+    truth = (-4.6, -1.4, 1.3, math.radians(30.0))
+    ekf = make_ekf(map_one, (truth[0] + 0.55, truth[1] + 0.55), truth[3] + math.radians(6.0),
+                   initial_sigma_m=0.05, initial_yaw_sigma_deg=1.0)
+    ekf._z_init = True
+    _hover(ekf, map_one, truth, 10.0, np.random.default_rng(3))
+    x, y, _, yaw = ekf.pose
+    assert math.hypot(x - truth[0], y - truth[1]) < 0.1
+    assert abs(math.degrees(wrap_pi(yaw - truth[3] - math.radians(30.0) * (299 / 30.0)))) < 3.0
+    e = np.array([x - truth[0], y - truth[1]])
+    assert e @ np.linalg.solve(ekf.covariance[:2, :2], e) < 9.0  # and the covariance covers the error
+
+
+def test_relocaliser_refuses_an_ambiguous_jump(map_one: KnownMap) -> None:
+    # in the open (only max-range readings): nothing to match, the search must never move the estimate
+    truth = (0.0, 3.8, 1.3, math.radians(90.0))
+    ekf = make_ekf(map_one, (0.3, 3.8), truth[3], initial_sigma_m=0.5)
+    ekf._z_init = True
+    ekf._window = []
+    for k in range(12):
+        ranges = np.full(6, MAX_R)
+        ranges[5] = 1.3
+        ekf.update_rangers(0.1 * k, ranges, 0.0, 0.0)
+    assert not ekf.relocalise(wide=True)
