@@ -1,0 +1,410 @@
+"""`sitl-harness campaign`: grid, seeds, workers, failures, resume, summary and plots.
+
+Most tests inject a fake mission command (a small Python script that writes a summary.json, crashes or
+hangs as told); the last one runs a real tiny campaign of `sitl-harness run` missions.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import pickle
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from sitl_harness import campaign
+from sitl_harness.campaign import (
+    CampaignConfig,
+    CampaignError,
+    Configuration,
+    Grid,
+    MissionInterrupted,
+    ResultRow,
+    ResultsFile,
+    format_summary,
+    plan,
+    run_campaign,
+    run_mission,
+    scenario_label,
+    summarise,
+)
+from tests.conftest import ROOT, SCENARIO_ONE, SCENARIO_TWO
+
+# The fake `sitl-harness run`: takes the mission's options, and before them its own: --crash-seed, --hang-seed,
+# --silent-seed (exit 0 without summary.json), --sleep-s, --journal (a file where it appends start/end times).
+FAKE_MISSION = r"""
+import argparse, json, os, subprocess, sys, time
+p = argparse.ArgumentParser()
+for name in ("--crash-seed", "--hang-seed", "--silent-seed"):
+    p.add_argument(name, type=int, default=-1)
+p.add_argument("--sleep-s", type=float, default=0.0)
+p.add_argument("--journal", default=None)
+for name in ("--scenario", "--strategy", "--reward", "--target", "--out", "--clock"):
+    p.add_argument(name)
+p.add_argument("--uavs", type=int)
+p.add_argument("--seed", type=int)
+p.add_argument("--t-max-s", type=float)
+a = p.parse_args()
+start = time.time()
+print("fake mission", a.strategy, a.reward, a.target, "seed", a.seed, flush=True)
+if a.seed in (a.crash_seed, a.hang_seed):  # leave a child behind that ignores SIGTERM
+    child = subprocess.Popen([sys.executable, "-c", "import signal, time; signal.signal(signal.SIGTERM, "
+                              "signal.SIG_IGN); time.sleep(120)"])
+    with open(os.path.join(a.out, "child.pid"), "w") as f:
+        f.write(str(child.pid))
+if a.seed == a.crash_seed:
+    print("boom: the harness fell over", flush=True)
+    sys.exit(3)
+if a.seed == a.hang_seed:
+    time.sleep(120)
+time.sleep(a.sleep_s)
+if a.seed != a.silent_seed:
+    t = 10.0 * (a.seed + 1) + (5.0 if a.strategy == "informed" else 0.0)
+    found = a.seed % 4 != 3
+    summary = {"found": found, "found_by": a.seed % a.uavs if found else None, "time_to_find_s": t if found else None,
+               "target_error_m": 0.25 if found else None, "coverage_fraction": 0.5, "collisions": 0,
+               "messages_sent": 100, "messages_lost": 7, "localisation_rmse_m": [0.1, 0.3, None],
+               "wall_time_s": a.sleep_s, "seed": a.seed, "config": {"t_max_s": a.t_max_s, "clock": a.clock}}
+    with open(os.path.join(a.out, "summary.json"), "w") as f:
+        json.dump(summary, f)
+if a.journal:
+    with open(a.journal, "a") as f:
+        f.write(f"{a.seed} {a.strategy} {a.reward} {start} {time.time()}\n")
+"""
+
+
+def fake(*options: str) -> tuple[str, ...]:
+    """The fake mission command with its own options."""
+    return (sys.executable, "-c", FAKE_MISSION, *options)
+
+
+def config(tmp_path: Path, command: tuple[str, ...], **grid: object) -> CampaignConfig:
+    """A small campaign of scenario one with the fake command."""
+    g = Grid(scenarios=(SCENARIO_ONE,), **{"uavs": (3,), "strategies": ("informed",), "rewards": ("B",),
+                                            "targets": ("P1",), "runs": 2, **grid})
+    return CampaignConfig(grid=g, out=tmp_path / "campaign", workers=2, t_max_s=600.0, command=command)
+
+
+def alive(pid: int) -> bool:
+    """Whether a process exists and is not a zombie."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return state != "Z"
+
+
+def read_results(out: Path) -> list[dict[str, str]]:
+    with (out / "results.csv").open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def journal(path: Path) -> list[tuple[int, str, str, float, float]]:
+    rows = []
+    for line in path.read_text().splitlines():
+        seed, strategy, reward, start, end = line.split()
+        rows.append((int(seed), strategy, reward, float(start), float(end)))
+    return rows
+
+
+def test_scenario_labels() -> None:
+    assert scenario_label(Path("scenarios/scenario_one.toml")) == "s1"
+    assert scenario_label(Path("scenario_two.toml")) == "s2"
+    assert scenario_label(Path("scenario_12.toml")) == "s12"
+    assert scenario_label(Path("my hall.toml")) == "my_hall"
+
+
+def test_grid_expansion_ids_and_seeds(tmp_path: Path) -> None:
+    cfg = config(tmp_path, fake(), uavs=(2, 3), strategies=("independent", "informed"), rewards=("A", "B"),
+                 targets=("P1", "P2", "P3"), runs=12, base_seed=100)
+    cfg = CampaignConfig(**{**cfg.__dict__, "grid": Grid(**{**cfg.grid.__dict__,
+                                                            "scenarios": (SCENARIO_ONE, SCENARIO_TWO)})})
+    specs = plan(cfg)
+    # scenario one has P1, P2 and scenario two P3: 3 scenario-targets x 2 team sizes x 2 strategies x 2 rewards
+    assert len(specs) == 3 * 2 * 2 * 2 * 12
+    ids = [s.run_id for s in specs]
+    assert len(set(ids)) == len(ids)
+    assert "s1-u3-informed-B-P1-r07" in ids and "s2-u2-independent-A-P3-r11" in ids
+    assert not any("s1" in i and "P3" in i for i in ids) and not any("s2" in i and "P1" in i for i in ids)
+    assert [s.run_index for s in specs] == sorted(s.run_index for s in specs)  # run index outermost
+    for s in specs:
+        assert s.seed == 100 + s.run_index
+        assert s.run_id.endswith(f"-r{s.run_index:02d}")
+        assert Path(s.out_dir) == (tmp_path / "campaign" / "runs" / s.run_id).resolve()
+    by_config: dict[Configuration, list[int]] = {}
+    for s in specs:
+        by_config.setdefault(s.config, []).append(s.seed)
+    assert len(by_config) == 24 and all(seeds == list(range(100, 112)) for seeds in by_config.values())
+    argv = specs[0].argv()
+    assert argv[:3] == list(fake())[:3]
+    assert argv[argv.index("--seed") + 1] == "100" and argv[argv.index("--t-max-s") + 1] == "600"
+    assert argv[argv.index("--clock") + 1] == "lockstep"
+    assert plan(cfg) == specs  # stable
+
+
+@pytest.mark.parametrize(("grid", "message"), [
+    ({"targets": ("P9",)}, "--target P9"),
+    ({"strategies": ("greedy",)}, "--strategy greedy"),
+    ({"rewards": ("C",)}, "--reward C"),
+    ({"uavs": (0,)}, "--uavs 0"),
+    ({"runs": 0}, "--runs 0"),
+    ({"uavs": (3, 3)}, "repeated"),
+])
+def test_invalid_grids_are_refused(tmp_path: Path, grid: dict[str, object], message: str) -> None:
+    with pytest.raises(CampaignError, match=message):
+        plan(config(tmp_path, fake(), **grid))
+
+
+def test_worker_call_is_picklable_for_dask(tmp_path: Path) -> None:
+    spec = plan(config(tmp_path, fake()))[0]
+    fn, back = pickle.loads(pickle.dumps((run_mission, spec)))
+    assert fn is run_mission and back == spec
+
+
+def test_two_workers_write_results_summary_and_plots(tmp_path: Path) -> None:
+    log = tmp_path / "journal.txt"
+    cfg = config(tmp_path, fake("--sleep-s", "0.4", "--journal", str(log)), strategies=("independent", "informed"),
+                 rewards=("A", "B"), runs=3)
+    progress = io.StringIO()
+    result = run_campaign(cfg, progress=progress)
+    out = cfg.out
+    rows = read_results(out)
+    assert len(rows) == 12 and {r["status"] for r in rows} == {"ok"}
+    assert result.ran == 12 and result.skipped == 0 and not result.interrupted
+    first = next(r for r in rows if r["run_id"] == "s1-u3-informed-A-P1-r00")
+    assert first["found"] == "true" and float(first["time_to_find_s"]) == 15.0
+    assert float(first["localisation_rmse_m"]) == pytest.approx(0.2)  # mean of the UAVs that have one
+    assert first["messages_lost"] == "7" and first["seed"] == "0" and float(first["wall_time_s"]) >= 0.4
+    assert (out / "runs" / "s1-u3-informed-A-P1-r00" / "mission.log").read_text().startswith("fake mission")
+    # two workers: two missions at once, never three
+    spans = [(start, end) for *_, start, end in journal(log)]
+    overlap = max(sum(1 for s, e in spans if s <= t < e) for t, _ in spans)
+    assert overlap == 2
+    summary = list(csv.DictReader((out / "summary.csv").open()))
+    assert len(summary) == 4
+    informed_a = next(s for s in summary if s["strategy"] == "informed" and s["reward"] == "A")
+    assert informed_a["runs"] == "3" and informed_a["found"] == "3" and float(informed_a["success_rate"]) == 1.0
+    assert float(informed_a["median_time_to_find_s"]) == 25.0  # 15, 25, 35
+    assert float(informed_a["iqr_time_to_find_s"]) == 10.0
+    md = (out / "summary.md").read_text()
+    assert "| s1 " in md and "independent" in md and "100.0 %" in md
+    png = out / "boxplot_s1-P1-u3.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+    assert [p.name for p in result.files] == ["summary.csv", "summary.md", "boxplot_s1-P1-u3.png"]
+    text = progress.getvalue()
+    assert "12 to run on 2 workers" in text and "12/12  found 12  failed 0  timeout 0" in text
+
+
+def test_crash_hang_and_silent_missions_are_recorded_while_the_others_complete(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(campaign, "_KILL_GRACE_S", 0.5)
+    cfg = config(tmp_path, fake("--crash-seed", "1", "--hang-seed", "2", "--silent-seed", "3"), runs=5)
+    cfg = CampaignConfig(**{**cfg.__dict__, "timeout_s": 2.0})
+    progress = io.StringIO()
+    t0 = time.monotonic()
+    result = run_campaign(cfg, progress=progress)
+    assert time.monotonic() - t0 < 15
+    by_seed = {int(r["seed"]): r for r in read_results(cfg.out)}
+    assert sorted(by_seed) == [0, 1, 2, 3, 4]
+    assert by_seed[0]["status"] == by_seed[4]["status"] == "ok"
+    assert by_seed[1]["status"] == "failed" and by_seed[1]["reason"] == "exit 3: boom: the harness fell over"
+    assert by_seed[2]["status"] == "timeout" and "no end after 2 s" in by_seed[2]["reason"]
+    assert by_seed[3]["status"] == "failed" and by_seed[3]["reason"] == "exit 0 but no summary.json"
+    assert by_seed[1]["found"] == "" and by_seed[2]["time_to_find_s"] == ""
+    for k in (1, 2):  # the crashed and the hung missions' whole process groups were killed, SIGTERM-proof children too
+        assert not alive(int((cfg.out / "runs" / f"s1-u3-informed-B-P1-r0{k}" / "child.pid").read_text()))
+    s = result.summary[0]
+    assert (s.runs, s.failed, s.found) == (5, 3, 2) and s.success_rate == 1.0
+    assert "s1-u3-informed-B-P1-r02: timeout:" in progress.getvalue()
+
+
+def test_stop_kills_a_running_mission(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(campaign, "_KILL_GRACE_S", 0.5)
+    spec = plan(config(tmp_path, fake("--hang-seed", "0")))[0]
+    stop = threading.Event()
+    threading.Timer(1.0, stop.set).start()
+    t0 = time.monotonic()
+    with pytest.raises(MissionInterrupted):
+        run_mission(spec, stop)
+    assert time.monotonic() - t0 < 5
+    assert not alive(int((Path(spec.out_dir) / "child.pid").read_text()))
+
+
+def test_resume_skips_recorded_runs_and_retries_failed_only_when_asked(tmp_path: Path,
+                                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(campaign, "_KILL_GRACE_S", 0.5)
+    log = tmp_path / "journal.txt"
+    cfg = config(tmp_path, fake("--crash-seed", "1", "--journal", str(log)), strategies=("divided", "informed"),
+                 runs=2)
+    first = run_campaign(cfg, progress=io.StringIO())
+    assert first.ran == 4 and len(journal(log)) == 2  # the crashed runs write no journal line
+    # extend to 4 runs, and leave a row cut short by a crash of the campaign itself
+    results = cfg.out / "results.csv"
+    results.write_text(results.read_text() + "s1-u3-divided-B-P1-r02,s1,3,div")
+    more = CampaignConfig(**{**cfg.__dict__, "grid": Grid(**{**cfg.grid.__dict__, "runs": 4})})
+    second = run_campaign(more, progress=io.StringIO())
+    assert (second.ran, second.skipped) == (4, 4)
+    assert sorted(s for s, *_ in journal(log)) == [0, 0, 2, 2, 3, 3]
+    rows = read_results(cfg.out)
+    assert len(rows) == 8 and len({r["run_id"] for r in rows}) == 8
+    assert [r["status"] for r in rows if r["seed"] == "1"] == ["failed", "failed"]
+    # the crash is fixed: --retry-failed redoes exactly the failed runs
+    fixed = CampaignConfig(**{**more.__dict__, "command": fake("--journal", str(log)), "retry_failed": True})
+    third = run_campaign(fixed, progress=io.StringIO())
+    assert (third.ran, third.skipped) == (2, 6)
+    assert sorted(s for s, *_ in journal(log)) == [0, 0, 1, 1, 2, 2, 3, 3]
+    assert {r.run_id: r.status for r in third.rows}["s1-u3-divided-B-P1-r01"] == "ok"
+    assert all(r.status == "ok" for r in third.rows) and len(third.rows) == 8
+    again = run_campaign(fixed, progress=io.StringIO())
+    assert (again.ran, again.skipped) == (0, 8)
+
+
+class CtrlCAfterFirstRun(io.StringIO):
+    """A progress stream that raises KeyboardInterrupt (as Ctrl-C would) when the first run is reported."""
+
+    def write(self, text: str) -> int:
+        if " 1/" in text:
+            raise KeyboardInterrupt
+        return super().write(text)
+
+
+def test_an_interrupted_campaign_kills_its_missions_and_resumes(tmp_path: Path,
+                                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(campaign, "_KILL_GRACE_S", 0.5)
+    cfg = config(tmp_path, fake("--hang-seed", "1"), runs=3)
+    t0 = time.monotonic()
+    result = run_campaign(cfg, progress=CtrlCAfterFirstRun())
+    assert time.monotonic() - t0 < 10
+    assert result.interrupted and [r.run_id for r in result.rows] == ["s1-u3-informed-B-P1-r00"]
+    assert not alive(int((cfg.out / "runs" / "s1-u3-informed-B-P1-r01" / "child.pid").read_text()))
+    assert (cfg.out / "summary.md").exists()  # the summary of what was done
+    resumed = run_campaign(CampaignConfig(**{**cfg.__dict__, "command": fake()}), progress=io.StringIO())
+    assert (resumed.ran, resumed.skipped, resumed.interrupted) == (2, 1, False)
+    assert [r.status for r in resumed.rows] == ["ok", "ok", "ok"]
+
+
+def test_resume_with_other_mission_options_is_refused(tmp_path: Path) -> None:
+    cfg = config(tmp_path, fake(), runs=1)
+    run_campaign(cfg, progress=io.StringIO())
+    for change in ({"t_max_s": 300.0}, {"clock": "realtime"}, {"mission_args": ("--net-loss", "0.2")}):
+        other = CampaignConfig(**{**cfg.__dict__, **change})
+        with pytest.raises(CampaignError, match=next(iter(change))):
+            run_campaign(other, progress=io.StringIO())
+    reseeded = CampaignConfig(**{**cfg.__dict__, "grid": Grid(**{**cfg.grid.__dict__, "base_seed": 5})})
+    with pytest.raises(CampaignError, match="base_seed"):
+        run_campaign(reseeded, progress=io.StringIO())
+
+
+def _row(run_id: str, status: str = "ok", found: bool | None = True, t: float | None = None,
+         strategy: str = "informed") -> ResultRow:
+    return ResultRow(run_id, "s1", 3, strategy, "B", "P1", 0, status, found=found, time_to_find_s=t)
+
+
+def test_summary_statistics_on_known_values() -> None:
+    rows = [_row(f"r{t}", t=t) for t in (50.0, 10.0, 40.0, 20.0, 30.0)]
+    rows += [_row("miss", found=False), _row("crash", status="failed", found=None),
+             _row("hang", status="timeout", found=None)]
+    rows += [_row("i0", found=False, strategy="independent"), _row("i1", status="failed", found=None,
+                                                                   strategy="independent")]
+    summary = summarise(rows)
+    assert [s.config.strategy for s in summary] == ["independent", "informed"]  # the paper's order
+    independent, informed = summary
+    assert (informed.runs, informed.failed, informed.found) == (8, 2, 5)
+    assert informed.success_rate == pytest.approx(5 / 6)
+    assert (informed.q1_s, informed.median_s, informed.q3_s, informed.iqr_s) == (20.0, 30.0, 40.0, 20.0)
+    assert (independent.found, independent.success_rate, independent.median_s, independent.iqr_s) == (0, 0.0, None,
+                                                                                                       None)
+    even = summarise([_row(f"e{t}", t=t) for t in (1.0, 2.0, 3.0, 4.0)])[0]
+    assert (even.q1_s, even.median_s, even.q3_s) == (1.75, 2.5, 3.25)  # linear interpolation
+    assert summarise([_row("x", status="failed", found=None)])[0].success_rate is None
+    table = format_summary(summary)
+    lines = table.splitlines()
+    assert len(lines) == 4 and lines[1].startswith("|--")
+    assert "| 83.3 %" in lines[3] and "| 30.0 " in lines[3] and "20.0-40.0" in lines[3]
+    assert len({len(line) for line in lines}) == 1
+
+
+def test_results_rows_round_trip(tmp_path: Path) -> None:
+    f = ResultsFile(tmp_path / "results.csv")
+    ok = ResultRow("a", "s1", 2, "divided", "A", "P2", 4, "ok", "", True, 1, 12.5, 0.3, 0.42, 0, 10, 2, 0.2, 33.0)
+    bad = ResultRow("b", "s1", 2, "divided", "A", "P2", 5, "timeout", "no end, after 9 s", wall_time_s=9.0)
+    f.append(ok)
+    f.append(bad)
+    assert ResultsFile(f.path).rows() == {"a": ok, "b": bad}
+    (tmp_path / "other.csv").write_text("x,y\n1,2\n")
+    with pytest.raises(CampaignError, match="columns"):
+        ResultsFile(tmp_path / "other.csv").rows()
+
+
+def test_missing_dask_is_a_clear_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    cfg = CampaignConfig(**{**config(tmp_path, fake()).__dict__, "dask_address": "tcp://127.0.0.1:8786"})
+    with pytest.raises(CampaignError, match=r"pip install -e '\.\[dask\]'"):
+        run_campaign(cfg, progress=io.StringIO())
+
+
+def test_campaign_on_a_dask_cluster(tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, host="127.0.0.1", dashboard_address=None,
+                                  processes=True) as cluster:
+        cfg = CampaignConfig(**{**config(tmp_path, fake("--silent-seed", "1"), runs=3).__dict__,
+                                "dask_address": cluster.scheduler_address})
+        result = run_campaign(cfg, progress=io.StringIO())
+    assert [r.status for r in sorted(result.rows, key=lambda r: r.seed)] == ["ok", "failed", "ok"]
+    assert (cfg.out / "boxplot_s1-P1-u3.png").exists()
+
+
+@pytest.mark.parametrize(("extra", "message"), [
+    (["--net-loss", "0.1"], "unrecognized arguments: --net-loss"),
+    (["stray"], "put mission options after --, not 'stray'"),
+    (["--", "--seed", "3"], "--seed is set by the campaign"),
+    (["--", "--t-max-s=30"], "--t-max-s is set by the campaign"),
+])
+def test_cli_refuses_misplaced_mission_options(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                               extra: list[str], message: str) -> None:
+    from sitl_harness.cli import main
+
+    out = tmp_path / "c"
+    try:
+        code = main(["campaign", "--scenario", str(SCENARIO_ONE), "--out", str(out), *extra])
+    except SystemExit as exit_:  # argparse's own refusal
+        code = exit_.code
+    assert code == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.integration
+def test_real_campaign_two_missions_on_two_workers(tmp_path: Path) -> None:
+    """Two real `sitl-harness run` missions at once (their own free ports), 2 UAVs, t_max 20 s."""
+    out = tmp_path / "campaign"
+    proc = subprocess.run(
+        [sys.executable, "-m", "sitl_harness.cli", "campaign", "--scenario", str(SCENARIO_ONE), "--uavs", "2",
+         "--strategy", "informed", "--reward", "B", "--target", "P1", "--runs", "2", "--workers", "2",
+         "--t-max-s", "20", "--timeout-s", "600", "--out", str(out)],
+        capture_output=True, text=True, cwd=ROOT, timeout=900, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    rows = read_results(out) if (out / "results.csv").exists() else []
+    logs = {r["run_id"]: (out / "runs" / r["run_id"] / "mission.log").read_text()[-2000:] for r in rows}
+    assert proc.returncode == 0, proc.stdout + proc.stderr + json.dumps(logs, indent=1)
+    assert [r["run_id"] for r in rows] in (["s1-u2-informed-B-P1-r00", "s1-u2-informed-B-P1-r01"],
+                                           ["s1-u2-informed-B-P1-r01", "s1-u2-informed-B-P1-r00"])
+    assert {r["status"] for r in rows} == {"ok"} and {r["seed"] for r in rows} == {"0", "1"}
+    for r in rows:
+        assert r["found"] in ("true", "false") and r["coverage_fraction"] != ""
+        run_dir = out / "runs" / r["run_id"]
+        summary = json.loads((run_dir / "summary.json").read_text())
+        assert summary["seed"] == int(r["seed"])
+        # the two missions ran at once: neither may have lost a port (its mesh, say) to the other
+        clashes = [p.name for p in run_dir.rglob("*") if p.suffix in (".out", ".log")
+                   and "Address already in use" in p.read_text(errors="replace")]
+        assert not clashes, f"{r['run_id']}: a port was taken by the other mission ({clashes})"
+        assert int(r["messages_sent"]) > 0  # informed: the UAVs shared observations over their own mesh
+    assert "| s1 " in proc.stdout and (out / "summary.md").exists() and (out / "summary.csv").exists()
+    assert (out / "boxplot_s1-P1-u2.png").read_bytes()[:4] == b"\x89PNG"
