@@ -115,14 +115,13 @@ class MavsdkLink:
         self.autopilot_sysid = 0
 
     async def __aenter__(self) -> MavsdkLink:
-        self._msdk = Mavsdk(Configuration.create_manual(self.sysid, self.compid, True))
-        await self._msdk.__aenter__()
-        await self._msdk.add_any_connection(self.url)
-        system = await self._msdk.first_autopilot(timeout_s=self.connect_timeout_s)
+        try:  # MAVSDK's own time-out has been seen not to fire: bound the whole connection here too
+            system = await asyncio.wait_for(self._connect(), self.connect_timeout_s + 5.0)
+        except TimeoutError:
+            system = None
         if system is None:
             await self.__aexit__(None, None, None)
             raise LinkError(f"no autopilot heartbeat on {self.url} within {self.connect_timeout_s:g} s")
-        self.autopilot_sysid = await system.get_system_id()
         self.telemetry = TelemetryAsync(system)
         self.action = ActionAsync(system)
         self.offboard = OffboardAsync(system)
@@ -136,6 +135,16 @@ class MavsdkLink:
         self._spawn(self._follow(self.telemetry.subscribe_landed_state(), self._set_landed))
         self._spawn(self._follow(self.telemetry.subscribe_status_text(), self._on_status_text))
         return self
+
+    async def _connect(self) -> Any:
+        """The first autopilot on ``url`` (its system id read), or None."""
+        self._msdk = Mavsdk(Configuration.create_manual(self.sysid, self.compid, True))
+        await self._msdk.__aenter__()
+        await self._msdk.add_any_connection(self.url)
+        system = await self._msdk.first_autopilot(timeout_s=self.connect_timeout_s)
+        if system is not None:
+            self.autopilot_sysid = await system.get_system_id()
+        return system
 
     async def __aexit__(self, *exc: object) -> None:
         for task in self._tasks:

@@ -59,8 +59,9 @@ __all__ = ["LAWNMOWER_CLEARANCE_M", "Mission", "MissionResult"]
 #: Lanes keep this far from obstacles: d_c (0.3 m) + half the frame (0.15 m) + one second of the paper's drift
 #: (0.2 m) and some overshoot, so that the reflex has room to act before the frame touches.
 LAWNMOWER_CLEARANCE_M = 0.8
-#: Land only where nothing is closer than this to the descent column (UAV half-size 0.25 m + estimate error), m.
-LANDING_CLEARANCE_M = 0.6
+#: Land only where nothing is closer than this plus twice the estimate's sigma to the descent column (UAV
+#: half-size 0.25 m and some), m.
+LANDING_CLEARANCE_M = 0.4
 #: Lockstep: wall seconds to wait for a step's telemetry or camera frame before going on without it.
 LOCKSTEP_WAIT_S = 5.0
 log = logging.getLogger("companion.mission")
@@ -151,15 +152,20 @@ class Mission:
         self._next_wall = self._t0_wall = 0.0
         self._clock_s = 0.0  # lockstep: simulated time at the end of the last committed step
 
-    def _make_policy(self) -> Policy:
-        """The configured policy; built after the clock probe (ABT's budget depends on it)."""
+    def make_policy(self, episodes_per_step: int | None = None) -> Policy:
+        """The configured policy; built after the clock probe (ABT's budget depends on it).
+
+        ``episodes_per_step`` overrides ``planner.episodes_per_step`` (and the time budget), e.g. for a
+        warm-up decision that compiles the planner.
+        """
         pl, m, cam = self.cfg.planner, self.cfg.mission, self.cfg.camera
         if pl.policy == "abt":
             zone = divided_zone(self.grid, self.cfg.uav.index, self.cfg.mesh.team_size) \
                 if pl.strategy == "divided" else None
             return AbtPolicy(self.known_map, self.grid, self.speeds, reward_option=pl.reward_option,
-                             episodes_per_step=pl.episodes_per_step,
-                             time_budget_s=None if self.lockstep else pl.time_budget_s, discount=pl.discount,
+                             episodes_per_step=episodes_per_step or pl.episodes_per_step,
+                             time_budget_s=None if self.lockstep or episodes_per_step else pl.time_budget_s,
+                             discount=pl.discount,
                              ucb_c=pl.ucb_c, max_depth=pl.max_depth, share_confidence=pl.share_confidence,
                              strategy=pl.strategy, zone_m=zone, min_altitude_m=m.min_altitude_m,
                              max_altitude_m=m.max_altitude_m, search_altitude_m=m.search_altitude_m,
@@ -214,13 +220,17 @@ class Mission:
         log.info("connected to autopilot sysid %d on %s", link.autopilot_sysid, cfg.autopilot.url)
         self.notifier.ready(f"connected to autopilot sysid {link.autopilot_sysid} on {cfg.autopilot.url}")
         await link.wait_ready()
+        t0 = time.monotonic()
+        warm_up = Pose(self.start.x_m, self.start.y_m, cfg.mission.search_altitude_m, self.start.yaw_rad)
+        self.make_policy(episodes_per_step=20).decide(warm_up)  # compile the planner before the clock runs
+        log.info("planner ready (%.1f s)", time.monotonic() - t0)
         await self._detect_clock()
         if link.armed:  # e.g. the watchdog restarted this process in flight: do not start a new mission
             self._fault("armed at start", "the autopilot is already armed (a restart in flight?): landing")
             await link.land()
             await self._wait_state(lambda: not link.armed, 60.0, None)
             raise _Fault("failed", "landed instead of starting a mission in flight")
-        self.policy = self._make_policy()
+        self.policy = self.make_policy()
         if self.team_cells:
             self.policy.apply_peer_cells(self.team_cells)
         altitude = cfg.mission.search_altitude_m
@@ -321,7 +331,9 @@ class Mission:
     async def _to_landing_spot(self) -> None:
         """Move over clear floor first when furniture is under (or beside) the descent from here."""
         pose = self._pose()
-        x, y = self.known_map.landing_spot(pose.x_m, pose.y_m, pose.z_m + 0.1, LANDING_CLEARANCE_M)
+        sigma_m = math.sqrt(float(np.linalg.eigvalsh(self.ekf.covariance[:2, :2])[-1]))
+        margin_m = min(LANDING_CLEARANCE_M + 2.0 * sigma_m, 1.5)
+        x, y = self.known_map.landing_spot(pose.x_m, pose.y_m, pose.z_m + 0.1, margin_m)
         if math.hypot(x - pose.x_m, y - pose.y_m) < 0.05:
             return
         log.info("landing spot: moving %.2f m to (%.2f, %.2f) m, clear of obstacles",

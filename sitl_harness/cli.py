@@ -142,7 +142,8 @@ def _world_options(s: argparse.ArgumentParser, clock: str, ports: int | None = N
     s.add_argument("--gcs-port", type=int, default=14550 if ports is None else 0, help="GCS link port, 0 to disable")
     s.add_argument("--physics", choices=("jsbsim", "python"), default="jsbsim")
     s.add_argument("--speed", type=float, default=1.0, help="realtime: sim seconds per wall second")
-    s.add_argument("--step-timeout-s", type=float, default=10.0, help="lockstep: drop a silent companion")
+    s.add_argument("--step-timeout-s", type=float, default=10.0 if ports is None else 60.0,
+                   help="lockstep: drop a companion silent this long, wall s (a drop ends the seed's repeatability)")
     s.add_argument("--join-timeout-s", type=float, default=60.0, help="lockstep: wait for a first commit")
     s.add_argument("--odom-init-sigma-m", type=float, default=0.5)
     s.add_argument("--odom-drift-sigma-m", type=float, default=0.2, help="per sqrt(s) of flight")

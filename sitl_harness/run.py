@@ -120,6 +120,7 @@ index = {uav}
 path = "{Path(cfg.scenario).resolve()}"
 [autopilot]
 url = "udpin://{cfg.host}:{cfg.base_port + uav}"
+on_link_loss = "exit"
 [clock]
 mode = "{cfg.clock}"
 [mission]
@@ -181,8 +182,7 @@ def _companions(configs: list[Path], out: Path, outcomes: list[UavOutcome], echo
     try:
         for cfg in configs:
             procs.append(subprocess.Popen([sys.executable, "-m", "companion.cli", "run", "--config", str(cfg)],
-                                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                          start_new_session=True))  # Ctrl-C reaches us; we stop them
+                                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
         threads = [threading.Thread(target=follow, args=(i,), daemon=True) for i in range(len(procs))]
         for t in threads:
             t.start()
@@ -198,6 +198,20 @@ def _companions(configs: list[Path], out: Path, outcomes: list[UavOutcome], echo
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+
+
+@contextlib.contextmanager
+def _stop_on_signals(harness: Harness) -> Iterator[None]:
+    """Ctrl-C (SIGINT) or SIGTERM stop the harness, and the mission winds down cleanly (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {sig: signal.signal(sig, lambda *_: harness.stop()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def run_mission(cfg: HarnessConfig, spec: MissionSpec, out: Path, echo: bool = True) -> dict[str, Any]:
@@ -235,13 +249,8 @@ def run_mission(cfg: HarnessConfig, spec: MissionSpec, out: Path, echo: bool = T
         with _companions(configs, out, outcomes, echo) as followers:
             watcher = threading.Thread(target=lambda: ([f.join() for f in followers], harness.stop()), daemon=True)
             watcher.start()
-            previous = signal.signal(signal.SIGINT, lambda *_: harness.stop()) \
-                if threading.current_thread() is threading.main_thread() else None
-            try:
+            with _stop_on_signals(harness):
                 harness.run(until_sim_s=spec.t_max_s + LANDING_MARGIN_S)
-            finally:
-                if previous is not None:
-                    signal.signal(signal.SIGINT, previous)
         truth_log = harness.log.path if harness.log is not None else None
         net = harness.net_stats() or {}
     summary = summarise(cfg, spec, harness, referee, outcomes, truth_log, net, out)

@@ -32,7 +32,7 @@ def check(config_path: Path, decisions: int, episodes: bool, min_episodes: int) 
     mission = Mission(cfg)
     mission.lockstep = episodes  # the ABT budget: episodes per step in lockstep, wall time in realtime
     t = time.perf_counter()
-    policy = mission._make_policy()
+    policy = mission.make_policy()
     built_s = time.perf_counter() - t
     pl = cfg.planner
     if pl.policy == "abt":
