@@ -12,9 +12,15 @@ particle-filter top-up to 1000). A run stops at the exit or after ``--max-steps`
 
 Reported: mean discounted return +- SEM over runs, search episodes/s (episodes divided by the time inside
 ``improve``), the time per step including the re-root, the solver's tree memory (array bytes at peak), the
-process peak RSS (which includes about 150-250 MB of numba/LLVM that is there before any search), and,
-as an in-run baseline, the episodes/s of the same solver driving the plain-Python version of the model
-(through the interpreter bridge) for a few steps.
+process peak RSS with its breakdown, and, as an in-run baseline, the episodes/s of the same solver driving
+the plain-Python version of the model (through the interpreter bridge) for a few steps.
+
+Memory. Every numba function of the solver and of the model is cached on disk (``NUMBA_CACHE_DIR`` when
+set). The first run on a machine compiles (cold: LLVM adds about 90 MB of transient memory and about
+10-25 s); later runs load the object code (warm). The benchmark prints which case it was. The process
+floor after loading numba and the cached code is about 160 MB (``import numba`` alone is about 90 MB, the
+first cached call about 60 MB more: LLVM's code pages and numba's typing modules); the tree adds its arrays
+and their re-root copies on top.
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ import time
 
 import numpy as np
 
-from companion.planner.abt import ABTSolver
+from companion.planner.abt import ABTSolver, core
 from companion.planner.problems.rocksample import RockSample
 
 TAPIR = {"return": 17.67, "sem": 1.30, "eps_per_s": 75_500.0, "memory_mb": 1700.0}
@@ -91,11 +97,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--python-steps", type=int, default=3, help="steps of the plain-Python baseline")
     args = ap.parse_args(argv)
 
+    rss_imports = rss_mb()
     model = RockSample()
     t0 = time.perf_counter()
-    run_once(model, seed=10_000, episodes=200, max_steps=2)  # compile
+    run_once(model, seed=10_000, episodes=200, max_steps=2)  # compile, or load the numba cache
     compile_s = time.perf_counter() - t0
     rss_after_compile = rss_mb()
+    cache = "cold: compiled" if core.run_episodes.stats.cache_misses else "warm: loaded from the numba cache"
 
     results = []
     for i in range(args.runs):
@@ -120,7 +128,7 @@ def main(argv: list[str] | None = None) -> None:
 
     rate = eps / search_s
     print()
-    print(f"RockSample(7,8), {args.runs} runs, {args.episodes} episodes/step, first compile {compile_s:.1f} s")
+    print(f"RockSample(7,8), {args.runs} runs, {args.episodes} episodes/step, warm-up {compile_s:.1f} s ({cache})")
     print(f"{'':28s}{'this solver':>18s}{'TAPIR (ABT.md)':>18s}")
     print(f"{'mean discounted return':28s}{rets.mean():9.2f} +- {sem:5.2f}"
           f"{TAPIR['return']:10.2f} +- {TAPIR['sem']:4.2f}")
@@ -129,7 +137,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{'episodes/s (incl. re-root)':28s}{eps / wall_s:18,.0f}")
     print(f"{'tree arrays peak (MB)':28s}{tree_mb:18.1f}")
     print(f"{'process peak RSS (MB)':28s}{peak:18.1f}{TAPIR['memory_mb']:18,.0f}   "
-          f"(numba/LLVM baseline after compile: {rss_after_compile:.0f} MB)")
+          f"(after imports {rss_imports:.0f} MB, after warm-up {rss_after_compile:.0f} MB)")
     print(f"{'mean steps per run':28s}{steps / len(results):18.1f}")
     print(f"{'pure-Python model path':28s}{py['search_episodes'] / py['search_s']:18,.0f}   "
           f"episodes/s ({py['steps']} steps, {py['search_episodes']} episodes, same core via the bridge)")

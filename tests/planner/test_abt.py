@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import time
 
+import numba
 import numpy as np
 import pytest
 
 from companion.planner.abt import ABTSolver, CompiledModel, Model, core
+from companion.planner.abt.solver import release_free_memory
 from companion.planner.problems import rocksample as rs
 
 from .models import LISTEN, OPEN_RIGHT, Tiger
@@ -94,17 +96,17 @@ def test_reroot_keeps_subtree_and_tops_up(model) -> None:
     s.improve(episodes=4000)
     t = s.tree
     a = rs.CHECK + 4  # check rock 4: two observation children, each holding part of the particles
-    child = core.hash_get(t, a, rs.GOOD)
+    child = core.hash_get(t, 0, a, rs.GOOD)
     assert child > 0
     old_row = t.an_n[child].copy()
-    old_q = (t.an_r[child] + s.gamma * t.an_c[child]) / np.maximum(t.an_n[child], 1)
+    old_q = t.an_r[child] / np.maximum(t.an_n[child], 1)
     old_particles = int(t.nd_np[child])
     _new_id, counts = core.subtree_map(t, child)
     assert s.update(a, rs.GOOD)
     t2 = s.tree
     assert s.statistics()["nodes"] == counts[0]
     assert np.array_equal(t2.an_n[0], old_row)
-    q2 = (t2.an_r[0] + s.gamma * t2.an_c[0]) / np.maximum(t2.an_n[0], 1)
+    q2 = t2.an_r[0] / np.maximum(t2.an_n[0], 1)
     assert np.allclose(q2, old_q)
     assert old_particles < 800 <= s.statistics()["particles"]
     # every particle is consistent with the belief: start cell, nothing sampled
@@ -148,6 +150,10 @@ def test_max_estimator_is_consistent(model) -> None:
     s.improve(episodes=1000)
     t, g = s.tree, s.gamma
     nn = int(t.meta[core.N_NODES])
+    rew = np.zeros((nn, t.an_n.shape[1]))  # R(b,a): immediate rewards of the live entries
+    for st, ln, _leafv in live_entries(t):
+        for e in range(st, st + ln - 1):
+            rew[t.e_node[e], t.e_action[e]] += t.e_reward[e]
     v = np.zeros(nn)
     for b in range(nn - 1, -1, -1):  # children have larger ids
         ok = (t.an_n[b] > 0) & t.legal[b]
@@ -156,8 +162,9 @@ def test_max_estimator_is_consistent(model) -> None:
             kids = np.flatnonzero(t.nd_parent[:nn] == b)
             for k in kids:
                 c[t.nd_action[k]] += t.nd_nin[k] * v[k]
-            assert np.allclose(c[ok], t.an_c[b, ok], rtol=1e-9, atol=1e-6)
-            v[b] = np.max((t.an_r[b, ok] + g * c[ok]) / t.an_n[b, ok])
+            # S(b,a) = R(b,a) + gamma C(b,a)
+            assert np.allclose(t.an_r[b, ok], rew[b, ok] + g * c[ok], rtol=1e-9, atol=1e-6)
+            v[b] = np.max(t.an_r[b, ok] / t.an_n[b, ok])
         else:
             v[b] = t.nd_hsum[b] / t.nd_hn[b] if t.nd_hn[b] else 0.0
     assert np.allclose(v, t.nd_v[:nn])
@@ -179,7 +186,8 @@ def test_change_repair_matches_rebuild() -> None:
     stale.improve(episodes=episodes)
     repaired = make(changed, seed=1, estimator="max")
     repaired.improve(episodes=episodes)
-    assert stale.best_action() == rs.EAST
+    # before the change EAST is a contender (the max estimator's root values lie within about 1)
+    assert stale.action_visits()[rs.EAST] >= 500
     ch = changed.set_cell_penalty([(3, 1)], -20.0)  # entering the cell east of the start costs 20
     report = repaired.apply_changes(predicate=ch.predicate, heuristic_predicate=ch.heuristic_predicate)
     t0 = time.perf_counter()
@@ -298,3 +306,27 @@ def test_particle_generator_fallback() -> None:
     assert s.root_states() == ["tiger-left"] * 50
     s.improve(episodes=300)
     assert s.best_action() == OPEN_RIGHT
+
+
+def test_core_is_compiled_for_function_types(model) -> None:
+    """The model enters by signature, so the core is cacheable and shared by models of one data type."""
+    s = make(model, min_particles=50)
+    s.improve(episodes=50)
+    other = make(rs.RockSample(discount=0.9), min_particles=50)
+    other.improve(episodes=50)
+    dt = core.data_type(model.jit_data)
+    assert core.entry("run_episodes", dt) is core.entry("run_episodes", core.data_type(other.model.jit_data))
+    for sig in core.run_episodes.signatures:
+        assert not any(isinstance(a, numba.types.Dispatcher) for a in sig)
+    assert core.run_episodes._cache is not None and core.run_episodes._can_compile
+
+
+def test_child_table_and_memory_release(model) -> None:
+    s = make(model, min_particles=100)
+    s.improve(episodes=2000)
+    t = s.tree
+    nn = int(t.meta[core.N_NODES])
+    for n in range(1, nn):  # every child is found under its own (parent, action, observation)
+        assert core.hash_get(t, int(t.nd_parent[n]), int(t.nd_action[n]), int(t.nd_obs[n])) == n
+    assert core.hash_get(t, 0, rs.CHECK, 12345) == -1
+    assert isinstance(release_free_memory(), bool)

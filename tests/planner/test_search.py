@@ -210,3 +210,20 @@ def test_peer_cells_remove_lambda(world) -> None:
     assert pol.target_particles.size == 1000
     ind = _policy(world, seed=2)
     assert ind.apply_peer_cells(cells) == 0  # independent: no peer information
+
+
+def test_heuristic_discounts_turns_away_from_the_path(world) -> None:
+    m = SearchModel(*world, reward_option="A")
+    x, y, z = 0.0, 1.0, 1.5
+    near = np.linalg.norm(m.grid.centers_m - [x, y], axis=1) < 3.0
+    m.set_explored(np.flatnonzero(near))  # explored surroundings: the path leads away from here
+    m.refresh()
+    i, j = (round((v - o) / m.lattice_m) // 2 for v, o in ((x, m.x0), (y, m.y0)))
+    iz = int(np.argmin(np.abs(m.z_levels - z)))
+    best = float(m.hdir[i, j, iz])
+    assert np.isfinite(best)
+    toward = m.heuristic(m.encode(x, y, z, best, _far_cell(m)))
+    away = m.heuristic(m.encode(x, y, z, best + math.pi, _far_cell(m)))
+    assert toward == pytest.approx(m.hfield[i, j, iz], rel=0.05)  # facing the path (5 deg yaw bins)
+    # facing away: 180 deg less the pi/8 slack, at 30 deg per turn, each turn worth a factor gamma
+    assert away == pytest.approx(m.hfield[i, j, iz] * m.discount ** ((math.pi - math.pi / 8) / math.radians(30.0)))

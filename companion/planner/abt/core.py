@@ -18,9 +18,14 @@ Model functions (all receive ``data`` first)::
     heuristic(data, s: int64) -> float64
     legal(data, s: int64, out: bool[A]) -> None     # writes the legal-action mask of state s
 
-Functions that take the model dispatchers are compiled once per process and model type. Numba cannot
-cache them on disk, because the dispatcher types are not stable across processes, so the first search
-of a process costs about 3 s. The helpers without dispatcher arguments are cached.
+The model functions enter as first-class function values (``numba.types.FunctionType``): the solver
+compiles each entry point for an explicit signature built from the *type* of ``data``
+(:func:`model_signature`), not for the dispatcher objects. The compiled code is therefore the same for
+every model with the same ``data`` type, and every function here is cached on disk (``cache=True``;
+numba writes next to the sources, or under ``NUMBA_CACHE_DIR`` when set, which a read-only install
+needs). The first run on a machine compiles (LLVM, tens of seconds and 60-100 MB of transient memory);
+later processes load the object code. A call through a function pointer is not inlined, which costs a few
+nanoseconds per model call.
 
 Randomness uses numba's internal generator (``np.random.*`` inside jitted code). Every public entry point
 takes a ``seed`` and calls ``np.random.seed(seed)`` first, so a run is a pure function of its inputs.
@@ -38,12 +43,13 @@ terminal), and::
 *Max*: for a belief node ``b`` and action ``a`` with visit count ``n(b,a)``, summed immediate rewards
 ``R(b,a)`` and children ``b' = child(b, a, o)`` entered by ``n_in(b')`` histories::
 
-    C(b,a) = sum_o n_in(b') V(b')                       (kept incrementally in ``an_c``)
-    Q(b,a) = (R(b,a) + gamma C(b,a)) / n(b,a)
+    C(b,a) = sum_o n_in(b') V(b')
+    S(b,a) = R(b,a) + gamma C(b,a)                      (one array, ``an_r``, kept incrementally)
+    Q(b,a) = S(b,a) / n(b,a)
     V(b)   = max_{a legal, n(b,a)>0} Q(b,a)              if any action was tried at b
            = H(b) / n_H(b)                              otherwise (mean heuristic of the histories ending at b)
 
-(with ``C = 0`` the same ``Q`` formula serves the mean estimator).
+For the mean estimator ``S(b,a) = R(b,a)``, the sum of returns, so ``Q = S / n`` serves both.
 
 Selection (UCB1, untried legal actions first, chosen uniformly among them)::
 
@@ -55,8 +61,8 @@ only for entries ``i >= j``: ``j = 0`` for a new episode, the first re-simulated
     leaf (if k >= j):      H(b_k) += sign h_k ;  n_H(b_k) += sign
     edges (i >= j):        n(b_i,a_i) += sign ;  n_in(b_{i+1}) += sign
     mean, every i < k:     R(b_i,a_i) += sign G_i        (G_i of entries above j changes with the suffix)
-    max,  edges (i >= j):  R(b_i,a_i) += sign r_i
-    max,  every i < k:     C(b_i,a_i) += n_in'(b_{i+1}) V'(b_{i+1}) - n_in(b_{i+1}) V(b_{i+1}),
+    max,  edges (i >= j):  S(b_i,a_i) += sign r_i
+    max,  every i < k:     S(b_i,a_i) += gamma (n_in'(b_{i+1}) V'(b_{i+1}) - n_in(b_{i+1}) V(b_{i+1})),
                            V(b_i) recomputed from its action row
 
 Removing the old suffix and adding the new one therefore backs up exactly the difference. ``C`` stays
@@ -65,10 +71,12 @@ exact because a node's statistics only change through histories that pass throug
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from functools import cache
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
+from numba import types
 
 # meta[] slots (int64 scalars the jitted code mutates in place)
 N_NODES = 0
@@ -108,18 +116,20 @@ class Tree(NamedTuple):
         Observation leading to this node.
     nd_v : float64 (Cn,)
         Cached value ``V(b)``.
-    nd_nin : int64 (Cn,)
+    nd_nin : int32 (Cn,)
         ``n_in(b)``: histories that entered ``b`` through its parent edge.
-    nd_hsum, nd_hn : float64 (Cn,), int64 (Cn,)
+    nd_hsum, nd_hn : float64 (Cn,), int32 (Cn,)
         Sum and count of heuristic values of histories ending at ``b``.
-    nd_np : int64 (Cn,)
+    nd_np : int32 (Cn,)
         Number of particles (history entries) at ``b``.
-    an_n, an_r, an_c : int64/float64/float64 (Cn, A)
-        Action-node statistics ``n(b,a)``, ``R(b,a)``, ``C(b,a)``.
+    an_n, an_r : int32/float64 (Cn, A)
+        Action-node statistics ``n(b,a)`` and ``S(b,a)`` (``Q = S / n``, see the module docstring).
     legal : bool (Cn, A)
         Legal-action mask of each belief node.
-    h_key, h_obs, h_val : int64/int64/int32 (Ch,)
-        Open-addressing child table keyed ``(b*A + a, o)`` -> child node (``h_key = -1`` is empty).
+    h_val : int32 (Ch,)
+        Open-addressing child table: the child node id, found by hashing its key ``(b*A + a, o)`` and
+        compared against the child's own ``nd_parent, nd_action, nd_obs`` (``-1`` is empty), so a slot
+        costs 4 bytes.
     e_state, e_obs : int64 (Ce,)
         History entries: state and observation received after the entry's action.
     e_action, e_node : int32 (Ce,)
@@ -152,10 +162,7 @@ class Tree(NamedTuple):
     nd_np: np.ndarray
     an_n: np.ndarray
     an_r: np.ndarray
-    an_c: np.ndarray
     legal: np.ndarray
-    h_key: np.ndarray
-    h_obs: np.ndarray
     h_val: np.ndarray
     e_state: np.ndarray
     e_action: np.ndarray
@@ -184,7 +191,7 @@ def allocate_tree(n_actions: int, cn: int, ce: int, cs: int, cr: int) -> Tree:
     Returns
     -------
     Tree
-        Zeroed arrays, ``h_key`` filled with -1.
+        Zeroed arrays, ``h_val`` filled with -1.
     """
     ch = 1 << max(4, int(2 * cn - 1).bit_length())
     return Tree(
@@ -193,17 +200,14 @@ def allocate_tree(n_actions: int, cn: int, ce: int, cs: int, cr: int) -> Tree:
         nd_action=np.zeros(cn, np.int32),
         nd_obs=np.zeros(cn, np.int64),
         nd_v=np.zeros(cn, np.float64),
-        nd_nin=np.zeros(cn, np.int64),
+        nd_nin=np.zeros(cn, np.int32),
         nd_hsum=np.zeros(cn, np.float64),
-        nd_hn=np.zeros(cn, np.int64),
-        nd_np=np.zeros(cn, np.int64),
-        an_n=np.zeros((cn, n_actions), np.int64),
+        nd_hn=np.zeros(cn, np.int32),
+        nd_np=np.zeros(cn, np.int32),
+        an_n=np.zeros((cn, n_actions), np.int32),
         an_r=np.zeros((cn, n_actions), np.float64),
-        an_c=np.zeros((cn, n_actions), np.float64),
         legal=np.zeros((cn, n_actions), np.bool_),
-        h_key=np.full(ch, -1, np.int64),
-        h_obs=np.zeros(ch, np.int64),
-        h_val=np.zeros(ch, np.int32),
+        h_val=np.full(ch, -1, np.int32),
         e_state=np.zeros(ce, np.int64),
         e_action=np.zeros(ce, np.int32),
         e_obs=np.zeros(ce, np.int64),
@@ -234,19 +238,17 @@ def grow_tree(t: Tree, n_actions: int, cn: int, ce: int, cs: int, cr: int) -> Tr
     nn, ne, ns, nr = (int(x) for x in t.meta[:4])
     new.meta[:] = t.meta
     for name in ("nd_parent", "nd_action", "nd_obs", "nd_v", "nd_nin", "nd_hsum", "nd_hn", "nd_np",
-                 "an_n", "an_r", "an_c", "legal"):
+                 "an_n", "an_r", "legal"):
         getattr(new, name)[:nn] = getattr(t, name)[:nn]
     for name in ("e_state", "e_action", "e_obs", "e_reward", "e_node", "e_term"):
         getattr(new, name)[:ne] = getattr(t, name)[:ne]
     for name in ("s_start", "s_len", "s_leafv", "s_rpos"):
         getattr(new, name)[:ns] = getattr(t, name)[:ns]
     new.root_seq[:nr] = t.root_seq[:nr]
-    if new.h_key.shape[0] == t.h_key.shape[0]:
-        new.h_key[:] = t.h_key
-        new.h_obs[:] = t.h_obs
+    if new.h_val.shape[0] == t.h_val.shape[0]:
         new.h_val[:] = t.h_val
     else:
-        rehash(new, n_actions)
+        rehash(new)
     return new
 
 
@@ -264,37 +266,35 @@ def _slot(key: int, obs: int, mask: int) -> int:
 
 
 @numba.njit(cache=True)
-def hash_get(t: Tree, key: int, obs: int) -> int:
-    """Child node for action-node ``key = b*A + a`` and observation ``obs``, or -1 (linear probing)."""
-    mask = t.h_key.shape[0] - 1
-    i = _slot(key, obs, mask)
+def hash_get(t: Tree, b: int, a: int, obs: int) -> int:
+    """Child node of belief ``b`` under action ``a`` and observation ``obs``, or -1 (linear probing)."""
+    mask = t.h_val.shape[0] - 1
+    i = _slot(b * t.an_n.shape[1] + a, obs, mask)
     while True:
-        k = t.h_key[i]
-        if k == -1:
+        n = t.h_val[i]
+        if n == -1:
             return -1
-        if k == key and t.h_obs[i] == obs:
-            return t.h_val[i]
+        if t.nd_parent[n] == b and t.nd_action[n] == a and t.nd_obs[n] == obs:
+            return n
         i = (i + 1) & mask
 
 
 @numba.njit(cache=True)
-def hash_put(t: Tree, key: int, obs: int, val: int) -> None:
-    """Insert ``(key, obs) -> val``; the caller keeps the load factor at or below 1/2."""
-    mask = t.h_key.shape[0] - 1
-    i = _slot(key, obs, mask)
-    while t.h_key[i] != -1:
+def hash_put(t: Tree, n: int) -> None:
+    """Insert node ``n`` under its key ``(nd_parent*A + nd_action, nd_obs)``; load factor stays <= 1/2."""
+    mask = t.h_val.shape[0] - 1
+    i = _slot(t.nd_parent[n] * t.an_n.shape[1] + t.nd_action[n], t.nd_obs[n], mask)
+    while t.h_val[i] != -1:
         i = (i + 1) & mask
-    t.h_key[i] = key
-    t.h_obs[i] = obs
-    t.h_val[i] = val
+    t.h_val[i] = n
 
 
 @numba.njit(cache=True)
-def rehash(t: Tree, n_actions: int) -> None:
+def rehash(t: Tree) -> None:
     """Rebuild the child table from the node arrays (every non-root node has one entry)."""
-    t.h_key[:] = -1
+    t.h_val[:] = -1
     for n in range(1, t.meta[N_NODES]):
-        hash_put(t, t.nd_parent[n] * n_actions + t.nd_action[n], t.nd_obs[n], n)
+        hash_put(t, n)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -309,7 +309,7 @@ def node_value(t: Tree, b: int, gamma: float) -> float:
     for a in range(t.an_n.shape[1]):
         n = t.an_n[b, a]
         if n > 0 and t.legal[b, a]:
-            q = (t.an_r[b, a] + gamma * t.an_c[b, a]) / n
+            q = t.an_r[b, a] / n
             if q > best:
                 best = q
     if best > -np.inf:
@@ -346,7 +346,7 @@ def select_action(t: Tree, b: int, gamma: float, c: float) -> int:
     for a in range(n_actions):
         if t.legal[b, a]:
             n = t.an_n[b, a]
-            u = (t.an_r[b, a] + gamma * t.an_c[b, a]) / n + c * np.sqrt(log_n / n)
+            u = t.an_r[b, a] / n + c * np.sqrt(log_n / n)
             if u > best:
                 best = u
                 best_a = a
@@ -376,8 +376,8 @@ def backup(t: Tree, seq: int, j: int, sign: int, gamma: float) -> None:
     if k >= j + 1:
         t.nd_nin[b] += sign
     if t.meta[ESTIMATOR] == MEAN_BACKUP:
-        # R(b,a) holds the sum of discounted returns G_i = r_i + gamma G_{i+1} (G_k = h) and C stays 0,
-        # so Q = R / n is the Monte-Carlo mean; entries above j see their return change through G.
+        # S(b,a) holds the sum of discounted returns G_i = r_i + gamma G_{i+1} (G_k = h), so Q = S / n is
+        # the Monte-Carlo mean; entries above j see their return change through G.
         g = t.s_leafv[seq]
         for i in range(k - 1, -1, -1):
             g = t.e_reward[st + i] + gamma * g
@@ -398,7 +398,7 @@ def backup(t: Tree, seq: int, j: int, sign: int, gamma: float) -> None:
         if i >= j:
             t.an_n[b, a] += sign
             t.an_r[b, a] += sign * t.e_reward[st + i]
-        t.an_c[b, a] += dc
+        t.an_r[b, a] += gamma * dc  # S = R + gamma C
         old_v = t.nd_v[b]
         old_n = t.nd_nin[b]
         if i >= j + 1:
@@ -412,7 +412,7 @@ def backup(t: Tree, seq: int, j: int, sign: int, gamma: float) -> None:
 # --------------------------------------------------------------------------------------------------
 
 
-@numba.njit  # takes model dispatchers: specialised per model, not cacheable
+@numba.njit(cache=True)
 def _new_node(t, parent, a, obs, state, term, legal, data) -> int:
     """Append a belief node under ``(parent, a, obs)``; its legal mask comes from ``state``."""
     n = t.meta[N_NODES]
@@ -429,12 +429,11 @@ def _new_node(t, parent, a, obs, state, term, legal, data) -> int:
     for i in range(n_actions):
         t.an_n[n, i] = 0
         t.an_r[n, i] = 0.0
-        t.an_c[n, i] = 0.0
         t.legal[n, i] = False
     if not term:
         legal(data, state, t.legal[n])
     if parent >= 0:
-        hash_put(t, parent * n_actions + a, obs, n)
+        hash_put(t, n)
     return n
 
 
@@ -445,7 +444,7 @@ def _has_room(t: Tree, entries: int, nodes: int) -> bool:
     return (
         m[N_ENTRIES] + entries <= t.e_state.shape[0]
         and m[N_NODES] + nodes <= t.nd_v.shape[0]
-        and 2 * (m[N_NODES] + nodes) <= t.h_key.shape[0]
+        and 2 * (m[N_NODES] + nodes) <= t.h_val.shape[0]
         and m[N_SEQS] + 1 <= t.s_start.shape[0]
         and m[N_ROOT] + 1 <= t.root_seq.shape[0]
     )
@@ -473,7 +472,7 @@ def _remove_root(t: Tree, seq: int) -> None:
     t.meta[N_ROOT] = last
 
 
-@numba.njit  # takes model dispatchers: specialised per model, not cacheable
+@numba.njit(cache=True)
 def add_particle(t, state, term, gamma, heuristic, legal, data) -> int:
     """Add ``state`` as a root particle: a one-entry history whose leaf value is ``heuristic(state)``.
 
@@ -507,7 +506,7 @@ def add_particle(t, state, term, gamma, heuristic, legal, data) -> int:
 # --------------------------------------------------------------------------------------------------
 
 
-@numba.njit  # takes model dispatchers: specialised per model, not cacheable
+@numba.njit(cache=True)
 def run_episodes(t, n_episodes, seed, gamma, c, max_depth, step, heuristic, legal, data):
     """Run up to ``n_episodes`` ABT episodes from the root.
 
@@ -555,8 +554,7 @@ def run_episodes(t, n_episodes, seed, gamma, c, max_depth, step, heuristic, lega
             t.e_action[e] = a
             t.e_obs[e] = o
             t.e_reward[e] = r
-            n_actions = t.an_n.shape[1]
-            child = hash_get(t, b * n_actions + a, o)
+            child = hash_get(t, b, a, o)
             if child < 0:
                 child = _new_node(t, b, a, o, s2, term, legal, data)
                 created = True
@@ -653,11 +651,10 @@ def copy_subtree(t: Tree, new: Tree, new_id: np.ndarray) -> None:
         for a in range(n_actions):
             new.an_n[m, a] = t.an_n[n, a]
             new.an_r[m, a] = t.an_r[n, a]
-            new.an_c[m, a] = t.an_c[n, a]
             new.legal[m, a] = t.legal[n, a]
         k += 1
     new.meta[N_NODES] = k
-    rehash(new, n_actions)
+    rehash(new)
     ne = 0
     ns = 0
     for seq in range(t.meta[N_SEQS]):
@@ -695,7 +692,7 @@ def copy_subtree(t: Tree, new: Tree, new_id: np.ndarray) -> None:
     new.meta[ESTIMATOR] = t.meta[ESTIMATOR]
 
 
-@numba.njit  # takes model dispatchers: specialised per model, not cacheable
+@numba.njit(cache=True)
 def particle_filter(t, src_states, action, obs, need, max_tries, seed, gamma, step, heuristic, legal, data):
     """Top up the root with particles consistent with the real ``(action, obs)``.
 
@@ -730,7 +727,7 @@ def particle_filter(t, src_states, action, obs, need, max_tries, seed, gamma, st
     return added
 
 
-@numba.njit  # takes model dispatchers: specialised per model, not cacheable
+@numba.njit(cache=True)
 def add_particles(t, states, gamma, heuristic, legal, data) -> None:
     """Add each of ``states`` (int64 (M,)) as a non-terminal root particle."""
     for i in range(states.shape[0]):
@@ -742,7 +739,7 @@ def add_particles(t, states, gamma, heuristic, legal, data) -> None:
 # --------------------------------------------------------------------------------------------------
 
 
-@numba.njit  # takes model dispatchers: specialised per model, not cacheable
+@numba.njit(cache=True)
 def repair(t, affected, heur_changed, deleted, before, seq_begin, seq_end, seed, gamma, step, heuristic,
            legal, data):
     """Repair the histories touched by a model change (resumable over ``[seq_begin, seq_end)``).
@@ -774,7 +771,6 @@ def repair(t, affected, heur_changed, deleted, before, seq_begin, seq_end, seed,
         Sequences re-simulated or re-scored in this call.
     """
     np.random.seed(seed)
-    n_actions = t.an_n.shape[1]
     repaired = 0
     for seq in range(seq_begin, seq_end):
         ln = t.s_len[seq]
@@ -837,7 +833,7 @@ def repair(t, affected, heur_changed, deleted, before, seq_begin, seq_end, seed,
             t.e_action[ne + i] = a
             t.e_obs[ne + i] = o
             t.e_reward[ne + i] = r
-            child = hash_get(t, b * n_actions + a, o)
+            child = hash_get(t, b, a, o)
             created = False
             if child < 0:
                 child = _new_node(t, b, a, o, s2, term, legal, data)
@@ -881,9 +877,50 @@ def entry_flags(t: Tree, keys: np.ndarray) -> np.ndarray:
     return out
 
 
-@numba.njit  # takes model dispatchers: specialised per model, not cacheable
+@numba.njit(cache=True)
 def recompute_legal(t: Tree, changed: np.ndarray, legal, data) -> None:
     """Refresh the legal mask of every node holding an entry flagged in ``changed`` (bool (n_entries,))."""
     for e in range(changed.shape[0]):
         if changed[e] and not t.e_term[e]:
             legal(data, t.e_state[e], t.legal[t.e_node[e]])
+
+
+# --------------------------------------------------------------------------------------------------
+# entry points compiled for a model's data type
+# --------------------------------------------------------------------------------------------------
+
+
+def data_type(data: Any) -> types.Type:
+    """The numba type of a model's ``data`` (the key of :func:`entry`)."""
+    return numba.typeof(data)
+
+
+@cache
+def entry(name: str, dt: types.Type) -> Any:
+    """Entry point of the model-taking core function ``name`` compiled for data type ``dt``.
+
+    The model functions are typed by signature (``numba.types.FunctionType``), not by dispatcher::
+
+        step(data, int64, int64) -> (int64, int64, float64, bool)
+        heuristic(data, int64) -> float64
+        legal(data, int64, bool[::1]) -> None
+
+    so the compiled code is cached on disk and one compilation serves every model whose ``data`` has
+    the type ``dt``. The entry point is called like the function itself, with the model's dispatchers.
+    Compiled (or loaded from the cache) on first use.
+    """
+    i64, f64, b1 = types.int64, types.float64, types.boolean
+    mask = types.Array(b1, 1, "C")
+    ids = types.Array(i64, 1, "C")
+    step = types.FunctionType(types.Tuple((i64, i64, f64, b1))(dt, i64, i64))
+    heur = types.FunctionType(f64(dt, i64))
+    legal = types.FunctionType(types.none(dt, i64, mask))
+    tt = numba.typeof(allocate_tree(1, 1, 1, 1, 1))
+    sigs = {
+        "run_episodes": (tt, i64, i64, f64, f64, i64, step, heur, legal, dt),
+        "particle_filter": (tt, ids, i64, i64, i64, i64, i64, f64, step, heur, legal, dt),
+        "add_particles": (tt, ids, f64, heur, legal, dt),
+        "repair": (tt, mask, mask, mask, b1, i64, i64, i64, f64, step, heur, legal, dt),
+        "recompute_legal": (tt, mask, legal, dt),
+    }
+    return globals()[name].compile(sigs[name])

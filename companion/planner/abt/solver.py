@@ -25,6 +25,8 @@ Design
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import resource
 import time
 from collections.abc import Callable, Hashable, Iterable
@@ -36,6 +38,23 @@ import numpy as np
 from . import core
 from .bridge import PythonModelAdapter, bridge_heuristic, bridge_legal, bridge_step
 from .protocol import is_compiled
+
+_LIBC_NAME = ctypes.util.find_library("c")
+_MALLOC_TRIM = getattr(ctypes.CDLL(_LIBC_NAME), "malloc_trim", None) if _LIBC_NAME else None
+
+
+def release_free_memory() -> bool:
+    """Return the C heap's free pages to the operating system (glibc ``malloc_trim(0)``).
+
+    The tree arrays are freed and re-allocated on every re-root and growth. Without this, glibc's
+    dynamic mmap threshold moves such blocks into the heap, whose free pages stay resident, so the RSS
+    ratchets up to the largest tree seen plus fragmentation (about +25 MB over a RockSample run).
+    Costs well under a millisecond; a no-op (returns False) where the C library has no ``malloc_trim``.
+    """
+    if _MALLOC_TRIM is None:
+        return False
+    _MALLOC_TRIM(0)
+    return True
 
 
 @dataclass
@@ -138,6 +157,7 @@ class ABTSolver:
         self._cap = int(capacity)
         self._t = core.allocate_tree(self.n_actions, self._cap, 16 * self._cap, 4 * self._cap, 4 * self._cap)
         self._t.meta[core.ESTIMATOR] = self._est
+        self._dt = core.data_type(self._data)
         self._last_eps = 0
         self._last_secs = 0.0
         self._steps_taken = 0
@@ -145,7 +165,7 @@ class ABTSolver:
         states = [self._encode(model.sample_initial(self._rng)) for _ in range(self.min_particles)]
         self._ensure(entries=len(states), seqs=len(states), nodes=1)
         _, heur, legal = self._fns
-        core.add_particles(self._t, np.asarray(states, np.int64), self.gamma, heur, legal, self._data)
+        self._k("add_particles")(self._t, np.asarray(states, np.int64), self.gamma, heur, legal, self._data)
 
     # ------------------------------------------------------------------------------------------------
     # helpers
@@ -159,6 +179,10 @@ class ABTSolver:
 
     def _decode(self, sid: int) -> Any:
         return int(sid) if self._adapter is None else self._adapter.states[int(sid)]
+
+    def _k(self, name: str) -> Any:
+        """Compiled entry point of core function ``name`` for this model's data type."""
+        return core.entry(name, self._dt)
 
     def _next_seed(self) -> int:
         self._calls += 1
@@ -180,7 +204,7 @@ class ABTSolver:
             return cap
 
         new = (grown(cn, need_n), grown(ce, need_e), grown(cs, need_s), grown(cr, need_r))
-        if 2 * need_n > t.h_key.shape[0] or new != (cn, ce, cs, cr):
+        if 2 * need_n > t.h_val.shape[0] or new != (cn, ce, cs, cr):
             self._t = core.grow_tree(t, self.n_actions, *new)
 
     # ------------------------------------------------------------------------------------------------
@@ -204,6 +228,7 @@ class ABTSolver:
         if episodes is None and time_s is None:
             raise ValueError("give episodes and/or time_s")
         step, heur, legal = self._fns
+        run = self._k("run_episodes")
         t0 = time.perf_counter()
         done = 0
         chunk = 256
@@ -213,8 +238,8 @@ class ABTSolver:
                 n = min(n, chunk)
             if n <= 0:
                 break
-            d, status = core.run_episodes(self._t, n, self._next_seed(), self.gamma, self.ucb_c,
-                                          self.max_depth, step, heur, legal, self._data)
+            d, status = run(self._t, n, self._next_seed(), self.gamma, self.ucb_c, self.max_depth, step, heur,
+                            legal, self._data)
             done += d
             if status == core.NEED_GROW:
                 self._ensure(entries=16 * self.max_depth, seqs=16, nodes=16)
@@ -246,14 +271,14 @@ class ABTSolver:
             return q
         n = t.an_n[0]
         ok = (n > 0) & t.legal[0]
-        q[ok] = (t.an_r[0, ok] + self.gamma * t.an_c[0, ok]) / n[ok]
+        q[ok] = t.an_r[0, ok] / n[ok]  # Q = S / n
         return q
 
     def action_visits(self) -> np.ndarray:
         """Root visit counts ``n(b0, a)``, int64 (n_actions,)."""
         if self._t.meta[core.N_NODES] == 0:
             return np.zeros(self.n_actions, np.int64)
-        return self._t.an_n[0].copy()
+        return self._t.an_n[0].astype(np.int64)
 
     def legal_root_actions(self) -> np.ndarray:
         """Indices of the root belief's legal actions, int64 (k,)."""
@@ -301,7 +326,7 @@ class ABTSolver:
         t = self._t
         nr = int(t.meta[core.N_ROOT])
         prev = t.e_state[t.s_start[t.root_seq[:nr]]].copy()
-        child = core.hash_get(t, a, obs) if t.meta[core.N_NODES] > 0 else -1
+        child = core.hash_get(t, 0, a, obs) if t.meta[core.N_NODES] > 0 else -1
         new_id, counts = core.subtree_map(t, child)
         kn, ke, ks = (int(x) for x in counts)
         mp = self.min_particles
@@ -317,8 +342,8 @@ class ABTSolver:
         del t
         need = mp - int(new.meta[core.N_ROOT])
         if need > 0:
-            core.particle_filter(new, prev, a, obs, need, need * self.pf_tries_per_particle, self._next_seed(),
-                                 self.gamma, step, heur, legal, self._data)
+            self._k("particle_filter")(new, prev, a, obs, need, need * self.pf_tries_per_particle,
+                                       self._next_seed(), self.gamma, step, heur, legal, self._data)
         need = mp - int(self._t.meta[core.N_ROOT])
         gen = getattr(self.model, "generate_particles", None)
         if need > 0 and gen is not None:
@@ -326,11 +351,12 @@ class ABTSolver:
             if len(extra):
                 self._ensure(entries=len(extra), seqs=len(extra), nodes=1)
                 ids = np.asarray([self._encode(s) for s in extra], np.int64)
-                core.add_particles(self._t, ids, self.gamma, heur, legal, self._data)
+                self._k("add_particles")(self._t, ids, self.gamma, heur, legal, self._data)
         self.belief_lost = int(self._t.meta[core.N_ROOT]) == 0
         self._steps_taken += 1
         if self._adapter is not None:
             self._compact_states()
+        release_free_memory()
         return child >= 0
 
     def _compact_states(self) -> None:
@@ -413,13 +439,13 @@ class ABTSolver:
         hz = core.entry_flags(t, self._keys(heuristic_states, heuristic_predicate))
         dl = core.entry_flags(t, self._keys(deleted_states, deleted_predicate))
         if refresh_legal:
-            core.recompute_legal(t, aff | dl, legal, self._data)
+            self._k("recompute_legal")(t, aff | dl, legal, self._data)
         total = int(np.count_nonzero(t.s_len[: int(t.meta[core.N_SEQS])]))
         seq, end = 0, int(t.meta[core.N_SEQS])
         repaired = 0
         while seq < end:
-            seq, status, r = core.repair(self._t, aff, hz, dl, transition_before, seq, end, self._next_seed(),
-                                         self.gamma, step, heur, legal, self._data)
+            seq, status, r = self._k("repair")(self._t, aff, hz, dl, transition_before, seq, end,
+                                               self._next_seed(), self.gamma, step, heur, legal, self._data)
             repaired += r
             if status == core.NEED_GROW:
                 longest = int(self._t.s_len[:end].max(initial=1))

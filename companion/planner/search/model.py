@@ -80,6 +80,18 @@ and then exploring one new cell every ``k_c`` steps (an optimistic continuation,
 near unexplored belief mass. Without the continuation factor its gradient, ``(1 - gamma) h`` per step,
 was below the noise of the action values and the UAV wandered once its surroundings were explored.
 It is recomputed whenever the explored set or the belief changes (:meth:`SearchModel.refresh`).
+
+The field ``H(x, y, z)`` ignores the heading, but only Forward translates, so a UAV facing away from the
+path must turn first. The heuristic therefore discounts ``H`` by the turns needed to face the field's
+steepest ascent ``psi*`` (the best of the 8 lattice neighbours; none at the field's sources)::
+
+    h(s) = gamma^n_turn H(x, y, z),    n_turn = max(0, |wrap(psi - psi*)| - pi / 8) / (v_psi t_f)
+
+(the ``pi / 8`` slack covers the 45 deg quantisation of ``psi*``, so the bound stays optimistic). Without it
+the root action values differed by less than their noise whenever the UAV faced across or away from the
+path (the first action's effect is a turn, whose value only shows two or three steps deeper than the
+2000-episode tree reliably sees), and in scenario one the UAV wandered in explored space instead of
+entering the north-east room (P2 found in 6 of 10 runs; 9 of 10 with the term).
 """
 
 from __future__ import annotations
@@ -128,7 +140,7 @@ REWARDS: dict[str, dict[str, float]] = {
  _ALIAS_A, _ALIAS_B, _NT, _HX, _HY, _HF) = range(21)
 # fl layout
 (_X0, _Y0, _Q, _GX0, _GY0, _CELL, _VX, _VPSI, _VZ, _SXY, _SPSI, _TANH, _TANV, _PD0, _ZGOOD, _ZMIN, _DYAW,
- _R_DET, _R_NEW, _R_HIT, _R_OUT) = range(21)
+ _R_DET, _R_NEW, _R_HIT, _R_OUT, _GAMMA) = range(22)
 
 
 def divided_zone(grid: ExplorationGrid, index: int, n_uavs: int, axis: str = "x") -> tuple[float, float, float, float]:
@@ -201,7 +213,7 @@ def _p_detect(fl, z):
 @numba.njit(cache=True)
 def jit_step(data, s, a):
     """Generative step ``(s, a) -> (s', o, r, terminal)`` of the search model (module docstring)."""
-    ints, fl, cost, blocked, zone, explored, searchable, target_cells, alias, _hfield = data
+    ints, fl, cost, blocked, zone, explored, searchable, target_cells, alias, _hfield, _hdir = data
     ix, iy, iyaw, iz, it, done, seen = _fields(ints, s)
     if done == 1:
         return np.int64(s), np.int64(0), 0.0, True
@@ -291,14 +303,28 @@ def jit_step(data, s, a):
 
 @numba.njit(cache=True)
 def jit_heuristic(data, s):
-    """``h(s)``: discounted value of reaching the best unexplored cell (0 when terminal)."""
+    """``h(s) = gamma^n_turn(s) H(x, y, z)``: the path value, discounted by the turns to face the path.
+
+    ``n_turn = max(0, |wrap(psi - psi*)| - pi / 8) / (v_psi t_f)`` with ``psi*`` the direction of the
+    field's steepest ascent (:meth:`SearchModel.refresh`); 0 when terminal.
+    """
     ints = data[0]
+    fl = data[1]
     hfield = data[9]
-    ix, iy, _iyaw, iz, _it, done, _seen = _fields(ints, s)
+    hdir = data[10]
+    ix, iy, iyaw, iz, _it, done, _seen = _fields(ints, s)
     if done == 1:
         return 0.0
     f = ints[_HF]
-    return hfield[min(ix // f, ints[_HX] - 1), min(iy // f, ints[_HY] - 1), iz]
+    i = min(ix // f, ints[_HX] - 1)
+    j = min(iy // f, ints[_HY] - 1)
+    h = hfield[i, j, iz]
+    d = hdir[i, j, iz]
+    if np.isnan(d):  # a source of the field (or unreachable): no heading to face
+        return h
+    dpsi = abs((iyaw * fl[_DYAW] - d + math.pi) % (2.0 * math.pi) - math.pi)
+    n_turn = max(0.0, dpsi - math.pi / 8.0) / fl[_VPSI]
+    return h * fl[_GAMMA] ** n_turn
 
 
 @numba.njit(cache=True)
@@ -350,6 +376,35 @@ def _dijkstra_value(free, src_cost, step_cost):
                     cost[a, b] = nc
                     heapq.heappush(heap, (nc, a, b))
     return np.exp(-cost)
+
+
+def _ascent_direction(v: np.ndarray) -> np.ndarray:
+    """Direction of steepest ascent of a value field on its 8-connected lattice.
+
+    Parameters
+    ----------
+    v : float64 (hx, hy)
+        Field, first index along x.
+
+    Returns
+    -------
+    float64 (hx, hy)
+        ``psi* = atan2(dj, di)`` of the best neighbour ``(i + di, j + dj)`` when it beats ``v[i, j]``, NaN
+        at local maxima (the field's sources) and where the field is 0.
+    """
+    hx, hy = v.shape
+    pad = np.pad(v, 1, constant_values=0.0)
+    best = v.copy()
+    out = np.full(v.shape, np.nan)
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            if di == 0 and dj == 0:
+                continue
+            nb = pad[1 + di : 1 + di + hx, 1 + dj : 1 + dj + hy]
+            better = nb > best
+            best = np.where(better, nb, best)
+            out = np.where(better, math.atan2(dj, di), out)
+    return out
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -482,6 +537,7 @@ class SearchModel:
         self.h_free = (blocked[::hf, ::hf, :] == 0) & (self.zone[::hf, ::hf, None] != 0)
         hx, hy = self.h_free.shape[:2]
         self.hfield = np.zeros((hx, hy, nz))
+        self.hdir = np.full((hx, hy, nz), np.nan)
         self._h_xy = (px[::hf, ::hf], py[::hf, ::hf])
         self._h_step = 2 * q / (sp.v_x_m_s * sp.t_f_s)
         r = self.rewards
@@ -494,10 +550,10 @@ class SearchModel:
         self.fl = np.array([self.x0, self.y0, q, grid.x_min_m, grid.y_min_m, grid.cell_size_m, sp.v_x_m_s * sp.t_f_s,
                             sp.v_psi_rad_s * sp.t_f_s, dz, sigma_xy_m, math.radians(sigma_yaw_deg), self.tan_h,
                             self.tan_v, p_detect, z_good_m, min_altitude_m, self.dyaw, r["detect"], r["new_cell"],
-                            r["hit"], r["out_of_zone"]], np.float64)
+                            r["hit"], r["out_of_zone"], self.discount], np.float64)
         self.cost = cost
         self.jit_data = (self.ints, self.fl, self.cost, self.blocked, self.zone, self.explored, self.searchable,
-                         self.target_cells, self.alias, self.hfield)
+                         self.target_cells, self.alias, self.hfield, self.hdir)
         self.jit_step = jit_step
         self.jit_heuristic = jit_heuristic
         self.jit_legal = jit_legal
@@ -564,6 +620,7 @@ class SearchModel:
             src = np.full((hx, hy), np.inf)
             src[valid] = -np.log(u[cells[valid]] / (1.0 - self.discount**k_c))
             self.hfield[:, :, k] = _dijkstra_value(np.ascontiguousarray(free), src, step_cost)
+            self.hdir[:, :, k] = _ascent_direction(self.hfield[:, :, k])
 
     # ---- Python protocol (so the model also runs through the plain-Python path) ----------------------
     def sample_initial(self, rng: np.random.Generator) -> int:
