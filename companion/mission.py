@@ -61,7 +61,7 @@ __all__ = ["LAWNMOWER_CLEARANCE_M", "Mission", "MissionResult"]
 LAWNMOWER_CLEARANCE_M = 0.8
 #: Land only where nothing is closer than this plus twice the estimate's sigma to the descent column (UAV
 #: half-size 0.25 m and some), m.
-LANDING_CLEARANCE_M = 0.4
+LANDING_CLEARANCE_M = 0.7
 #: Lockstep: wall seconds to wait for a step's telemetry or camera frame before going on without it.
 LOCKSTEP_WAIT_S = 5.0
 log = logging.getLogger("companion.mission")
@@ -138,6 +138,7 @@ class Mission:
         self.explored: set[int] = set()
         self.team_cells: set[int] = set()  # peers' confirmed cells applied to the belief (strategy informed)
         self.mesh: MeshLink | None = None
+        self.camera: object | None = None
         self.policy: Policy | None = None  # built once the clock is known
         self._latest_cell: int | None = None
         self._next_publish_s = 0.0
@@ -217,9 +218,12 @@ class Mission:
 
     async def _fly(self, camera: object | None) -> None:
         cfg, link = self.cfg, self.link
+        self.camera = camera
         log.info("connected to autopilot sysid %d on %s", link.autopilot_sysid, cfg.autopilot.url)
         self.notifier.ready(f"connected to autopilot sysid {link.autopilot_sysid} on {cfg.autopilot.url}")
         await link.wait_ready()
+        if camera is not None:
+            camera.read(timeout_s=0.0)  # connect now: the harness renders frames for connected clients only
         t0 = time.monotonic()
         warm_up = Pose(self.start.x_m, self.start.y_m, cfg.mission.search_altitude_m, self.start.yaw_rad)
         self.make_policy(episodes_per_step=20).decide(warm_up)  # compile the planner before the clock runs
@@ -238,7 +242,6 @@ class Mission:
         await self._wait_state(lambda: self._odom_alt() > altitude - 0.15, 30.0, "take-off")
         await self._wait_state(lambda: False, cfg.mission.hover_init_s, None)  # initialise localisation
         await self._start_offboard()
-        self.camera = camera
         while not await self._manoeuvre():
             pass
         self.result.t_s = self.t_s  # the search ends here; landing follows
@@ -413,6 +416,8 @@ class Mission:
                     raise _Fault("failed", self._fault(what, f"not done within {limit_s:g} s"))
                 return
             await self._step(min(0.1, self.cfg.mission.t_f_s))
+            if self.camera is not None:  # keep the stream flowing: the harness skips frames a full client cannot take
+                self.camera.read(timeout_s=0.0)
 
     async def _link_lost(self, detail: str) -> None:
         ap = self.cfg.autopilot

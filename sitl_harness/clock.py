@@ -14,6 +14,7 @@ All times are integer ticks of the physics base step, so deadlines never drift.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 __all__ = ["Lockstep", "StepDone"]
@@ -85,8 +86,12 @@ class Lockstep:
                 self.pending[uav] = None
         return done
 
-    def check_timeouts(self, now_tick: int, wall_s: float) -> list[int]:
-        """Drop participants that hold the clock for too long; return the newly dropped."""
+    def check_timeouts(self, now_tick: int, wall_s: float, gone: Sequence[bool] = ()) -> list[int]:
+        """Drop participants that hold the clock for too long; return the newly dropped.
+
+        ``gone[uav]`` True (its companion's heartbeats have stopped: the process ended or died) drops a
+        participant holding the clock at once, instead of after ``step_timeout_s``.
+        """
         dropped = []
         for uav in range(len(self.deadline)):
             if not self.active[uav] or now_tick < self.deadline[uav]:
@@ -94,9 +99,8 @@ class Lockstep:
                 continue
             if self.waiting_since[uav] is None:
                 self.waiting_since[uav] = wall_s
-                continue
             limit = self.step_timeout_s if self.committed_once[uav] else self.join_timeout_s
-            if wall_s - self.waiting_since[uav] > limit:
+            if wall_s - self.waiting_since[uav] > limit or (uav < len(gone) and gone[uav]):
                 self.active[uav] = False
                 self.waiting_since[uav] = None
                 self.dropped.append(uav)

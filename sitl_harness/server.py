@@ -37,6 +37,9 @@ from sitl_harness.truthlog import TruthLog
 __all__ = ["Harness", "HarnessConfig"]
 
 _IMMEDIATE = {"HEARTBEAT", "PING"}
+#: Lockstep: a companion whose heartbeats (MAVSDK sends them at 1 Hz of wall time) stopped this long ago has ended;
+#: it is dropped from the lockstep at once rather than after step_timeout_s. Wall seconds.
+COMPANION_LOST_S = 3.0
 
 
 @dataclass(frozen=True)
@@ -318,8 +321,10 @@ class Harness:
                     self.autopilots[uav].ack_step(*self._commit_src[uav], seq, 5)
         self._flush()
         if self.lockstep is not None:
-            for uav in self.lockstep.check_timeouts(self.sim.ticks, wall):
-                self.sim.event(uav, f"lockstep: companion silent, uav{uav} dropped from the lockstep")
+            gone = [-math.inf < ap.companion_seen_wall < wall - COMPANION_LOST_S for ap in self.autopilots]
+            for uav in self.lockstep.check_timeouts(self.sim.ticks, wall, gone):
+                why = "gone (no heartbeat)" if gone[uav] else "silent"
+                self.sim.event(uav, f"lockstep: companion {why}, uav{uav} dropped from the lockstep")
                 self.autopilots[uav].statustext("lockstep: dropped, failsafe applies", severity=4)
                 self._drain_queue(uav)
 

@@ -48,8 +48,9 @@ def test_board_example_loads() -> None:
     cfg = load_config(CONFIGS / "board.toml")
     assert cfg.autopilot.url.startswith("serial:///dev/")
     assert cfg.camera.source == "device" and cfg.camera.device == 0
-    assert cfg.log.dir == Path("/var/log/uav-companion")
+    assert cfg.log.dir == Path("/var/lib/uav-search/logs")  # the unit's StateDirectory
     assert cfg.clock.mode == "realtime"
+    assert cfg.mesh.enabled and cfg.mesh.key_file == CONFIGS / "mesh.key" and cfg.planner.policy == "abt"
 
 
 def test_defaults_are_the_papers(tmp_path: Path) -> None:

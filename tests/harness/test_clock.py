@@ -33,3 +33,13 @@ def test_silent_participant_is_dropped_and_can_rejoin() -> None:
     assert ls.limit() == 250
     ls.commit(1, 1.0, seq=1, now_tick=300)  # rejoins from now
     assert ls.deadline[1] == 550
+
+
+def test_a_companion_whose_heartbeats_stopped_is_dropped_at_once() -> None:
+    ls = Lockstep(2, 0.004, step_timeout_s=60.0)
+    ls.commit(0, 0.1, 1, 0)
+    ls.commit(1, 0.1, 1, 0)
+    ls.completed(25)
+    assert ls.check_timeouts(25, wall_s=1.0, gone=[False, False]) == []
+    assert ls.check_timeouts(25, wall_s=1.1, gone=[False, True]) == [1]  # long before the 60 s time-out
+    assert ls.active == [True, False]

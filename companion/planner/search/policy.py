@@ -207,9 +207,9 @@ class AbtPolicy:
         now = {int(c) for c in explored_cells_now}
         new = now - self._explored
         self._explored |= new
-        if new:
+        if new:  # nothing new: the belief and the heuristic field stay as they are
             self._remove(new, self.model.p_detect)
-        self._sync_model(new)
+            self._sync_model(new)
 
     def apply_peer_cells(self, cells: Iterable[int]) -> int:
         """A peer explored ``cells`` (confirmed by the mesh): remove ``lambda`` of the particles in them.
