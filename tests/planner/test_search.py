@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from companion.actions import Action, ActionSpeeds, Pose
-from companion.planner.search import REWARDS, AbstractSearchSim, AbtPolicy, SearchModel, divided_zone
+from companion.planner.search import REWARDS, AbstractSearchSim, AbtPolicy, LevelClearance, SearchModel, divided_zone
 from companion.planner.search import model as sm
 from companion.world import ExplorationGrid, KnownMap, load_scenario
 
@@ -173,13 +173,16 @@ def test_policy_avoids_wall_and_prefers_unexplored(world) -> None:
     assert a is not Action.FORWARD
     st = pol.statistics()
     assert st["episodes"] == 600 and st["nodes"] > 1 and st["depth"] >= 2 and st["value"] is not None
-    # everything explored except the west: facing west the UAV flies on, facing east it does not
+    # everything explored except the west: facing west the UAV flies on, facing east it does not (at the
+    # mission's budget; Forward's lead over Hover is small, so over five seeds)
     g = world[1]
-    for yaw, want in ((math.pi, True), (0.0, False)):
-        pol = _policy(world, seed=4)
-        pol.observe([c for c in range(g.n_cells) if g.centers_m[c, 0] > -3.0], False)
-        a = pol.decide(Pose(0.0, 1.0, 1.5, yaw))
-        assert (a is Action.FORWARD) == want
+    for yaw, least, most in ((math.pi, 4, 5), (0.0, 0, 0)):
+        forward = 0
+        for seed in range(3, 8):
+            pol = AbtPolicy(*world, ActionSpeeds(), episodes_per_step=2000, ucb_c=10.0, n_particles=300, seed=seed)
+            pol.observe([c for c in range(g.n_cells) if g.centers_m[c, 0] > -3.0], False)
+            forward += pol.decide(Pose(0.0, 1.0, 1.5, yaw)) is Action.FORWARD
+        assert least <= forward <= most, (yaw, forward)
 
 
 def test_policy_deterministic_per_seed(world) -> None:
@@ -227,3 +230,85 @@ def test_heuristic_discounts_turns_away_from_the_path(world) -> None:
     assert toward == pytest.approx(m.hfield[i, j, iz], rel=0.05)  # facing the path (5 deg yaw bins)
     # facing away: 180 deg less the pi/8 slack, at 30 deg per turn, each turn worth a factor gamma
     assert away == pytest.approx(m.hfield[i, j, iz] * m.discount ** ((math.pi - math.pi / 8) / math.radians(30.0)))
+
+
+def _lattice_index(m: SearchModel, x: float, y: float, z: float) -> tuple[int, int, int]:
+    d = m.decode(m.encode(x, y, z, 0.0, _far_cell(m)))
+    return (round((d["x_m"] - m.x0) / m.lattice_m), round((d["y_m"] - m.y0) / m.lattice_m),
+            int(np.argmin(np.abs(m.z_levels - z))))
+
+
+def test_level_clearance_equals_the_full_field(world) -> None:
+    km = world[0]
+    lc = LevelClearance(km, [0.5, 1.5, 2.5], cap_m=0.8)
+    assert sorted(lc.layers) == [10, 30, 50] and lc.cap_m == pytest.approx(0.825)
+    for k, lay in lc.layers.items():
+        np.testing.assert_array_equal(lay, np.minimum(km.clearance_field_m[:, :, k], lc.cap_m))
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        a = np.r_[rng.uniform(-6, 6), rng.uniform(-2.5, 10.5), 1.5]
+        b = a + np.r_[rng.normal(0, 0.5, 2), 0.0]
+        assert lc.segment_free(a, b, 0.2) == km.segment_free(a, b, radius_m=0.2)
+
+
+def test_model_collision_at_least_as_conservative_as_its_radius(model_a: SearchModel, world) -> None:
+    # a pose whose lattice point the model calls free is at least uav_radius_m from the known map: the clearance
+    # is the least over the square of poses that snap onto the lattice point
+    m, km = model_a, world[0]
+    assert m.uav_radius_m == 0.2 and m.collision_margin_m == pytest.approx(0.05)
+    rng = np.random.default_rng(1)
+    pts = np.column_stack([rng.uniform(-6, 6, 20000), rng.uniform(-2.5, 10.5, 20000), np.full(20000, 1.5)])
+    free = np.array([not m.blocked[_lattice_index(m, *p)] for p in pts])
+    assert free.mean() > 0.5
+    assert km.clearance_at(pts[free]).min() >= 0.2
+
+
+def test_start_inside_the_margin_can_leave_it(model_a: SearchModel, world) -> None:
+    # south wall of the north-east partition: face y = 4.9 for x < 2.8. At (2.5, 4.7) the lattice point is
+    # inside the model's hit radius; only moves that get closer to the wall are hits
+    m = model_a
+    i, j, k = _lattice_index(m, 2.5, 4.7, 2.0)
+    assert m.clear_cm[i, j, k] < 100 * m.uav_radius_m
+    north = m.encode(2.5, 4.7, 2.0, math.radians(90), _far_cell(m))
+    south = m.encode(2.5, 4.7, 2.0, math.radians(-90), _far_cell(m))
+    assert all(x[3] and x[1] & 2 for x in _steps(m, north, sm.FORWARD, 50))  # into the wall: always a hit
+    assert not any(x[1] & 2 for x in _steps(m, south, sm.FORWARD, 200))  # away from it: never
+    hover = [x[1] & 2 != 0 for x in _steps(m, north, sm.HOVER, 400)]
+    assert 0.1 < np.mean(hover) < 0.6  # hovering: a hit only when the drift goes towards the wall
+
+
+def test_policy_not_stuck_in_front_of_a_wall(world) -> None:
+    # issue 4, P2 seed 9: the reflex let the UAV stop at (2.54, 4.68), 2 m, facing the partition's south
+    # wall; snapped to (2.5, 4.7) it was closer than the model's radius, every action from the root was a
+    # hit (all -710), Forward won the tie and the reflex refused it for the remaining 415 steps
+    km = world[0]
+    pose = Pose(2.54, 4.68, 2.0, math.radians(88))
+    assert km.segment_free((2.54, 4.68, 2.0), (2.54, 4.68, 2.0), radius_m=0.2)  # the simulator's reflex allows it
+    pol = _policy(world, seed=9)
+    a = pol.decide(pose)
+    q = [v for v in pol.statistics()["q"] if v is not None]
+    assert a is not Action.FORWARD and max(q) > REWARDS["A"]["hit"]
+    sim = AbstractSearchSim(pol.model, pose, (4.5, 8.0), seed=9)
+    for _ in range(12):
+        sim.step(pol.decide(sim.pose))
+        pol.observe(sim.explored, False)
+    assert sim.blocked <= 1
+    assert math.hypot(sim.pose.x_m - pose.x_m, sim.pose.y_m - pose.y_m) > 1.0
+
+
+def test_heuristic_levels_joined_under_a_lintel(world) -> None:
+    # only the north-east room is unexplored; its west door (x = 1, y 6.9..8.1) has a lintel at 2.1 m, so the
+    # door is closed at 2.0 m and 2.5 m (for a 0.3 m radius): from just west of it, the best way in at 2.5 m is
+    # two Go-downs
+    m = SearchModel(*world, uav_radius_m=0.3)
+    c = m.grid.centers_m
+    m.explored[:] = 1
+    m.explored[(c[:, 0] > 1.0) & (c[:, 1] > 5.0)] = 0
+    m.refresh()
+    free = m.h_free
+    lo, hi = 2, 4  # levels 1.5 m and 2.5 m
+    assert np.all(m.hfield[:, :, hi][free[:, :, hi] & free[:, :, lo]]
+                  >= m.discount**2 * m.hfield[:, :, lo][free[:, :, hi] & free[:, :, lo]] * (1 - 1e-9))
+    i, j = (round((v - o) / m.lattice_m) // 2 for v, o in ((0.3, m.x0), (7.5, m.y0)))
+    assert not free[round((1.0 - m.x0) / m.lattice_m) // 2, j, hi] and free[i, j, hi]
+    assert m.hfield[i, j, hi] == pytest.approx(m.discount**2 * m.hfield[i, j, lo])

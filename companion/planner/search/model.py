@@ -61,9 +61,21 @@ Rewards (the paper's table, options A / B)
 the action costs ``c``: Forward -10 / -3, Turns -10 / -5, Go-up and Go-down -10 / -10, Hover
 -10 / -50. (The table's +400 rewards belong to the avoidance actions, which the search never picks.)
 
-* Hitting an obstacle: a lattice point of the move (sampled every lattice step) lies within
-  ``uav_radius_m`` of the known map at the new altitude (a precomputed ``blocked[ix, iy, iz]`` lookup,
-  so the step is O(1) per sample). Terminal.
+* Hitting an obstacle: a lattice point ``p_k`` of the move (sampled every lattice step, at the new altitude)
+  is closer to the known map than ``r = uav_radius_m`` (default 0.2 m, about the frame's half-size: 0.3 m, the
+  reflex's ``d_c``, narrows the doors so much that the search finds P2 in 80 % of runs instead of 95 %) and than
+  the move's start ``p_0`` (at its own altitude)::
+
+      hit  <=>  exists k: c(p_k) < min(r, c(p_0)),    c(p) = min { c_map(p') : |p' - p|_inf <= m }
+
+  ``c_map`` is the map's voxel clearance at the search altitudes (:class:`.clearance.LevelClearance`) and
+  ``m = collision_margin_m`` (default ``q / 2``) covers every pose that snaps onto ``p``, so a pose whose
+  lattice point the model calls free is at least ``r`` from the map: the model is at least as conservative
+  as the mission's reflex (and the abstract simulator's, 0.2 m). ``c`` is precomputed in whole centimetres
+  (``clear_cm[ix, iy, iz]``, uint8), so the step is O(1) per sample. The ``c(p_0)`` term matters only for
+  a start inside the margin, which only the root can be (the real pose, snapped): from there a move that
+  does not get closer is not a hit. Without it every action from such a root was a hit (all -710), Forward
+  won the tie and the reflex refused it for the rest of the mission (issue 4, P2 seed 9). Terminal.
 * Out of flying zone: the new position is outside the zone (the hall shrunk by ``uav_radius_m``, and
   with strategy *divided* the UAV's assigned rectangle), or the altitude would leave
   ``[min_altitude_m, max_altitude_m]``. The move is refused (the UAV stays), not terminal.
@@ -73,9 +85,11 @@ Heuristic
 ---------
 ``h(s) = max_u gamma^(d(s, u) / (v_x t_f)) U(u) / (1 - gamma^k_c)``, ``U(u) = 60 + 300 p_0 b(u)``, over
 unexplored searchable cells ``u``, with ``d`` the collision-free path length (8-connected Dijkstra on a
-``2 q`` lattice at the state's altitude level, computed in -log space:
+``2 q`` lattice of the altitude levels, computed in -log space:
 ``cost = -ln(U(u) / (1 - gamma^k_c)) + (d / v_x t_f) (-ln gamma)``), ``b`` the target belief and
-``k_c = cell / (v_x t_f)``. It is the discounted value of reaching the nearest valuable unexplored cell
+``k_c = cell / (v_x t_f)``. The lattices of the altitude levels are joined column-wise (a Go-up or
+Go-down costs one step, ``-ln gamma``), so a level whose way out is under a lintel still sees the cells
+beyond it through the level below. It is the discounted value of reaching the nearest valuable unexplored cell
 and then exploring one new cell every ``k_c`` steps (an optimistic continuation, as UCB wants), larger
 near unexplored belief mass. Without the continuation factor its gradient, ``(1 - gamma) h`` per step,
 was below the noise of the action values and the UAV wandered once its surroundings were explored.
@@ -105,6 +119,8 @@ import numpy as np
 
 from companion.actions import ActionSpeeds
 from companion.world import ExplorationGrid, KnownMap
+
+from .clearance import LevelClearance
 
 __all__ = [
     "FORWARD",
@@ -140,7 +156,7 @@ REWARDS: dict[str, dict[str, float]] = {
  _ALIAS_A, _ALIAS_B, _NT, _HX, _HY, _HF) = range(21)
 # fl layout
 (_X0, _Y0, _Q, _GX0, _GY0, _CELL, _VX, _VPSI, _VZ, _SXY, _SPSI, _TANH, _TANV, _PD0, _ZGOOD, _ZMIN, _DYAW,
- _R_DET, _R_NEW, _R_HIT, _R_OUT, _GAMMA) = range(22)
+ _R_DET, _R_NEW, _R_HIT, _R_OUT, _GAMMA, _RHIT) = range(23)
 
 
 def divided_zone(grid: ExplorationGrid, index: int, n_uavs: int, axis: str = "x") -> tuple[float, float, float, float]:
@@ -213,7 +229,7 @@ def _p_detect(fl, z):
 @numba.njit(cache=True)
 def jit_step(data, s, a):
     """Generative step ``(s, a) -> (s', o, r, terminal)`` of the search model (module docstring)."""
-    ints, fl, cost, blocked, zone, explored, searchable, target_cells, alias, _hfield, _hdir = data
+    ints, fl, cost, clear, zone, explored, searchable, target_cells, alias, _hfield, _hdir = data
     ix, iy, iyaw, iz, it, done, seen = _fields(ints, s)
     if done == 1:
         return np.int64(s), np.int64(0), 0.0, True
@@ -251,12 +267,14 @@ def jit_step(data, s, a):
     jy = round((y2 - fl[_Y0]) / q)
     if jx < 0 or jy < 0 or jx >= ints[_NX] or jy >= ints[_NY] or zone[jx, jy] == 0:
         return np.int64(s), np.int64(4), r + fl[_R_OUT], False
-    # collision: every lattice point along the move at the new altitude, O(1) lookups
+    # collision: every lattice point along the move at the new altitude, O(1) lookups. A point is a hit when
+    # its clearance is below r_hit and below the start's: c(p_k) < min(r_hit, c(p_0)) (module docstring)
+    lim = min(fl[_RHIT], float(clear[ix, iy, iz]))
     n = max(abs(jx - ix), abs(jy - iy))
     for k in range(n + 1):
         kx = ix + round((jx - ix) * k / max(n, 1))
         ky = iy + round((jy - iy) * k / max(n, 1))
-        if blocked[kx, ky, iz2] != 0:
+        if clear[kx, ky, iz2] < lim:
             s2 = _pack(ints, kx, ky, iyaw2, iz2, it, 1, seen)
             return s2, np.int64(2), r + fl[_R_HIT], True
     # --- observation: explored cells and detection in the footprint at the new pose
@@ -342,26 +360,29 @@ def jit_legal(data, s, out):
 
 
 @numba.njit(cache=True)
-def _dijkstra_value(free, src_cost, step_cost):
-    """Max-product value field by Dijkstra in -log space on an 8-connected lattice.
+def _dijkstra_value(free, src_cost, step_cost, level_cost):
+    """Max-product value field by Dijkstra in -log space on the altitude levels' 8-connected lattices.
 
-    ``cost(p) = min_u src_cost(u) + k(p, u) step_cost`` with ``k`` the lattice path length in
-    lattice steps (1 or sqrt 2 per move); returns ``exp(-cost)`` (0 where unreachable).
+    ``cost(p) = min_u src_cost(u) + k(p, u) step_cost + m(p, u) level_cost`` with ``k`` the horizontal path
+    length in lattice steps (1 or sqrt 2 per move) and ``m`` the number of level changes (Go-up / Go-down
+    between free points of one column); returns ``exp(-cost)`` (0 where unreachable). ``free`` and
+    ``src_cost`` are ``(nx, ny, nz)``.
     """
-    nx, ny = free.shape
-    cost = np.full((nx, ny), np.inf)
-    heap = [(0.0, 0, 0)]
+    nx, ny, nz = free.shape
+    cost = np.full((nx, ny, nz), np.inf)
+    heap = [(0.0, 0, 0, 0)]
     heap.pop()
     for i in range(nx):
         for j in range(ny):
-            if np.isfinite(src_cost[i, j]):
-                cost[i, j] = src_cost[i, j]
-                heap.append((src_cost[i, j], i, j))
+            for k in range(nz):
+                if np.isfinite(src_cost[i, j, k]):
+                    cost[i, j, k] = src_cost[i, j, k]
+                    heap.append((src_cost[i, j, k], i, j, k))
     heapq.heapify(heap)
     d2 = math.sqrt(2.0)
     while len(heap) > 0:
-        cst, i, j = heapq.heappop(heap)
-        if cst > cost[i, j]:
+        cst, i, j, k = heapq.heappop(heap)
+        if cst > cost[i, j, k]:
             continue
         for di in range(-1, 2):
             for dj in range(-1, 2):
@@ -369,12 +390,19 @@ def _dijkstra_value(free, src_cost, step_cost):
                     continue
                 a = i + di
                 b = j + dj
-                if a < 0 or b < 0 or a >= nx or b >= ny or not free[a, b]:
+                if a < 0 or b < 0 or a >= nx or b >= ny or not free[a, b, k]:
                     continue
                 nc = cst + step_cost * (d2 if di != 0 and dj != 0 else 1.0)
-                if nc < cost[a, b]:
-                    cost[a, b] = nc
-                    heapq.heappush(heap, (nc, a, b))
+                if nc < cost[a, b, k]:
+                    cost[a, b, k] = nc
+                    heapq.heappush(heap, (nc, a, b, k))
+        for dk in (-1, 1):
+            c = k + dk
+            if 0 <= c < nz and free[i, j, c]:
+                nc = cst + level_cost
+                if nc < cost[i, j, c]:
+                    cost[i, j, c] = nc
+                    heapq.heappush(heap, (nc, i, j, c))
     return np.exp(-cost)
 
 
@@ -442,7 +470,11 @@ class SearchModel:
     p_detect, z_good_m : float
         Detection probability inside the footprint and the altitude above which it falls.
     uav_radius_m : float
-        A lattice point closer than this to an obstacle is a hit.
+        Reflex distance ``r``: a move that comes closer than this to the known map is a hit (default the
+        mission's ``d_c``, 0.3 m).
+    collision_margin_m : float, optional
+        Half-side ``m`` of the square of poses around a lattice point over which its clearance is the least
+        (default ``lattice_m / 2``: every pose that snaps onto it).
     zone_m : (x0, y0, x1, y1), optional
         Assigned zone (strategy *divided*); leaving it is "out of flying zone".
     """
@@ -469,6 +501,7 @@ class SearchModel:
         p_detect: float = 0.95,
         z_good_m: float = 3.5,
         uav_radius_m: float = 0.2,
+        collision_margin_m: float | None = None,
         zone_m: Sequence[float] | None = None,
     ) -> None:
         if reward_option not in REWARDS:
@@ -513,15 +546,21 @@ class SearchModel:
         rows, cols = np.divmod(np.arange(grid.n_cells), grid.n_cols)
         self.alias = ((rows % aa) * ab + (cols % ab)).astype(np.int64)
         self.seen_bits = nb
-        # occupancy lookups on the lattice at each altitude level
+        # clearance on the lattice at each level: the least over the square of half-side m around the lattice
+        # point (every pose that snaps to it), whole centimetres rounded down (O(1) lookups)
+        self.uav_radius_m = float(uav_radius_m)
+        self.collision_margin_m = q / 2.0 if collision_margin_m is None else float(collision_margin_m)
+        self.level_clearance = LevelClearance(known_map, self.z_levels, cap_m=max(0.8, self.uav_radius_m + 0.1))
         gx = self.x0 + q * np.arange(nx)
         gy = self.y0 + q * np.arange(ny)
         px, py = np.meshgrid(gx, gy, indexing="ij")
-        blocked = np.zeros((nx, ny, nz), np.uint8)
+        clear = np.zeros((nx, ny, nz), np.uint8)
         for k, z in enumerate(self.z_levels):
             pts = np.column_stack([px.ravel(), py.ravel(), np.full(px.size, z)])
-            blocked[:, :, k] = (known_map.clearance_at(pts) < uav_radius_m).reshape(nx, ny)
-        self.blocked = blocked
+            c_cm = np.floor(100.0 * self.level_clearance.min_in_square(pts, self.collision_margin_m) + 1e-6)
+            clear[:, :, k] = np.clip(c_cm, 0, 255).reshape(nx, ny)
+        self.clear_cm = clear
+        self.blocked = blocked = clear < 100.0 * self.uav_radius_m
         zx0, zy0 = hall.x_min_m + uav_radius_m, hall.y_min_m + uav_radius_m
         zx1, zy1 = hall.x_max_m - uav_radius_m, hall.y_max_m - uav_radius_m
         self.zone_m = None if zone_m is None else tuple(float(v) for v in zone_m)
@@ -534,7 +573,7 @@ class SearchModel:
         # heuristic lattice: 2q, free at each altitude level (a door's lintel blocks the upper levels)
         hf = 2
         self.search_altitude_m = float(search_altitude_m)
-        self.h_free = (blocked[::hf, ::hf, :] == 0) & (self.zone[::hf, ::hf, None] != 0)
+        self.h_free = ~blocked[::hf, ::hf, :] & (self.zone[::hf, ::hf, None] != 0)
         hx, hy = self.h_free.shape[:2]
         self.hfield = np.zeros((hx, hy, nz))
         self.hdir = np.full((hx, hy, nz), np.nan)
@@ -550,9 +589,9 @@ class SearchModel:
         self.fl = np.array([self.x0, self.y0, q, grid.x_min_m, grid.y_min_m, grid.cell_size_m, sp.v_x_m_s * sp.t_f_s,
                             sp.v_psi_rad_s * sp.t_f_s, dz, sigma_xy_m, math.radians(sigma_yaw_deg), self.tan_h,
                             self.tan_v, p_detect, z_good_m, min_altitude_m, self.dyaw, r["detect"], r["new_cell"],
-                            r["hit"], r["out_of_zone"], self.discount], np.float64)
+                            r["hit"], r["out_of_zone"], self.discount, 100.0 * self.uav_radius_m], np.float64)
         self.cost = cost
-        self.jit_data = (self.ints, self.fl, self.cost, self.blocked, self.zone, self.explored, self.searchable,
+        self.jit_data = (self.ints, self.fl, self.cost, self.clear_cm, self.zone, self.explored, self.searchable,
                          self.target_cells, self.alias, self.hfield, self.hdir)
         self.jit_step = jit_step
         self.jit_heuristic = jit_heuristic
@@ -612,14 +651,15 @@ class SearchModel:
         # continuing exploration: one new cell every k_c = cell / (v_x t_f) steps, U / (1 - gamma^k_c)
         k_c = g.cell_size_m / self.fl[_VX]
         step_cost = -math.log(self.discount) * self._h_step
+        src = np.full((hx, hy, nz), np.inf)
         for k in range(nz):
-            free = self.h_free[:, :, k]
-            ok = (ids >= 0) & free
+            ok = (ids >= 0) & self.h_free[:, :, k]
             cells = np.where(ok, ids, 0)
             valid = ok & open_cells[cells]
-            src = np.full((hx, hy), np.inf)
-            src[valid] = -np.log(u[cells[valid]] / (1.0 - self.discount**k_c))
-            self.hfield[:, :, k] = _dijkstra_value(np.ascontiguousarray(free), src, step_cost)
+            src[:, :, k][valid] = -np.log(u[cells[valid]] / (1.0 - self.discount**k_c))
+        # one Go-up / Go-down between levels costs a step: -ln gamma
+        self.hfield[:] = _dijkstra_value(np.ascontiguousarray(self.h_free), src, step_cost, -math.log(self.discount))
+        for k in range(nz):
             self.hdir[:, :, k] = _ascent_direction(self.hfield[:, :, k])
 
     # ---- Python protocol (so the model also runs through the plain-Python path) ----------------------

@@ -1,0 +1,147 @@
+r"""Clearance of the known map on the search altitudes only (the planner's and the simulator's collision test).
+
+:attr:`companion.world.KnownMap.clearance_field_m` is the exact 3-D distance transform of the whole hall
+(scenario two: 440 x 340 x 70 voxels, a float32 field of 42 MB and as much again in temporaries while it
+is built). The search only ever flies at its few altitude levels and only asks whether the clearance is
+below a radius of a few decimetres, so this computes, for each level, the distance transform of a slab of
+``2 K + 1`` voxel layers centred on the level's layer ``k``::
+
+    D_slab(i, j) = min over occupied (i', j', k') with |k' - k| <= K of (i - i')^2 + (j - j')^2 + (k - k')^2
+
+    c(i, j) = (sqrt(D_slab) - 1/2) v,   exact (equal to the full field) wherever c <= (K - 1/2) v
+
+because an occupied voxel outside the slab is more than ``K`` voxels away. Layers below the floor or above
+the grid are occupied (as the full field's padding), and so is everything beyond the hall in x, y. Values
+above ``cap_m = (K - 1/2) v`` are clipped to it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from companion.world import KnownMap, _kernels
+
+__all__ = ["LevelClearance"]
+
+
+class LevelClearance:
+    """Clearance of horizontal voxel layers of a known map, exact up to ``cap_m``.
+
+    Parameters
+    ----------
+    known_map : KnownMap
+    z_levels_m : sequence of float
+        Altitudes whose voxel layers are computed.
+    cap_m : float
+        Clearances are exact up to this and clipped to it (rounded up to ``(K - 1/2) v``).
+
+    Attributes
+    ----------
+    layers : dict of int -> float32 (nx, ny)
+        Clearance per voxel layer index ``k = floor(z / v)``, metres, 0 on occupied voxels.
+    """
+
+    def __init__(self, known_map: KnownMap, z_levels_m: Sequence[float], cap_m: float = 0.8) -> None:
+        self.map = known_map
+        v = known_map.voxel_m
+        self.voxel_m = v
+        kk = max(1, math.ceil(cap_m / v + 0.5))
+        self.cap_m = (kk - 0.5) * v
+        nx, ny, nz = known_map.shape
+        self.layers: dict[int, np.ndarray] = {}
+        for z in z_levels_m:
+            k = self.layer(z)
+            if k in self.layers or not 0 <= k < nz:
+                continue
+            slab = np.ones((nx + 2, ny + 2, 2 * kk + 1), np.uint8)
+            lo, hi = max(0, k - kk), min(nz, k + kk + 1)
+            slab[1:-1, 1:-1, lo - (k - kk) : hi - (k - kk)] = known_map.occupancy[:, :, lo:hi]
+            d2 = _kernels.squared_edt(slab)[1:-1, 1:-1, kk]
+            c = (np.sqrt(d2) - np.float32(0.5)) * np.float32(v)
+            c[known_map.occupancy[:, :, k] != 0] = 0.0
+            self.layers[k] = np.ascontiguousarray(np.clip(c, 0.0, self.cap_m), dtype=np.float32)
+
+    def layer(self, z_m: float) -> int:
+        """Voxel layer holding altitude ``z_m`` (the rule of :meth:`KnownMap.voxel_index`)."""
+        return math.floor((z_m - self.map.origin_m[2]) / self.voxel_m)
+
+    def at(self, points_m: np.ndarray) -> np.ndarray:
+        """Clearance of points ``(N, 3)``, metres (0 outside the grid; clipped to ``cap_m``).
+
+        Points on a layer that was not computed fall back to the full field of the known map.
+        """
+        p = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        idx, inside = self.map.voxel_index(p)
+        out = np.zeros(p.shape[0])
+        for k in np.unique(idx[:, 2]):
+            sel = idx[:, 2] == k
+            lay = self.layers.get(int(k))
+            if lay is None:
+                out[sel] = np.minimum(self.map.clearance_at(p[sel]), self.cap_m)
+            else:
+                out[sel] = lay[idx[sel, 0], idx[sel, 1]]
+        return np.where(inside, out, 0.0)
+
+    def min_in_square(self, points_m: np.ndarray, half_m: float) -> np.ndarray:
+        r"""Smallest clearance over every voxel of a point's layer that meets the square around it.
+
+        A pose within ``half_m`` of ``p`` on each horizontal axis (same altitude) lies in one of those voxels,
+        so ``min_in_square(p) >= r`` guarantees that :meth:`at` is ``>= r`` at every such pose. With
+        ``u = (p - o) / v`` and ``h = half_m / v`` in voxel units, voxel ``a`` (the interval ``[a, a + 1)``)
+        of an axis is included when ``floor(u - h) <= a <= max(floor(u - h), ceil(u + h) - 1)`` (the square's
+        far edge, where the lattice rounding is a tie, excluded).
+
+        Parameters
+        ----------
+        points_m : array_like, shape (N, 3)
+            Points on computed layers.
+        half_m : float
+            Half-side of the square, metres (>= 0).
+
+        Returns
+        -------
+        ndarray of float, shape (N,)
+            Metres; 0 where the square leaves the grid.
+        """
+        p = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        v = self.voxel_m
+        u = (p[:, :2] - self.map.origin_m[:2]) / v
+        h = half_m / v
+        eps = 1e-9
+        lo = np.floor(u - h + eps).astype(np.int64)  # voxel of the square's low corner
+        hi = np.maximum(lo, np.ceil(u + h - eps).astype(np.int64) - 1)  # the high corner's, its edge excluded
+        ks = np.array([self.layer(z) for z in p[:, 2]])
+        out = np.full(p.shape[0], np.inf)
+        nx, ny = self.map.shape[:2]
+        span = int((hi - lo).max()) + 1 if p.shape[0] else 0
+        for da in range(span):
+            a = lo[:, 0] + da
+            for db in range(span):
+                b = lo[:, 1] + db
+                sel = (a <= hi[:, 0]) & (b <= hi[:, 1])
+                inside = (a >= 0) & (a < nx) & (b >= 0) & (b < ny)
+                c = np.zeros(p.shape[0])
+                for k in np.unique(ks[sel & inside]):
+                    m = sel & inside & (ks == k)
+                    c[m] = self.layers[int(k)][a[m], b[m]]
+                out = np.where(sel, np.minimum(out, c), out)
+        return out
+
+    def segment_free(self, a_m: Sequence[float], b_m: Sequence[float], radius_m: float) -> bool:
+        """:meth:`KnownMap.segment_free` with ``0 < radius_m <= cap_m``: every sample (each ``v / 2``) clear.
+
+        With a positive radius the samples' clearance test implies the known map's voxel traversal (a
+        sample with clearance ``>= radius`` is in a free voxel, and consecutive samples are ``v / 2``
+        apart), so only the samples are checked.
+        """
+        if not 0.0 < radius_m <= self.cap_m:
+            raise ValueError(f"radius_m must be in (0, {self.cap_m}], got {radius_m}")
+        a = np.asarray(a_m, dtype=float).reshape(3)
+        b = np.asarray(b_m, dtype=float).reshape(3)
+        length = float(np.linalg.norm(b - a))
+        n = max(2, math.ceil(length / (0.5 * self.voxel_m)) + 1)
+        s = np.linspace(0.0, 1.0, n)[:, None]
+        return bool(np.all(self.at(a[None, :] + s * (b - a)[None, :]) >= radius_m))
