@@ -116,8 +116,16 @@ and the filter locks onto a wrong pose. Two remedies (:meth:`RangerEkf.relocalis
 * while the position sigma exceeds ``reloc_sigma_m`` (or yaw ``reloc_yaw_sigma_deg``), or after a set
   with ``reloc_bad_readings`` rejected readings, a bounded coarse-to-fine grid search of (x, y, yaw)
   scores the last ``reloc_window`` ranger sets (chained by odometry) against the map with a robust
-  truncated-quadratic score plus the prior; a unique, clearly better hypothesis replaces the estimate;
+  truncated-quadratic score plus the prior, the odometry yaw's drift rate over the window profiled out
+  in the fine stage; a unique, clearly better hypothesis replaces the estimate;
 * lock-out: ``lockout_sets`` consecutive sets with rejected readings multiply P by ``lockout_inflate``.
+
+The relocaliser replaces the estimate often (about 0.7 times per second of flight in the benchmark);
+most jumps help, a few percent are wrong. Guards against the wrong ones: a large jump (beyond
+``reloc_confirm_mahal`` under P) must be found again by the next search (a look-alike rarely persists),
+and the scan score's residual scale ``reloc_robust_m`` is 0.1 m, not the rangers' 1 cm, so that the
+prior keeps a say (the chained window is itself uncertain by 0.1-0.3 m: 0.2 m/sqrt(s) and 5 deg/sqrt(s)
+of odometry drift over its 1 s).
 
 Altitude
 --------
@@ -233,12 +241,31 @@ class EkfConfig:
     reloc_span_m, reloc_span_yaw_deg : tuple of float, length 2
         Smallest and largest half-width of the search box, m / deg.
     reloc_robust_m, reloc_cap_m : float
-        Residual scale and truncation of the robust (truncated quadratic) scan score, m.
+        Residual scale and truncation of the robust (truncated quadratic) scan score, m. The scale is
+        0.1 m, not the rangers' noise: the window's residuals are dominated by the odometry chaining and
+        are correlated between beams, so a 5 cm scale made the window overrule the prior -- runaway
+        chains of 15-20 deg relocalisations (measured, 40 seeds x 300 s: max error 5.7 m in scenario
+        one, 10.7 m in two with 0.05 m; 2.8 / 3.7 m with 0.1 m).
     reloc_margin : float
         The best hypothesis replaces the estimate only if its score is lower than the estimate's by
         this much (units of chi-square).
     reloc_cov_scale : float
         Factor on the relocalised covariance (the window's odometry chaining drifts too).
+    reloc_chain_frac : float
+        Residual variance of set k of the window grows by this fraction of the odometry's drift over its
+        age tau_k, :math:`s^2 + f\,\tau_k (s_p^2 + r^2 s_\psi^2)` (r the reading). Default 0: measured
+        (10 seeds x 150 s) far worse at 1 -- the down-weighted window no longer re-localises decisively.
+    reloc_rate_steps, reloc_rate_sigmas : int, float
+        The fine search profiles out the odometry yaw's drift rate over the window: ``reloc_rate_steps``
+        rates evenly over +-``reloc_rate_sigmas`` :math:`s_\psi` (per second), each with its prior
+        (b / s_psi)^2; 1 (default) = no rate (the window chained by the raw odometry yaw). Measured with
+        3 steps (20 seeds x 300 s): no clear gain within the seed-to-seed spread and 1.5-2x the search cost.
+    reloc_confirm_mahal, reloc_confirm_s, reloc_confirm_tol : float, float, tuple of float
+        Two-search confirmation of large jumps (see :meth:`RangerEkf._confirmed`): a jump longer than
+        ``reloc_confirm_mahal`` (Mahalanobis, under P) is only taken when the next search within
+        ``reloc_confirm_s`` seconds finds it again, to within two fine steps or ``reloc_confirm_tol``
+        (m, deg). Measured (10 seeds x 150 s, both scenarios): jumps longer than 0.3 m that made the error
+        worse by more than 0.2 m fell from 71 to 28 (those making it better: from 188 to 150).
     lockout_sets, lockout_inflate, lockout_max_sigma_m : int, float, float
         Lock-out recovery: after ``lockout_sets`` consecutive sets with ``reloc_bad_readings`` rejected
         readings, P (x, y, yaw) is multiplied by ``lockout_inflate`` (while the position standard
@@ -273,10 +300,16 @@ class EkfConfig:
     reloc_span_sigma: float = 3.0
     reloc_span_m: tuple[float, float] = (0.1, 1.2)
     reloc_span_yaw_deg: tuple[float, float] = (3.0, 25.0)
-    reloc_robust_m: float = 0.05
+    reloc_robust_m: float = 0.1
     reloc_cap_m: float = 0.25
     reloc_margin: float = 9.0
     reloc_cov_scale: float = 1.0
+    reloc_chain_frac: float = 0.0
+    reloc_rate_steps: int = 1
+    reloc_confirm_mahal: float = 2.0
+    reloc_confirm_s: float = 0.5
+    reloc_confirm_tol: tuple[float, float] = (0.1, 2.0)
+    reloc_rate_sigmas: float = 1.0
     lockout_sets: int = 3
     lockout_inflate: float = 4.0
     lockout_max_sigma_m: float = 1.0
@@ -539,9 +572,10 @@ class RangerEkf:
         self._z_init = False
         self._alt_jumps = 0
         self._odom: tuple[float, float, float, float, float | None] | None = None
-        self._window: list[tuple[float, float, float, float, float, np.ndarray]] = []
+        self._window: list[tuple[float, float, float, float, float, float, np.ndarray]] = []
         self._sets_since_reloc = 0
         self._bad_run = 0
+        self._candidate: tuple[np.ndarray, tuple[float, float, float, float, float | None]] | None = None
 
     @property
     def pose(self) -> tuple[float, float, float, float]:
@@ -764,8 +798,8 @@ class RangerEkf:
         """Push the set into the scan window and run :meth:`relocalise` when the trigger holds."""
         cfg = self.config
         o = self._odom
-        n, e, yo = (0.0, 0.0, 0.0) if o is None else (o[1], o[2], o[3])
-        self._window.append((n, e, yo, float(roll_rad), float(pitch_rad), z[_H_IDX].astype(float)))
+        t, n, e, yo = (0.0, 0.0, 0.0, 0.0) if o is None else (o[0], o[1], o[2], o[3])
+        self._window.append((t, n, e, yo, float(roll_rad), float(pitch_rad), z[_H_IDX].astype(float)))
         del self._window[:-cfg.reloc_window]
         self._sets_since_reloc += 1
         bad = sum(1 for i in _H_IDX if innovations[i] is not None
@@ -800,7 +834,8 @@ class RangerEkf:
 
             e     = z - h(p_k, psi_k)               (max-range reading vs a predicted wall: max - h;
                                                      a return where nothing is predicted: the cap c)
-            J(h)  = sum min(e^2, c^2) / s^2  +  (h - x)^T P^-1 (h - x)
+            J(h)  = sum min(e^2 / v_k, c^2 / s^2)  +  (h - x)^T P^-1 (h - x),   v_k = s^2 (+ chain drift, see
+                                                                      ``reloc_chain_frac``)
 
         The search is coarse to fine: a 5 x 5 x 5 grid over +-``reloc_span_sigma`` standard deviations
         (clipped to ``reloc_span_m`` / ``reloc_span_yaw_deg``; ``wide``: 7 x 7 x 7 and at least 0.4 m /
@@ -810,6 +845,15 @@ class RangerEkf:
         the estimate becomes :math:`h^*` and P the spread
         of the fine grid's weights :math:`w \propto \exp(-J / 2)` plus the fine step squared per axis
         (the drift-rate states are reset).
+
+        Drift rate in the window: the odometry yaw drifts at a rate b (NED, rad/s; the harness holds it
+        for a second, 5 deg/s standard deviation), so the chained yaw of a set of age tau_k is off by
+        b tau_k -- about 4 deg for the oldest set at 1 sigma, 0.3 m at 4 m. The fine stage scores every
+        fine hypothesis with ``reloc_rate_steps`` rates and keeps the best (profile over the nuisance b)::
+
+            psi_k = psi - dpsi_o,k - b tau_k,   J'(h) = min_b [ J(h; b) + (b / s_psi)^2 ]
+
+        and the estimate's own score is profiled alike, so that the extra freedom does not favour a jump.
 
         Parameters
         ----------
@@ -852,9 +896,20 @@ class RangerEkf:
         step = coarse_step / 2.0
         g3 = np.linspace(-1.0, 1.0, 3)
         fine = best + np.stack(np.meshgrid(g3, g3, g3, indexing="ij"), axis=-1).reshape(-1, 3) * step
-        cost_f = self._scan_cost(x0 + fine, x0, p_inv)
+        rates = self._rate_grid()
+        if rates.size > 1:
+            # the window's yaw-drift rate as a fourth, nuisance dimension (profiled out): fine x rates
+            nf = len(fine)
+            cost_f = self._scan_cost(np.repeat(x0 + fine, rates.size, axis=0), x0, p_inv,
+                                     np.tile(rates, nf)).reshape(nf, rates.size).min(axis=1)
+            c0 = min(c0, float(self._scan_cost(np.repeat(x0[None, :], rates.size, axis=0), x0, p_inv,
+                                               rates).min()))
+        else:
+            cost_f = self._scan_cost(x0 + fine, x0, p_inv)
         k = int(np.argmin(cost_f))
         if c0 - float(cost_f[k]) <= cfg.reloc_margin:
+            return False
+        if not self._confirmed(x0 + fine[k], fine[k], p_inv, step):
             return False
         w = np.exp(-0.5 * (cost_f - cost_f[k]))
         w /= w.sum()
@@ -868,37 +923,113 @@ class RangerEkf:
         self.n_relocalised += 1
         return True
 
-    def _scan_cost(self, hyps: np.ndarray, x0: np.ndarray, p_inv: np.ndarray) -> np.ndarray:
-        """Robust scan score J(h) of :meth:`relocalise` for hypotheses (H, 3); returns (H,)."""
+    def _confirmed(self, new: np.ndarray, jump: np.ndarray, p_inv: np.ndarray, step: np.ndarray) -> bool:
+        r"""Two-search confirmation of a large jump (a look-alike or a window chain error rarely persists).
+
+        A jump with Mahalanobis length :math:`\sqrt{\delta^T P^{-1} \delta}` up to ``reloc_confirm_mahal``
+        is taken at once. A longer one is held as a candidate (pose and odometry sample); it is taken
+        when the next search, within ``reloc_confirm_s``, finds its best within two fine steps (at least
+        ``reloc_confirm_tol``) of the candidate carried forward by the odometry increment since then
+        (the predict's motion model)::
+
+            psi_c' = psi_c - dpsi_o,   p_c' = p_c + R(psi_c - dpsi_o / 2) (f, -r)
+
+        Parameters
+        ----------
+        new : ndarray, shape (3,)
+            The search's best pose (x_m, y_m, yaw_rad).
+        jump : ndarray, shape (3,)
+            new - estimate.
+        p_inv : ndarray, shape (3, 3)
+            Inverse prior covariance.
+        step : ndarray, shape (3,)
+            Fine grid step (m, m, rad).
+
+        Returns
+        -------
+        bool
+            True when the jump may be taken now.
+        """
+        cfg = self.config
+        o = self._odom
+        if float(jump @ p_inv @ jump) <= cfg.reloc_confirm_mahal**2 or o is None:
+            self._candidate = None
+            return True
+        cand, self._candidate = self._candidate, (new.copy(), o)
+        if cand is None or o[0] - cand[1][0] > cfg.reloc_confirm_s:
+            return False
+        (cx, cy, cpsi), (_, n0, e0, y0, _) = cand[0], cand[1]
+        dn, de = o[1] - n0, o[2] - e0
+        dpsi = wrap_pi(o[3] - y0)
+        ym = y0 + 0.5 * dpsi
+        f, r = math.cos(ym) * dn + math.sin(ym) * de, -math.sin(ym) * dn + math.cos(ym) * de
+        pm = cpsi - 0.5 * dpsi
+        carried = np.array([cx + f * math.cos(pm) + r * math.sin(pm), cy + f * math.sin(pm) - r * math.cos(pm),
+                            cpsi - dpsi])
+        d = new - carried
+        d[2] = wrap_pi(float(d[2]))
+        tol_m, tol_yaw = cfg.reloc_confirm_tol
+        if (math.hypot(d[0], d[1]) <= max(2.0 * float(max(step[0], step[1])), tol_m)
+                and abs(d[2]) <= max(2.0 * float(step[2]), math.radians(tol_yaw))):
+            self._candidate = None
+            return True
+        return False
+
+    def _rate_grid(self) -> np.ndarray:
+        """Yaw-drift rates tried in the fine search, rad/s (NED, the odometry yaw's error rate), shape (R,)."""
+        cfg = self.config
+        n = cfg.reloc_rate_steps
+        if n <= 1:
+            return np.zeros(1)
+        return np.linspace(-1.0, 1.0, n) * cfg.reloc_rate_sigmas * math.radians(cfg.drift_yaw_sigma_deg_per_sqrt_s)
+
+    def _scan_cost(self, hyps: np.ndarray, x0: np.ndarray, p_inv: np.ndarray,
+                   rates: np.ndarray | None = None) -> np.ndarray:
+        """Robust scan score J(h) of :meth:`relocalise` for hypotheses (H, 3); returns (H,).
+
+        ``rates`` (H,), rad/s: the odometry yaw's drift rate b over the window per hypothesis (set k at age
+        tau_k then has psi_k = psi - dpsi_o,k - b tau_k), with its prior (b / sigma_b)^2 added.
+        """
         cfg = self.config
         win = self._window
-        n_now, e_now, yo_now = win[-1][0], win[-1][1], win[-1][2]
+        t_now, n_now, e_now, yo_now = win[-1][0], win[-1][1], win[-1][2], win[-1][3]
         c, s = math.cos(yo_now), math.sin(yo_now)
         nh, nw, nb = len(hyps), len(win), _H_IDX.size
         origins = np.empty((nh, nw, nb, 3))
         dirs = np.empty((nh, nw, nb, 3))
         ch, sh = np.cos(hyps[:, 2]), np.sin(hyps[:, 2])
-        for k, (n, e, yo, roll, pitch, _) in enumerate(win):
+        for k, (t_k, n, e, yo, roll, pitch, _) in enumerate(win):
             dn, de = n - n_now, e - e_now
             f, r = c * dn + s * de, -s * dn + c * de  # odometry body frame of *now*
             dpsi = wrap_pi(yo - yo_now)  # NED, clockwise
             origins[:, k, :, 0] = (hyps[:, 0] + f * ch + r * sh)[:, None]
             origins[:, k, :, 1] = (hyps[:, 1] + f * sh - r * ch)[:, None]
-            dirs[:, k] = beam_dirs_enu(roll, pitch, hyps[:, 2] - dpsi)[:, _H_IDX]
+            yaw_k = hyps[:, 2] - dpsi if rates is None else hyps[:, 2] - dpsi - rates * (t_now - t_k)
+            dirs[:, k] = beam_dirs_enu(roll, pitch, yaw_k)[:, _H_IDX]
         origins[..., 2] = self._z_m
         max_r = cfg.max_range_m
         pred = self._raycast(origins.reshape(-1, 3), dirs.reshape(-1, 3), max_r).reshape(nh, nw, nb)
-        meas = np.stack([w[5] for w in win])[None, :, :]
+        meas = np.stack([w[6] for w in win])[None, :, :]
         m_max = meas >= max_r - 1e-6
         p_max = pred >= max_r - 1e-6
         cap = cfg.reloc_cap_m
         err = np.where(m_max, max_r - pred, meas - pred)
         err = np.where(m_max & p_max, 0.0, np.where(~m_max & p_max, cap, err))
         err = np.where(np.isfinite(meas), err, 0.0)
-        scan = np.minimum(err * err, cap * cap).sum(axis=(1, 2)) / cfg.reloc_robust_m**2
+        # residual variance of set k: the ranger scale plus the odometry chain's drift over its age tau_k
+        age = np.array([max(t_now - w[0], 0.0) for w in win])[None, :, None]
+        lever = np.where(np.isfinite(meas), np.minimum(meas, max_r), 0.0)
+        sp2 = cfg.drift_sigma_m_per_sqrt_s**2
+        syaw2 = math.radians(cfg.drift_yaw_sigma_deg_per_sqrt_s) ** 2
+        var = cfg.reloc_robust_m**2 + cfg.reloc_chain_frac * age * (sp2 + lever * lever * syaw2)
+        kappa2 = (cap / cfg.reloc_robust_m) ** 2
+        scan = np.minimum(err * err / var, kappa2).sum(axis=(1, 2))
         d = hyps - x0
         d[:, 2] = (d[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
-        return scan + np.einsum("ni,ij,nj->n", d, p_inv, d)
+        prior = np.einsum("ni,ij,nj->n", d, p_inv, d)
+        if rates is not None:
+            prior = prior + (rates / math.radians(cfg.drift_yaw_sigma_deg_per_sqrt_s)) ** 2
+        return scan + prior
 
     def _stencil_sqrt(self, p: np.ndarray) -> np.ndarray:
         """Lower Cholesky factor of P, floored at the minimum steps (so the stencil never collapses)."""

@@ -263,3 +263,52 @@ def test_relocaliser_refuses_an_ambiguous_jump(map_one: KnownMap) -> None:
         ranges[5] = 1.3
         ekf.update_rangers(0.1 * k, ranges, 0.0, 0.0)
     assert not ekf.relocalise(wide=True)
+
+
+def test_relocaliser_window_profiles_the_odometry_yaw_drift_rate(map_one: KnownMap) -> None:
+    # hovering and spinning near the south-west corner while the odometry yaw drifts at a constant 6 deg/s
+    # (NED): the window chained by that odometry fits the truth only with the drift rate as a nuisance
+    truth = (-4.6, -1.4, 1.3, math.radians(30.0))
+    b = math.radians(6.0)
+    ekf = make_ekf(map_one, truth[:2], truth[3], initial_sigma_m=0.05, initial_yaw_sigma_deg=1.0, reloc=True,
+                   reloc_sigma_m=10.0, reloc_yaw_sigma_deg=90.0, reloc_bad_readings=99,  # no trigger: window only
+                   reloc_rate_steps=3)
+    ekf._z_init = True
+    for k in range(31):
+        t = k / 30.0
+        tyaw = truth[3] + math.radians(30.0) * t
+        ekf.predict_odometry(t, 0.0, 0.0, math.pi / 2 - tyaw + b * t, True)
+        if k % 3 == 0:
+            ekf.update_rangers(t, truth_ranges(map_one, truth[0], truth[1], truth[2], tyaw), 0.0, 0.0)
+    assert len(ekf._window) == ekf.config.reloc_window
+    x_true = np.array([[truth[0], truth[1], wrap_pi(truth[3] + math.radians(30.0))]])
+    p_inv = np.eye(3)
+    c_true, c_zero, c_wrong = (float(ekf._scan_cost(x_true, x_true[0], p_inv, np.array([r]))[0])
+                               for r in (b, 0.0, -b))
+    assert c_true < c_zero < c_wrong
+    assert c_true - float((b / math.radians(ekf.config.drift_yaw_sigma_deg_per_sqrt_s)) ** 2) < 1.0
+    np.testing.assert_allclose(ekf._rate_grid(), np.radians([-5.0, 0.0, 5.0]))
+    one = make_ekf(map_one, truth[:2], truth[3])  # default: no rate dimension
+    np.testing.assert_array_equal(one._rate_grid(), [0.0])
+
+
+def test_large_relocalisation_jump_needs_a_second_search(map_one: KnownMap) -> None:
+    ekf = make_ekf(map_one, (0.0, 0.0), 0.0, initial_sigma_m=0.1, initial_yaw_sigma_deg=2.0)
+    ekf.predict_odometry(0.0, 0.0, 0.0, math.pi / 2, True)
+    p_inv = np.linalg.inv(ekf.covariance)
+    step = np.array([0.05, 0.05, math.radians(1.0)])
+    small = np.array([0.1, 0.0, 0.0])  # 1 sigma: taken at once
+    assert ekf._confirmed(small, small, p_inv, step)
+    big = np.array([0.5, 0.0, math.radians(8.0)])  # 5 sigma: held as a candidate
+    assert not ekf._confirmed(big, big, p_inv, step)
+    other = np.array([-0.5, 0.3, 0.0])  # the next search disagrees: the new one becomes the candidate
+    assert not ekf._confirmed(other, other, p_inv, step)
+    # the vehicle flies 0.3 m north (odometry north = world +y here); the same place found again: taken
+    ekf.predict_odometry(0.1, 0.3, 0.0, math.pi / 2, True)
+    again = other + np.array([0.0, 0.3, 0.0])
+    assert ekf._confirmed(again, again, p_inv, step)
+    assert ekf._candidate is None
+    # a candidate too old expires
+    assert not ekf._confirmed(big, big, p_inv, step)
+    ekf.predict_odometry(1.0, 0.3, 0.0, math.pi / 2, True)
+    assert not ekf._confirmed(big, big, p_inv, step)
