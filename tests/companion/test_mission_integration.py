@@ -60,34 +60,50 @@ def test_companion_flies_a_lockstep_mission_and_logs_it(tmp_path: Path) -> None:
     assert not log.topic("/uav0/faults")
 
 
-@pytest.mark.xfail(strict=True, reason="issue 3 open: the tag is found and placed within 0.2 m with no collision, but "
-                   "the EKF's error reaches 1.04 m at t = 87 s (goal: never above 1 m); see benchmarks/bench_ekf.py")
-def test_lawnmower_over_p1_finds_and_places_the_tag_with_the_ekf_in_its_bounds(tmp_path: Path) -> None:
-    """Issue 3's acceptance flight: lawnmower, lockstep, P1's tag on the floor, the paper's noise."""
-    import numpy as np
-
-    from sitl_harness.truthlog import read_truth
-
+@pytest.fixture(scope="module")
+def lawnmower_flight(tmp_path_factory: pytest.TempPathFactory) -> tuple[str, Path, Path]:
+    """Issue 3's acceptance flight, flown once: lawnmower, lockstep, P1's tag on the floor, the paper's noise."""
+    tmp_path = tmp_path_factory.mktemp("lawnmower")
     cam = free_tcp_base(1)
     with harness_process(tmp_path, "--clock", "lockstep", "--seed", "3", "--target", "P1",
                          camera_base_port=cam) as hp:
         proc = _companion(_config(tmp_path, hp.base_port, cam, mission__t_max_s="240", planner__policy='"lawnmower"'))
         out, _ = proc.communicate(timeout=600)
     assert proc.returncode == 0 and "Traceback" not in out, out
+    return out, next(hp.log_dir.glob("*.mcap")), next((tmp_path / "companion-logs").glob("*.mcap"))
+
+
+def test_lawnmower_over_p1_finds_and_places_the_tag_without_collision(lawnmower_flight: tuple[str, Path, Path]
+                                                                      ) -> None:
+    import numpy as np
+
+    from sitl_harness.truthlog import read_truth
+
+    out, truth_log, flight_log = lawnmower_flight
     m = re.search(r"^uav0: found at \((?P<x>[-\d.]+), (?P<y>[-\d.]+)\) m", out, re.M)
     assert m, out
     assert np.hypot(float(m["x"]) + 4.0, float(m["y"]) - 5.0) <= 0.2, out  # P1 = (-4, 5) in scenario one
-    poses, events = read_truth(next(hp.log_dir.glob("*.mcap")))
+    _, events = read_truth(truth_log)
     assert not [e for e in events if "crash" in e["event"]], events
-    log = read_flight_log(next((tmp_path / "companion-logs").glob("*.mcap")))
-    assert log.topic("/uav0/detections") and log.topic("/uav0/explored")
+    log = read_flight_log(flight_log)
+    assert log.topic("/uav0/detections") and log.topic("/uav0/explored") and log.topic("/uav0/ekf")
+
+
+@pytest.mark.xfail(strict=True, reason="issue 3 open: the EKF's error reaches 1.04 m at t = 87 s of this flight "
+                   "(goal: never above 1 m); see benchmarks/bench_ekf.py")
+def test_lawnmower_flight_keeps_the_ekf_in_its_bounds(lawnmower_flight: tuple[str, Path, Path]) -> None:
+    import numpy as np
+
+    from sitl_harness.truthlog import read_truth
+
+    _, truth_log, flight_log = lawnmower_flight
+    poses, _ = read_truth(truth_log)
     truth = np.array(poses[0])
-    est = [(e.message["t_s"], e.message["x_m"], e.message["y_m"], np.array(e.message["covariance"]))
-           for e in log.topic("/uav0/ekf")]
-    inside = 0
-    for t, x, y, cov in est:
-        tx, ty = np.interp(t, truth[:, 0], truth[:, 1]), np.interp(t, truth[:, 0], truth[:, 2])
-        err = np.array([x - tx, y - ty])
+    inside, est = 0, read_flight_log(flight_log).topic("/uav0/ekf")
+    for e in est:
+        t, cov = e.message["t_s"], np.array(e.message["covariance"])
+        err = np.array([e.message["x_m"] - np.interp(t, truth[:, 0], truth[:, 1]),
+                        e.message["y_m"] - np.interp(t, truth[:, 0], truth[:, 2])])
         assert np.hypot(*err) < 1.0, (t, err)  # never diverging
         inside += float(err @ np.linalg.solve(cov[:2, :2], err)) <= 6.18  # 2-D 2-sigma (chi2, 95.4 %)
     assert inside / len(est) >= 0.9, inside / len(est)
