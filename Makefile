@@ -30,6 +30,9 @@ bench: $(STAMP)
 	$(BIN)/python -m benchmarks.bench_vision --frames 50 --fp-frames 2000
 	$(BIN)/python -m benchmarks.bench_ekf
 	$(BIN)/python -m benchmarks.bench_rocksample
+	$(BIN)/python -m benchmarks.bench_search
+	$(BIN)/python -m benchmarks.bench_mesh
+	$(BIN)/python -m benchmarks.bench_campaign
 
 maps: $(STAMP)
 	$(BIN)/sitl-harness map scenarios/scenario_one.toml --png docs/scenario_one.png
