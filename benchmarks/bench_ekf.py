@@ -38,12 +38,6 @@ line; ``--ekf FIELD=VALUE`` for the filter):
   the nearest :func:`anchor_points` point. With 4 m rangers the anchors that rest on pillars do not
   re-localise a filter that is already 0.4 m off (the pillar beams are rejected as edge / unmodelled), so the
   vehicle hovers there and drifts: 1.9 / 2.5 m RMSE.
-* ``route_open_cost`` (default 0, off; measured worse): the structure route's connection legs priced by the
-  open space they cross (:class:`_LocalisableGrid`, a step into a cell where the rangers do not fix x, y costs
-  1 + ``route_open_cost`` times its length). At 4 the open length of the route falls from 8.6 to 6.0 m
-  (scenario one) and 17.8 to 14.8 m (two) -- the rest is the start zone, doors and lane ends -- but the
-  detours add turns along structure; 20 seeds x 300 s: 11 / 13 runs over 1 m (7 / 11 without), 3 / 5
-  collisions (0 / 3).
 * ``slow_sigma_m`` / ``slow_speed_m_s`` (default off): the odometry drifts per second of flight, not per
   metre, so slowing down in the open makes the error per metre of path larger.
 
@@ -65,8 +59,6 @@ Figures per scenario (all samples of all seeds pooled):
 from __future__ import annotations
 
 import argparse
-import heapq
-import itertools
 import math
 import multiprocessing as mp
 import os
@@ -78,7 +70,7 @@ import numpy as np
 
 from companion.localisation import EkfConfig, RangerEkf, wrap_pi
 from companion.planner.avoidance import avoidance_action
-from companion.planner.lawnmower import _NEIGHBOURS, _dedupe, _Grid, _runs, lawnmower_path
+from companion.planner.lawnmower import _dedupe, _Grid, _runs, lawnmower_path
 from companion.world import KnownMap, Scenario, load_scenario
 from sitl_harness.flightstack import LandedState, Px4Mode, SetpointTarget
 from sitl_harness.sim import SimConfig, Simulation
@@ -128,9 +120,6 @@ class FlightConfig:
         :func:`anchor_points`, reached in a straight line with the path's clearance) until it is below
         ``found_sigma_m``, then resume the path where it was left; a path stretch that cannot be flown
         within the sigma budget (no progress between two detours) is skipped to its next anchored point.
-    route_open_cost : float
-        Surcharge per metre of connection leg over non-localisable cells (0: the lawnmower's own
-        connections), see the module docstring.
     lost_sigma_m, found_sigma_m, anchor_min_info : float
         The hysteresis of the detour, m, and the anchor criterion (see :func:`anchor_points`).
     reflex : bool
@@ -164,7 +153,6 @@ class FlightConfig:
     route: str = "structure"
     route_range_m: float = 3.0
     route_min_info: float = 3.0
-    route_open_cost: float = 0.0
     relocalise: bool = False
     lost_sigma_m: float = 0.3
     found_sigma_m: float = 0.1
@@ -344,92 +332,6 @@ def _localisable_grid(known_map: KnownMap, z_m: float, range_m: float, min_info:
 _ROUTES: dict[tuple[object, ...], np.ndarray] = {}
 
 
-class _LocalisableGrid(_Grid):
-    r"""The lawnmower's connection grid with a surcharge on cells where the rangers do not fix x, y.
-
-    A step into cell n costs :math:`w (1 + \lambda [n \notin L])` (w = 1 or sqrt 2, L the localisable
-    cells of :func:`_localisable_grid`, lambda = ``open_cost``): the connections prefer a detour along
-    structure up to 1 + lambda times as long to a straight crossing of open space. The path is shortened
-    by line of sight only where the straight leg does not cross more open space than the cell path
-    it replaces (+ 0.2 m), so the shortening does not undo the detour.
-    """
-
-    def __init__(self, known_map: KnownMap, z_m: float, clearance_m: float, cell_m: float,
-                 localisable: np.ndarray, open_cost: float) -> None:
-        super().__init__(known_map, z_m, clearance_m, cell_m)
-        self.loc_cell = 0.2
-        self.loc = localisable
-        self.open_cost = float(open_cost)
-        xs = self.lo[0] + (np.arange(self.nx) + 0.5) * cell_m
-        ys = self.lo[1] + (np.arange(self.ny) + 0.5) * cell_m
-        gx, gy = np.meshgrid(xs, ys, indexing="ij")
-        self.surcharge = np.where(self._is_loc(np.column_stack([gx.ravel(), gy.ravel()])), 0.0,
-                                  self.open_cost).reshape(self.nx, self.ny)
-
-    def _is_loc(self, pts: np.ndarray) -> np.ndarray:
-        ij = np.clip(np.floor((pts - self.lo) / self.loc_cell).astype(int), 0,
-                     [self.loc.shape[0] - 1, self.loc.shape[1] - 1])
-        return self.loc[ij[:, 0], ij[:, 1]]
-
-    def _open_m(self, a: np.ndarray, b: np.ndarray) -> float:
-        """Length of the straight leg a-b over non-localisable cells, m (sampled every 5 cm)."""
-        n = max(int(np.linalg.norm(b - a) / 0.05), 1)
-        pts = a + (b - a) * (np.arange(n) + 0.5)[:, None] / n
-        return float(np.mean(~self._is_loc(pts))) * float(np.linalg.norm(b - a))
-
-    def search(self, start: tuple[int, int], goals: set[tuple[int, int]]
-               ) -> tuple[list[tuple[int, int]], tuple[int, int] | None]:
-        """Uniform-cost search to the cheapest goal with the open-space surcharge (no heuristic)."""
-        if not goals:
-            return [], None
-        g = {start: 0.0}
-        parent: dict[tuple[int, int], tuple[int, int]] = {}
-        heap = [(0.0, start)]
-        closed: set[tuple[int, int]] = set()
-        free, sur = self.free, self.surcharge
-        while heap:
-            gc, c = heapq.heappop(heap)
-            if c in closed:
-                continue
-            closed.add(c)
-            if c in goals:
-                path = [c]
-                while path[-1] != start:
-                    path.append(parent[path[-1]])
-                return path[::-1], c
-            ci, cj = c
-            for di, dj, w in _NEIGHBOURS:
-                ni, nj = ci + di, cj + dj
-                if not (0 <= ni < self.nx and 0 <= nj < self.ny) or not free[ni, nj]:
-                    continue
-                if di and dj and not (free[ci + di, cj] and free[ci, cj + dj]):
-                    continue
-                ng = gc + w * (1.0 + sur[ni, nj])
-                if ng < g.get((ni, nj), math.inf) - 1e-12:
-                    g[(ni, nj)] = ng
-                    parent[(ni, nj)] = c
-                    heapq.heappush(heap, (ng, (ni, nj)))
-        return [], None
-
-    def connect(self, a: np.ndarray, b: np.ndarray, cells: list[tuple[int, int]] | None = None
-                ) -> list[np.ndarray]:
-        if cells is None or not cells or cells[-1] != self.cell(b):
-            cells, _ = self.search(self.cell(a), {self.cell(b)})
-        pts = [a] + [self.centre(c) for c in cells[1:-1]] + [b]
-        open_cum = np.concatenate([[0.0], np.cumsum([self._open_m(p, q) for p, q in itertools.pairwise(pts)])])
-        out = [pts[0]]
-        i = 0
-        while i < len(pts) - 1:
-            j = len(pts) - 1
-            while j > i + 1 and not (self.los(pts[i], pts[j])
-                                     and self._open_m(pts[i], pts[j]) <= open_cum[j] - open_cum[i] + 0.2):
-                j -= 1
-            out.append(pts[j])
-            i = j
-        return out[1:]
-
-
-
 def _route(cfg: FlightConfig, known_map: KnownMap, start_xy_m: tuple[float, float]) -> np.ndarray:
     """The lawnmower waypoints (N, 2) flown, from the start: over all free space or near structure.
 
@@ -443,7 +345,7 @@ def _route(cfg: FlightConfig, known_map: KnownMap, start_xy_m: tuple[float, floa
     """
     z = cfg.altitude_m + 0.1
     key = (cfg.scenario, cfg.route, round(z, 3), cfg.lane_spacing_m, cfg.clearance_m, cfg.route_range_m,
-           cfg.route_min_info, cfg.route_open_cost, start_xy_m)
+           cfg.route_min_info, start_xy_m)
     if key in _ROUTES:
         return _ROUTES[key]
     if cfg.route == "hall":
@@ -465,8 +367,7 @@ def _route(cfg: FlightConfig, known_map: KnownMap, start_xy_m: tuple[float, floa
                 x0, x1 = xs[i0] + 0.1, xs[i1] - 0.1
                 if x1 - x0 >= 1.0:
                     segments.append(np.array([[x0, yl], [x1, yl]]))
-        grid = (_LocalisableGrid(known_map, z, cfg.clearance_m, 0.1, ok, cfg.route_open_cost)
-                if cfg.route_open_cost > 0 else _Grid(known_map, z, cfg.clearance_m, 0.1))
+        grid = _Grid(known_map, z, cfg.clearance_m, 0.1)
         pos = np.asarray(start_xy_m, dtype=float)
         waypoints, remaining = [pos], list(range(len(segments)))
         while remaining:  # nearest-first by path length, as lawnmower_path orders its lanes
