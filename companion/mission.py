@@ -525,6 +525,11 @@ class Mission:
             if fix is None:
                 continue
             tx, ty = float(fix.xy_m[0]), float(fix.xy_m[1])
+            cell = self.grid.cell_id(tx, ty)
+            if cell < 0 or not self.grid.searchable[cell]:  # the tag lies on searchable floor: a lost estimate
+                self._fault("detection", f"tag {det.tag_id} placed at ({tx:.2f}, {ty:.2f}) m, off the searchable "
+                            "floor: the pose estimate is off, not reported")
+                continue
             self.flog.detection(self.t_s, det.tag_id, tx, ty, fix.cov_xy_m2)
             log.info("target tag %d found at (%.2f, %.2f) m", det.tag_id, tx, ty)
             self.result.outcome = "found"

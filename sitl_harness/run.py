@@ -269,7 +269,7 @@ def summarise(cfg: HarnessConfig, spec: MissionSpec, harness: Harness, referee: 
     found = det is not None and error is not None and error <= SUCCESS_RADIUS_M and det[0] <= spec.t_max_s
     total = dict(net.get("total", {}))  # sent: datagrams the companions sent; lost: link copies dropped
     grid = ExplorationGrid(harness.scenario)
-    searchable = grid.free_fraction > 0
+    searchable = grid.searchable
     team = set().union(*referee.explored.values()) if referee.explored else set()
     covered = int(searchable[np.fromiter(team, dtype=np.int64, count=len(team))].sum()) if team else 0
     return {

@@ -133,7 +133,10 @@ z = z_prior + (r_down - h_down(x)) cos(roll) cos(pitch), where h_down is the ran
 from the prior estimate: over the floor this is z = r_down cos(roll) cos(pitch), over furniture
 the map's surface height is added. A jump larger than ``alt_jump_m`` (a surface the estimate does
 not place under the UAV, e.g. at a table's edge) is held off until it persists for
-``alt_jump_persist`` readings.
+``alt_jump_persist`` readings. When the prior point (x, y, z_prior) is not free in the map (a wrong x, y
+puts it inside furniture, or z_prior is above the ceiling), h_down means nothing and z restarts from the
+column's highest surface s (floor or furniture top, cast down from just under the ceiling; the floor inside a
+pillar): z = s + r_down cos(roll) cos(pitch). Without that, h_down = 0 made z climb by r_down every reading.
 """
 
 from __future__ import annotations
@@ -1141,6 +1144,17 @@ class RangerEkf:
         if not math.isfinite(meas) or meas >= cfg.max_range_m - 1e-6:
             return RangerInnovation("down", meas, pred, math.nan, math.nan, math.nan, "not_used")
         vertical = math.cos(roll_rad) * math.cos(pitch_rad)
+        x, y = float(self._ekf.x[0, 0]), float(self._ekf.x[1, 0])
+        km = self.known_map
+        if not (math.isfinite(pred) and pred > 0.0) or not km.point_free(x, y, self._z_m):
+            # the prior altitude is inside something (a box, above the ceiling): the ray cast from there measures
+            # nothing, and z = z_prior + r_down would run away; restart from the highest surface of the column
+            probe_m = km.upper_m[2] - 0.5 * km.voxel_m
+            surface_m = 0.0
+            if km.point_free(x, y, probe_m):
+                surface_m = max(0.0, probe_m - km.raycast((x, y, probe_m), (0.0, 0.0, -1.0), probe_m + 1.0))
+            self._z_m, self._alt_jumps, self._z_init = surface_m + meas * vertical, 0, True
+            return RangerInnovation("down", meas, pred, math.nan, 0.0, 0.0, "altitude")
         dz = (meas - pred) * vertical
         if self._z_init and abs(dz) > cfg.alt_jump_m and self._alt_jumps + 1 < cfg.alt_jump_persist:
             self._alt_jumps += 1

@@ -176,6 +176,21 @@ def test_altitude_from_down_ranger_over_floor_and_table(map_one: KnownMap) -> No
     assert rec.innovations[5].gated and ekf.pose[2] == pytest.approx(1.25, abs=1e-3)
 
 
+def test_altitude_does_not_run_away_from_a_prior_inside_furniture_or_above_the_ceiling(map_one: KnownMap) -> None:
+    # a prior altitude inside the centre table (top 0.75 m), or above the 3 m ceiling: the down ray cast from there
+    # measures nothing; z restarts from the floor instead of climbing by the reading every set
+    for z0 in (0.5, 31.0):
+        ekf = make_ekf(map_one, (-1.0, 4.5), 0.0, z=z0)
+        r = truth_ranges(map_one, -3.0, 3.0, 1.5, 0.0)  # the UAV is really over the floor, 1.5 m up
+        for k in range(20):
+            ekf.update_rangers(0.1 * k, r, 0.0, 0.0)
+            assert 0.0 < ekf.pose[2] <= 3.0, (z0, k, ekf.pose[2])
+    # over the table with the prior inside it: z is the table top plus the reading at once
+    ekf = make_ekf(map_one, (-1.0, 4.5), 0.0, z=0.5)
+    ekf.update_rangers(0.0, truth_ranges(map_one, -1.0, 4.5, 1.5, 0.0), 0.0, 0.0)
+    assert ekf.pose[2] == pytest.approx(1.5, abs=0.06)
+
+
 def test_heading_score_prefers_oblique_headings(map_one: KnownMap) -> None:
     ekf = make_ekf(map_one, (-4.5, -1.2), math.radians(90.0), initial_sigma_m=0.2, initial_yaw_sigma_deg=5.0)
     score = ekf.heading_score(np.radians([90.0, 135.0]))
