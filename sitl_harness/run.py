@@ -88,12 +88,12 @@ class Referee:
     ----------
     key : bytes
         The team key.
-    grid_cells : int
-        Cells of the exploration grid.
+    grid : ExplorationGrid
+        The team's exploration grid (message size check, coverage).
     """
 
     key: bytes
-    grid_cells: int
+    grid: ExplorationGrid
     detection: tuple[float, int, float, float] | None = None  # (t_s, detector, x_m, y_m): the first report
     explored: dict[int, frozenset[int]] = field(default_factory=dict)  # latest per sender
     messages: int = 0
@@ -102,7 +102,7 @@ class Referee:
     def on_datagram(self, sender: int, data: bytes, t_s: float) -> None:
         """One datagram as it entered the relay from UAV ``sender`` at simulated time ``t_s``."""
         try:
-            m = decode(data, self.key, grid_cells=self.grid_cells)
+            m = decode(data, self.key, grid_cells=self.grid.n_cells)
         except MeshDecodeError:
             self.undecodable += 1
             return
@@ -110,6 +110,12 @@ class Referee:
         self.explored[m.sender_id] = m.explored | self.explored.get(m.sender_id, frozenset())
         if m.target_detected and self.detection is None and m.detector_id == m.sender_id:
             self.detection = (t_s, m.sender_id, m.target_x_m, m.target_y_m)
+
+    def coverage_fraction(self) -> float:
+        """Searchable cells any UAV reported explored, over all searchable cells."""
+        team = frozenset().union(*self.explored.values())
+        ids = np.fromiter(team, dtype=np.int64, count=len(team))
+        return int(self.grid.searchable[ids].sum()) / max(1, self.grid.n_searchable)
 
 
 def _companion_config(cfg: HarnessConfig, spec: MissionSpec, uav: int, out: Path, key_file: Path) -> Path:
@@ -243,7 +249,7 @@ def run_mission(cfg: HarnessConfig, spec: MissionSpec, out: Path, echo: bool = T
     os.chmod(key_file, 0o600)
     outcomes = [UavOutcome(i) for i in range(cfg.n_uavs)]
     with Harness(cfg) as harness:
-        referee = Referee(key, ExplorationGrid(harness.scenario).n_cells)
+        referee = Referee(key, ExplorationGrid(harness.scenario))
         harness.set_mesh_tap(referee.on_datagram)
         configs = [_companion_config(cfg, spec, i, out, key_file) for i in range(cfg.n_uavs)]
         with _companions(configs, out, outcomes, echo) as followers:
@@ -268,17 +274,13 @@ def summarise(cfg: HarnessConfig, spec: MissionSpec, harness: Harness, referee: 
     error = math.dist(det[2:], (target.x_m, target.y_m)) if det else None
     found = det is not None and error is not None and error <= SUCCESS_RADIUS_M and det[0] <= spec.t_max_s
     total = dict(net.get("total", {}))  # sent: datagrams the companions sent; lost: link copies dropped
-    grid = ExplorationGrid(harness.scenario)
-    searchable = grid.searchable
-    team = set().union(*referee.explored.values()) if referee.explored else set()
-    covered = int(searchable[np.fromiter(team, dtype=np.int64, count=len(team))].sum()) if team else 0
     return {
         "found": bool(found),
         "found_by": det[1] if found else None,
         "time_to_find_s": round(det[0], 2) if found else None,
         "target_error_m": round(error, 3) if error is not None else None,
         "reported_by": det[1] if det else None,
-        "coverage_fraction": round(covered / max(1, int(searchable.sum())), 4),
+        "coverage_fraction": round(referee.coverage_fraction(), 4),
         "collisions": sum(1 for e in events if "crash" in e["event"] or "collision" in e["event"]),
         "messages_sent": int(total.get("received", 0)),
         "messages_lost": int(total.get("dropped_total", 0)),
