@@ -11,16 +11,19 @@ particle-filter top-up to 1000). A run stops at the exit or after ``--max-steps`
 ``maximumDepth = 90``, ``minParticleCount = 1000``, discount 0.95.
 
 Reported: mean discounted return +- SEM over runs, search episodes/s (episodes divided by the time inside
-``improve``), the time per step including the re-root, the solver's tree memory (array bytes at peak), the
-process peak RSS with its breakdown, and, as an in-run baseline, the episodes/s of the same solver driving
-the plain-Python version of the model (through the interpreter bridge) for a few steps.
+``improve``), the time per step including the re-root, the solver's tree memory (bytes in its used rows at
+peak), the process peak RSS with its breakdown (after imports, after warm-up, peak anonymous memory), and,
+as an in-run baseline, the episodes/s of the same solver driving the plain-Python version of the model
+(through the interpreter bridge) for a few steps.
 
 Memory. Every numba function of the solver and of the model is cached on disk (``NUMBA_CACHE_DIR`` when
 set). The first run on a machine compiles (cold: LLVM adds about 90 MB of transient memory and about
 10-25 s); later runs load the object code (warm). The benchmark prints which case it was. The process
 floor after loading numba and the cached code is about 160 MB (``import numba`` alone is about 90 MB, the
-first cached call about 60 MB more: LLVM's code pages and numba's typing modules); the tree adds its arrays
-and their re-root copies on top.
+first cached call about 60 MB more: LLVM's code pages and numba's typing modules; of the floor about 90 MB
+are clean file-backed pages, 69 MB of them ``libllvmlite.so``, measured from /proc/self/smaps). The tree
+adds its used rows on top and nothing else: it is re-rooted in place, its spare capacity is never backed
+by memory, and at the default capacity it does not grow (a growth would hold it twice while copying).
 """
 
 from __future__ import annotations
@@ -43,6 +46,18 @@ def rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def rss_split_mb() -> tuple[float, float]:
+    """Resident memory now, MB: (anonymous, file-backed). The file-backed part is mostly LLVM's code pages
+    (``libllvmlite.so``), clean pages the kernel can drop and re-read; the anonymous part is what the
+    process really holds (heap, numba's objects and compiled code, the tree). 0 where /proc is missing."""
+    try:
+        with open("/proc/self/status") as f:
+            kb = {k: float(v.split()[0]) for k, v in (ln.split(":", 1) for ln in f) if k in ("RssAnon", "RssFile")}
+    except OSError:
+        return 0.0, 0.0
+    return kb.get("RssAnon", 0.0) / 1024.0, kb.get("RssFile", 0.0) / 1024.0
+
+
 def run_once(model: RockSample, seed: int, episodes: int, max_steps: int, compiled: bool = True,
              steps_limit: int | None = None, ucb_c: float = 5.0, estimator: str = "max") -> dict[str, float]:
     """One episode of the real problem.
@@ -51,14 +66,15 @@ def run_once(model: RockSample, seed: int, episodes: int, max_steps: int, compil
     -------
     dict
         ``return`` (discounted), ``steps``, ``search_episodes``, ``search_s``, ``wall_s``,
-        ``tree_mb`` (peak tree array MB).
+        ``tree_mb`` (peak MB in the tree's used rows), ``anon_mb`` (peak anonymous resident MB, sampled
+        after each search).
     """
     rng = np.random.default_rng([seed, 99])
     state = model.sample_initial(rng)
     solver = ABTSolver(model, seed=seed, ucb_c=ucb_c, max_depth=90, min_particles=1000, compiled=compiled,
                        estimator=estimator)
     ret, disc = 0.0, 1.0
-    eps, search_s, tree_peak = 0, 0.0, 0
+    eps, search_s, tree_peak, anon_peak = 0, 0.0, 0, 0.0
     t0 = time.perf_counter()
     steps = 0
     limit = max_steps if steps_limit is None else min(max_steps, steps_limit)
@@ -67,6 +83,7 @@ def run_once(model: RockSample, seed: int, episodes: int, max_steps: int, compil
         eps += solver.improve(episodes=episodes)
         search_s += time.perf_counter() - ts
         tree_peak = max(tree_peak, solver.memory_bytes())
+        anon_peak = max(anon_peak, rss_split_mb()[0])
         a = solver.best_action()
         state, obs, r, term = model.step(state, a, rng)
         ret += disc * r
@@ -82,6 +99,7 @@ def run_once(model: RockSample, seed: int, episodes: int, max_steps: int, compil
         "search_s": search_s,
         "wall_s": time.perf_counter() - t0,
         "tree_mb": tree_peak / 2**20,
+        "anon_mb": anon_peak,
     }
 
 
@@ -120,6 +138,8 @@ def main(argv: list[str] | None = None) -> None:
     steps = sum(r["steps"] for r in results)
     tree_mb = max(r["tree_mb"] for r in results)
     peak = rss_mb()
+    anon_peak = max(r["anon_mb"] for r in results)
+    _, file_mb = rss_split_mb()
 
     py_model = RockSample()
     run_once(py_model, seed=20_000, episodes=50, max_steps=1, compiled=False)  # compile the bridge
@@ -135,9 +155,11 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{'episodes/s (search)':28s}{rate:18,.0f}{TAPIR['eps_per_s']:18,.0f}   "
           f"({100 * rate / TAPIR['eps_per_s']:.0f} % of TAPIR)")
     print(f"{'episodes/s (incl. re-root)':28s}{eps / wall_s:18,.0f}")
-    print(f"{'tree arrays peak (MB)':28s}{tree_mb:18.1f}")
+    print(f"{'tree used rows peak (MB)':28s}{tree_mb:18.1f}")
     print(f"{'process peak RSS (MB)':28s}{peak:18.1f}{TAPIR['memory_mb']:18,.0f}   "
           f"(after imports {rss_imports:.0f} MB, after warm-up {rss_after_compile:.0f} MB)")
+    print(f"{'  of it anonymous (MB)':28s}{anon_peak:18.1f}   (file-backed now {file_mb:.0f} MB: LLVM's and the "
+          "libraries' code pages)")
     print(f"{'mean steps per run':28s}{steps / len(results):18.1f}")
     print(f"{'pure-Python model path':28s}{py['search_episodes'] / py['search_s']:18,.0f}   "
           f"episodes/s ({py['steps']} steps, {py['search_episodes']} episodes, same core via the bridge)")

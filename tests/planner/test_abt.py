@@ -196,12 +196,17 @@ def test_change_repair_matches_rebuild() -> None:
     rebuilt.improve(episodes=episodes)
     rebuild_s = time.perf_counter() - t0
     rebuild_steps = rebuilt.statistics()["model_steps"] - steps0
-    qr, qb, qs = repaired.action_values(), rebuilt.action_values(), stale.action_values()
+    other = make(changed, seed=3, estimator="max")  # a second rebuild: how far two rebuilds lie apart
+    other.improve(episodes=episodes)
+    qr, qb, qo, qs = (x.action_values() for x in (repaired, rebuilt, other, stale))
     assert qr[rs.EAST] < qs[rs.EAST] - 10  # the penalty reached the root
     assert repaired.best_action() != rs.EAST and rebuilt.best_action() != rs.EAST
-    both = (repaired.action_visits() >= 200) & (rebuilt.action_visits() >= 200)
+    both = (repaired.action_visits() >= 200) & (rebuilt.action_visits() >= 200) & (other.action_visits() >= 200)
     assert both.sum() >= 6
-    assert np.max(np.abs(qr[both] - qb[both])) < 1.5
+    # the repaired tree is as close to a rebuild as two rebuilds are to each other (the max estimator's
+    # values of the contenders lie within about 2 between independent trees)
+    assert np.median(np.abs(qr[both] - qb[both])) < 0.5
+    assert np.max(np.abs(qr[both] - qb[both])) < np.max(np.abs(qo[both] - qb[both])) + 0.5
     # only the touched histories were repaired, at a fraction of the cost of a rebuild
     assert 0 < report.repaired_histories < 0.5 * report.total_histories
     assert report.model_steps < 0.5 * rebuild_steps
@@ -234,6 +239,20 @@ def test_change_repair_is_exact_for_mean_estimator() -> None:
     n, r = recomputed_mean_stats(s.tree, s.gamma)
     nn = s.statistics()["nodes"]
     assert np.array_equal(n, s.tree.an_n[:nn]) and np.allclose(r, s.tree.an_r[:nn])
+    # the in-place re-root of a repaired tree (rewritten sequences lie at the end, out of order) keeps
+    # every history and statistic of the subtree
+    a = s.best_action()
+    obs = rs.NONE if a < rs.CHECK else rs.GOOD
+    child = core.hash_get(s.tree, 0, a, obs)
+    kept_row, kept_np = s.tree.an_n[child].copy(), int(s.tree.nd_np[child])
+    assert s.update(a, obs)
+    t = s.tree
+    n, r = recomputed_mean_stats(t, s.gamma)
+    nn = s.statistics()["nodes"]
+    assert np.array_equal(n, t.an_n[:nn]) and np.allclose(r, t.an_r[:nn])
+    assert np.array_equal(t.an_n[0], kept_row) and int(t.nd_np[0]) >= kept_np
+    per_node = np.bincount([t.e_node[st + i] for st, ln, _ in live_entries(t) for i in range(ln)], minlength=nn)
+    assert np.array_equal(per_node, t.nd_np[:nn])
 
 
 def test_tiger_python_model_listens_then_opens() -> None:

@@ -28,7 +28,9 @@ later processes load the object code. A call through a function pointer is not i
 nanoseconds per model call.
 
 Randomness uses numba's internal generator (``np.random.*`` inside jitted code). Every public entry point
-takes a ``seed`` and calls ``np.random.seed(seed)`` first, so a run is a pure function of its inputs.
+takes a ``seed`` and calls ``np.random.seed(seed)`` first, so a run is a pure function of its inputs; the
+resumable loops take ``seed = -1`` to go on with the generator where the interrupted call left it, so growing
+the arrays mid-budget does not change the result.
 
 Value estimates
 ---------------
@@ -71,6 +73,7 @@ exact because a node's statistics only change through histories that pass throug
 
 from __future__ import annotations
 
+import mmap
 from functools import cache
 from typing import Any, NamedTuple
 
@@ -130,8 +133,9 @@ class Tree(NamedTuple):
         Open-addressing child table: the child node id, found by hashing its key ``(b*A + a, o)`` and
         compared against the child's own ``nd_parent, nd_action, nd_obs`` (``-1`` is empty), so a slot
         costs 4 bytes.
-    e_state, e_obs : int64 (Ce,)
-        History entries: state and observation received after the entry's action.
+    e_state : int64 (Ce,)
+        History entries: the state (the observation received after the entry's action is the ``nd_obs``
+        of the next entry's node, so it is not stored again).
     e_action, e_node : int32 (Ce,)
         Action taken (-1 for a leaf entry) and owning belief node.
     e_reward : float64 (Ce,)
@@ -166,7 +170,6 @@ class Tree(NamedTuple):
     h_val: np.ndarray
     e_state: np.ndarray
     e_action: np.ndarray
-    e_obs: np.ndarray
     e_reward: np.ndarray
     e_node: np.ndarray
     e_term: np.ndarray
@@ -175,6 +178,67 @@ class Tree(NamedTuple):
     s_leafv: np.ndarray
     s_rpos: np.ndarray
     root_seq: np.ndarray
+
+
+def _used_rows(t: Tree) -> dict[str, int]:
+    """Rows in use of each growable array of ``t`` (``meta`` and the child table excluded)."""
+    nn, ne, ns, nr = (int(x) for x in t.meta[:4])
+    prefix = {"nd_": nn, "an_": nn, "legal": nn, "e_": ne, "s_": ns, "root_seq": nr}
+    return {name: rows for name in t._fields for p, rows in prefix.items() if name.startswith(p)}
+
+
+def _zeros(shape: int | tuple[int, ...], dtype: type | np.dtype) -> np.ndarray:
+    """A zeroed array on a private anonymous mapping of its own.
+
+    The kernel backs a page only once it is written, so spare capacity costs address space, not memory,
+    and :func:`release_unused` can hand pages back after a re-root (they read as zeros again). The mapping
+    is unmapped when the last array viewing it is freed.
+    """
+    shape = (shape,) if isinstance(shape, int) else tuple(shape)
+    count = int(np.prod(shape))
+    buf = mmap.mmap(-1, max(count * np.dtype(dtype).itemsize, 1), flags=mmap.MAP_PRIVATE)
+    return np.frombuffer(buf, dtype, count=count).reshape(shape)
+
+
+def _mapping(a: np.ndarray) -> mmap.mmap | None:
+    """The mapping an array from :func:`_zeros` views (None for an ordinary array)."""
+    base = a
+    while base is not None and not isinstance(base, mmap.mmap):
+        base = getattr(base, "base", None)
+    return base
+
+
+def _release_rows(a: np.ndarray, used: int) -> int:
+    """Give the whole pages of ``a`` past its first ``used`` rows back to the kernel; returns the bytes."""
+    buf = _mapping(a)
+    if buf is None:
+        return 0
+    start = -(-used * a.strides[0] // mmap.PAGESIZE) * mmap.PAGESIZE
+    length = (len(buf) - start) // mmap.PAGESIZE * mmap.PAGESIZE
+    if length <= 0:
+        return 0
+    buf.madvise(mmap.MADV_DONTNEED, start, length)
+    return length
+
+
+def release_unused(t: Tree) -> int:
+    """Return the pages past the used rows of every array of ``t`` (nodes, entries, sequences, root slots).
+
+    After an in-place re-root (:func:`compact`) the arrays keep their capacity, but the rows beyond the
+    counts in ``meta`` are garbage; this makes them cost no memory until they are written again.
+
+    Returns
+    -------
+    int
+        Bytes released.
+    """
+    return sum(_release_rows(getattr(t, name), rows) for name, rows in _used_rows(t).items())
+
+
+def used_bytes(t: Tree) -> int:
+    """Bytes in the used rows of ``t`` (what it occupies; spare capacity is address space only)."""
+    rows = _used_rows(t)
+    return sum(rows[name] * a.strides[0] if name in rows else a.nbytes for name, a in zip(t._fields, t, strict=True))
 
 
 def allocate_tree(n_actions: int, cn: int, ce: int, cs: int, cr: int) -> Tree:
@@ -186,7 +250,7 @@ def allocate_tree(n_actions: int, cn: int, ce: int, cs: int, cr: int) -> Tree:
         ``A``.
     cn, ce, cs, cr : int
         Capacities for nodes, entries, sequences and root particles; the hash table gets the power of two
-        ``>= 2 cn``.
+        ``>= 2 cn``. Capacity costs memory only once written (:func:`_zeros`).
 
     Returns
     -------
@@ -194,31 +258,32 @@ def allocate_tree(n_actions: int, cn: int, ce: int, cs: int, cr: int) -> Tree:
         Zeroed arrays, ``h_val`` filled with -1.
     """
     ch = 1 << max(4, int(2 * cn - 1).bit_length())
+    h_val = _zeros(ch, np.int32)
+    h_val.fill(-1)
     return Tree(
         meta=np.zeros(META_SIZE, np.int64),
-        nd_parent=np.zeros(cn, np.int32),
-        nd_action=np.zeros(cn, np.int32),
-        nd_obs=np.zeros(cn, np.int64),
-        nd_v=np.zeros(cn, np.float64),
-        nd_nin=np.zeros(cn, np.int32),
-        nd_hsum=np.zeros(cn, np.float64),
-        nd_hn=np.zeros(cn, np.int32),
-        nd_np=np.zeros(cn, np.int32),
-        an_n=np.zeros((cn, n_actions), np.int32),
-        an_r=np.zeros((cn, n_actions), np.float64),
-        legal=np.zeros((cn, n_actions), np.bool_),
-        h_val=np.full(ch, -1, np.int32),
-        e_state=np.zeros(ce, np.int64),
-        e_action=np.zeros(ce, np.int32),
-        e_obs=np.zeros(ce, np.int64),
-        e_reward=np.zeros(ce, np.float64),
-        e_node=np.zeros(ce, np.int32),
-        e_term=np.zeros(ce, np.bool_),
-        s_start=np.zeros(cs, np.int64),
-        s_len=np.zeros(cs, np.int32),
-        s_leafv=np.zeros(cs, np.float64),
-        s_rpos=np.zeros(cs, np.int32),
-        root_seq=np.zeros(cr, np.int32),
+        nd_parent=_zeros(cn, np.int32),
+        nd_action=_zeros(cn, np.int32),
+        nd_obs=_zeros(cn, np.int64),
+        nd_v=_zeros(cn, np.float64),
+        nd_nin=_zeros(cn, np.int32),
+        nd_hsum=_zeros(cn, np.float64),
+        nd_hn=_zeros(cn, np.int32),
+        nd_np=_zeros(cn, np.int32),
+        an_n=_zeros((cn, n_actions), np.int32),
+        an_r=_zeros((cn, n_actions), np.float64),
+        legal=_zeros((cn, n_actions), np.bool_),
+        h_val=h_val,
+        e_state=_zeros(ce, np.int64),
+        e_action=_zeros(ce, np.int32),
+        e_reward=_zeros(ce, np.float64),
+        e_node=_zeros(ce, np.int32),
+        e_term=_zeros(ce, np.bool_),
+        s_start=_zeros(cs, np.int64),
+        s_len=_zeros(cs, np.int32),
+        s_leafv=_zeros(cs, np.float64),
+        s_rpos=_zeros(cs, np.int32),
+        root_seq=_zeros(cr, np.int32),
     )
 
 
@@ -235,16 +300,9 @@ def grow_tree(t: Tree, n_actions: int, cn: int, ce: int, cs: int, cr: int) -> Tr
     cs = max(cs, t.s_start.shape[0])
     cr = max(cr, t.root_seq.shape[0])
     new = allocate_tree(n_actions, cn, ce, cs, cr)
-    nn, ne, ns, nr = (int(x) for x in t.meta[:4])
     new.meta[:] = t.meta
-    for name in ("nd_parent", "nd_action", "nd_obs", "nd_v", "nd_nin", "nd_hsum", "nd_hn", "nd_np",
-                 "an_n", "an_r", "legal"):
-        getattr(new, name)[:nn] = getattr(t, name)[:nn]
-    for name in ("e_state", "e_action", "e_obs", "e_reward", "e_node", "e_term"):
-        getattr(new, name)[:ne] = getattr(t, name)[:ne]
-    for name in ("s_start", "s_len", "s_leafv", "s_rpos"):
-        getattr(new, name)[:ns] = getattr(t, name)[:ns]
-    new.root_seq[:nr] = t.root_seq[:nr]
+    for name, rows in _used_rows(t).items():
+        getattr(new, name)[:rows] = getattr(t, name)[:rows]
     if new.h_val.shape[0] == t.h_val.shape[0]:
         new.h_val[:] = t.h_val
     else:
@@ -484,7 +542,6 @@ def add_particle(t, state, term, gamma, heuristic, legal, data) -> int:
     t.meta[N_ENTRIES] = e + 1
     t.e_state[e] = state
     t.e_action[e] = -1
-    t.e_obs[e] = 0
     t.e_reward[e] = 0.0
     t.e_node[e] = 0
     t.e_term[e] = term
@@ -521,7 +578,8 @@ def run_episodes(t, n_episodes, seed, gamma, c, max_depth, step, heuristic, lega
     status : int
         ``OK``, ``NEED_GROW`` (grow the arrays and call again) or ``NO_PARTICLES``.
     """
-    np.random.seed(seed)
+    if seed >= 0:
+        np.random.seed(seed)
     done = 0
     while done < n_episodes:
         n_root = t.meta[N_ROOT]
@@ -552,7 +610,6 @@ def run_episodes(t, n_episodes, seed, gamma, c, max_depth, step, heuristic, lega
             s2, o, r, term = step(data, s, a)
             t.meta[N_STEPS] += 1
             t.e_action[e] = a
-            t.e_obs[e] = o
             t.e_reward[e] = r
             child = hash_get(t, b, a, o)
             if child < 0:
@@ -621,42 +678,51 @@ def subtree_map(t: Tree, r: int):
 
 
 @numba.njit(cache=True)
-def copy_subtree(t: Tree, new: Tree, new_id: np.ndarray) -> None:
-    """Copy the kept subtree (``new_id >= 0``) of ``t`` into the empty tree ``new``.
+def compact(t: Tree, new_id: np.ndarray) -> None:
+    """Re-root ``t`` in place on the kept subtree (``new_id >= 0``, the new root at 0).
 
     Histories passing through the new root keep their suffix below it; everything else is dropped, so the
-    memory after a real step is proportional to the reachable subtree only.
+    memory after a real step is proportional to the reachable subtree only. Working in place (no second
+    tree) is safe because every row moves towards the front, never past one still to be read:
+
+    * nodes: ``new_id[n] <= n``, visited in increasing ``n``;
+    * sequences, visited in id order: the ``kept``-th kept one goes to row ``kept <= seq``, and its entries
+      to ``ne``, the kept length of the sequences before it. Sequence ``seq`` was created at entry
+      position ``p >=`` the summed creation lengths of the sequences before it, and a repair only rewrites
+      a sequence at the end of the entries (beyond every earlier position) and never longer than it was,
+      so ``ne <= p <=`` the sequence's current start.
+
+    Counters (model steps, episodes) and the estimator are kept.
     """
     n_actions = t.an_n.shape[1]
-    nn = t.meta[N_NODES]
     k = 0
-    for n in range(nn):
+    for n in range(t.meta[N_NODES]):
         m = new_id[n]
         if m < 0:
             continue
-        p = t.nd_parent[n]
         if m == 0:
-            new.nd_parent[0] = -1
-            new.nd_action[0] = -1
-            new.nd_obs[0] = 0
+            t.nd_parent[0] = -1
+            t.nd_action[0] = -1
+            t.nd_obs[0] = 0
         else:
-            new.nd_parent[m] = new_id[p]
-            new.nd_action[m] = t.nd_action[n]
-            new.nd_obs[m] = t.nd_obs[n]
-        new.nd_v[m] = t.nd_v[n]
-        new.nd_nin[m] = t.nd_nin[n]
-        new.nd_hsum[m] = t.nd_hsum[n]
-        new.nd_hn[m] = t.nd_hn[n]
-        new.nd_np[m] = 0
+            t.nd_parent[m] = new_id[t.nd_parent[n]]
+            t.nd_action[m] = t.nd_action[n]
+            t.nd_obs[m] = t.nd_obs[n]
+        t.nd_v[m] = t.nd_v[n]
+        t.nd_nin[m] = t.nd_nin[n]
+        t.nd_hsum[m] = t.nd_hsum[n]
+        t.nd_hn[m] = t.nd_hn[n]
+        t.nd_np[m] = 0
         for a in range(n_actions):
-            new.an_n[m, a] = t.an_n[n, a]
-            new.an_r[m, a] = t.an_r[n, a]
-            new.legal[m, a] = t.legal[n, a]
+            t.an_n[m, a] = t.an_n[n, a]
+            t.an_r[m, a] = t.an_r[n, a]
+            t.legal[m, a] = t.legal[n, a]
         k += 1
-    new.meta[N_NODES] = k
-    rehash(new)
+    t.meta[N_NODES] = k
+    rehash(t)
+    t.meta[N_ROOT] = 0
     ne = 0
-    ns = 0
+    kept = 0
     for seq in range(t.meta[N_SEQS]):
         st = t.s_start[seq]
         ln = t.s_len[seq]
@@ -667,29 +733,24 @@ def copy_subtree(t: Tree, new: Tree, new_id: np.ndarray) -> None:
             first = i
         if first == ln:
             continue
-        new.s_start[ns] = ne
-        new.s_len[ns] = ln - first
-        new.s_leafv[ns] = t.s_leafv[seq]
-        new.s_rpos[ns] = -1
-        for i in range(first, ln):
-            e = st + i
+        t.s_start[kept] = ne
+        t.s_len[kept] = ln - first
+        t.s_leafv[kept] = t.s_leafv[seq]
+        t.s_rpos[kept] = -1
+        for e in range(st + first, st + ln):
             nb = new_id[t.e_node[e]]
-            new.e_state[ne] = t.e_state[e]
-            new.e_action[ne] = t.e_action[e]
-            new.e_obs[ne] = t.e_obs[e]
-            new.e_reward[ne] = t.e_reward[e]
-            new.e_node[ne] = nb
-            new.e_term[ne] = t.e_term[e]
-            new.nd_np[nb] += 1
+            t.e_state[ne] = t.e_state[e]
+            t.e_action[ne] = t.e_action[e]
+            t.e_reward[ne] = t.e_reward[e]
+            t.e_node[ne] = nb
+            t.e_term[ne] = t.e_term[e]
+            t.nd_np[nb] += 1
             ne += 1
-        if not new.e_term[new.s_start[ns]]:
-            _push_root(new, ns)
-        ns += 1
-    new.meta[N_ENTRIES] = ne
-    new.meta[N_SEQS] = ns
-    new.meta[N_STEPS] = t.meta[N_STEPS]
-    new.meta[N_EPISODES] = t.meta[N_EPISODES]
-    new.meta[ESTIMATOR] = t.meta[ESTIMATOR]
+        if not t.e_term[t.s_start[kept]]:
+            _push_root(t, kept)
+        kept += 1
+    t.meta[N_ENTRIES] = ne
+    t.meta[N_SEQS] = kept
 
 
 @numba.njit(cache=True)
@@ -770,7 +831,8 @@ def repair(t, affected, heur_changed, deleted, before, seq_begin, seq_end, seed,
     repaired : int
         Sequences re-simulated or re-scored in this call.
     """
-    np.random.seed(seed)
+    if seed >= 0:
+        np.random.seed(seed)
     repaired = 0
     for seq in range(seq_begin, seq_end):
         ln = t.s_len[seq]
@@ -815,7 +877,6 @@ def repair(t, affected, heur_changed, deleted, before, seq_begin, seq_end, seed,
         for i in range(j + 1):
             t.e_state[ne + i] = t.e_state[st + i]
             t.e_action[ne + i] = t.e_action[st + i]
-            t.e_obs[ne + i] = t.e_obs[st + i]
             t.e_reward[ne + i] = t.e_reward[st + i]
             t.e_node[ne + i] = t.e_node[st + i]
             t.e_term[ne + i] = t.e_term[st + i]
@@ -831,7 +892,6 @@ def repair(t, affected, heur_changed, deleted, before, seq_begin, seq_end, seed,
             s2, o, r, term = step(data, s, a)
             t.meta[N_STEPS] += 1
             t.e_action[ne + i] = a
-            t.e_obs[ne + i] = o
             t.e_reward[ne + i] = r
             child = hash_get(t, b, a, o)
             created = False

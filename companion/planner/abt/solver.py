@@ -16,8 +16,9 @@ Design
 ------
 * One compiled ABT core for every model (see :mod:`.core`); plain-Python models go through the bridge of
   :mod:`.bridge`. There is no second pure-Python copy of the algorithm to keep in sync.
-* The tree is a struct of preallocated numpy arrays (:class:`~.core.Tree`). The compiled loops stop with
-  ``NEED_GROW`` before they would overflow; this class then doubles the arrays and resumes.
+* The tree is a struct of preallocated numpy arrays (:class:`~.core.Tree`) on anonymous mappings: a re-root
+  compacts it in place and returns the pages it no longer uses. The compiled loops stop with ``NEED_GROW``
+  before they would overflow; this class then doubles the arrays and resumes with the same random stream.
 * Every compiled call gets a seed derived from ``(seed, call number)``, so for an episode budget the tree
   depends only on the seed and the call sequence, whatever else uses numba's or numpy's generators.
 * Wall-time budgets run in chunks sized to a few milliseconds of search, timed here.
@@ -46,9 +47,9 @@ _MALLOC_TRIM = getattr(ctypes.CDLL(_LIBC_NAME), "malloc_trim", None) if _LIBC_NA
 def release_free_memory() -> bool:
     """Return the C heap's free pages to the operating system (glibc ``malloc_trim(0)``).
 
-    The tree arrays are freed and re-allocated on every re-root and growth. Without this, glibc's
-    dynamic mmap threshold moves such blocks into the heap, whose free pages stay resident, so the RSS
-    ratchets up to the largest tree seen plus fragmentation (about +25 MB over a RockSample run).
+    The tree arrays live on mappings of their own (:func:`.core.release_unused` returns their unused
+    pages after a re-root); the small per-step arrays (the previous belief, the subtree map) come from
+    the C heap, whose free pages glibc otherwise keeps resident.
     Costs well under a millisecond; a no-op (returns False) where the C library has no ``malloc_trim``.
     """
     if _MALLOC_TRIM is None:
@@ -107,7 +108,11 @@ class ABTSolver:
     pf_tries_per_particle : int
         Rejection-sampling budget of the particle filter, per missing particle.
     capacity : int
-        Initial node capacity (the other arrays scale from it); arrays grow by doubling.
+        Initial node capacity (entries get 16 times as many rows, sequences and root slots 4 times). Spare
+        capacity costs address space, not memory (the arrays are mappings whose pages the kernel backs
+        once written), so the default is large enough that a RockSample search at 10,000 episodes per
+        step never grows: a growth copies the arrays, briefly holding them twice. Beyond it the arrays
+        double.
     estimator : {"mean", "max"}
         ``"mean"`` (default): ``Q(b,a)`` is the mean discounted return of the histories through ``(b,a)``.
         This equals TAPIR's visit-weighted ``mean`` belief estimator applied recursively.
@@ -125,7 +130,7 @@ class ABTSolver:
         min_particles: int = 1000,
         compiled: bool | None = None,
         pf_tries_per_particle: int = 100,
-        capacity: int = 4096,
+        capacity: int = 1 << 16,
         estimator: str = "mean",
     ) -> None:
         self.model = model
@@ -232,14 +237,16 @@ class ABTSolver:
         t0 = time.perf_counter()
         done = 0
         chunk = 256
+        seed = self._next_seed()
         while True:
             n = (episodes - done) if episodes is not None else 1 << 60
             if time_s is not None:
                 n = min(n, chunk)
             if n <= 0:
                 break
-            d, status = run(self._t, n, self._next_seed(), self.gamma, self.ucb_c, self.max_depth, step, heur,
+            d, status = run(self._t, n, seed, self.gamma, self.ucb_c, self.max_depth, step, heur,
                             legal, self._data)
+            seed = -1  # later chunks go on with the same random stream
             done += d
             if status == core.NEED_GROW:
                 self._ensure(entries=16 * self.max_depth, seqs=16, nodes=16)
@@ -327,22 +334,14 @@ class ABTSolver:
         nr = int(t.meta[core.N_ROOT])
         prev = t.e_state[t.s_start[t.root_seq[:nr]]].copy()
         child = core.hash_get(t, 0, a, obs) if t.meta[core.N_NODES] > 0 else -1
-        new_id, counts = core.subtree_map(t, child)
-        kn, ke, ks = (int(x) for x in counts)
+        new_id, _counts = core.subtree_map(t, child)
+        core.compact(t, new_id)
+        core.release_unused(t)
         mp = self.min_particles
-        new = core.allocate_tree(self.n_actions, max(2 * kn, self._cap), max(2 * (ke + mp), 16 * self._cap),
-                                 max(2 * (ks + mp), 4 * self._cap), max(2 * (ks + mp), 4 * self._cap))
-        if child >= 0:
-            core.copy_subtree(t, new, new_id)
-        else:
-            new.meta[core.N_STEPS] = t.meta[core.N_STEPS]
-            new.meta[core.N_EPISODES] = t.meta[core.N_EPISODES]
-            new.meta[core.ESTIMATOR] = self._est
-        self._t = new
-        del t
-        need = mp - int(new.meta[core.N_ROOT])
+        self._ensure(entries=mp, seqs=mp, nodes=1)
+        need = mp - int(self._t.meta[core.N_ROOT])
         if need > 0:
-            self._k("particle_filter")(new, prev, a, obs, need, need * self.pf_tries_per_particle,
+            self._k("particle_filter")(self._t, prev, a, obs, need, need * self.pf_tries_per_particle,
                                        self._next_seed(), self.gamma, step, heur, legal, self._data)
         need = mp - int(self._t.meta[core.N_ROOT])
         gen = getattr(self.model, "generate_particles", None)
@@ -443,9 +442,11 @@ class ABTSolver:
         total = int(np.count_nonzero(t.s_len[: int(t.meta[core.N_SEQS])]))
         seq, end = 0, int(t.meta[core.N_SEQS])
         repaired = 0
+        seed = self._next_seed()
         while seq < end:
             seq, status, r = self._k("repair")(self._t, aff, hz, dl, transition_before, seq, end,
-                                               self._next_seed(), self.gamma, step, heur, legal, self._data)
+                                               seed, self.gamma, step, heur, legal, self._data)
+            seed = -1
             repaired += r
             if status == core.NEED_GROW:
                 longest = int(self._t.s_len[:end].max(initial=1))
@@ -464,8 +465,9 @@ class ABTSolver:
     # statistics
     # ------------------------------------------------------------------------------------------------
     def memory_bytes(self) -> int:
-        """Bytes held by the tree arrays (capacity, not just the used part)."""
-        return int(sum(a.nbytes for a in self._t))
+        """Bytes in the tree's used rows: the memory it occupies (spare capacity costs address space only,
+        and a re-root returns the pages it no longer uses, see :func:`.core.release_unused`)."""
+        return core.used_bytes(self._t)
 
     def statistics(self) -> dict[str, float]:
         """Search statistics.
