@@ -275,8 +275,8 @@ class CameraConfig:
 class PlannerConfig:
     """``[planner]``: the motion planner (ABT on the Ob-Dec-POMDP, or the lawnmower baseline)."""
 
-    policy: str = _opt("lawnmower", "lawnmower: coverage baseline; abt: ABT on the Ob-Dec-POMDP (in progress: "
-                       "benchmarks/bench_search.py shows where it stands)", choices=("lawnmower", "abt"))
+    policy: str = _opt("lawnmower", "lawnmower: coverage baseline; abt: ABT on the Ob-Dec-POMDP (docs/PLANNER.md)",
+                       choices=("lawnmower", "abt"))
     reward_option: str = _opt("A", "reward table of the paper, option A or B", choices=("A", "B"))
     strategy: str = _opt("independent", "team strategy: independent, divided (split the hall) or informed (shared)",
                          choices=("independent", "divided", "informed"))

@@ -11,8 +11,7 @@ import pytest
 from companion.planner.abt import ABTSolver, CompiledModel, Model, core
 from companion.planner.abt.solver import release_free_memory
 from companion.planner.problems import rocksample as rs
-
-from .models import LISTEN, OPEN_RIGHT, Tiger
+from companion.planner.problems.tiger import LISTEN, OPEN_RIGHT, Tiger
 
 
 @pytest.fixture(scope="module")
