@@ -27,7 +27,7 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
-__all__ = ["AVOIDANCE_ACTIONS", "SEARCH_ACTIONS", "Action", "ActionSpeeds", "Pose", "apply_action"]
+__all__ = ["AVOIDANCE_ACTIONS", "SEARCH_ACTIONS", "Action", "ActionSpeeds", "Pose", "action_reference", "apply_action"]
 
 
 class Action(Enum):
@@ -92,3 +92,57 @@ def apply_action(pose: Pose, action: Action, speeds: ActionSpeeds) -> Pose:
     c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
     yaw = (pose.yaw_rad + dpsi + math.pi) % (2 * math.pi) - math.pi
     return Pose(pose.x_m + f * c - left * s, pose.y_m + f * s + left * c, pose.z_m + u, yaw)
+
+
+def action_reference(start: Pose, target: Pose, velocity_m_s: tuple[float, float, float], t_f_s: float,
+                     tau_s: float, brake_m_s2: float) -> tuple[Pose, tuple[float, float, float]]:
+    r"""Where the setpoint of an action is ``tau_s`` into it, and its velocity feed-forward (world ENU).
+
+    Flying an action as a position step makes the position loop lag behind while moving and overshoot
+    when told to stop (about 0.5 m from the paper's 0.8 m/s with PX4-like gains); a reference with a
+    feed-forward is tracked closely, so the UAV ends an action near where the model says it does.
+
+    Horizontally, an action that moves (``target`` more than 1 cm from ``start``) runs at constant
+    velocity along the segment and reaches ``target`` at ``t_f``:
+
+    .. math::  r(\tau) = s + (t - s) \min(\tau / t_f, 1), \qquad \dot r = (t - s) / t_f \ (\tau < t_f)
+
+    An action that does not (a turn, a hover, a climb) brakes from the current velocity :math:`v_0` at
+    ``brake_m_s2`` (a) and holds where that ends:
+
+    .. math::  r(\tau) = s + v_0 \tau_b - \tfrac{1}{2} a \hat v_0 \tau_b^2, \quad
+               \dot r = v_0 - a \hat v_0 \tau_b, \qquad \tau_b = \min(\tau, |v_0| / a)
+
+    Vertically the same constant-velocity rule applies to ``target.z_m``; the yaw is ``target``'s.
+
+    Parameters
+    ----------
+    start, target : Pose
+        The estimate when the action was chosen, and the action's target (:func:`apply_action`).
+    velocity_m_s : tuple of float, shape (3,)
+        World ENU velocity when the action was chosen, m/s.
+    t_f_s, tau_s : float
+        Action duration and time into it, s.
+    brake_m_s2 : float
+        Horizontal deceleration of a stop, m/s^2 (> 0).
+
+    Returns
+    -------
+    (Pose, tuple of float)
+        Reference pose and velocity feed-forward (m/s, ENU).
+    """
+    frac = min(max(tau_s / t_f_s, 0.0), 1.0)
+    moving = tau_s < t_f_s
+    dx, dy, dz = target.x_m - start.x_m, target.y_m - start.y_m, target.z_m - start.z_m
+    if math.hypot(dx, dy) > 0.01:
+        x, y = start.x_m + dx * frac, start.y_m + dy * frac
+        vx, vy = (dx / t_f_s, dy / t_f_s) if moving else (0.0, 0.0)
+    else:
+        speed = math.hypot(velocity_m_s[0], velocity_m_s[1])
+        ux, uy = (velocity_m_s[0] / speed, velocity_m_s[1] / speed) if speed > 1e-6 else (0.0, 0.0)
+        tb = min(max(tau_s, 0.0), speed / brake_m_s2)
+        along, v = speed * tb - 0.5 * brake_m_s2 * tb * tb, speed - brake_m_s2 * tb
+        x, y, vx, vy = start.x_m + ux * along, start.y_m + uy * along, ux * v, uy * v
+    z = start.z_m + dz * frac
+    vz = dz / t_f_s if moving and abs(dz) > 0.01 else 0.0
+    return Pose(x, y, z, target.yaw_rad), (vx, vy, vz)

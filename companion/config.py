@@ -225,6 +225,8 @@ class MissionConfig:
     hover_init_s: float = _opt(5.0, "hover after take-off to initialise localisation and the mesh, s", ge=0.0)
     setpoint_hz: float = _opt(10.0, "within a manoeuvre, re-map its world target through the latest estimate and "
                               "check the avoidance reflex this often, Hz", gt=0.0, le=50.0)
+    brake_m_s2: float = _opt(1.5, "deceleration of the reference when an action stops the UAV (a turn or hover "
+                             "after Forward), m/s^2", gt=0.0, le=10.0)
     v_x_m_s: float = _opt(0.8, "forward speed v_x (Forward moves v_x t_f; Backward -v_x t_f / 2), m/s",
                           gt=0.0, le=5.0)
     v_y_m_s: float = _opt(0.4, "sideways speed v_y (Go-left / Go-right), m/s", gt=0.0, le=5.0)

@@ -26,7 +26,7 @@ from typing import Any
 from mavsdk.asyncio import Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkDirectError, MavlinkMessage
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, VelocityNedYaw
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 
 __all__ = ["LOCKSTEP_COMMIT", "AttitudeSample", "LinkError", "MavsdkLink", "OdometrySample", "RangerSample"]
@@ -229,9 +229,16 @@ class MavsdkLink:
         await self.action.arm()
         await self.action.takeoff()
 
-    async def set_position_ned(self, n_m: float, e_m: float, d_m: float, yaw_ned_rad: float) -> None:
-        """Stream an offboard position setpoint (MAVSDK re-sends it at 20 Hz)."""
-        await self.offboard.set_position_ned(PositionNedYaw(n_m, e_m, d_m, math.degrees(yaw_ned_rad)))
+    async def set_position_ned(self, n_m: float, e_m: float, d_m: float, yaw_ned_rad: float,
+                               velocity_ned_m_s: tuple[float, float, float] | None = None) -> None:
+        """Stream an offboard position setpoint, with a velocity feed-forward when given (MAVSDK re-sends it
+        at 20 Hz; PX4 adds the feed-forward to its position loop's output)."""
+        pos = PositionNedYaw(n_m, e_m, d_m, math.degrees(yaw_ned_rad))
+        if velocity_ned_m_s is None:
+            await self.offboard.set_position_ned(pos)
+        else:
+            vel = VelocityNedYaw(*velocity_ned_m_s, math.degrees(yaw_ned_rad))
+            await self.offboard.set_position_velocity_ned(pos, vel)
 
     async def start_offboard(self) -> None:
         """Switch to OFFBOARD (the setpoint stream must already run)."""

@@ -1,7 +1,7 @@
 """The mission loop: one decision every t_f, over small interfaces (link, localiser, camera, policy, log).
 
 Phases: connect -> wait for a local position and armable -> arm, take off to the search altitude ->
-hover ``hover_init_s`` (localisation settles) -> stream setpoints, start OFFBOARD -> every step: fuse
+stream setpoints, start OFFBOARD -> hover ``hover_init_s`` over the start (localisation settles) -> every step: fuse
 telemetry into the EKF, look for the tag, mark explored cells, pick an action (the avoidance reflex
 first, then the policy), send it as a position setpoint relative to the current estimated pose ->
 land when the target is found (by this UAV or, heard over the mesh, by a peer), the policy is done or
@@ -32,12 +32,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from companion.actions import Action, ActionSpeeds, Pose, apply_action
+from companion.actions import Action, ActionSpeeds, Pose, action_reference, apply_action
 from companion.config import CompanionConfig
 from companion.flightlog import FlightLog, prune_logs
 from companion.frames import wrap_pi, yaw_ned_to_enu
 from companion.link import LinkError, MavsdkLink, OdometrySample, RangerSample
-from companion.localisation import RANGER_INDEX_BY_ORIENTATION, EkfConfig, RangerEkf
+from companion.localisation import RANGER_INDEX_BY_ORIENTATION, EkfConfig, RangerEkf, ranger_index
 from companion.mesh_link import MeshLink
 from companion.planner.avoidance import avoidance_action, peer_avoidance_action
 from companion.planner.lawnmower import lawnmower_path
@@ -62,6 +62,14 @@ LAWNMOWER_CLEARANCE_M = 0.8
 #: Land only where nothing is closer than this plus twice the estimate's sigma to the descent column (UAV
 #: half-size 0.25 m and some), m.
 LANDING_CLEARANCE_M = 0.7
+#: The floor is under the UAV when the down ranger reads at least the autopilot's altitude less this, m.
+FLOOR_TOLERANCE_M = 0.15
+#: Probe rings (radius m) and points per ring searched for clear floor when the down ranger sees something.
+FLOOR_PROBE_RINGS_M = (0.8, 1.6)
+FLOOR_PROBE_POINTS = 8
+#: Once a probe sees the floor, the UAV lands this much farther out: the edge it crossed is behind it, m.
+FLOOR_EDGE_MARGIN_M = 0.35
+_DOWN = ranger_index("down")
 #: Lockstep: wall seconds to wait for a step's telemetry or camera frame before going on without it.
 LOCKSTEP_WAIT_S = 5.0
 log = logging.getLogger("companion.mission")
@@ -240,8 +248,11 @@ class Mission:
         altitude = cfg.mission.search_altitude_m
         await link.arm_and_take_off(altitude)
         await self._wait_state(lambda: self._odom_alt() > altitude - 0.15, 30.0, "take-off")
-        await self._wait_state(lambda: False, cfg.mission.hover_init_s, None)  # initialise localisation
         await self._start_offboard()
+        # initialise localisation over the start, in offboard: the autopilot alone would hold its drifting
+        # odometry and creep (seen: 1.1 m into a wall within 3 s); through the EKF the drift is corrected
+        start = Pose(self.start.x_m, self.start.y_m, altitude, self.start.yaw_rad)
+        await self._hold(lambda: False, cfg.mission.hover_init_s, at=start)
         while not await self._manoeuvre():
             pass
         self.result.t_s = self.t_s  # the search ends here; landing follows
@@ -251,6 +262,7 @@ class Mission:
                                  self.cfg.mesh.ack_wait_s)
             self.mesh.end_mission()
         await self._to_landing_spot()
+        await self._to_clear_floor()
         self.notifier.status("landing")
         try:
             await link.land()
@@ -262,9 +274,11 @@ class Mission:
     async def _manoeuvre(self) -> bool:
         """One decision and its execution over t_f; True when the mission is over.
 
-        The action's world target is fixed when it is chosen; every 1 / setpoint_hz it is re-mapped into
-        the autopilot's frame through the latest estimate (so odometry drift is corrected as soon as the
-        rangers see it), and the reflex is checked on every ranger set (it pre-empts the action).
+        The action's world target is fixed when it is chosen and flown as a reference with a velocity
+        feed-forward (:func:`companion.actions.action_reference`: constant velocity to the target, or a
+        braking stop); every 1 / setpoint_hz the reference is re-mapped into the autopilot's frame through
+        the latest estimate (so odometry drift is corrected as soon as the rangers see it), and the reflex
+        is checked on every ranger set (it pre-empts the action and starts its own reference).
         """
         m = self.cfg.mission
         if self.t_s >= m.t_max_s:
@@ -275,26 +289,29 @@ class Mission:
             return True
         if self._peer_found():
             return True
-        pose = self._pose()
-        reflex = self._reflex(pose)
+        start, velocity = self._pose(), self._velocity_world()
+        reflex = self._reflex(start)
         if reflex:
             action = Action(reflex[0].lower())
         else:
-            action = self.policy.decide(pose)
+            action = self.policy.decide(start)
             self.flog.planner(self.t_s, self.policy.statistics())
-        target = self._target(pose, action, "reflex" if reflex else "policy", reflex[1] if reflex else "")
+        target = self._target(start, action, "reflex" if reflex else "policy", reflex[1] if reflex else "")
         n_sub = max(1, round(m.t_f_s * m.setpoint_hz))
-        for _ in range(n_sub):
+        dt, k0 = m.t_f_s / n_sub, 0
+        for k in range(n_sub):
             if not self.link.armed:
                 raise _Fault("crashed", self._fault("disarmed in flight", "the autopilot disarmed (collision?)"))
-            await self._send_setpoint(self._pose(), target)
-            await self._step(m.t_f_s / n_sub)
+            ref, ref_velocity = action_reference(start, target, velocity, m.t_f_s, (k + 1 - k0) * dt, m.brake_m_s2)
+            await self._send_setpoint(self._pose(), ref, ref_velocity)
+            await self._step(dt)
             found = self._look(self.camera)
             self.policy.observe(self.explored, found)
             if found or self._peer_found():
                 return True
             if reflex is None and (reflex := self._reflex(self._pose())) is not None:
-                target = self._target(self._pose(), Action(reflex[0].lower()), "reflex", reflex[1])
+                start, velocity, k0 = self._pose(), self._velocity_world(), k + 1
+                target = self._target(start, Action(reflex[0].lower()), "reflex", reflex[1])
         return False
 
     def _reflex(self, pose: Pose) -> tuple[str, str] | None:
@@ -325,11 +342,17 @@ class Mission:
         return True
 
     async def _hold(self, done: Callable[[], bool], limit_s: float, at: Pose | None = None) -> None:
-        """Hover where the UAV is, or fly to ``at`` (streaming the setpoint), until ``done()`` or ``limit_s``."""
+        """Hover where the UAV is, or fly to ``at`` (streaming the setpoint), until ``done()`` or ``limit_s``.
+
+        The world point is re-mapped through the latest estimate at ``setpoint_hz``, so the autopilot's
+        odometry drift is corrected while the UAV waits.
+        """
         hold, t_end = at or self._pose(), self.t_s + limit_s
         while not done() and self.t_s < t_end - 1e-6:
             await self._send_setpoint(self._pose(), hold)
             await self._step(1.0 / self.cfg.mission.setpoint_hz)
+            if self.camera is not None:  # keep the stream flowing (see _wait_state)
+                self.camera.read(timeout_s=0.0)
 
     async def _to_landing_spot(self) -> None:
         """Move over clear floor first when furniture is under (or beside) the descent from here."""
@@ -343,6 +366,44 @@ class Mission:
                  math.hypot(x - pose.x_m, y - pose.y_m), x, y)
         spot = Pose(x, y, pose.z_m, pose.yaw_rad)
         await self._hold(lambda: math.hypot(self._pose().x_m - x, self._pose().y_m - y) < 0.15, 20.0, at=spot)
+
+    def _floor_below(self) -> bool:
+        """The down ranger sees the floor, not furniture: it reads at least the autopilot's altitude above the
+        take-off floor (less :data:`FLOOR_TOLERANCE_M`; a tilt only lengthens the reading). An autopilot whose
+        height follows the terrain under it makes this always true, so the landing is then as without it."""
+        down_m = self._ranges[_DOWN]
+        return not math.isfinite(down_m) or down_m >= self._odom_alt() - FLOOR_TOLERANCE_M
+
+    async def _to_clear_floor(self) -> None:
+        """Before landing, make sure the floor is under the UAV; if not (the estimate was off and the spot the
+        map gave is over furniture, or the map lacks the furniture), try rings of points around, reachable in
+        a straight line on the map, until the down ranger sees the floor, and land a little farther out (the
+        edge crossed lies behind). Lands where it is, with a fault, when no point shows the floor."""
+        if self._floor_below():
+            return
+        here = self._pose()
+        log.info("landing: something %.2f m under the UAV, probing for clear floor",
+                 self._odom_alt() - float(self._ranges[_DOWN]))
+        for radius_m in FLOOR_PROBE_RINGS_M:
+            for k in range(FLOOR_PROBE_POINTS):
+                a = here.yaw_rad + 2.0 * math.pi * k / FLOOR_PROBE_POINTS
+                probe, beyond = (Pose(here.x_m + r * math.cos(a), here.y_m + r * math.sin(a), here.z_m, here.yaw_rad)
+                                 for r in (radius_m, radius_m + FLOOR_EDGE_MARGIN_M))
+                if not self.known_map.segment_free((here.x_m, here.y_m, here.z_m),
+                                                   (beyond.x_m, beyond.y_m, beyond.z_m), LANDING_CLEARANCE_M / 2.0):
+                    continue
+                if await self._floor_at(probe) and await self._floor_at(beyond):
+                    log.info("landing: clear floor at (%.2f, %.2f) m", beyond.x_m, beyond.y_m)
+                    return
+        self._fault("landing", "no clear floor found around the landing spot: landing where the UAV is")
+
+    async def _floor_at(self, point: Pose) -> bool:
+        """Fly to ``point`` (within 0.15 m by the estimate, 8 s at most), dwell for fresh ranger sets, and
+        tell whether the floor is below (:meth:`_floor_below`)."""
+        await self._hold(lambda: math.hypot(self._pose().x_m - point.x_m, self._pose().y_m - point.y_m) < 0.15,
+                         8.0, at=point)
+        await self._hold(lambda: False, 0.3, at=point)
+        return self._floor_below()
 
     def _target(self, pose: Pose, action: Action, source: str, reason: str = "") -> Pose:
         """Log the action and return its world target (altitude kept inside the configured band)."""
@@ -597,28 +658,43 @@ class Mission:
             "applied_cells": len(self.team_cells), "team_detection": mesh.team_detection})
 
     # ------------------------------------------------------------------ acting
-    async def _send_setpoint(self, pose: Pose, target: Pose) -> None:
-        r"""World target -> the autopilot's local NED frame, through the current estimate.
+    def _local_turn_rad(self, pose: Pose) -> float:
+        r"""The autopilot's local frame is the world turned by :math:`\delta = \psi_{o,enu} - \psi`."""
+        return wrap_pi(yaw_ned_to_enu(self._attitude[2]) - pose.yaw_rad)
 
-        With the EKF pose (x, y, psi) and the odometry pose (n, e, psi_o) at the same instant, the
-        local frame is the world turned by :math:`\delta = \psi_{o,enu} - \psi`::
+    async def _send_setpoint(self, pose: Pose, target: Pose,
+                             velocity_m_s: tuple[float, float, float] | None = None) -> None:
+        r"""World target (and velocity feed-forward) -> the autopilot's local NED frame, through the estimate.
 
-            d_local = R(delta) (target_xy - xy)        (ENU components)
+        With the EKF pose (x, y, psi) and the odometry pose (n, e, psi_o) at the same instant::
+
+            d_local = R(delta) (target_xy - xy),  v_local = R(delta) v_xy     (ENU components)
             n' = n + d_local_y,  e' = e + d_local_x,  down' = down - (z_target - z)
             yaw_ned' = psi_o - (psi_target - psi)
         """
         o = self._last_odom
         if o is None:
             return
-        psi_o_enu = yaw_ned_to_enu(self._attitude[2])
-        delta = wrap_pi(psi_o_enu - pose.yaw_rad)
+        c, s = math.cos(delta := self._local_turn_rad(pose)), math.sin(delta)
         dx, dy = target.x_m - pose.x_m, target.y_m - pose.y_m
-        c, s = math.cos(delta), math.sin(delta)
         lx, ly = c * dx - s * dy, s * dx + c * dy
         n, e = o.n_m + ly, o.e_m + lx
         d = o.d_m - (target.z_m - pose.z_m)
         yaw_ned = wrap_pi(self._attitude[2] - wrap_pi(target.yaw_rad - pose.yaw_rad))
-        await self.link.set_position_ned(n, e, d, yaw_ned)
+        vel_ned = None
+        if velocity_m_s is not None:
+            vx, vy, vz = velocity_m_s
+            vel_ned = (s * vx + c * vy, c * vx - s * vy, -vz)
+        await self.link.set_position_ned(n, e, d, yaw_ned, vel_ned)
+
+    def _velocity_world(self) -> tuple[float, float, float]:
+        """The UAV's world ENU velocity, m/s: the autopilot's local NED velocity turned back by delta."""
+        o = self._last_odom
+        if o is None:
+            return 0.0, 0.0, 0.0
+        c, s = math.cos(delta := self._local_turn_rad(self._pose())), math.sin(delta)
+        lx, ly = o.ve_m_s, o.vn_m_s
+        return c * lx + s * ly, -s * lx + c * ly, -o.vd_m_s
 
     async def _start_offboard(self) -> None:
         """Stream the current pose as a setpoint, then OFFBOARD, retrying with backoff."""
