@@ -206,7 +206,7 @@ def test_reference_mentions_every_key() -> None:
 
 
 def test_every_field_has_a_unit_or_is_dimensionless() -> None:
-    units = ("_s", "_m", "_deg", "_hz", "_px", "_gb", "_m_s", "_deg_s")
+    units = ("_s", "_m", "_deg", "_hz", "_px", "_gb", "_m_s", "_deg_s", "_m_s2")
     dimensionless = {"index", "sysid", "name", "path", "start_index", "url", "mavsdk_compid", "on_link_loss",
                      "offboard_retry_max", "mode", "target_tag_ids", "seed", "gate_sigma", "source", "host", "port",
                      "device", "policy", "reward_option", "strategy", "episodes_per_step", "discount", "ucb_c",
