@@ -22,7 +22,8 @@ axis off the scenario's start while its autopilot boots at local (0, 0, 0); odom
    (the paper's v_x = 0.8 m/s) unless that puts it more than ``lookahead_m`` from the estimate, and
    becomes the offboard position setpoint with the path velocity as feed-forward (braking into corners at
    ``decel_m_s2``), through ``target_local = odom_now + R(odom_yaw - ekf_yaw) (target_world - ekf_world)``
-   (local NED); at the path's end it is flown back.
+   (local NED); at the path's end it is flown back to its first waypoint after the start pose and holds
+   there (see :class:`_Carrot`).
 
 Policy choices of the benchmark (each a :class:`FlightConfig` field, ``--set FIELD=VALUE`` on the command
 line; ``--ekf FIELD=VALUE`` for the filter):
@@ -40,9 +41,28 @@ line; ``--ekf FIELD=VALUE`` for the filter):
   vehicle hovers there and drifts: 1.9 / 2.5 m RMSE.
 * ``slow_sigma_m`` / ``slow_speed_m_s`` (default off): the odometry drifts per second of flight, not per
   metre, so slowing down in the open makes the error per metre of path larger.
+* the structure route's connections may cross open space: in scenario two the 8.9 m diagonal from the
+  west entry zone (-8.1, -1.7) to the main door (0, 2.3), 6 m of it with nothing fixing x within 4 m,
+  is where most of its runs above 1 m start (t = 42-56 s). Restricting the connections' search to
+  localisable cells (even with one 0.2 m cell of slack) does not connect those two places, so the
+  diagonal stays (not measured further).
+* the way back ends at the route's first waypoint after the start pose, not at the start pose: scenario
+  two's start has no structure within 4 m in x, and the vehicle held there at the end of the flight while
+  x drifted freely at 0.2 m/sqrt(s) (with the Gauss-Markov filter 6 of the 20 runs had their largest error
+  at t = 300-306 s). With this and ``localised_sigma_m`` below (filter of the time, 20 seeds x 300 s):
+  scenario two 0.205 -> 0.186 m RMSE, 13 -> 10 runs above 1 m; scenario one 0.145 -> 0.135 m, 5 -> 4
+  runs (its start is near a wall). Flying the route back and forth for the whole flight instead measured
+  0.172 m in scenario one (the hold at the end of its 46 m route is easy).
+* ``localised_sigma_m`` (0.2 m): the errors are sampled from the first ranger update on the path at
+  which the filter's own largest position sigma is at most 0.2 m; before that (scenario two only: up to 3.8 s
+  on the first leg, flying to structure from the start, where the spawn error N(0, 0.5 m) plus the hover's
+  drift is not observable in x) the error is the initialisation's, reported apart as
+  ``max error before localised`` (up to 1.52 m, 20 seeds) and not counted as divergence. Scenario one is localised at
+  the first update of the path.
 
 The EKF is fed as the MAVLink streams would: LOCAL_POSITION_NED + ATTITUDE at 30 Hz, the six
-DISTANCE_SENSOR readings at 10 Hz. Errors are sampled at every ranger update during step 3.
+DISTANCE_SENSOR readings at 10 Hz. Errors are sampled at every ranger update during step 3 once the
+filter is localised.
 
 Figures per scenario (all samples of all seeds pooled):
 
@@ -131,6 +151,9 @@ class FlightConfig:
     init_sigma_m, init_yaw_sigma_deg : float
         The filter's initial standard deviations; it starts at the scenario's start pose (the harness
         puts the vehicle N(0, 0.5 m) per axis off it, the yaw as named).
+    localised_sigma_m : float
+        The errors are sampled from the first ranger update on the path at which the filter's largest
+        position standard deviation is at most this, m (the filter says it is localised; once).
     """
 
     scenario: str = "one"
@@ -167,6 +190,7 @@ class FlightConfig:
     v_psi_deg_s: float = 30.0
     init_sigma_m: float = 0.5
     init_yaw_sigma_deg: float = 3.0
+    localised_sigma_m: float = 0.2
     ekf: EkfConfig = field(default_factory=EkfConfig)
 
 
@@ -193,6 +217,8 @@ class FlightResult:
     reflexes: int = 0
     detours: int = 0
     skipped_m: float = 0.0
+    t_localised_s: float = math.nan
+    init_max_m: float = 0.0
 
 
 _MAPS: dict[str, tuple[Scenario, KnownMap]] = {}
@@ -206,11 +232,17 @@ def _world(name: str) -> tuple[Scenario, KnownMap]:
 
 
 class _Carrot:
-    """A point moving along a polyline, kept a bounded distance ahead of the vehicle's estimate."""
+    """A point moving along a polyline, kept a bounded distance ahead of the vehicle's estimate.
+
+    The route is flown there and back, the way back ending at its second waypoint (the first one after
+    the start pose), where the vehicle then holds: the start pose may lie where nothing fixes the
+    position (scenario two: no structure within 4 m in x), where holding lets the odometry drift freely.
+    """
 
     def __init__(self, waypoints_m: np.ndarray) -> None:
         w = np.asarray(waypoints_m, dtype=float)
-        self.w = np.vstack([w, w[::-1][1:]])  # there and back again
+        back = w[::-1][1:-1] if len(w) > 2 else w[::-1][1:]
+        self.w = np.vstack([w, back])  # there and back again, not quite to the start
         seg = np.linalg.norm(np.diff(self.w, axis=0), axis=1)
         self.s = np.concatenate([[0.0], np.cumsum(seg)])
         self.s_cmd = 0.0
@@ -439,6 +471,7 @@ def fly(cfg: FlightConfig, known_map: KnownMap | None = None, scenario: Scenario
     readings = gated = used = reflexes = 0
     t_end = math.inf
     ranges = np.full(6, np.nan)
+    t_localised, init_max = math.nan, 0.0
     reflex_until = -math.inf
     reflex_sp: tuple[float, float] | None = None
     while sim.t_s < t_end:
@@ -464,9 +497,15 @@ def fly(cfg: FlightConfig, known_map: KnownMap | None = None, scenario: Scenario
             if phase == "path":
                 (tx, ty, _), tyaw = sim.truth_enu(0)
                 ex, ey, _, eyaw = ekf.pose
-                dr = (start.x_m + nav.e_m, start.y_m + nav.n_m, wrap_pi(math.pi / 2 - nav.yaw_rad))
-                samples.append((t, tx, ty, tyaw, ex, ey, eyaw, *dr))
-                covs.append(rec.covariance)
+                if math.isnan(t_localised) and np.linalg.eigvalsh(rec.covariance[:2, :2])[-1] <= \
+                        cfg.localised_sigma_m**2:
+                    t_localised = t - t_phase
+                if math.isnan(t_localised):  # still on the way to structure: the spawn error, not sampled
+                    init_max = max(init_max, math.hypot(ex - tx, ey - ty))
+                else:
+                    dr = (start.x_m + nav.e_m, start.y_m + nav.n_m, wrap_pi(math.pi / 2 - nav.yaw_rad))
+                    samples.append((t, tx, ty, tyaw, ex, ey, eyaw, *dr))
+                    covs.append(rec.covariance)
             if verbose and (round(t / RANGER_PERIOD_S) % 10 == 0 or verbose_window[0] <= t <= verbose_window[1]):
                 (tx, ty, _), tyaw = sim.truth_enu(0)
                 ex, ey, _, eyaw = ekf.pose
@@ -546,7 +585,8 @@ def fly(cfg: FlightConfig, known_map: KnownMap | None = None, scenario: Scenario
     a = np.array(samples).reshape(-1, 10)
     return FlightResult(cfg.scenario, cfg.seed, a[:, 0], a[:, 1:4], a[:, 4:7], a[:, 7:10],
                         np.array(covs).reshape(-1, 3, 3), v.crashed_by, readings,
-                        update_wall, gated, used, carrot.s_cmd, reflexes, detours, skipped)
+                        update_wall, gated, used, carrot.s_cmd, reflexes, detours, skipped, t_localised,
+                        init_max)
 
 
 def _choose_heading(ekf: RangerEkf, heading: float, target_xy: np.ndarray, dt_s: float,
@@ -626,6 +666,8 @@ def _stats(all_results: list[FlightResult]) -> dict[str, float]:
         "reflexes": float(np.mean([r.reflexes for r in results])),
         "detours": float(np.mean([r.detours for r in results])),
         "skipped_m": float(np.mean([r.skipped_m for r in results])),
+        "t_localised_s": float(np.nanmax([r.t_localised_s for r in all_results])),
+        "init_max_m": float(max(r.init_max_m for r in all_results)),
     }
 
 
@@ -720,6 +762,8 @@ def main(argv: list[str] | None = None) -> None:
         ("reflex actions per run", "reflexes", "{:.1f}", ""),
         ("relocalisation detours per run", "detours", "{:.1f}", ""),
         ("path skipped per run [m]", "skipped_m", "{:.1f}", ""),
+        ("longest time to localise [s]", "t_localised_s", "{:.1f}", ""),
+        ("max error before localised [m]", "init_max_m", "{:.2f}", ""),
     ]
     stats = {n: _stats([r for r in results if r.scenario == n]) for n in names}
     head = f"{'':32s}" + "".join(f"{'scenario ' + n:>16s}" for n in names) + f"{'goal':>22s}"

@@ -38,8 +38,8 @@ applied in the world with the *estimated* yaw (mid-interval, :math:`\bar\psi = \
 with :math:`s_p` = 0.2 m/sqrt(s) and :math:`s_\psi` = 5 deg/sqrt(s) by default (the paper's in-flight
 noise, read as the odometry's random walk per second of flight).
 
-Drift-rate states (option ``drift_tau_s`` > 0)
-----------------------------------------------
+Drift-rate states (``drift_tau_s`` > 0, default 0.5 s)
+------------------------------------------------------
 The state carries three more entries, the odometry's drift rates :math:`b = (b_x, b_y, b_\psi)`
 (world frame, m/s and rad/s: the odometry increment is the true one plus b dt), modelled as
 Gauss-Markov processes with correlation time tau and stationary variance
@@ -51,11 +51,28 @@ and sigma_b = 0.2 m/s for a rate redrawn every second)::
 
 with the exact integrated-OU process noise of :func:`_markov_blocks` (correlated position / rate
 noise: over 0.1 s the position variance grows by about sigma_b^2 dt^2, not s^2 dt). The rangers see
-the rates through the cross-covariance. On the ground b = 0 with its N(0, sigma_b^2) prior.
-Measured (benchmarks.bench_ekf, 40 seeds x 300 s, scenario one / two): random walk 0.32 / 0.77 m
-RMSE, 95.6 / 91.4 % in 2-sigma; tau = 0.5 s 0.38 / 0.69 m, 92.3 / 88.3 %; tau = 0.25 s 0.53 / 0.67
-m -- not better and less consistent (the true rate jumps each second, the exponential correlation
-does not capture that), hence the default tau = 0. ``filterpy``'s
+the rates through the cross-covariance. On the ground b = 0 with its N(0, sigma_b^2) prior. A
+relocalisation (below) replaces the pose and its covariance but keeps the rates and their variance (their
+correlation with the replaced pose is dropped): the odometry's drift rate does not change because the
+pose estimate jumped. A white floor ``drift_white_frac`` = 0.3 of the diffusion is added on x, y, yaw
+(the exponential correlation is only an approximation of the autopilot's drift).
+
+Measured (benchmarks.bench_ekf, 20 seeds x 300 s, scenario one / two; position RMSE, yaw RMSE, in
+2-sigma, runs above 1 m, max error): random walk (tau = 0) 0.135 / 0.186 m, 3.12 / 4.42 deg, 98.5 / 96.9 %,
+4 / 10 runs, 1.59 / 2.20 m; tau = 0.5 s without the white floor 0.134 / 0.276 m, 2.99 / 4.00 deg,
+95.8 / 92.7 %, 6 / 5 runs, 2.22 / 7.11 m (over-confident between rate changes: a door's edge fed
+the rates, 10 deg/s of yaw rate, and scenario two ran away by 7 m); tau = 0.5 s with the floor 0.3 (default)
+0.139 / 0.169 m, 3.05 / 3.37 deg, 97.7 / 96.2 %, 4 / 7 runs, 2.05 / 1.48 m. tau = 0.5 s (no floor) with
+the soft max-range update widened to ``max_range_sigma_m`` = 1 m: 0.208 / 0.171 m, 3.74 / 3.37 deg,
+94.7 / 92.7 %, 3 / 10 runs, 5.15 / 1.55 m (worse). A reset of the rates whenever one leaves +-3 sigma_b
+changed nothing measurable (the 7 m run had 2 sigma_b). With the default model, each measured worse: floor
+0.5 0.247 / 0.523 m, 3.03 / 10.66 deg, 1 / 7 runs, 4.88 / 9.39 m (one run lost its yaw by 74 deg);
+``range_sigma_m`` = 0.02 m 0.216 / 0.171 m, 4.12 / 3.34 deg, 6 / 6 runs, 5.63 / 2.26 m; the relocaliser's
+window chained with the estimated rates (set k at age tau_k moved by b tau_k) 0.290 / 0.318 m, 3.41 / 8.12
+deg, 6 / 6 runs, 6.67 / 10.22 m (a wrong rate now corrupts the window as well); ``reloc_span_yaw_deg`` up
+to 40 deg 0.156 / 0.167 m, 3.46 / 3.18 deg, 6 / 6 runs, 3.06 / 1.43 m. An earlier session (40 seeds x 300 s, an
+older filter and benchmark, the rates reset at every relocalisation): random walk 0.32 / 0.77 m,
+95.6 / 91.4 %; tau = 0.5 s 0.38 / 0.69 m, 92.3 / 88.3 %; tau = 0.25 s 0.53 / 0.67 m. ``filterpy``'s
 :class:`~filterpy.kalman.ExtendedKalmanFilter` holds x, P and runs ``predict`` (with the nonlinear
 ``predict_x`` above) and ``update``.
 
@@ -194,8 +211,8 @@ class EkfConfig:
     drift_tau_s : float
         Correlation time of the drift *rate* (Gauss-Markov state of the filter), s. The rate's
         stationary standard deviation is :math:`s_p / \sqrt{2\tau}` (m/s), so that the diffusion
-        stays :math:`s_p^2`; 0.5 s matches a rate redrawn every second (0.2 m/s). 0 (default) is
-        the white random walk :math:`Q = s_p^2\,dt` with the rate states unused (measured better in
+        stays :math:`s_p^2`; 0.5 s (default) matches a rate redrawn every second (0.2 m/s). 0 is
+        the white random walk :math:`Q = s_p^2\,dt` with the rate states unused (measured worse in
         closed loop, see the module docstring).
     drift_white_frac : float
         White-noise floor on x, y, yaw as a fraction of the diffusion (model mismatch of the
@@ -277,8 +294,8 @@ class EkfConfig:
 
     drift_sigma_m_per_sqrt_s: float = 0.2
     drift_yaw_sigma_deg_per_sqrt_s: float = 5.0
-    drift_tau_s: float = 0.0
-    drift_white_frac: float = 0.0
+    drift_tau_s: float = 0.5
+    drift_white_frac: float = 0.3
     ground_sigma_m_per_sqrt_s: float = 0.0
     ground_yaw_sigma_deg_per_sqrt_s: float = 0.0
     initial_sigma_m: float = 0.5
@@ -847,7 +864,7 @@ class RangerEkf:
         ``reloc_margin``: no jump to a look-alike place), and if :math:`J(x) - J(h^*) >` ``reloc_margin``
         the estimate becomes :math:`h^*` and P the spread
         of the fine grid's weights :math:`w \propto \exp(-J / 2)` plus the fine step squared per axis
-        (the drift-rate states are reset).
+        (the drift-rate states are kept, their cross-covariance with the pose zeroed).
 
         Drift rate in the window: the odometry yaw drifts at a rate b (NED, rad/s; the harness holds it
         for a second, 5 deg/s standard deviation), so the chained yaw of a set of age tau_k is off by
@@ -921,8 +938,9 @@ class RangerEkf:
         cov = cfg.reloc_cov_scale * ((d * w[:, None]).T @ d + np.diag(step**2))
         ekf.x[:3, 0] = x0 + fine[k]
         ekf.x[2, 0] = wrap_pi(float(ekf.x[2, 0]))
-        self._reset_drift()
         ekf.P[:3, :3] = cov
+        ekf.P[:3, 3:] = 0.0  # the rates are kept, their correlation with the replaced pose is not
+        ekf.P[3:, :3] = 0.0
         self.n_relocalised += 1
         return True
 

@@ -111,7 +111,9 @@ def test_max_range_rules(map_one: KnownMap) -> None:
 def test_prediction_with_rotated_odometry_frame(map_one: KnownMap) -> None:
     # the odometry frame is rotated by 40 deg and offset against the world; the vehicle flies 2 m
     # north-east in the world while turning: the EKF must move the same way, whatever the odometry yaw.
-    ekf = make_ekf(map_one, (0.0, 0.0), math.radians(45.0), initial_sigma_m=0.01, initial_yaw_sigma_deg=0.1)
+    # (the white random-walk drift model, tau = 0, whose process noise is checked at the end)
+    ekf = make_ekf(map_one, (0.0, 0.0), math.radians(45.0), initial_sigma_m=0.01, initial_yaw_sigma_deg=0.1,
+                   drift_tau_s=0.0)
     e = math.radians(40.0)  # odometry yaw error (rotation of its frame)
     b = np.array([3.0, -7.0])  # odometry offset, NED
     ce, se = math.cos(e), math.sin(e)
@@ -218,8 +220,10 @@ def test_markov_blocks_diffusion_and_short_term_correlation() -> None:
 def test_drift_rate_state_observed_through_rangers(map_one: KnownMap) -> None:
     # hovering in the south-west corner, heading 45 deg off both walls, while the odometry creeps at a
     # constant 0.1 m/s north-east: the rate states converge on it and the position stays on the truth
+    # (the pure Gauss-Markov model: the default white floor takes part of a constant drift as position noise)
     tx, ty, tz, tyaw = -4.5, -1.2, 1.3, math.radians(135.0)
-    ekf = make_ekf(map_one, (tx, ty), tyaw, initial_sigma_m=0.05, initial_yaw_sigma_deg=1.0, drift_tau_s=0.5)
+    ekf = make_ekf(map_one, (tx, ty), tyaw, initial_sigma_m=0.05, initial_yaw_sigma_deg=1.0, drift_tau_s=0.5,
+                   drift_white_frac=0.0)
     ekf._z_init = True
     ranges = truth_ranges(map_one, tx, ty, tz, tyaw)
     yaw_ned = math.pi / 2 - tyaw
@@ -327,3 +331,32 @@ def test_large_relocalisation_jump_needs_a_second_search(map_one: KnownMap) -> N
     assert not ekf._confirmed(big, big, p_inv, step)
     ekf.predict_odometry(1.0, 0.3, 0.0, math.pi / 2, True)
     assert not ekf._confirmed(big, big, p_inv, step)
+
+
+def test_relocalisation_keeps_the_drift_rate_estimate(map_one: KnownMap) -> None:
+    # the scan window is filled while hovering, spinning, near the south-west corner; the estimate is then put
+    # 0.3 m off with a drift-rate estimate in the state: the search jumps back to the truth and replaces the
+    # pose and its covariance, but the odometry's drift rate does not change because the pose estimate jumped
+    truth = (-4.6, -1.4, 1.3, math.radians(30.0))
+    ekf = make_ekf(map_one, truth[:2], truth[3], initial_sigma_m=0.05, initial_yaw_sigma_deg=1.0, drift_tau_s=0.5,
+                   reloc_sigma_m=10.0, reloc_yaw_sigma_deg=90.0, reloc_bad_readings=99,  # no trigger: window only
+                   reloc_confirm_mahal=10.0)
+    ekf._z_init = True
+    for k in range(31):
+        t = k / 30.0
+        tyaw = truth[3] + math.radians(30.0) * t
+        ekf.predict_odometry(t, 0.0, 0.0, math.pi / 2 - tyaw, True)
+        if k % 3 == 0:
+            ekf.update_rangers(t, truth_ranges(map_one, truth[0], truth[1], truth[2], tyaw), 0.0, 0.0)
+    rates = np.array([0.08, -0.05, math.radians(2.0)])
+    ekf._ekf.x[:2, 0] += (0.3, -0.2)
+    ekf._ekf.x[3:, 0] = rates
+    ekf._ekf.P[:3, :3] = np.diag([0.15**2, 0.15**2, math.radians(2.0) ** 2])
+    ekf._ekf.P[:3, 3:] = ekf._ekf.P[3:, :3] = 0.001
+    p_rates = ekf.full_covariance[3:, 3:]
+    assert ekf.relocalise()
+    x, y, _, _ = ekf.pose
+    assert math.hypot(x - truth[0], y - truth[1]) < 0.1
+    np.testing.assert_allclose(ekf.drift_rate, rates)
+    np.testing.assert_allclose(ekf.full_covariance[3:, 3:], p_rates)
+    np.testing.assert_array_equal(ekf.full_covariance[:3, 3:], 0.0)
