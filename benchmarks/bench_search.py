@@ -14,6 +14,47 @@ seeds fly the lawnmower baseline (:func:`companion.planner.lawnmower.lawnmower_p
 
 Printed: ABT episodes/s and ms per decision (whole ``decide``), process peak RSS, and per target the
 success rate within 600 s and the median (IQR) time to find.
+
+Measurements (option A, 2000 episodes/decision; success within 600 s, median time to find; the machine
+was shared with another benchmark, so the ms/decision are upper bounds)
+-------------------------------------------------------------------------------------------------------
+20 seeds before this search model's heuristic rework (mean estimator, ucb_c 10): P1 100 %, 31.5 s;
+P2 95 %, 165 s; scenario two (10 seeds) P3 40 %, 216 s; P4 80 %, 235 s. Lawnmower: 63.5, 277, 390, 102 s.
+Diagnosis: the leaf heuristic promised ``|c_F|`` more per step than any history could keep (``h = H``,
+no step costs), so the deepest subtree looked the worst and the root values sat within ~10 of each other;
+and in the open-loop tree the pose noise spread a history by ``0.2 m sqrt(depth)``, so three turns and three
+Forwards through a 1.4 m door hit in 36 % of the histories.
+
+Scenario two, 10 seeds, ABT only (each change on top of the previous row):
+
+=============================================================  ===============  ===============
+change                                                         P3               P4
+=============================================================  ===============  ===============
+before                                                         40 %, 216 s      80 %, 235 s
+max estimator instead of the mean (alone)                      70 %, 354 s      80 %, 272 s
+8000 episodes/decision instead of 2000 (alone, 6 seeds)        33 %, 426 s      83 %, 213 s
+ucb_c 50 / 150 instead of 10 (alone)                           60 / 50 %        60 / 70 %
+legal mask: no nominal-hit Forward / Go-up / Go-down           50 %, 384 s      60 %, 234 s
++ consistent heuristic (``K = c_F / (1 - gamma)``)             70 %, 239 s      70 %, 278 s
++ the four horizontal rangers in the observation               70 %, 351 s      90 %, 210 s
++ max estimator                                                90 %, 290 s      90 %, 102 s
++ hit risk ``rho`` in the field (ucb_c 10)                     100 %, 240 s     100 %, 385 s
+  same with the mean estimator                                 80 %, 363 s      100 %, 254 s
+  same with ucb_c 30 (the default)                             90 %, 303 s      100 %, 232 s
+=============================================================  ===============  ===============
+
+Scenario one, P1, 10 seeds, everything above: max estimator with ucb_c 10 took a median 68 s (100 %)
+against 34 s with the mean and 36 s with max and ucb_c 30, the default (the max with ucb_c 10 locks onto an
+action after two visits of the others; at c 30 the others get their share).
+
+20 seeds, the defaults (``python -m benchmarks.bench_search --seeds 20``): P1 100 %, 34.0 s (IQR 22-41);
+P2 100 %, 118.5 s (98-162); P3 90 %, 313 s (167-462); P4 95 %, 151 s (63-286). Lawnmower 63.5, 277, 378,
+105.5 s. 20-41 ms/decision; peak RSS of this process 313 MB with a warm numba cache (as before the change;
+about 355 MB in the first run after an edit, which recompiles), 233 MB for one policy flying scenario two.
+Left: near a wall (clearance 0.25-0.3 m) every search action hits in ~40 % of the model's histories (the
+pose noise), and this simulator's reflex only refuses moves, so a UAV that drifted there can stay for
+minutes (P3, seed 8: 200 s beside the office wall); P4 is found later than by the lawnmower, whose fixed
+path happens to pass it early.
 """
 
 from __future__ import annotations
@@ -51,7 +92,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--episodes", type=int, default=2000, help="ABT episodes per decision")
     ap.add_argument("--reward", choices=("A", "B"), default="A")
-    ap.add_argument("--ucb-c", type=float, default=10.0)
+    ap.add_argument("--ucb-c", type=float, default=30.0)
     ap.add_argument("--altitude", type=float, default=1.5)
     ap.add_argument("--t-max", type=float, default=600.0)
     ap.add_argument("--scenarios", nargs="*", default=[c[0] for c in CASES])

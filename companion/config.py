@@ -287,7 +287,7 @@ class PlannerConfig:
     time_budget_s: float = _opt(None, "ABT wall-time budget per decision step in realtime (< mission.t_f_s), s",
                                 gt=0.0, auto="0.8 * mission.t_f_s")
     discount: float = _opt(0.95, "discount factor gamma", gt=0.0, lt=1.0)
-    ucb_c: float = _opt(10.0, "UCB exploration constant c (rewards are in the hundreds)", ge=0.0, le=1000.0)
+    ucb_c: float = _opt(30.0, "UCB exploration constant c (rewards are in the hundreds)", ge=0.0, le=1000.0)
     max_depth: int = _opt(90, "longest simulated history, steps", ge=1, le=100_000)
     share_confidence: float = _opt(0.9, "lambda: fraction of particles removed on a peer's explored cell",
                                    ge=0.0, le=1.0)

@@ -96,7 +96,7 @@ def test_new_cells_rewarded_once(model_a: SearchModel) -> None:
     m = model_a
     s = m.encode(0.0, 1.0, 1.5, math.radians(90), _far_cell(m))
     s2, o, r, t = _steps(m, s, sm.HOVER, 1)[0]
-    assert not t and r > 0 and (r + 10) % 60 == 0 and (o >> 3) > 0  # new cells: +60 each, obs names one
+    assert not t and r > 0 and (r + 10) % 60 == 0 and (o >> 11) > 0  # new cells: +60 each, obs names one
     _s3, _o3, r3, _t = _steps(m, int(s2), sm.HOVER, 1, seed=1)[0]
     assert r3 <= r - 60 or r3 == -10  # the history's bitset: not paid twice for the same cells
 
@@ -163,7 +163,7 @@ def test_heuristic_finite_and_larger_near_unexplored(world) -> None:
 
 
 def _policy(world, **kw) -> AbtPolicy:
-    return AbtPolicy(*world, ActionSpeeds(), episodes_per_step=600, ucb_c=10.0, n_particles=300, **kw)
+    return AbtPolicy(*world, ActionSpeeds(), episodes_per_step=600, n_particles=300, **kw)
 
 
 def test_policy_avoids_wall_and_prefers_unexplored(world) -> None:
@@ -179,7 +179,7 @@ def test_policy_avoids_wall_and_prefers_unexplored(world) -> None:
     for yaw, least, most in ((math.pi, 4, 5), (0.0, 0, 0)):
         forward = 0
         for seed in range(3, 8):
-            pol = AbtPolicy(*world, ActionSpeeds(), episodes_per_step=2000, ucb_c=10.0, n_particles=300, seed=seed)
+            pol = AbtPolicy(*world, ActionSpeeds(), episodes_per_step=2000, n_particles=300, seed=seed)
             pol.observe([c for c in range(g.n_cells) if g.centers_m[c, 0] > -3.0], False)
             forward += pol.decide(Pose(0.0, 1.0, 1.5, yaw)) is Action.FORWARD
         assert least <= forward <= most, (yaw, forward)
@@ -225,11 +225,57 @@ def test_heuristic_discounts_turns_away_from_the_path(world) -> None:
     iz = int(np.argmin(np.abs(m.z_levels - z)))
     best = float(m.hdir[i, j, iz])
     assert np.isfinite(best)
-    toward = m.heuristic(m.encode(x, y, z, best, _far_cell(m)))
-    away = m.heuristic(m.encode(x, y, z, best + math.pi, _far_cell(m)))
+    k = REWARDS["A"]["forward"] / (1.0 - m.discount)  # the step costs of the path and the continuation
+    toward = m.heuristic(m.encode(x, y, z, best, _far_cell(m))) - k
+    away = m.heuristic(m.encode(x, y, z, best + math.pi, _far_cell(m))) - k
     assert toward == pytest.approx(m.hfield[i, j, iz], rel=0.05)  # facing the path (5 deg yaw bins)
     # facing away: 180 deg less the pi/8 slack, at 30 deg per turn, each turn worth a factor gamma
     assert away == pytest.approx(m.hfield[i, j, iz] * m.discount ** ((math.pi - math.pi / 8) / math.radians(30.0)))
+
+
+def test_heuristic_consistent_along_the_path(world) -> None:
+    # open floor, the only unexplored cells 5 m north: one nominal Forward towards them keeps the value,
+    # h(s) = c_F + gamma h(s'), so a deeper history is not worth less than the leaf's promise
+    for option in ("A", "B"):
+        m = SearchModel(*world, reward_option=option)
+        c = m.grid.centers_m
+        m.set_explored(np.flatnonzero(c[:, 1] < 6.0))
+        m.refresh()
+        cell = _far_cell(m)
+        h0 = m.heuristic(m.encode(0.0, 0.0, 1.5, math.radians(90), cell))
+        h1 = m.heuristic(m.encode(0.0, 0.8, 1.5, math.radians(90), cell))
+        assert h0 == pytest.approx(REWARDS[option]["forward"] + m.discount * h1, rel=0.02)
+
+
+def test_heuristic_field_prices_the_hit_risk(model_a: SearchModel) -> None:
+    m = model_a
+    c = m.clear_cm[::2, ::2, :] / 100.0 - m.uav_radius_m
+    free = m.h_free
+    # -ln(1 - P(|N(0, 0.2)| > c - r)): nil in the open, large where the drift reaches the safety radius
+    assert m._h_risk[free & (c > 0.6)].max() < 1e-2
+    assert m._h_risk[free & (c < 0.1)].min() > 0.5
+
+
+def test_ranger_observation(model_a: SearchModel) -> None:
+    m = model_a
+    cell = _far_cell(m)
+    ranges = lambda o: [(o >> (3 + 2 * k)) & 3 for k in range(4)]  # noqa: E731  front, left, back, right
+    # open floor: every ranger reads "far" (bin 3)
+    s = m.encode(0.0, 1.0, 1.5, math.radians(90), cell)
+    assert all(ranges(o) == [3, 3, 3, 3] for _s2, o, _r, _t in _steps(m, s, sm.TURN_LEFT, 20))
+    # facing the pillar 0.6 m north (its face at ~2.25 m): the front ranger reads near, the back one far
+    s = m.encode(-2.0, 1.65, 1.5, math.radians(90), cell)
+    out = [ranges(o) for _s2, o, _r, t in _steps(m, s, sm.TURN_LEFT, 200, seed=1) if not t]
+    assert np.mean([r[0] < 3 for r in out]) > 0.5 and np.mean([r[2] == 3 for r in out]) > 0.9
+
+
+def test_legal_forward_not_into_a_wall(model_a: SearchModel) -> None:
+    m = model_a
+    cell = _far_cell(m)
+    into = m.legal_actions(m.encode(-2.0, 1.65, 1.5, math.radians(90), cell))  # nominal Forward hits the pillar
+    away = m.legal_actions(m.encode(-2.0, 1.65, 1.5, math.radians(-90), cell))
+    assert not into[sm.FORWARD] and into[sm.TURN_LEFT] and into[sm.HOVER]
+    assert away[sm.FORWARD]
 
 
 def _lattice_index(m: SearchModel, x: float, y: float, z: float) -> tuple[int, int, int]:

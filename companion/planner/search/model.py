@@ -43,8 +43,18 @@ inside jitted code), which the solver seeds.
 
 Observations
 ------------
-``obs = detected | collision << 1 | out_of_zone << 2 | (first_new_cell + 1) << 3`` where
+``obs = detected | collision << 1 | out_of_zone << 2 | ranges << 3 | (first_new_cell + 1) << 11`` where
 ``first_new_cell`` is the smallest id among the cells newly explored by this step (``-1``: none).
+
+* Ranges: the paper's local observation includes "the distance from the surrounding obstacles in the
+  map" (the multi-ranger). ``ranges`` holds the four horizontal rangers (front, left, back, right, 2 bits
+  each) at the new pose, binned ``[0, 0.25), [0.25, 0.5), [0.5, 0.75), >= 0.75`` m (:func:`_ranges`, marched
+  on the clearance lattice). Far from obstacles all read "far" and do not split the tree; near walls and
+  doors they separate the histories by where the pose noise put them, so the tree plans closed-loop where
+  a hit is possible instead of open-loop on a position spread that grows ``0.2 m sqrt(depth)``. Without
+  them an open-loop plan of three turns and three Forwards through a 1.4 m door (scenario two) hit in
+  36 % of the histories (mean estimator, ucb_c 10: P4 found in 7 of 10 runs without them, 9 of 10 with them;
+  P3 7 of 10 either way).
 
 * Footprint: the camera looks down (70 deg HFOV, 4:3), image width across the body. A point
   ``p`` is in view when, in the body frame ``(f, l) = R(-psi) (p - (x, y))``,
@@ -83,29 +93,47 @@ the action costs ``c``: Forward -10 / -3, Turns -10 / -5, Go-up and Go-down -10 
 
 Heuristic
 ---------
-``h(s) = max_u gamma^(d(s, u) / (v_x t_f)) U(u) / (1 - gamma^k_c)``, ``U(u) = 60 + 300 p_0 b(u)``, over
-unexplored searchable cells ``u``, with ``d`` the collision-free path length (8-connected Dijkstra on a
-``2 q`` lattice of the altitude levels, computed in -log space:
-``cost = -ln(U(u) / (1 - gamma^k_c)) + (d / v_x t_f) (-ln gamma)``), ``b`` the target belief and
-``k_c = cell / (v_x t_f)``. The lattices of the altitude levels are joined column-wise (a Go-up or
-Go-down costs one step, ``-ln gamma``), so a level whose way out is under a lintel still sees the cells
-beyond it through the level below. It is the discounted value of reaching the nearest valuable unexplored cell
-and then exploring one new cell every ``k_c`` steps (an optimistic continuation, as UCB wants), larger
-near unexplored belief mass. Without the continuation factor its gradient, ``(1 - gamma) h`` per step,
-was below the noise of the action values and the UAV wandered once its surroundings were explored.
-It is recomputed whenever the explored set or the belief changes (:meth:`SearchModel.refresh`).
+``h(s) = K + gamma^n_turn H(x, y, z)`` with ``K = c_F / (1 - gamma)`` (``c_F`` the Forward cost) and
+``H(p) = max_u gamma^(d(p, u) / (v_x t_f)) rho(p, u) U(u) / (1 - gamma^k_c)``, ``U(u) = 60 + 300 p_0 b(u)``,
+over unexplored searchable cells ``u``, with ``d`` the collision-free path length (8-connected Dijkstra on a
+``2 q`` lattice of the altitude levels, computed in -log space), ``b`` the target belief and
+``k_c = cell / (v_x t_f)``. ``rho`` is the probability of no hit along the path: from a lattice point of
+clearance ``c`` a manoeuvre hits with ``p(c) = P(|N(0, sigma_xy)| > c - r) = erfc((c - r) / (sigma_xy sqrt 2))``,
+so a lattice step of length ``l`` costs::
+
+    (l / (v_x t_f)) (-ln gamma - ln(1 - p(c)))            (-ln rho: the hits, their penalty left out)
+
+and a source costs ``-ln(U(u) / (1 - gamma^k_c))``. The lattices of the altitude levels are joined column-wise
+(a Go-up or Go-down costs one step, ``-ln gamma``), so a level whose way out is under a lintel still sees the
+cells beyond it through the level below. It is recomputed whenever the explored set or the belief changes
+(:meth:`SearchModel.refresh`).
+
+``K + H`` is the discounted value of flying the path, every step costing ``c_F``, and then exploring one new
+cell every ``k_c`` steps (an optimistic continuation, as UCB wants; without it the gradient
+``(1 - gamma) H`` per step was below the noise of the action values and the UAV wandered once its surroundings
+were explored). With ``K`` the heuristic is consistent along the path, ``h(s) = c_F + gamma h(s')``; without
+it (``h = H``) every step of a deeper history lost ``|c_F|`` against the leaf's promise, so the subtree of
+the most visited action (the deepest) looked the worst and the root values sat within ~10 of each other.
+``rho`` tells the field that a door or a corridor costs hits under the pose noise, which the tree sees only
+a few steps deep; without it the UAV stalled in front of doors (scenario two, max estimator, ucb_c 10: P3 and
+P4 found in 9 of 10 runs without it, 10 of 10 with it).
 
 The field ``H(x, y, z)`` ignores the heading, but only Forward translates, so a UAV facing away from the
 path must turn first. The heuristic therefore discounts ``H`` by the turns needed to face the field's
 steepest ascent ``psi*`` (the best of the 8 lattice neighbours; none at the field's sources)::
 
-    h(s) = gamma^n_turn H(x, y, z),    n_turn = max(0, |wrap(psi - psi*)| - pi / 8) / (v_psi t_f)
+    n_turn = max(0, |wrap(psi - psi*)| - pi / 8) / (v_psi t_f)
 
 (the ``pi / 8`` slack covers the 45 deg quantisation of ``psi*``, so the bound stays optimistic). Without it
 the root action values differed by less than their noise whenever the UAV faced across or away from the
 path (the first action's effect is a turn, whose value only shows two or three steps deeper than the
 2000-episode tree reliably sees), and in scenario one the UAV wandered in explored space instead of
 entering the north-east room (P2 found in 6 of 10 runs; 9 of 10 with the term).
+
+Legal actions
+-------------
+Forward, Go-up and Go-down are illegal where their noise-free move is a hit (:func:`jit_legal`), so the
+search does not spend the first visits of every new node near a wall on sure collisions.
 """
 
 from __future__ import annotations
@@ -142,6 +170,8 @@ FORWARD, TURN_LEFT, TURN_RIGHT, HOVER, GO_UP, GO_DOWN = 0, 1, 2, 3, 4, 5
 N_ACTIONS = 6
 YAW_BITS = 7
 Z_BITS = 3
+_RANGE_BIN_M = 0.25
+_RANGE_BINS = 4
 
 #: The paper's reward table (Sec. IV-F), per option.
 REWARDS: dict[str, dict[str, float]] = {
@@ -156,7 +186,7 @@ REWARDS: dict[str, dict[str, float]] = {
  _ALIAS_A, _ALIAS_B, _NT, _HX, _HY, _HF) = range(21)
 # fl layout
 (_X0, _Y0, _Q, _GX0, _GY0, _CELL, _VX, _VPSI, _VZ, _SXY, _SPSI, _TANH, _TANV, _PD0, _ZGOOD, _ZMIN, _DYAW,
- _R_DET, _R_NEW, _R_HIT, _R_OUT, _GAMMA, _RHIT) = range(23)
+ _R_DET, _R_NEW, _R_HIT, _R_OUT, _GAMMA, _RHIT, _KSTEP) = range(24)
 
 
 def divided_zone(grid: ExplorationGrid, index: int, n_uavs: int, axis: str = "x") -> tuple[float, float, float, float]:
@@ -227,6 +257,52 @@ def _p_detect(fl, z):
 
 
 @numba.njit(cache=True)
+def _first_hit(fl, clear, ix, iy, iz, jx, jy, iz2):
+    """First lattice point ``k`` of the move ``(ix, iy, iz) -> (jx, jy, iz2)`` that is a hit, -1 if none.
+
+    The points ``p_k`` are sampled every lattice step at the new altitude; ``p_k`` is a hit when
+    ``c(p_k) < min(r_hit, c(p_0))`` (module docstring).
+    """
+    lim = min(fl[_RHIT], float(clear[ix, iy, iz]))
+    n = max(abs(jx - ix), abs(jy - iy))
+    for k in range(n + 1):
+        kx = ix + round((jx - ix) * k / max(n, 1))
+        ky = iy + round((jy - iy) * k / max(n, 1))
+        if clear[kx, ky, iz2] < lim:
+            return k
+    return -1
+
+
+@numba.njit(cache=True)
+def _ranges(ints, fl, clear, ix, iy, iz, psi):
+    """Binned ranges of the four horizontal rangers (front, left, back, right) at a lattice pose.
+
+    Each ray is marched by the clearance (sphere tracing: ``t <- t + c(p + t u)``, at least one lattice
+    step) until the clearance falls below one lattice step (the obstacle) or ``t`` reaches ``R``; its bin is
+    ``min(N_R - 1, floor(t / dR))`` (``_RANGE_BIN_M``, ``_RANGE_BINS``), 2 bits per ranger.
+    """
+    q = fl[_Q]
+    r_max = _RANGE_BIN_M * (_RANGE_BINS - 1)
+    code = 0
+    for k in range(4):
+        ang = psi + 0.5 * math.pi * k
+        ux = math.cos(ang)
+        uy = math.sin(ang)
+        t = 0.0
+        while t < r_max:
+            kx = ix + round(t * ux / q)
+            ky = iy + round(t * uy / q)
+            if kx < 0 or ky < 0 or kx >= ints[_NX] or ky >= ints[_NY]:
+                break
+            c = 0.01 * clear[kx, ky, iz]
+            if c < q:
+                break
+            t += c
+        code |= min(_RANGE_BINS - 1, int(t / _RANGE_BIN_M)) << (2 * k)
+    return code
+
+
+@numba.njit(cache=True)
 def jit_step(data, s, a):
     """Generative step ``(s, a) -> (s', o, r, terminal)`` of the search model (module docstring)."""
     ints, fl, cost, clear, zone, explored, searchable, target_cells, alias, _hfield, _hdir = data
@@ -267,16 +343,12 @@ def jit_step(data, s, a):
     jy = round((y2 - fl[_Y0]) / q)
     if jx < 0 or jy < 0 or jx >= ints[_NX] or jy >= ints[_NY] or zone[jx, jy] == 0:
         return np.int64(s), np.int64(4), r + fl[_R_OUT], False
-    # collision: every lattice point along the move at the new altitude, O(1) lookups. A point is a hit when
-    # its clearance is below r_hit and below the start's: c(p_k) < min(r_hit, c(p_0)) (module docstring)
-    lim = min(fl[_RHIT], float(clear[ix, iy, iz]))
-    n = max(abs(jx - ix), abs(jy - iy))
-    for k in range(n + 1):
-        kx = ix + round((jx - ix) * k / max(n, 1))
-        ky = iy + round((jy - iy) * k / max(n, 1))
-        if clear[kx, ky, iz2] < lim:
-            s2 = _pack(ints, kx, ky, iyaw2, iz2, it, 1, seen)
-            return s2, np.int64(2), r + fl[_R_HIT], True
+    # collision: every lattice point along the move at the new altitude, O(1) lookups (module docstring)
+    k = _first_hit(fl, clear, ix, iy, iz, jx, jy, iz2)
+    if k >= 0:
+        n = max(abs(jx - ix), abs(jy - iy), 1)
+        s2 = _pack(ints, ix + round((jx - ix) * k / n), iy + round((jy - iy) * k / n), iyaw2, iz2, it, 1, seen)
+        return s2, np.int64(2), r + fl[_R_HIT], True
     # --- observation: explored cells and detection in the footprint at the new pose
     z = fl[_ZMIN] + iz2 * fl[_VZ]
     xq = fl[_X0] + jx * q
@@ -307,7 +379,7 @@ def jit_step(data, s, a):
                 r += fl[_R_NEW]
                 if first < 0:
                     first = cid
-    obs = (first + 1) << 3
+    obs = _ranges(ints, fl, clear, jx, jy, iz2, psi2) << 3 | (first + 1) << 11
     tc = target_cells[it]
     tr = tc // ncols
     tcol = tc - tr * ncols
@@ -321,8 +393,9 @@ def jit_step(data, s, a):
 
 @numba.njit(cache=True)
 def jit_heuristic(data, s):
-    """``h(s) = gamma^n_turn(s) H(x, y, z)``: the path value, discounted by the turns to face the path.
+    """``h(s) = K + gamma^n_turn(s) H(x, y, z)``: the path value, discounted by the turns to face the path.
 
+    ``K = c_F / (1 - gamma)`` (the step costs of the path and the continuation, module docstring),
     ``n_turn = max(0, |wrap(psi - psi*)| - pi / 8) / (v_psi t_f)`` with ``psi*`` the direction of the
     field's steepest ascent (:meth:`SearchModel.refresh`); 0 when terminal.
     """
@@ -339,34 +412,45 @@ def jit_heuristic(data, s):
     h = hfield[i, j, iz]
     d = hdir[i, j, iz]
     if np.isnan(d):  # a source of the field (or unreachable): no heading to face
-        return h
+        return fl[_KSTEP] + h
     dpsi = abs((iyaw * fl[_DYAW] - d + math.pi) % (2.0 * math.pi) - math.pi)
     n_turn = max(0.0, dpsi - math.pi / 8.0) / fl[_VPSI]
-    return h * fl[_GAMMA] ** n_turn
+    return fl[_KSTEP] + h * fl[_GAMMA] ** n_turn
 
 
 @numba.njit(cache=True)
 def jit_legal(data, s, out):
-    """Legal mask: all search actions, minus Go-up at the top level and Go-down at the bottom one.
+    """Legal mask: the search actions whose noise-free move is not a hit and stays in the altitude band and zone.
 
-    Altitude is exact, so it is a function of the action history, as the solver's legality rule needs.
+    The nominal move of Forward (``v_x t_f`` along the heading), Go-up and Go-down (``+-v_z t_f``, tested at
+    the new altitude as :func:`jit_step` does) is checked with :func:`_first_hit`; the turns and Hover have no
+    nominal translation. The belief node takes its mask from the state that created it (the real pose at the
+    root), so this prunes the search, as TAPIR's RockSample prunes by its legal actions; the other particles
+    of a node still pay the hit penalty of :func:`jit_step` when their noisy move hits.
     """
-    ints = data[0]
-    _ix, _iy, _iyaw, iz, _it, done, _seen = _fields(ints, s)
+    ints, fl, _cost, clear, zone = data[0], data[1], data[2], data[3], data[4]
+    ix, iy, iyaw, iz, _it, done, _seen = _fields(ints, s)
     out[:] = done == 0
-    if done == 0:
-        out[GO_UP] = iz < ints[_NZ] - 1
-        out[GO_DOWN] = iz > 0
+    if done == 1:
+        return
+    out[GO_UP] = iz < ints[_NZ] - 1 and _first_hit(fl, clear, ix, iy, iz, ix, iy, iz + 1) < 0
+    out[GO_DOWN] = iz > 0 and _first_hit(fl, clear, ix, iy, iz, ix, iy, iz - 1) < 0
+    psi = iyaw * fl[_DYAW]
+    q = fl[_Q]
+    jx = ix + round(fl[_VX] * math.cos(psi) / q)
+    jy = iy + round(fl[_VX] * math.sin(psi) / q)
+    inside = 0 <= jx < ints[_NX] and 0 <= jy < ints[_NY]
+    out[FORWARD] = inside and zone[jx, jy] != 0 and _first_hit(fl, clear, ix, iy, iz, jx, jy, iz) < 0
 
 
 @numba.njit(cache=True)
 def _dijkstra_value(free, src_cost, step_cost, level_cost):
     """Max-product value field by Dijkstra in -log space on the altitude levels' 8-connected lattices.
 
-    ``cost(p) = min_u src_cost(u) + k(p, u) step_cost + m(p, u) level_cost`` with ``k`` the horizontal path
-    length in lattice steps (1 or sqrt 2 per move) and ``m`` the number of level changes (Go-up / Go-down
-    between free points of one column); returns ``exp(-cost)`` (0 where unreachable). ``free`` and
-    ``src_cost`` are ``(nx, ny, nz)``.
+    ``cost(p) = min_u src_cost(u) + sum over the path's moves of len(move) step_cost(p') + m(p, u) level_cost``
+    with ``len`` 1 or sqrt 2 lattice steps, ``step_cost(p')`` the cost per lattice step of entering ``p'``
+    and ``m`` the number of level changes (Go-up / Go-down between free points of one column); returns
+    ``exp(-cost)`` (0 where unreachable). ``free``, ``src_cost`` and ``step_cost`` are ``(nx, ny, nz)``.
     """
     nx, ny, nz = free.shape
     cost = np.full((nx, ny, nz), np.inf)
@@ -392,7 +476,7 @@ def _dijkstra_value(free, src_cost, step_cost, level_cost):
                 b = j + dj
                 if a < 0 or b < 0 or a >= nx or b >= ny or not free[a, b, k]:
                     continue
-                nc = cst + step_cost * (d2 if di != 0 and dj != 0 else 1.0)
+                nc = cst + step_cost[a, b, k] * (d2 if di != 0 and dj != 0 else 1.0)
                 if nc < cost[a, b, k]:
                     cost[a, b, k] = nc
                     heapq.heappush(heap, (nc, a, b, k))
@@ -579,6 +663,12 @@ class SearchModel:
         self.hdir = np.full((hx, hy, nz), np.nan)
         self._h_xy = (px[::hf, ::hf], py[::hf, ::hf])
         self._h_step = 2 * q / (sp.v_x_m_s * sp.t_f_s)
+        # risk of a hit per manoeuvre from each heuristic lattice point: the pose noise (per axis N(0, sigma_xy))
+        # carries the UAV past its clearance margin, p = P(|N(0, sigma_xy)| > c - r) = erfc((c - r) / (sigma sqrt 2));
+        # a hit ends the history, so in -log space it adds -ln(1 - p) per manoeuvre (the penalty itself ignored)
+        c_h = self.clear_cm[::hf, ::hf, :] / 100.0 - self.uav_radius_m
+        p_hit = np.array([math.erfc(v / (sigma_xy_m * math.sqrt(2.0))) for v in np.maximum(c_h, 0.0).ravel()])
+        self._h_risk = -np.log1p(-np.minimum(p_hit, 0.999)).reshape(c_h.shape)
         r = self.rewards
         cost = np.array([r["forward"], r["turn"], r["turn"], r["hover"], r["up_down"], r["up_down"]], np.float64)
         tan_h = math.tan(math.radians(hfov_deg) / 2)
@@ -589,7 +679,8 @@ class SearchModel:
         self.fl = np.array([self.x0, self.y0, q, grid.x_min_m, grid.y_min_m, grid.cell_size_m, sp.v_x_m_s * sp.t_f_s,
                             sp.v_psi_rad_s * sp.t_f_s, dz, sigma_xy_m, math.radians(sigma_yaw_deg), self.tan_h,
                             self.tan_v, p_detect, z_good_m, min_altitude_m, self.dyaw, r["detect"], r["new_cell"],
-                            r["hit"], r["out_of_zone"], self.discount, 100.0 * self.uav_radius_m], np.float64)
+                            r["hit"], r["out_of_zone"], self.discount, 100.0 * self.uav_radius_m,
+                            r["forward"] / (1.0 - self.discount)], np.float64)  # last: K = c_F / (1 - gamma)
         self.cost = cost
         self.jit_data = (self.ints, self.fl, self.cost, self.clear_cm, self.zone, self.explored, self.searchable,
                          self.target_cells, self.alias, self.hfield, self.hdir)
@@ -650,7 +741,8 @@ class SearchModel:
         ids = g.cell_ids(np.column_stack([self._h_xy[0].ravel(), self._h_xy[1].ravel()])).reshape(hx, hy)
         # continuing exploration: one new cell every k_c = cell / (v_x t_f) steps, U / (1 - gamma^k_c)
         k_c = g.cell_size_m / self.fl[_VX]
-        step_cost = -math.log(self.discount) * self._h_step
+        # a lattice step entering a point of hit risk p costs (2 q / v_x t_f) (-ln gamma - ln(1 - p))
+        step_cost = self._h_step * (-math.log(self.discount) + self._h_risk)
         src = np.full((hx, hy, nz), np.inf)
         for k in range(nz):
             ok = (ids >= 0) & self.h_free[:, :, k]

@@ -61,7 +61,12 @@ class AbtPolicy:
     time_budget_s : float, optional
         ``planner.time_budget_s`` in realtime; None for the episode budget (lockstep).
     discount, ucb_c : float
-        ``planner.discount``, ``planner.ucb_c``.
+        ``planner.discount``, ``planner.ucb_c`` (30 suits values near 1000; see :mod:`benchmarks.bench_search`).
+    estimator : {'max', 'mean'}
+        The solver's value estimator (:class:`ABTSolver`). ``'max'`` (default) backs up ``V(b) = max_a Q(b, a)``:
+        with the mean, the first visits of every action at each new node (the untried-first rule) drag the
+        values of a deep subtree towards those of a random walk, which near walls and doors means collisions,
+        so the UAV avoided doors (measurements in :mod:`benchmarks.bench_search`).
     max_depth : int
         ``planner.max_depth``.
     share_confidence : float
@@ -95,7 +100,8 @@ class AbtPolicy:
         episodes_per_step: int = 2000,
         time_budget_s: float | None = None,
         discount: float = 0.95,
-        ucb_c: float = 1.0,
+        ucb_c: float = 30.0,
+        estimator: str = "max",
         max_depth: int = 90,
         share_confidence: float = 0.9,
         strategy: str = "independent",
@@ -122,6 +128,7 @@ class AbtPolicy:
         self.episodes_per_step = int(episodes_per_step)
         self.time_budget_s = time_budget_s
         self.ucb_c = float(ucb_c)
+        self.estimator = estimator
         self.max_depth = int(max_depth)
         self.share_confidence = float(share_confidence)
         self.seed = int(seed)
@@ -157,7 +164,7 @@ class AbtPolicy:
         m.root_state = m.encode(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, cell0)
         seed = int(np.random.SeedSequence([self.seed, self._step]).generate_state(1)[0] >> 1)
         solver = ABTSolver(m, seed=seed, ucb_c=self.ucb_c, max_depth=self.max_depth,
-                           min_particles=self.n_particles)
+                           min_particles=self.n_particles, estimator=self.estimator)
         if self.time_budget_s is not None:
             left = self.time_budget_s - (time.perf_counter() - t0)
             solver.improve(time_s=max(left, 1e-3))
