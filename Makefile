@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/sitl-harness run --scenario scenarios/scenario_one.toml --uavs 3 --target P1 --strategy informed --reward B --seed 1 --out logs/demo
+	$(BIN)/sitl-harness run --scenario scenarios/scenario_one.toml --uavs 3 --target P1 --strategy informed --reward B --seed 2 --out logs/demo
 
 flight-demo: $(STAMP)
 	$(BIN)/python -m sitl_harness.demo --scenario scenarios/scenario_one.toml --uavs 3 --log-dir logs

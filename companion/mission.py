@@ -57,8 +57,9 @@ from companion.world import ExplorationGrid, KnownMap
 
 __all__ = ["LAWNMOWER_CLEARANCE_M", "Mission", "MissionResult"]
 #: Lanes keep this far from obstacles: d_c (0.3 m) + half the frame (0.15 m) + one second of the paper's drift
-#: (0.2 m) and some overshoot, so that the reflex has room to act before the frame touches.
-LAWNMOWER_CLEARANCE_M = 0.8
+#: (0.2 m) + the braking of a stop (0.2 m) and a Forward step's overrun of a waypoint, so that the reflex has
+#: room to act before the frame touches (0.8 m measured too little: the first U-turn of start 0 met the wall).
+LAWNMOWER_CLEARANCE_M = 1.0
 #: Land only where nothing is closer than this plus twice the estimate's sigma to the descent column (UAV
 #: half-size 0.25 m and some), m.
 LANDING_CLEARANCE_M = 0.7
@@ -69,6 +70,9 @@ FLOOR_PROBE_RINGS_M = (0.8, 1.6)
 FLOOR_PROBE_POINTS = 8
 #: Once a probe sees the floor, the UAV lands this much farther out: the edge it crossed is behind it, m.
 FLOOR_EDGE_MARGIN_M = 0.35
+#: The floor is checked (and probed for) at this altitude, above the tallest low furniture (1.1 m): the
+#: autopilot's own descent holds its drifting odometry, so the shorter it is the less it drifts, m.
+LANDING_CHECK_ALTITUDE_M = 1.3
 _DOWN = ranger_index("down")
 #: Lockstep: wall seconds to wait for a step's telemetry or camera frame before going on without it.
 LOCKSTEP_WAIT_S = 5.0
@@ -322,8 +326,9 @@ class Mission:
             return action, f"ranges {np.round(self._ranges, 2).tolist()}"
         if self.mesh is None:
             return None
+        # a lost peer is avoided at its last position too: its autopilot's failsafe holds it there, then lands
         peers = {pid: (p.latest.x_m, p.latest.y_m, p.latest.altitude_m)
-                 for pid, p in self.mesh.peers().items() if p.live}
+                 for pid, p in self.mesh.peers().items() if p.latest is not None}
         hit = peer_avoidance_action(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, peers, self.cfg.mesh.peer_safety_m,
                                     self.cfg.mesh.peer_altitude_band_m)
         if hit is None:
@@ -375,13 +380,17 @@ class Mission:
         return not math.isfinite(down_m) or down_m >= self._odom_alt() - FLOOR_TOLERANCE_M
 
     async def _to_clear_floor(self) -> None:
-        """Before landing, make sure the floor is under the UAV; if not (the estimate was off and the spot the
+        """Before landing, lower to :data:`LANDING_CHECK_ALTITUDE_M` over the spot and make sure the floor is under
+        the UAV; if not (the estimate was off and the spot the
         map gave is over furniture, or the map lacks the furniture), try rings of points around, reachable in
         a straight line on the map, until the down ranger sees the floor, and land a little farther out (the
         edge crossed lies behind). Lands where it is, with a fault, when no point shows the floor."""
+        here = self._pose()
+        if here.z_m > LANDING_CHECK_ALTITUDE_M + 0.1:  # lower first: the autopilot's descent drifts as it goes
+            here = Pose(here.x_m, here.y_m, LANDING_CHECK_ALTITUDE_M, here.yaw_rad)
+            await self._hold(lambda: self._odom_alt() < LANDING_CHECK_ALTITUDE_M + 0.1, 10.0, at=here)
         if self._floor_below():
             return
-        here = self._pose()
         log.info("landing: something %.2f m under the UAV, probing for clear floor",
                  self._odom_alt() - float(self._ranges[_DOWN]))
         for radius_m in FLOOR_PROBE_RINGS_M:
@@ -441,10 +450,11 @@ class Mission:
             self._clock_s += dt
             await self._telemetry_until(self._clock_s)
         else:
-            self._next_wall += dt
+            self._next_wall = max(self._next_wall + dt, time.monotonic() - dt)  # late: no burst of missed steps
             await asyncio.sleep(max(0.0, self._next_wall - time.monotonic()))
             if not self.link.link_alive(self.cfg.autopilot.link_loss_timeout_s):
                 await self._link_lost("no telemetry")
+                self._next_wall = time.monotonic()  # the clock goes on from now, not from before the loss
         self._ingest()
         self._share()
 

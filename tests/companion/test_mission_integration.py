@@ -89,8 +89,57 @@ def test_lawnmower_over_p1_finds_and_places_the_tag_without_collision(lawnmower_
     assert log.topic("/uav0/detections") and log.topic("/uav0/explored") and log.topic("/uav0/ekf")
 
 
-@pytest.mark.xfail(strict=True, reason="issue 3 open: the EKF's error reaches 1.04 m at t = 87 s of this flight "
-                   "(goal: never above 1 m); see benchmarks/bench_ekf.py")
+def test_initialisation_hover_holds_the_start_against_odometry_drift(tmp_path: Path) -> None:
+    """The hover after take-off is flown in offboard over the start through the EKF: the autopilot alone would
+    hold its drifting odometry (0.2 m/sqrt(s)) and creep away, into a wall at times; the spawn error (0.5 m)
+    is flown out too, once the rangers have fixed the pose against the walls behind and beside start 0."""
+    import numpy as np
+
+    from sitl_harness.truthlog import read_truth
+
+    cam = free_tcp_base(1)
+    with harness_process(tmp_path, "--clock", "lockstep", "--seed", "5", camera_base_port=cam) as hp:
+        config = _config(tmp_path, hp.base_port, cam, mission__hover_init_s="20", mission__t_max_s="1",
+                         planner__policy='"lawnmower"')
+        proc = _companion(config)
+        out, _ = proc.communicate(timeout=180)
+    assert proc.returncode == 0 and "Traceback" not in out, out
+    poses, events = read_truth(next(hp.log_dir.glob("*.mcap")))
+    t_off = next(e["t_s"] for e in events if e["event"] == "offboard")
+    truth = np.array(poses[0])
+    late = truth[(truth[:, 0] > t_off + 10.0) & (truth[:, 0] < t_off + 19.5)]
+    off_start = np.hypot(late[:, 1] + 3.5, late[:, 2] + 1.0)  # start 0 of scenario one: (-3.5, -1.0)
+    # spawned 1.17 m north of the start with this seed; the hold then tracks the start within the EKF's error
+    # and the position loop's lag behind the drift (about 0.3 m)
+    assert np.hypot(truth[0, 1] + 3.5, truth[0, 2] + 1.0) > 1.0
+    assert len(late) > 50 and off_start.max() < 0.4, (off_start.max(), truth[0, 1:3])
+    assert not [e for e in events if "crash" in e["event"]], events
+
+
+def test_landing_probes_for_clear_floor_when_furniture_is_not_on_the_map(tmp_path: Path) -> None:
+    """A crate that the companion's map lacks stands where the mission ends, beside the start (where the rangers
+    fix the pose): the down ranger sees it under the UAV, so the companion probes around for clear floor and
+    lands beside it, not on it."""
+    import numpy as np
+
+    from sitl_harness.truthlog import read_truth
+
+    world = tmp_path / "hall_with_a_crate.toml"  # the harness's world: scenario one and one more box
+    world.write_text(SCENARIO_ONE.read_text() + '\n[[furniture]]\nname = "crate"\nkind = "crate"\n'
+                     'center_m = [-4.2, -0.35]\nsize_m = [0.9, 0.8]\nheight_m = 0.5\n')
+    cam = free_tcp_base(1)
+    with harness_process(tmp_path, "--clock", "lockstep", "--seed", "3", camera_base_port=cam,
+                         scenario=world) as hp:
+        proc = _companion(_config(tmp_path, hp.base_port, cam, mission__t_max_s="12", planner__policy='"lawnmower"'))
+        out, _ = proc.communicate(timeout=180)
+    assert proc.returncode == 0 and "Traceback" not in out, out
+    assert "probing for clear floor" in out and "landing: clear floor at" in out, out
+    poses, events = read_truth(next(hp.log_dir.glob("*.mcap")))
+    assert not [e for e in events if "crash" in e["event"]], events
+    x, y, z = np.array(poses[0])[-1, 1:4]  # on the ground, off the crate
+    assert z < 0.1 and not (-4.65 - 0.15 < x < -3.75 + 0.15 and -0.75 - 0.15 < y < 0.05 + 0.15), (x, y, z)
+
+
 def test_lawnmower_flight_keeps_the_ekf_in_its_bounds(lawnmower_flight: tuple[str, Path, Path]) -> None:
     import numpy as np
 
