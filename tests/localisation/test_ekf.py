@@ -239,18 +239,20 @@ def test_drift_rate_state_observed_through_rangers(map_one: KnownMap) -> None:
 
 
 def _hover(ekf: RangerEkf, km: KnownMap, truth: tuple[float, float, float, float], seconds: float,
-           rng: np.random.Generator, spin_deg_s: float = 30.0) -> int:
-    """Hover spinning at a true position (as the benchmark flies): odometry at 30 Hz (exact increments),
-    noisy rangers at 10 Hz; returns the number of relocalisations."""
+           rng: np.random.Generator | None, spin_deg_s: float = 30.0, yaw_drift_rad_s: float = 0.0) -> int:
+    """Hover spinning at a true position (as the benchmark flies): odometry at 30 Hz (exact increments but for
+    a NED yaw drifting at ``yaw_drift_rad_s``), rangers at 10 Hz (noisy with ``rng``, exact without); returns the
+    number of relocalisations."""
     tx, ty, tz, yaw0 = truth
     n = 0
-    for k in range(int(seconds * 30)):
+    for k in range(round(seconds * 30)):
         t = k / 30.0
         tyaw = yaw0 + math.radians(spin_deg_s) * t
-        ekf.predict_odometry(t, 0.0, 0.0, math.pi / 2 - tyaw, True)
+        ekf.predict_odometry(t, 0.0, 0.0, math.pi / 2 - tyaw + yaw_drift_rad_s * t, True)
         if k % 3 == 0:
             ranges = truth_ranges(km, tx, ty, tz, tyaw)
-            ranges[:4] = np.where(ranges[:4] < MAX_R, ranges[:4] + rng.normal(0.0, 0.01, 4), MAX_R)
+            if rng is not None:
+                ranges[:4] = np.where(ranges[:4] < MAX_R, ranges[:4] + rng.normal(0.0, 0.01, 4), MAX_R)
             n += ekf.update_rangers(t, ranges, 0.0, 0.0).relocalised
     return n
 
@@ -293,12 +295,7 @@ def test_relocaliser_window_profiles_the_odometry_yaw_drift_rate(map_one: KnownM
                    reloc_sigma_m=10.0, reloc_yaw_sigma_deg=90.0, reloc_bad_readings=99,  # no trigger: window only
                    reloc_rate_steps=3)
     ekf._z_init = True
-    for k in range(31):
-        t = k / 30.0
-        tyaw = truth[3] + math.radians(30.0) * t
-        ekf.predict_odometry(t, 0.0, 0.0, math.pi / 2 - tyaw + b * t, True)
-        if k % 3 == 0:
-            ekf.update_rangers(t, truth_ranges(map_one, truth[0], truth[1], truth[2], tyaw), 0.0, 0.0)
+    _hover(ekf, map_one, truth, 31 / 30, None, yaw_drift_rad_s=b)  # 31 odometry samples, 11 ranger sets
     assert len(ekf._window) == ekf.config.reloc_window
     x_true = np.array([[truth[0], truth[1], wrap_pi(truth[3] + math.radians(30.0))]])
     p_inv = np.eye(3)
@@ -342,12 +339,7 @@ def test_relocalisation_keeps_the_drift_rate_estimate(map_one: KnownMap) -> None
                    reloc_sigma_m=10.0, reloc_yaw_sigma_deg=90.0, reloc_bad_readings=99,  # no trigger: window only
                    reloc_confirm_mahal=10.0)
     ekf._z_init = True
-    for k in range(31):
-        t = k / 30.0
-        tyaw = truth[3] + math.radians(30.0) * t
-        ekf.predict_odometry(t, 0.0, 0.0, math.pi / 2 - tyaw, True)
-        if k % 3 == 0:
-            ekf.update_rangers(t, truth_ranges(map_one, truth[0], truth[1], truth[2], tyaw), 0.0, 0.0)
+    _hover(ekf, map_one, truth, 31 / 30, None)
     rates = np.array([0.08, -0.05, math.radians(2.0)])
     ekf._ekf.x[:2, 0] += (0.3, -0.2)
     ekf._ekf.x[3:, 0] = rates
