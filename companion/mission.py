@@ -370,7 +370,12 @@ class Mission:
         log.info("landing spot: moving %.2f m to (%.2f, %.2f) m, clear of obstacles",
                  math.hypot(x - pose.x_m, y - pose.y_m), x, y)
         spot = Pose(x, y, pose.z_m, pose.yaw_rad)
-        await self._hold(lambda: math.hypot(self._pose().x_m - x, self._pose().y_m - y) < 0.15, 20.0, at=spot)
+        await self._fly_to(spot, 20.0)
+
+    async def _fly_to(self, point: Pose, limit_s: float) -> None:
+        """Hold ``point`` until the estimate is within 0.15 m of it, or for ``limit_s``."""
+        await self._hold(lambda: math.hypot(self._pose().x_m - point.x_m, self._pose().y_m - point.y_m) < 0.15,
+                         limit_s, at=point)
 
     def _floor_below(self) -> bool:
         """The down ranger sees the floor, not furniture: it reads at least the autopilot's altitude above the
@@ -409,8 +414,7 @@ class Mission:
     async def _floor_at(self, point: Pose) -> bool:
         """Fly to ``point`` (within 0.15 m by the estimate, 8 s at most), dwell for fresh ranger sets, and
         tell whether the floor is below (:meth:`_floor_below`)."""
-        await self._hold(lambda: math.hypot(self._pose().x_m - point.x_m, self._pose().y_m - point.y_m) < 0.15,
-                         8.0, at=point)
+        await self._fly_to(point, 8.0)
         await self._hold(lambda: False, 0.3, at=point)
         return self._floor_below()
 
