@@ -39,7 +39,7 @@ from companion.frames import wrap_pi, yaw_ned_to_enu
 from companion.link import LinkError, MavsdkLink, OdometrySample, RangerSample
 from companion.localisation import RANGER_INDEX_BY_ORIENTATION, EkfConfig, RangerEkf, ranger_index
 from companion.mesh_link import MeshLink
-from companion.planner.avoidance import avoidance_action, peer_avoidance_action
+from companion.planner.avoidance import ClosingSpeeds, avoidance_action, peer_avoidance_action
 from companion.planner.lawnmower import lawnmower_path
 from companion.planner.search import AbtPolicy, divided_zone
 from companion.policy import LawnmowerPolicy, Policy
@@ -73,6 +73,10 @@ FLOOR_EDGE_MARGIN_M = 0.35
 #: The floor is checked (and probed for) at this altitude, above the tallest low furniture (1.1 m): the
 #: autopilot's own descent holds its drifting odometry, so the shorter it is the less it drifts, m.
 LANDING_CHECK_ALTITUDE_M = 1.3
+#: From the floor check down to this altitude the descent is flown through the estimate too; the autopilot's
+#: own landing takes over only for the last of it (its drifting descent from 1.3 m met a wall or a shelf in 2 of
+#: 9 team missions), m.
+LANDING_HANDOVER_ALTITUDE_M = 0.2
 _DOWN = ranger_index("down")
 #: Lockstep: wall seconds to wait for a step's telemetry or camera frame before going on without it.
 LOCKSTEP_WAIT_S = 5.0
@@ -161,6 +165,8 @@ class Mission:
         self._last_odom: OdometrySample | None = None
         self._attitude = (0.0, 0.0, 0.0)  # roll, pitch, odometry yaw NED
         self._ranges = np.full(6, np.nan)
+        self._range_rates = ClosingSpeeds(self.ekf.config.max_range_m)
+        self._closing_m_s = np.zeros(6)  # speed towards what each ranger sees, m/s (the reflex)
         self._pending_rangers: dict[float, dict[int, float]] = {}
         self._next_wall = self._t0_wall = 0.0
         self._clock_s = 0.0  # lockstep: simulated time at the end of the last committed step
@@ -265,8 +271,8 @@ class Mission:
                 await self._hold(lambda: self.mesh.detection_acked or not self.mesh.live_peers(),
                                  self.cfg.mesh.ack_wait_s)
             self.mesh.end_mission()
-        await self._to_landing_spot()
-        await self._to_clear_floor()
+        spot = await self._to_clear_floor(await self._to_landing_spot())
+        await self._lower_to(LANDING_HANDOVER_ALTITUDE_M, spot)
         self.notifier.status("landing")
         try:
             await link.land()
@@ -321,7 +327,7 @@ class Mission:
     def _reflex(self, pose: Pose) -> tuple[str, str] | None:
         """The avoidance action and why: a ranger inside d_c first, then a peer inside the safety zone."""
         m = self.cfg.mission
-        action = avoidance_action(self._ranges, m.d_c_m)
+        action = avoidance_action(self._ranges, m.d_c_m, self._closing_m_s, m.reflex_latency_s, m.brake_m_s2)
         if action is not None:
             return action, f"ranges {np.round(self._ranges, 2).tolist()}"
         if self.mesh is None:
@@ -359,18 +365,19 @@ class Mission:
             if self.camera is not None:  # keep the stream flowing (see _wait_state)
                 self.camera.read(timeout_s=0.0)
 
-    async def _to_landing_spot(self) -> None:
-        """Move over clear floor first when furniture is under (or beside) the descent from here."""
+    async def _to_landing_spot(self) -> Pose:
+        """Move over clear floor first when furniture is under (or beside) the descent from here; returns the spot."""
         pose = self._pose()
         sigma_m = math.sqrt(float(np.linalg.eigvalsh(self.ekf.covariance[:2, :2])[-1]))
         margin_m = min(LANDING_CLEARANCE_M + 2.0 * sigma_m, 1.5)
         x, y = self.known_map.landing_spot(pose.x_m, pose.y_m, pose.z_m + 0.1, margin_m)
+        spot = Pose(x, y, pose.z_m, pose.yaw_rad)
         if math.hypot(x - pose.x_m, y - pose.y_m) < 0.05:
-            return
+            return spot
         log.info("landing spot: moving %.2f m to (%.2f, %.2f) m, clear of obstacles",
                  math.hypot(x - pose.x_m, y - pose.y_m), x, y)
-        spot = Pose(x, y, pose.z_m, pose.yaw_rad)
         await self._fly_to(spot, 20.0)
+        return spot
 
     async def _fly_to(self, point: Pose, limit_s: float) -> None:
         """Hold ``point`` until the estimate is within 0.15 m of it, or for ``limit_s``."""
@@ -384,18 +391,16 @@ class Mission:
         down_m = self._ranges[_DOWN]
         return not math.isfinite(down_m) or down_m >= self._odom_alt() - FLOOR_TOLERANCE_M
 
-    async def _to_clear_floor(self) -> None:
+    async def _to_clear_floor(self, spot: Pose) -> Pose:
         """Before landing, lower to :data:`LANDING_CHECK_ALTITUDE_M` over the spot and make sure the floor is under
         the UAV; if not (the estimate was off and the spot the
         map gave is over furniture, or the map lacks the furniture), try rings of points around, reachable in
         a straight line on the map, until the down ranger sees the floor, and land a little farther out (the
-        edge crossed lies behind). Lands where it is, with a fault, when no point shows the floor."""
-        here = self._pose()
-        if here.z_m > LANDING_CHECK_ALTITUDE_M + 0.1:  # lower first: the autopilot's descent drifts as it goes
-            here = Pose(here.x_m, here.y_m, LANDING_CHECK_ALTITUDE_M, here.yaw_rad)
-            await self._hold(lambda: self._odom_alt() < LANDING_CHECK_ALTITUDE_M + 0.1, 10.0, at=here)
+        edge crossed lies behind). Lands where it is, with a fault, when no point shows the floor. Returns the
+        point to land at."""
+        here = await self._lower_to(LANDING_CHECK_ALTITUDE_M, spot)  # first: the autopilot's descent drifts
         if self._floor_below():
-            return
+            return here
         log.info("landing: something %.2f m under the UAV, probing for clear floor",
                  self._odom_alt() - float(self._ranges[_DOWN]))
         for radius_m in FLOOR_PROBE_RINGS_M:
@@ -408,8 +413,16 @@ class Mission:
                     continue
                 if await self._floor_at(probe) and await self._floor_at(beyond):
                     log.info("landing: clear floor at (%.2f, %.2f) m", beyond.x_m, beyond.y_m)
-                    return
+                    return beyond
         self._fault("landing", "no clear floor found around the landing spot: landing where the UAV is")
+        return self._pose()
+
+    async def _lower_to(self, altitude_m: float, over: Pose) -> Pose:
+        """Descend to ``altitude_m`` (by the autopilot's altitude, 10 s at most) over the point ``over``, held
+        through the estimate; returns the point held."""
+        here = Pose(over.x_m, over.y_m, min(self._pose().z_m, altitude_m), over.yaw_rad)
+        await self._hold(lambda: self._odom_alt() < altitude_m + 0.1, 10.0, at=here)
+        return here
 
     async def _floor_at(self, point: Pose) -> bool:
         """Fly to ``point`` (within 0.15 m by the estimate, 8 s at most), dwell for fresh ranger sets, and
@@ -535,6 +548,7 @@ class Mission:
                 in_air = self._odom_alt() > 0.05  # from the sample itself: heartbeats (armed) run on wall time
                 self.ekf.predict_odometry(o.t_s, o.n_m, o.e_m, self._attitude[2], in_air, odom_d_m=o.d_m)
             else:
+                self._closing_m_s = self._range_rates.update(t, item)
                 self._ranges = item
                 upd = self.ekf.update_rangers(t, item, self._attitude[0], self._attitude[1])
                 x, y, z, yaw = self.ekf.pose

@@ -13,6 +13,18 @@ When several rangers are inside their zone, the one deepest inside it (smallest 
 wins; a reading that is nan (no fresh reading) never fires. The caller decides when the reflex is
 armed (in flight, not during take-off or landing, when the down ranger reads the floor).
 
+Closing speed: a UAV that approaches at v_i along ranger i's beam still covers its stopping distance
+after the reading, so the zone is entered when the range *at standstill* would be inside it::
+
+    r_stop,i = r_i - v_i t_l - v_i^2 / (2 a)     (t_l latency, a braking)
+
+With the paper's d_c = 0.3 m measured from the centre and a 0.3 m frame, a UAV at 0.5 m/s needs about
+0.13 m of the 0.15 m left between the frame and the obstacle (0.15 s, 1.5 m/s^2): without this term the
+reflex fired 0.29 m from a partition and the UAV touched it 0.1 s later. v_i is the range rate of the last
+few readings (:class:`ClosingSpeeds`), not the autopilot's velocity: GPS-denied, that velocity carries the
+odometry's drift rate, and the UAV that touched the partition crept at 0.46 m/s while its autopilot
+reported 0.03 m/s towards it (holding its drifting position is exactly what made it creep).
+
 Peers (mesh): a peer whose shared position is within ``safety_m`` horizontally and ``band_m`` in altitude
 is avoided like an obstacle on the body axis that points most nearly at it (:func:`peer_avoidance_action`).
 """
@@ -20,10 +32,11 @@ is avoided like an obstacle on the body axis that points most nearly at it (:fun
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 
-__all__ = ["AVOIDANCE_ACTIONS", "avoidance_action", "peer_avoidance_action"]
+__all__ = ["AVOIDANCE_ACTIONS", "MAX_CLOSING_M_S", "ClosingSpeeds", "avoidance_action", "peer_avoidance_action"]
 
 #: The avoidance action for each ranger (order of RANGER_GEOMETRY), and its axis into d_c (0 x, 1 y, 2 z).
 AVOIDANCE_ACTIONS: tuple[tuple[str, int], ...] = (
@@ -35,8 +48,60 @@ AVOIDANCE_ACTIONS: tuple[tuple[str, int], ...] = (
     ("Go-up", 2),  # down ranger
 )
 
+#: Faster range changes are not motion but a beam meeting another surface (an edge, a max-range reading ending).
+MAX_CLOSING_M_S = 1.5
 
-def avoidance_action(ranges_m: np.ndarray, d_c_m: np.ndarray | tuple[float, float, float]) -> str | None:
+
+class ClosingSpeeds:
+    r"""Speed towards what each horizontal ranger sees, from its last few readings.
+
+    The least-squares slope of range over the last ``window`` sets (about 0.3 s at 10 Hz; the 1 cm range noise
+    gives about 0.05 m/s of slope noise there, against 0.14 m/s from two readings)::
+
+        v_i = max(0, -sum_k (t_k - t_bar)(r_ik - r_bar) / sum_k (t_k - t_bar)^2)
+
+    A beam is 0 while its window holds a nan, a max-range reading or a step faster than
+    :data:`MAX_CLOSING_M_S`; up and down are always 0 (the altitude is held on the exact down laser, and the
+    altitude band keeps clear of floor and ceiling).
+
+    Parameters
+    ----------
+    max_range_m : float
+        The rangers' maximum range, metres.
+    window : int
+        Ranger sets in the slope (>= 2).
+    """
+
+    def __init__(self, max_range_m: float, window: int = 4) -> None:
+        self.max_range_m = max_range_m
+        self.window = max(2, window)
+        self._t: deque[float] = deque(maxlen=self.window)
+        self._r: deque[np.ndarray] = deque(maxlen=self.window)
+
+    def update(self, t_s: float, ranges_m: np.ndarray) -> np.ndarray:
+        """Add the set read at ``t_s`` (shape (6,), metres) and return the closing speeds, shape (6,), m/s."""
+        self._t.append(float(t_s))
+        self._r.append(np.asarray(ranges_m, dtype=float).reshape(6))
+        v = np.zeros(6)
+        if len(self._t) < 2:
+            return v
+        t = np.asarray(self._t)
+        r = np.stack(self._r)[:, :4]  # (n, 4) horizontal beams
+        dt = np.diff(t)
+        if not np.all(dt > 0.0):
+            return v
+        ok = np.all(np.isfinite(r) & (r < self.max_range_m), axis=0)
+        with np.errstate(invalid="ignore"):
+            ok &= np.all(np.abs(np.diff(r, axis=0)) <= MAX_CLOSING_M_S * dt[:, None], axis=0)
+        tc = t - t.mean()
+        slope = (tc @ np.where(ok, r, 0.0)) / float(tc @ tc)
+        v[:4] = np.where(ok, np.maximum(-slope, 0.0), 0.0)
+        return v
+
+
+def avoidance_action(ranges_m: np.ndarray, d_c_m: np.ndarray | tuple[float, float, float],
+                     closing_m_s: np.ndarray | None = None, latency_s: float = 0.0,
+                     brake_m_s2: float = math.inf) -> str | None:
     """The avoidance action the rangers call for, or None when every ranger is outside its safety zone.
 
     Parameters
@@ -45,6 +110,12 @@ def avoidance_action(ranges_m: np.ndarray, d_c_m: np.ndarray | tuple[float, floa
         Ranges (forward, back, left, right, up, down), metres; nan for no reading.
     d_c_m : array_like, shape (3,)
         Safety distances on the body x, y, z axes, metres (paper: 0.3 m each).
+    closing_m_s : array_like, shape (6,), optional
+        Speed towards what each ranger sees (:class:`ClosingSpeeds`), m/s; None: at rest.
+    latency_s : float
+        Time from the reading until the autopilot brakes, s.
+    brake_m_s2 : float
+        Braking deceleration, m/s^2 (inf: stops at once).
 
     Returns
     -------
@@ -54,6 +125,9 @@ def avoidance_action(ranges_m: np.ndarray, d_c_m: np.ndarray | tuple[float, floa
     """
     r = np.asarray(ranges_m, dtype=float).reshape(6)
     d = np.asarray(d_c_m, dtype=float).reshape(3)
+    if closing_m_s is not None:
+        v = np.maximum(np.asarray(closing_m_s, dtype=float).reshape(6), 0.0)
+        r = r - v * latency_s - v * v / (2.0 * brake_m_s2)  # r_stop = r - v t_l - v^2 / (2 a)
     best, best_ratio = None, 1.0
     for i, (action, axis) in enumerate(AVOIDANCE_ACTIONS):
         ri, di = float(r[i]), float(d[axis])

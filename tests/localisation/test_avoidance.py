@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from companion.planner.avoidance import avoidance_action
+from companion.planner.avoidance import ClosingSpeeds, avoidance_action
 
 D_C = (0.3, 0.3, 0.3)
 
@@ -29,6 +29,28 @@ def test_deepest_intrusion_wins_per_axis_distance() -> None:
     assert avoidance_action(r, D_C) == "Go-right"
     # with a larger y zone the same left reading is relatively shallower than forward's
     assert avoidance_action(np.array([0.05, 3.0, 0.25, 3.0, 3.0, 3.0]), (0.3, 0.6, 0.3)) == "Backward"
+
+
+def test_an_approach_fires_the_reflex_earlier_by_its_stopping_distance() -> None:
+    r = np.array([0.37, 3.0, 3.0, 3.0, 3.0, 3.0])  # 7 cm outside the zone
+    assert avoidance_action(r, D_C) is None
+    closing = np.array([0.45, 0.0, 0.0, 0.0, 0.0, 0.0])  # stop: 0.45 * 0.15 + 0.45^2 / 3 = 0.135 m
+    assert avoidance_action(r, D_C, closing, latency_s=0.15, brake_m_s2=1.5) == "Backward"
+    assert avoidance_action(r, D_C, closing[::-1], latency_s=0.15, brake_m_s2=1.5) is None  # moving away
+
+
+def test_closing_speeds_follow_the_range_rate_and_ignore_jumps() -> None:
+    rng = np.random.default_rng(4)
+    rates = ClosingSpeeds(max_range_m=4.0)
+    for k in range(6):  # forward wall approached at 0.5 m/s, right wall receding, 1 cm noise
+        r = np.array([1.0 - 0.05 * k, 4.0, 2.0, 1.0 + 0.05 * k, 1.0, 1.5]) + rng.normal(0.0, 0.01, 6)
+        v = rates.update(0.1 * k, np.minimum(r, 4.0))
+    assert abs(v[0] - 0.5) < 0.15 and v[3] == 0.0 and v[1] == 0.0  # back at max range: nothing seen
+    assert v[4] == 0.0 and v[5] == 0.0  # up and down are never used
+    jump = ClosingSpeeds(max_range_m=4.0)
+    for k, fwd in enumerate([3.0, 3.0, 0.8, 0.8]):  # a beam swept onto a nearer surface: not motion
+        v = jump.update(0.1 * k, np.array([fwd, 3.0, 3.0, 3.0, 1.0, 1.5]))
+    assert v[0] == 0.0
 
 
 def test_peer_in_the_safety_zone_is_avoided_on_its_body_axis() -> None:

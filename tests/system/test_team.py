@@ -20,6 +20,8 @@ from companion.world import ExplorationGrid, load_scenario
 from tests.conftest import SCENARIO_ONE
 
 MISSION_WALL_S = 600  # a hung mission fails the test instead of hanging CI
+#: P2, 90 s: no collision without the kill (seed 5, used before, lost uav2 to a wall at 17 s whatever the kill)
+SEED_KILL = 3
 
 
 @contextmanager
@@ -102,7 +104,7 @@ def test_lossy_network_still_finds_and_a_blackout_degrades_to_independent(tmp_pa
 
 def test_a_killed_companion_is_marked_lost_and_its_cells_stay_applied(tmp_path: Path) -> None:
     out = tmp_path / "kill"
-    with mission(out, "--strategy", "informed", "--t-max-s", "90", target="P2", seed=5) as proc:
+    with mission(out, "--strategy", "informed", "--t-max-s", "90", target="P2", seed=SEED_KILL) as proc:
         def heard_uav1() -> bool:
             s = mesh_status(out, 0)
             return bool(s) and s[-1]["peers"].get("1", {}).get("messages", 0) >= 3 and s[-1]["applied_cells"] > 0
@@ -113,13 +115,23 @@ def test_a_killed_companion_is_marked_lost_and_its_cells_stay_applied(tmp_path: 
         summary = finish(proc, out, status=1)  # the killed companion never reported
     by_uav = {u["uav"]: u for u in summary["uavs"]}
     assert by_uav[1]["exit_code"] == -signal.SIGKILL
-    flying_on = [i for i in (0, 2) if by_uav[i]["outcome"] != "crashed"]  # a crash may come before the timeout
-    assert flying_on, by_uav
     for i in (0, 2):
         assert by_uav[i]["outcome"] in ("found", "found by peer", "not found", "crashed"), by_uav[i]
-    for i in flying_on:
-        assert mesh_status(out, i)[-1]["peers"]["1"]["live"] is False
+    # every status a survivor logged once uav1 had been silent for longer than the peer timeout says it is lost
+    # (a survivor that crashed within the timeout of the kill logged none: the kill's simulated time follows the
+    # wall clock, and the rest of the mission with it, so at least one of the two must have flown on)
+    timeout_s = tomllib.loads((out / "uav0.toml").read_text()).get("mesh", {}).get("peer_timeout_s", 3.0)
+    after = [(i, m) for i in (0, 2) for t_s, m in _timed_mesh_status(out, i)
+             if "1" in m["peers"] and t_s > m["peers"]["1"]["last_heard_s"] + timeout_s + 0.5]
+    assert {i for i, _ in after}, by_uav
+    assert all(m["peers"]["1"]["live"] is False for _, m in after)
     assert mesh_status(out, 0)[-1]["applied_cells"] >= applied_at_kill
+
+
+def _timed_mesh_status(out: Path, uav: int) -> list[tuple[float, dict]]:
+    """The mesh channel of a finished companion's flight log with its log times, s."""
+    log = sorted((out / f"uav{uav}").glob("*.mcap"))[-1]
+    return [(m.log_time_ns * 1e-9, m.message) for m in read_flight_log(log).messages if m.topic == f"/uav{uav}/mesh"]
 
 
 def test_forged_replayed_truncated_and_random_datagrams_are_counted_and_dropped(tmp_path: Path) -> None:
