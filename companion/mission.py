@@ -165,8 +165,7 @@ class Mission:
         self._last_odom: OdometrySample | None = None
         self._attitude = (0.0, 0.0, 0.0)  # roll, pitch, odometry yaw NED
         self._ranges = np.full(6, np.nan)
-        self._range_rates = ClosingSpeeds(self.ekf.config.max_range_m)
-        self._closing_m_s = np.zeros(6)  # speed towards what each ranger sees, m/s (the reflex)
+        self._closing = ClosingSpeeds(self.ekf.config.max_range_m)  # towards what each ranger sees (the reflex)
         self._pending_rangers: dict[float, dict[int, float]] = {}
         self._next_wall = self._t0_wall = 0.0
         self._clock_s = 0.0  # lockstep: simulated time at the end of the last committed step
@@ -327,7 +326,7 @@ class Mission:
     def _reflex(self, pose: Pose) -> tuple[str, str] | None:
         """The avoidance action and why: a ranger inside d_c first, then a peer inside the safety zone."""
         m = self.cfg.mission
-        action = avoidance_action(self._ranges, m.d_c_m, self._closing_m_s, m.reflex_latency_s, m.brake_m_s2)
+        action = avoidance_action(self._ranges, m.d_c_m, self._closing.speeds_m_s, m.reflex_latency_s, m.brake_m_s2)
         if action is not None:
             return action, f"ranges {np.round(self._ranges, 2).tolist()}"
         if self.mesh is None:
@@ -548,7 +547,7 @@ class Mission:
                 in_air = self._odom_alt() > 0.05  # from the sample itself: heartbeats (armed) run on wall time
                 self.ekf.predict_odometry(o.t_s, o.n_m, o.e_m, self._attitude[2], in_air, odom_d_m=o.d_m)
             else:
-                self._closing_m_s = self._range_rates.update(t, item)
+                self._closing.update(t, item)
                 self._ranges = item
                 upd = self.ekf.update_rangers(t, item, self._attitude[0], self._attitude[1])
                 x, y, z, yaw = self.ekf.pose

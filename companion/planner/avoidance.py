@@ -70,11 +70,17 @@ class ClosingSpeeds:
         The rangers' maximum range, metres.
     window : int
         Ranger sets in the slope (>= 2).
+
+    Attributes
+    ----------
+    speeds_m_s : numpy.ndarray, shape (6,)
+        The closing speeds after the latest :meth:`update`, m/s (zeros before two sets).
     """
 
     def __init__(self, max_range_m: float, window: int = 4) -> None:
         self.max_range_m = max_range_m
         self.window = max(2, window)
+        self.speeds_m_s = np.zeros(6)
         self._t: deque[float] = deque(maxlen=self.window)
         self._r: deque[np.ndarray] = deque(maxlen=self.window)
 
@@ -82,14 +88,12 @@ class ClosingSpeeds:
         """Add the set read at ``t_s`` (shape (6,), metres) and return the closing speeds, shape (6,), m/s."""
         self._t.append(float(t_s))
         self._r.append(np.asarray(ranges_m, dtype=float).reshape(6))
-        v = np.zeros(6)
-        if len(self._t) < 2:
-            return v
+        self.speeds_m_s = v = np.zeros(6)
         t = np.asarray(self._t)
-        r = np.stack(self._r)[:, :4]  # (n, 4) horizontal beams
         dt = np.diff(t)
-        if not np.all(dt > 0.0):
+        if len(t) < 2 or not np.all(dt > 0.0):
             return v
+        r = np.stack(self._r)[:, :4]  # (n, 4) horizontal beams
         ok = np.all(np.isfinite(r) & (r < self.max_range_m), axis=0)
         with np.errstate(invalid="ignore"):
             ok &= np.all(np.abs(np.diff(r, axis=0)) <= MAX_CLOSING_M_S * dt[:, None], axis=0)
