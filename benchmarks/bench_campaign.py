@@ -11,7 +11,8 @@ The missions are one configuration (default informed, reward option B, target P1
 companions land, so one that finds the target early is shorter than a 600 s one.
 
 Printed: each mission's wall time (median, min, max, start-up included), missions per hour of campaign wall
-time, and the projected wall time of 40 runs against the goal of 30 minutes on 2 cores.
+time, the projected wall time of 40 runs against the goal of 30 minutes on 2 cores, how many missions touched
+something, and how far from the truth the found target was placed.
 """
 
 from __future__ import annotations
@@ -64,6 +65,14 @@ def main(argv: list[str] | None = None) -> None:
     print(f"wall time per mission: median {statistics.median(times):.0f} s (min {min(times):.0f}, "
           f"max {max(times):.0f}), start-up included")
     print(f"throughput: {per_hour:.1f} missions per hour on {args.workers} workers")
+    collisions = [r.collisions for r in result.new if r.collisions is not None]
+    if collisions:
+        print(f"safety: {sum(1 for c in collisions if c)} of {len(collisions)} missions touched something "
+              f"({sum(collisions)} collisions in all; the truth log's /events say where)")
+    errors = sorted(r.target_error_m for r in result.new if r.found and r.target_error_m is not None)
+    if errors:
+        print(f"target placed: median {statistics.median(errors):.2f} m from the truth, worst {errors[-1]:.2f} m "
+              f"(found means within 0.5 m)")
     verdict = "meets" if projected_min <= GOAL_MIN else "misses"
     print(f"projected {GOAL_RUNS} runs: {projected_min:.1f} min (goal <= {GOAL_MIN:.0f} min on 2 cores: {verdict})")
 
