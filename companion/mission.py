@@ -318,18 +318,21 @@ class Mission:
             self.policy.observe(self.explored, found)
             if found or self._peer_found():
                 return True
-            if reflex is None and (reflex := self._reflex(self._pose())) is not None:
-                start, velocity, k0 = self._pose(), self._velocity_world(), k + 1
+            # a ranger reflex pre-empts the policy and a peer's avoidance (whose move may head for a wall);
+            # a peer's avoidance pre-empts only the policy
+            if (reflex is None or reflex[2]) and (new := self._reflex(self._pose(), with_peers=reflex is None)):
+                reflex, (start, velocity, k0) = new, (self._pose(), self._velocity_world(), k + 1)
                 target = self._target(start, Action(reflex[0].lower()), "reflex", reflex[1])
         return False
 
-    def _reflex(self, pose: Pose) -> tuple[str, str] | None:
-        """The avoidance action and why: a ranger inside d_c first, then a peer inside the safety zone."""
+    def _reflex(self, pose: Pose, with_peers: bool = True) -> tuple[str, str, bool] | None:
+        """The avoidance action, why, and whether a peer (not a ranger) called for it: a ranger inside d_c first,
+        then (``with_peers``) a peer inside the safety zone."""
         m = self.cfg.mission
         action = avoidance_action(self._ranges, m.d_c_m, self._closing.speeds_m_s, m.reflex_latency_s, m.brake_m_s2)
         if action is not None:
-            return action, f"ranges {np.round(self._ranges, 2).tolist()}"
-        if self.mesh is None:
+            return action, f"ranges {np.round(self._ranges, 2).tolist()}", False
+        if self.mesh is None or not with_peers:
             return None
         # a lost peer is avoided at its last position too: its autopilot's failsafe holds it there, then lands
         peers = {pid: (p.latest.x_m, p.latest.y_m, p.latest.altitude_m)
@@ -339,7 +342,7 @@ class Mission:
         if hit is None:
             return None
         px, py, _ = peers[hit[1]]
-        return hit[0], f"peer uav {hit[1]} at {math.hypot(px - pose.x_m, py - pose.y_m):.2f} m"
+        return hit[0], f"peer uav {hit[1]} at {math.hypot(px - pose.x_m, py - pose.y_m):.2f} m", True
 
     def _peer_found(self) -> bool:
         """A peer's detection heard over the mesh ends this UAV's search."""
