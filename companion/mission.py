@@ -77,6 +77,12 @@ LANDING_CHECK_ALTITUDE_M = 1.3
 #: own landing takes over only for the last of it (its drifting descent from 1.3 m met a wall or a shelf in 2 of
 #: 9 team missions), m.
 LANDING_HANDOVER_ALTITUDE_M = 0.2
+#: A peer's avoidance move is flown only when its straight path, with the braking after it, keeps this clearance
+#: from the map plus twice the estimate's largest position sigma (at most PEER_MOVE_MAX_M); otherwise the UAV
+#: hovers and leaves the way out to the peer, which avoids it too (seen: two Forward away from a peer under a door's
+#: lintel, at 1.2 m/s when the ranger reflex fired), m.
+PEER_MOVE_RADIUS_M = 0.2
+PEER_MOVE_MAX_M = 0.6
 _DOWN = ranger_index("down")
 #: Lockstep: wall seconds to wait for a step's telemetry or camera frame before going on without it.
 LOCKSTEP_WAIT_S = 5.0
@@ -342,7 +348,24 @@ class Mission:
         if hit is None:
             return None
         px, py, _ = peers[hit[1]]
-        return hit[0], f"peer uav {hit[1]} at {math.hypot(px - pose.x_m, py - pose.y_m):.2f} m", True
+        why = f"peer uav {hit[1]} at {math.hypot(px - pose.x_m, py - pose.y_m):.2f} m"
+        if not self._move_clear(pose, Action(hit[0].lower())):
+            return "hover", f"{why}; its avoidance move would meet the map", True
+        return hit[0], why, True
+
+    def _move_clear(self, pose: Pose, action: Action) -> bool:
+        """Whether ``action``'s straight path from ``pose``, and on by its braking distance ``v^2 / (2 a)``, keeps
+        ``min(PEER_MOVE_RADIUS_M + 2 sigma_max, PEER_MOVE_MAX_M)`` from the map."""
+        target = apply_action(pose, action, self.speeds)
+        d = np.array([target.x_m - pose.x_m, target.y_m - pose.y_m, target.z_m - pose.z_m])
+        length_m = float(np.linalg.norm(d))
+        if length_m < 1e-6:
+            return True
+        speed = length_m / self.speeds.t_f_s
+        a = np.array([pose.x_m, pose.y_m, pose.z_m])
+        end = a + d * (1.0 + speed * speed / (2.0 * self.cfg.mission.brake_m_s2) / length_m)
+        sigma_m = math.sqrt(float(np.linalg.eigvalsh(self.ekf.covariance[:2, :2])[-1]))
+        return self.known_map.segment_free(a, end, min(PEER_MOVE_RADIUS_M + 2.0 * sigma_m, PEER_MOVE_MAX_M))
 
     def _peer_found(self) -> bool:
         """A peer's detection heard over the mesh ends this UAV's search."""
