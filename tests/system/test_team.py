@@ -72,7 +72,7 @@ def wait_for(what: str, predicate: object, timeout_s: float = 300.0) -> None:
 
 
 def test_informed_team_finds_p1_and_the_same_seed_gives_the_same_mission(tmp_path: Path) -> None:
-    # seed 2 is `make demo`'s mission; not every seed is this clean (bench_campaign: 38 of 40 found, 6 with a
+    # seed 2 is `make demo`'s mission; not every seed is this clean (bench_campaign: 39 of 40 found, 7 with a
     # collision, each in flight, most where a UAV's estimate had drifted in the open)
     a = run(tmp_path / "a", "--strategy", "informed", seed=2)
     b = run(tmp_path / "b", "--strategy", "informed", seed=2)
