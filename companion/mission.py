@@ -29,6 +29,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -101,6 +102,14 @@ class MissionResult:
     explored_cells: int = 0
     steps: int = 0
     faults: list[str] = field(default_factory=list)
+
+
+class _Reflex(NamedTuple):
+    """An avoidance action the reflex calls for, why, and whether a peer (not a ranger) called for it."""
+
+    action: Action
+    reason: str
+    from_peer: bool
 
 
 class _Fault(Exception):
@@ -307,11 +316,11 @@ class Mission:
         start, velocity = self._pose(), self._velocity_world()
         reflex = self._reflex(start)
         if reflex:
-            action = Action(reflex[0].lower())
+            action = reflex.action
         else:
             action = self.policy.decide(start)
             self.flog.planner(self.t_s, self.policy.statistics())
-        target = self._target(start, action, "reflex" if reflex else "policy", reflex[1] if reflex else "")
+        target = self._target(start, action, "reflex" if reflex else "policy", reflex.reason if reflex else "")
         n_sub = max(1, round(m.t_f_s * m.setpoint_hz))
         dt, k0 = m.t_f_s / n_sub, 0
         for k in range(n_sub):
@@ -326,18 +335,20 @@ class Mission:
                 return True
             # a ranger reflex pre-empts the policy and a peer's avoidance (whose move may head for a wall);
             # a peer's avoidance pre-empts only the policy
-            if (reflex is None or reflex[2]) and (new := self._reflex(self._pose(), with_peers=reflex is None)):
-                reflex, (start, velocity, k0) = new, (self._pose(), self._velocity_world(), k + 1)
-                target = self._target(start, Action(reflex[0].lower()), "reflex", reflex[1])
+            if reflex is None or reflex.from_peer:
+                new = self._reflex(self._pose(), with_peers=reflex is None)
+                if new is not None:
+                    reflex, start, velocity, k0 = new, self._pose(), self._velocity_world(), k + 1
+                    target = self._target(start, reflex.action, "reflex", reflex.reason)
         return False
 
-    def _reflex(self, pose: Pose, with_peers: bool = True) -> tuple[str, str, bool] | None:
-        """The avoidance action, why, and whether a peer (not a ranger) called for it: a ranger inside d_c first,
-        then (``with_peers``) a peer inside the safety zone."""
+    def _reflex(self, pose: Pose, with_peers: bool = True) -> _Reflex | None:
+        """The avoidance the reflex calls for: a ranger inside d_c first, then (``with_peers``) a peer inside the
+        safety zone."""
         m = self.cfg.mission
         action = avoidance_action(self._ranges, m.d_c_m, self._closing.speeds_m_s, m.reflex_latency_s, m.brake_m_s2)
         if action is not None:
-            return action, f"ranges {np.round(self._ranges, 2).tolist()}", False
+            return _Reflex(Action(action.lower()), f"ranges {np.round(self._ranges, 2).tolist()}", False)
         if self.mesh is None or not with_peers:
             return None
         # a lost peer is avoided at its last position too: its autopilot's failsafe holds it there, then lands
@@ -350,8 +361,8 @@ class Mission:
         px, py, _ = peers[hit[1]]
         why = f"peer uav {hit[1]} at {math.hypot(px - pose.x_m, py - pose.y_m):.2f} m"
         if not self._move_clear(pose, Action(hit[0].lower())):
-            return "hover", f"{why}; its avoidance move would meet the map", True
-        return hit[0], why, True
+            return _Reflex(Action.HOVER, f"{why}; its avoidance move would meet the map", True)
+        return _Reflex(Action(hit[0].lower()), why, True)
 
     def _move_clear(self, pose: Pose, action: Action) -> bool:
         """Whether ``action``'s straight path from ``pose``, and on by its braking distance ``v^2 / (2 a)``, keeps
@@ -364,8 +375,11 @@ class Mission:
         speed = length_m / self.speeds.t_f_s
         a = np.array([pose.x_m, pose.y_m, pose.z_m])
         end = a + d * (1.0 + speed * speed / (2.0 * self.cfg.mission.brake_m_s2) / length_m)
-        sigma_m = math.sqrt(float(np.linalg.eigvalsh(self.ekf.covariance[:2, :2])[-1]))
-        return self.known_map.segment_free(a, end, min(PEER_MOVE_RADIUS_M + 2.0 * sigma_m, PEER_MOVE_MAX_M))
+        return self.known_map.segment_free(a, end, min(PEER_MOVE_RADIUS_M + 2.0 * self._sigma_max_m(), PEER_MOVE_MAX_M))
+
+    def _sigma_max_m(self) -> float:
+        """The estimate's largest position standard deviation (its x, y covariance's largest eigenvalue), m."""
+        return math.sqrt(float(np.linalg.eigvalsh(self.ekf.covariance[:2, :2])[-1]))
 
     def _peer_found(self) -> bool:
         """A peer's detection heard over the mesh ends this UAV's search."""
@@ -393,8 +407,7 @@ class Mission:
     async def _to_landing_spot(self) -> Pose:
         """Move over clear floor first when furniture is under (or beside) the descent from here; returns the spot."""
         pose = self._pose()
-        sigma_m = math.sqrt(float(np.linalg.eigvalsh(self.ekf.covariance[:2, :2])[-1]))
-        margin_m = min(LANDING_CLEARANCE_M + 2.0 * sigma_m, 1.5)
+        margin_m = min(LANDING_CLEARANCE_M + 2.0 * self._sigma_max_m(), 1.5)
         x, y = self.known_map.landing_spot(pose.x_m, pose.y_m, pose.z_m + 0.1, margin_m)
         spot = Pose(x, y, pose.z_m, pose.yaw_rad)
         if math.hypot(x - pose.x_m, y - pose.y_m) < 0.05:
