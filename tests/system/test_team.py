@@ -14,6 +14,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from companion.config import load_config
 from companion.flightlog import read_flight_log
 from companion.mesh_link import ShareMessage, encode, load_key
 from companion.world import ExplorationGrid, load_scenario
@@ -120,7 +121,7 @@ def test_a_killed_companion_is_marked_lost_and_its_cells_stay_applied(tmp_path: 
     # every status a survivor logged once uav1 had been silent for longer than the peer timeout says it is lost
     # (a survivor that crashed within the timeout of the kill logged none: the kill's simulated time follows the
     # wall clock, and the rest of the mission with it, so at least one of the two must have flown on)
-    timeout_s = tomllib.loads((out / "uav0.toml").read_text()).get("mesh", {}).get("peer_timeout_s", 3.0)
+    timeout_s = load_config(out / "uav0.toml").mesh.peer_timeout_s
     after = [(i, m) for i in (0, 2) for t_s, m in _timed_mesh_status(out, i)
              if "1" in m["peers"] and t_s > m["peers"]["1"]["last_heard_s"] + timeout_s + 0.5]
     assert {i for i, _ in after}, by_uav
