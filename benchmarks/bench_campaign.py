@@ -12,12 +12,14 @@ companions land, so one that finds the target early is shorter than a 600 s one.
 
 Printed: each mission's wall time (median, min, max, start-up included), missions per hour of campaign wall
 time, the projected wall time of 40 runs against the goal of 30 minutes on 2 cores, how many missions touched
-something, and how far from the truth the found target was placed.
+something, how far from the truth the found target was placed, and the companions' peak resident memory
+(each one's planner statistics in its flight log) against the goal of 300 MB.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import tempfile
 import time
@@ -28,6 +30,7 @@ from sitl_harness.campaign import CampaignConfig, Grid, format_summary, run_camp
 ROOT = Path(__file__).resolve().parents[1]
 GOAL_RUNS = 40
 GOAL_MIN = 30.0
+GOAL_RSS_MB = 300.0
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -73,6 +76,11 @@ def main(argv: list[str] | None = None) -> None:
     if errors:
         print(f"target placed: median {statistics.median(errors):.2f} m from the truth, worst {errors[-1]:.2f} m "
               f"(found means within 0.5 m)")
+    rss = sorted(v for r in result.new if (f := out / "runs" / r.run_id / "summary.json").is_file()
+                 for v in json.loads(f.read_text()).get("companion_peak_rss_mb", ()) if v is not None)
+    if rss:
+        print(f"companion peak RSS: median {statistics.median(rss):.0f} MB, largest {rss[-1]:.0f} MB over "
+              f"{len(rss)} companions (goal <= {GOAL_RSS_MB:.0f} MB)")
     verdict = "meets" if projected_min <= GOAL_MIN else "misses"
     print(f"projected {GOAL_RUNS} runs: {projected_min:.1f} min (goal <= {GOAL_MIN:.0f} min on 2 cores: {verdict})")
 

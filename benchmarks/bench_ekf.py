@@ -91,7 +91,7 @@ import numpy as np
 from companion.localisation import EkfConfig, RangerEkf, wrap_pi
 from companion.planner.avoidance import avoidance_action
 from companion.planner.lawnmower import _dedupe, _Grid, _runs, lawnmower_path
-from companion.world import KnownMap, Scenario, load_scenario
+from companion.world import KnownMap, LevelClearance, Scenario, load_scenario
 from sitl_harness.flightstack import LandedState, Px4Mode, SetpointTarget
 from sitl_harness.sim import SimConfig, Simulation
 
@@ -399,7 +399,7 @@ def _route(cfg: FlightConfig, known_map: KnownMap, start_xy_m: tuple[float, floa
                 x0, x1 = xs[i0] + 0.1, xs[i1] - 0.1
                 if x1 - x0 >= 1.0:
                     segments.append(np.array([[x0, yl], [x1, yl]]))
-        grid = _Grid(known_map, z, cfg.clearance_m, 0.1)
+        grid = _Grid(LevelClearance(known_map, [z], cap_m=cfg.clearance_m), z, cfg.clearance_m, 0.1)
         pos = np.asarray(start_xy_m, dtype=float)
         waypoints, remaining = [pos], list(range(len(segments)))
         while remaining:  # nearest-first by path length, as lawnmower_path orders its lanes

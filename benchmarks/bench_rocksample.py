@@ -30,12 +30,11 @@ from __future__ import annotations
 
 import argparse
 import math
-import resource
 import time
 
 import numpy as np
 
-from companion.planner.abt import ABTSolver, core
+from companion.planner.abt import ABTSolver, core, peak_rss_bytes
 from companion.planner.problems.rocksample import RockSample
 
 TAPIR = {"return": 17.67, "sem": 1.30, "eps_per_s": 75_500.0, "memory_mb": 1700.0}
@@ -43,7 +42,7 @@ TAPIR = {"return": 17.67, "sem": 1.30, "eps_per_s": 75_500.0, "memory_mb": 1700.
 
 def rss_mb() -> float:
     """Peak resident set size of this process in MB."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return peak_rss_bytes() / 2**20
 
 
 def rss_split_mb() -> tuple[float, float]:

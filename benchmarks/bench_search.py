@@ -12,8 +12,10 @@ N(0, 0.2 m) in x, y and N(0, 5 deg) in yaw per manoeuvre; detection 0.95 in the 
 seeds fly the lawnmower baseline (:func:`companion.planner.lawnmower.lawnmower_path` +
 :class:`companion.policy.LawnmowerPolicy`) in the same simulator.
 
-Printed: ABT episodes/s and ms per decision (whole ``decide``), process peak RSS, and per target the
-success rate within 600 s and the median (IQR) time to find.
+Printed: ABT episodes/s and ms per decision (whole ``decide``), this process's peak RSS, and per target the
+success rate within 600 s and the median (IQR) time to find. Then, per scenario, the peak RSS of a real
+companion process (goal <= 300 MB): one ``sitl-harness run`` mission, 1 UAV, realtime clock (the planner's
+wall-time budget of 0.8 s a step, its largest trees), ``--companion-s`` seconds (default 60; 0 skips it).
 
 Measurements (option A, 2000 episodes/decision; success within 600 s, median time to find; the machine
 was shared with another benchmark, so the ms/decision are upper bounds)
@@ -60,21 +62,26 @@ path happens to pass it early.
 from __future__ import annotations
 
 import argparse
-import resource
+import json
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 from companion.actions import ActionSpeeds, Pose
+from companion.planner.abt import peak_rss_bytes
 from companion.planner.lawnmower import lawnmower_path
 from companion.planner.search import AbstractSearchSim, AbtPolicy, run_episode
 from companion.policy import LawnmowerPolicy
-from companion.world import ExplorationGrid, KnownMap, load_scenario
+from companion.world import ExplorationGrid, KnownMap, LevelClearance, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = (("scenario_one", ("P1", "P2")), ("scenario_two", ("P3", "P4")))
+GOAL_RSS_MB = 300.0
 
 
 def _fmt_times(times: list[float], found: list[bool]) -> str:
@@ -96,6 +103,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--altitude", type=float, default=1.5)
     ap.add_argument("--t-max", type=float, default=600.0)
     ap.add_argument("--scenarios", nargs="*", default=[c[0] for c in CASES])
+    ap.add_argument("--companion-s", type=float, default=60.0,
+                    help="length of the real companion mission measured per scenario, s (0: none)")
     args = ap.parse_args(argv)
     speeds = ActionSpeeds()
     print(f"bench_search: seeds {args.seeds}, {args.episodes} episodes/decision, option {args.reward}, "
@@ -105,9 +114,10 @@ def main(argv: list[str] | None = None) -> None:
             continue
         sc = load_scenario(ROOT / "scenarios" / f"{name}.toml")
         km, grid = KnownMap(sc), ExplorationGrid(sc)
+        clearance = LevelClearance(km, cap_m=1.0)  # shared by every policy and the lawnmower, as in a companion
         st = sc.starts[len(sc.starts) // 2]
         start = Pose(st.x_m, st.y_m, args.altitude, st.yaw_rad)
-        plan = lawnmower_path(km, args.altitude, start_xy_m=(st.x_m, st.y_m))
+        plan = lawnmower_path(km, args.altitude, start_xy_m=(st.x_m, st.y_m), clearance=clearance)
         print(f"\n{name}: {grid.n_searchable} searchable cells, start ({st.x_m}, {st.y_m}), "
               f"lawnmower path {plan.length_m:.0f} m")
         for tname in targets:
@@ -116,7 +126,7 @@ def main(argv: list[str] | None = None) -> None:
             dec_s, dec_n, eps = 0.0, 0, []
             for seed in range(args.seeds):
                 pol = AbtPolicy(km, grid, speeds, reward_option=args.reward, episodes_per_step=args.episodes,
-                                ucb_c=args.ucb_c, seed=seed, search_altitude_m=args.altitude)
+                                ucb_c=args.ucb_c, seed=seed, search_altitude_m=args.altitude, clearance=clearance)
                 sim = AbstractSearchSim(pol.model, start, (tg.x_m, tg.y_m), seed=seed)
                 t0 = time.perf_counter()
                 r = run_episode(pol, sim, args.t_max)
@@ -130,11 +140,29 @@ def main(argv: list[str] | None = None) -> None:
                 r = run_episode(lm, sim, args.t_max)
                 rows["lawnmower"][0].append(r.time_s)
                 rows["lawnmower"][1].append(r.found)
-            rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+            rss = peak_rss_bytes() / 2**20
             print(f"  {tname} ({tg.x_m}, {tg.y_m}):  ABT {1e3 * dec_s / max(dec_n, 1):.1f} ms/decision, "
                   f"{statistics.median(eps):,.0f} episodes/s, peak RSS {rss:.0f} MB")
             for k, (times, found) in rows.items():
                 print(f"    {k:10s} {_fmt_times(times, found)}")
+        if args.companion_s > 0:
+            rss = companion_peak_rss_mb(ROOT / "scenarios" / f"{name}.toml", targets[0], args.companion_s)
+            print(f"  companion process: peak RSS {rss:.0f} MB (goal <= {GOAL_RSS_MB:.0f} MB; a real "
+                  f"{args.companion_s:g} s realtime mission, 1 UAV)" if rss is not None
+                  else "  companion process: no figure (its mission left no summary)")
+
+
+def companion_peak_rss_mb(scenario: Path, target: str, t_max_s: float) -> float | None:
+    """Peak RSS of a real companion, MB: one ``sitl-harness run`` mission (1 UAV, realtime, seed 0), from its
+    summary (the companion's planner statistics in its flight log); None when the mission left none."""
+    with tempfile.TemporaryDirectory(prefix="bench_search-") as out:
+        subprocess.run([sys.executable, "-m", "sitl_harness.cli", "run", "--scenario", str(scenario), "--uavs", "1",
+                        "--target", target, "--seed", "0", "--clock", "realtime", "--t-max-s", f"{t_max_s:g}",
+                        "--out", out], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
+        summary = Path(out) / "summary.json"
+        if not summary.is_file():
+            return None
+        return json.loads(summary.read_text())["companion_peak_rss_mb"][0]
 
 
 if __name__ == "__main__":

@@ -54,7 +54,7 @@ from companion.vision import (
     tag_world_position,
 )
 from companion.vision import Pose as CameraPose
-from companion.world import ExplorationGrid, KnownMap
+from companion.world import ExplorationGrid, KnownMap, LevelClearance
 
 __all__ = ["LAWNMOWER_CLEARANCE_M", "Mission", "MissionResult"]
 #: Lanes keep this far from obstacles: d_c (0.3 m) + half the frame (0.15 m) + one second of the paper's drift
@@ -150,6 +150,9 @@ class Mission:
         self._mesh_factory = mesh_factory or _default_mesh
         self.scenario = config.load_scenario()
         self.known_map = KnownMap(self.scenario)
+        # every clearance test of the mission and its planner, layer by layer (never the whole 3-D field)
+        self.clearance = LevelClearance(self.known_map, cap_m=max(LAWNMOWER_CLEARANCE_M, PEER_MOVE_MAX_M,
+                                                                  LANDING_CLEARANCE_M / 2.0))
         self.grid = ExplorationGrid(self.scenario)
         m = config.mission
         self.speeds = ActionSpeeds(m.v_x_m_s, m.v_y_m_s, m.v_z_m_s, math.radians(m.v_psi_deg_s), m.t_f_s)
@@ -202,9 +205,10 @@ class Mission:
                              ucb_c=pl.ucb_c, max_depth=pl.max_depth, share_confidence=pl.share_confidence,
                              strategy=pl.strategy, zone_m=zone, min_altitude_m=m.min_altitude_m,
                              max_altitude_m=m.max_altitude_m, search_altitude_m=m.search_altitude_m,
-                             hfov_deg=cam.hfov_deg, aspect=cam.width_px / cam.height_px, seed=m.seed)
+                             hfov_deg=cam.hfov_deg, aspect=cam.width_px / cam.height_px, seed=m.seed,
+                             clearance=self.clearance)
         plan = lawnmower_path(self.known_map, self.cfg.mission.search_altitude_m, clearance_m=LAWNMOWER_CLEARANCE_M,
-                              start_xy_m=(self.start.x_m, self.start.y_m))
+                              start_xy_m=(self.start.x_m, self.start.y_m), clearance=self.clearance)
         return LawnmowerPolicy(plan.waypoints_m, self.speeds)
 
     # ------------------------------------------------------------------ the mission
@@ -375,7 +379,7 @@ class Mission:
         speed = length_m / self.speeds.t_f_s
         a = np.array([pose.x_m, pose.y_m, pose.z_m])
         end = a + d * (1.0 + speed * speed / (2.0 * self.cfg.mission.brake_m_s2) / length_m)
-        return self.known_map.segment_free(a, end, min(PEER_MOVE_RADIUS_M + 2.0 * self._sigma_max_m(), PEER_MOVE_MAX_M))
+        return self.clearance.segment_free(a, end, min(PEER_MOVE_RADIUS_M + 2.0 * self._sigma_max_m(), PEER_MOVE_MAX_M))
 
     def _sigma_max_m(self) -> float:
         """The estimate's largest position standard deviation (its x, y covariance's largest eigenvalue), m."""
@@ -446,7 +450,7 @@ class Mission:
                 a = here.yaw_rad + 2.0 * math.pi * k / FLOOR_PROBE_POINTS
                 probe, beyond = (Pose(here.x_m + r * math.cos(a), here.y_m + r * math.sin(a), here.z_m, here.yaw_rad)
                                  for r in (radius_m, radius_m + FLOOR_EDGE_MARGIN_M))
-                if not self.known_map.segment_free((here.x_m, here.y_m, here.z_m),
+                if not self.clearance.segment_free((here.x_m, here.y_m, here.z_m),
                                                    (beyond.x_m, beyond.y_m, beyond.z_m), LANDING_CLEARANCE_M / 2.0):
                     continue
                 if await self._floor_at(probe) and await self._floor_at(beyond):

@@ -28,7 +28,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -274,6 +274,7 @@ def summarise(cfg: HarnessConfig, spec: MissionSpec, harness: Harness, referee: 
     error = math.dist(det[2:], (target.x_m, target.y_m)) if det else None
     found = det is not None and error is not None and error <= SUCCESS_RADIUS_M and det[0] <= spec.t_max_s
     total = dict(net.get("total", {}))  # sent: datagrams the companions sent; lost: link copies dropped
+    figures = [_flight_log_figures(out / f"uav{i}", truth.get(i, [])) for i in range(cfg.n_uavs)]
     return {
         "found": bool(found),
         "found_by": det[1] if found else None,
@@ -285,7 +286,8 @@ def summarise(cfg: HarnessConfig, spec: MissionSpec, harness: Harness, referee: 
         "messages_sent": int(total.get("received", 0)),
         "messages_lost": int(total.get("dropped_total", 0)),
         "network": total,
-        "localisation_rmse_m": [_rmse(out / f"uav{i}", truth.get(i, [])) for i in range(cfg.n_uavs)],
+        "localisation_rmse_m": [f.rmse_m for f in figures],
+        "companion_peak_rss_mb": [f.peak_rss_mb for f in figures],
         "uavs": [asdict(o) for o in outcomes],
         "seed": cfg.seed,
         "config": {"scenario": str(cfg.scenario), "uavs": cfg.n_uavs, "target": cfg.target, "clock": cfg.clock,
@@ -294,23 +296,33 @@ def summarise(cfg: HarnessConfig, spec: MissionSpec, harness: Harness, referee: 
     }
 
 
-def _rmse(log_dir: Path, truth: list[tuple[float, float, float, float, float]]) -> float | None:
-    """Horizontal RMSE of the companion's EKF (its flight log) against the truth at the same times, m."""
+class _LogFigures(NamedTuple):
+    rmse_m: float | None  #: horizontal RMSE of the EKF against the truth at the same times
+    peak_rss_mb: float | None  #: the companion's peak resident memory, from its planner statistics
+
+
+def _flight_log_figures(log_dir: Path, truth: list[tuple[float, float, float, float, float]]) -> _LogFigures:
+    """A companion's figures from its flight log (read once): EKF RMSE against ``truth``, peak RSS."""
     logs = sorted(log_dir.glob("*.mcap"))
-    if not logs or len(truth) < 2:
-        return None
-    est = [(m.message["t_s"], m.message["x_m"], m.message["y_m"]) for m in read_flight_log(logs[-1]).messages
-           if m.topic.endswith("/ekf")]
-    if not est:
-        return None
+    if not logs:
+        return _LogFigures(None, None)
+    est, rss = [], []
+    for m in read_flight_log(logs[-1]).messages:
+        if m.topic.endswith("/ekf"):
+            est.append((m.message["t_s"], m.message["x_m"], m.message["y_m"]))
+        elif m.topic.endswith("/planner") and "peak_rss_bytes" in m.message:
+            rss.append(m.message["peak_rss_bytes"])
+    peak_rss_mb = round(max(rss) / 2**20, 1) if rss else None
+    if not est or len(truth) < 2:
+        return _LogFigures(None, peak_rss_mb)
     t, x, y = (np.asarray(v, dtype=float) for v in zip(*est, strict=True))
     tt = np.asarray([p[0] for p in truth])
     inside = (t >= tt[0]) & (t <= tt[-1])
     if not inside.any():
-        return None
+        return _LogFigures(None, peak_rss_mb)
     ex = x[inside] - np.interp(t[inside], tt, [p[1] for p in truth])
     ey = y[inside] - np.interp(t[inside], tt, [p[2] for p in truth])
-    return round(float(np.sqrt(np.mean(ex * ex + ey * ey))), 3)
+    return _LogFigures(round(float(np.sqrt(np.mean(ex * ex + ey * ey))), 3), peak_rss_mb)
 
 
 def print_summary(s: dict[str, Any]) -> None:
@@ -329,6 +341,9 @@ def print_summary(s: dict[str, Any]) -> None:
     print(f"  coverage {100 * s['coverage_fraction']:.1f} %, collisions {s['collisions']}, mesh messages sent "
           f"{s['messages_sent']}, lost {s['messages_lost']}")
     print(f"  localisation RMSE: {rmse}")
+    rss = ", ".join(f"uav{i} {r:.0f} MB" if r is not None else f"uav{i} -" for i, r in
+                    enumerate(s["companion_peak_rss_mb"]))
+    print(f"  companion peak RSS: {rss}")
     for o in s["uavs"]:
         print(f"  uav{o['uav']}: {o['outcome']}, {o['cells']} cells explored, exit {o['exit_code']}")
     print(f"  wall time {s['wall_time_s']:.1f} s, seed {s['seed']}")

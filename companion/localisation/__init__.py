@@ -1,4 +1,4 @@
-"""Localisation: an EKF (filterpy) fusing the autopilot's drifting odometry with six rangers against the known map.
+"""Localisation: an EKF fusing the autopilot's drifting odometry with six rangers against the known map.
 
 :class:`RangerEkf` implements the :class:`Localiser` protocol the mission loop uses; the ranger
 geometry (DISTANCE_SENSOR ids and orientations, body directions) is data in

@@ -72,9 +72,10 @@ window chained with the estimated rates (set k at age tau_k moved by b tau_k) 0.
 deg, 6 / 6 runs, 6.67 / 10.22 m (a wrong rate now corrupts the window as well); ``reloc_span_yaw_deg`` up
 to 40 deg 0.156 / 0.167 m, 3.46 / 3.18 deg, 6 / 6 runs, 3.06 / 1.43 m. An earlier session (40 seeds x 300 s, an
 older filter and benchmark, the rates reset at every relocalisation): random walk 0.32 / 0.77 m,
-95.6 / 91.4 %; tau = 0.5 s 0.38 / 0.69 m, 92.3 / 88.3 %; tau = 0.25 s 0.53 / 0.67 m. ``filterpy``'s
-:class:`~filterpy.kalman.ExtendedKalmanFilter` holds x, P and runs ``predict`` (with the nonlinear
-``predict_x`` above) and ``update``.
+95.6 / 91.4 %; tau = 0.5 s 0.38 / 0.69 m, 92.3 / 88.3 %; tau = 0.25 s 0.53 / 0.67 m. ``_OdometryEKF``
+holds x, P and runs ``predict`` and ``update`` with the equations and the arithmetic of filterpy's
+``ExtendedKalmanFilter`` (a test checks them against it); filterpy itself is not imported here: its
+``kalman`` package loads ``scipy.stats``, 45 MB of resident memory in every companion for two methods.
 
 Update (rangers against the map)
 --------------------------------
@@ -99,9 +100,9 @@ linearised prediction :math:`h_i(\mathbf{x}_0) + H_i(\mathbf{x} - \mathbf{x}_0)`
     R_i = sigma_r^2 + sum_c q_c^2         noise + second-order (nonlinearity) term
     S_i = H_i P H_i^T + R_i               innovation variance
     d2  = y_i^2 / S_i                     squared Mahalanobis distance
-    K   = P H_i^T / S_i                   gain            (filterpy)
+    K   = P H_i^T / S_i                   gain
     x   = x + K y_i
-    P   = (I - K H_i) P (I - K H_i)^T + K R_i K^T   (Joseph form, filterpy)
+    P   = (I - K H_i) P (I - K H_i)^T + K R_i K^T   (Joseph form)
 
 Rules for each reading (the ``status`` of its :class:`RangerInnovation`):
 
@@ -159,12 +160,11 @@ pillar): z = s + r_down cos(roll) cos(pitch). Without that, h_down = 0 made z cl
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 
 from companion.localisation.rangers import RANGER_DIRS_FRD, RANGER_GEOMETRY
 
@@ -465,15 +465,42 @@ def beam_dirs_enu(roll_rad: float, pitch_rad: float, yaw_enu_rad: np.ndarray | f
     return out
 
 
-class _OdometryEKF(ExtendedKalmanFilter):
-    """filterpy's EKF with the nonlinear odometry motion model as ``predict_x``.
+class _OdometryEKF:
+    """The extended Kalman filter's state, with the nonlinear odometry motion model.
 
-    State (x, y, yaw, b_x, b_y, b_yaw). ``u`` = (f_m, r_m, dpsi_ned_rad, g_xy_s, g_yaw_s, phi_xy, phi_yaw):
-    body-frame increment, odometry yaw increment, and the Gauss-Markov transition of the drift rates
-    (see :func:`_markov_blocks`).
+    State ``x`` (6, 1) = (x, y, yaw, b_x, b_y, b_yaw), covariance ``P`` (6, 6); ``F`` and ``Q`` (6, 6) are
+    set before each :meth:`predict`. ``u`` = (f_m, r_m, dpsi_ned_rad, g_xy_s, g_yaw_s, phi_xy, phi_yaw):
+    body-frame increment, odometry yaw increment, and the Gauss-Markov transition of the drift rates (see
+    :func:`_markov_blocks`).
     """
 
-    def predict_x(self, u: np.ndarray = 0) -> None:  # type: ignore[override]
+    def __init__(self) -> None:
+        self.x = np.zeros((6, 1))
+        self.P = np.eye(6)
+        self.F = np.eye(6)
+        self.Q = np.eye(6)
+
+    def predict(self, u: np.ndarray) -> None:
+        """x = f(x, u);  P = F P F^T + Q."""
+        self.predict_x(u)
+        self.P = (self.F @ self.P) @ self.F.T + self.Q
+
+    def update(self, z: np.ndarray, h: np.ndarray, hx: np.ndarray, r: np.ndarray) -> None:
+        """One update: measurement ``z`` (m, 1), Jacobian ``h`` (m, 6), prediction ``hx`` (m, 1), noise ``r`` (m, m).
+
+        ::
+
+            S = H P H^T + R;   K = P H^T S^-1;   x = x + K (z - h(x))
+            P = (I - K H) P (I - K H)^T + K R K^T        (Joseph form: symmetric, positive for any K)
+        """
+        pht = self.P @ h.T
+        k = pht @ np.linalg.inv(h @ pht + r)
+        self.x = self.x + k @ (z - hx)
+        i_kh = np.eye(6) - k @ h
+        self.P = (i_kh @ self.P) @ i_kh.T + (k @ r) @ k.T
+
+    def predict_x(self, u: np.ndarray) -> None:
+        """x = f(x, u), in place (module docstring, Prediction)."""
         f, r, dpsi_ned = float(u[0]), float(u[1]), float(u[2])
         g_xy, g_yaw, phi_xy, phi_yaw = float(u[3]), float(u[4]), float(u[5]), float(u[6])
         x = self.x
@@ -559,7 +586,7 @@ class RangerEkf:
         self.config = config or EkfConfig()
         self.known_map = known_map
         self._raycast = known_map.raycast_batch  # type: ignore[attr-defined]
-        self._ekf = _OdometryEKF(dim_x=6, dim_z=1)
+        self._ekf = _OdometryEKF()
         self.last_update: RangerUpdate | None = None
         self.n_range_updates = 0
         self.n_relocalised = 0
@@ -680,8 +707,7 @@ class RangerEkf:
         if not in_air:
             self._reset_drift()
         ekf.F, ekf.Q, g_xy, g_yaw, phi_xy, phi_yaw = self._process_model(dt, dx, dy, in_air)
-        # x = f(x, u);  P = F P F^T + Q   (filterpy)
-        ekf.predict(u=np.array([f, r, dpsi, g_xy, g_yaw, phi_xy, phi_yaw]))
+        ekf.predict(np.array([f, r, dpsi, g_xy, g_yaw, phi_xy, phi_yaw]))  # x = f(x, u);  P = F P F^T + Q
         if odom_d_m is not None and d0 is not None:
             self._z_m -= float(odom_d_m) - d0
 
@@ -793,11 +819,10 @@ class RangerEkf:
             if d2 > gate2:
                 innovations[i] = RangerInnovation(name, meas, pred, innov, s_m2, d2, "gated")
                 continue
-            # K = P H^T S^-1;  x = x + K y;  P = (I - K H) P (I - K H)^T + K R K^T   (filterpy)
+            # K = P H^T S^-1;  x = x + K y;  P = (I - K H) P (I - K H)^T + K R K^T
             h_full = np.zeros((1, 6))
             h_full[0, :3] = h_row
-            ekf.update(np.array([[target]]), _const(h_full), _const(np.array([[pred_lin]])),
-                       R=np.array([[rv]]))
+            ekf.update(np.array([[target]]), h_full, np.array([[pred_lin]]), np.array([[rv]]))
             ekf.x[2, 0] = wrap_pi(float(ekf.x[2, 0]))
             innovations[i] = RangerInnovation(name, meas, pred, innov, s_m2, d2, "max_soft" if meas_max else "used")
 
@@ -1212,11 +1237,3 @@ def _divided_differences(r: np.ndarray, sqrt_p_inv: np.ndarray) -> tuple[np.ndar
     q = _Q_SCALE * (plus + minus - 2.0 * r[0])
     return s @ sqrt_p_inv, float(q @ q)
 
-
-def _const(value: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-    """A callback returning ``value`` whatever the state (filterpy's HJacobian / Hx arguments)."""
-
-    def f(_x: np.ndarray) -> np.ndarray:
-        return value
-
-    return f

@@ -3,7 +3,7 @@
 Construction, all deterministic:
 
 1. **Free space.** A point at the flight altitude is usable when its clearance (the known map's
-   3-D Euclidean distance field, :meth:`KnownMap.clearance_at`) is at least ``clearance_m``.
+   3-D Euclidean distance field at that altitude, :class:`LevelClearance`) is at least ``clearance_m``.
 2. **Lanes.** Straight lines along x (``axis='x'``: constant y) or y, ``lane_spacing_m`` apart,
    centred in the hall's usable band ``[min + clearance, max - clearance]``. Each lane is sampled
    every voxel and clipped to free space: every maximal run of usable samples at least
@@ -14,10 +14,10 @@ Construction, all deterministic:
    behind walls visited when the sweep reaches them.
 4. **Connections.** Consecutive segments are joined by A* (8-connected, octile heuristic) on a
    coarse grid (``grid_m``) of usable cells, the cell path then shortened by line of sight
-   (:meth:`KnownMap.segment_free` with ``radius_m = clearance_m``).
+   (:meth:`LevelClearance.segment_free` with ``radius_m = clearance_m``).
 
 The result is a polyline of world waypoints (N, 2) whose every leg is collision-free with the
-clearance (checked with :meth:`KnownMap.segment_free`; a leg that fails is replaced by its grid
+clearance (checked with :meth:`LevelClearance.segment_free`; a leg that fails is replaced by its grid
 path).
 """
 
@@ -30,7 +30,7 @@ from typing import Literal
 
 import numpy as np
 
-from companion.world import KnownMap
+from companion.world import KnownMap, LevelClearance
 
 __all__ = ["LawnmowerPlan", "lawnmower_path", "path_length_m"]
 
@@ -78,6 +78,7 @@ def lawnmower_path(
     start_xy_m: Sequence[float] | None = None,
     grid_m: float = 0.1,
     min_segment_m: float = 0.3,
+    clearance: LevelClearance | None = None,
 ) -> LawnmowerPlan:
     """Boustrophedon coverage path over the known map's free space at ``altitude_m``.
 
@@ -99,6 +100,9 @@ def lawnmower_path(
         Cell edge of the connection grid, metres.
     min_segment_m : float
         Shorter free runs of a lane are dropped, metres.
+    clearance : LevelClearance, optional
+        The map's clearance to read (a caller's shared one, with ``cap_m >= clearance_m``); default one of
+        its own.
 
     Returns
     -------
@@ -109,10 +113,12 @@ def lawnmower_path(
         raise ValueError("lane_spacing_m and grid_m must be > 0, clearance_m >= 0")
     if axis not in ("x", "y"):
         raise ValueError(f"axis must be 'x' or 'y', got {axis!r}")
-    segments = _lane_segments(known_map, altitude_m, lane_spacing_m, clearance_m, axis, min_segment_m, grid_m)
+    if clearance is None or clearance.map is not known_map or clearance.cap_m < clearance_m:
+        clearance = LevelClearance(known_map, [altitude_m], cap_m=clearance_m)
+    segments = _lane_segments(clearance, altitude_m, lane_spacing_m, clearance_m, axis, min_segment_m, grid_m)
     if not segments:
         raise ValueError("no free lane segment at this altitude and clearance")
-    grid = _Grid(known_map, altitude_m, clearance_m, grid_m)
+    grid = _Grid(clearance, altitude_m, clearance_m, grid_m)
 
     pos = segments[0][0].copy() if start_xy_m is None else np.asarray(start_xy_m, dtype=float).reshape(2)
     waypoints: list[np.ndarray] = [pos]
@@ -142,13 +148,14 @@ def lawnmower_path(
 # ------------------------------------------------------------------------------------------------
 
 
-def _lane_segments(known_map: KnownMap, z_m: float, spacing_m: float, clearance_m: float, axis: str,
+def _lane_segments(clearance: LevelClearance, z_m: float, spacing_m: float, clearance_m: float, axis: str,
                    min_segment_m: float, end_trim_m: float) -> list[np.ndarray]:
     """Free runs of every lane, as (2, 2) arrays (start, end), lanes in increasing order.
 
     Each run is shortened by ``end_trim_m`` at both ends, so that its ends keep some slack for
     the legs that leave the lane towards the connection grid.
     """
+    known_map = clearance.map
     lo, hi = known_map.origin_m[:2], known_map.upper_m[:2]
     a = 0 if axis == "x" else 1  # along-lane axis
     b = 1 - a  # across-lane axis
@@ -166,7 +173,7 @@ def _lane_segments(known_map: KnownMap, z_m: float, spacing_m: float, clearance_
         pts[:, a] = along
         pts[:, b] = c
         pts[:, 2] = z_m
-        ok = known_map.clearance_at(pts) >= clearance_m
+        ok = clearance.at(pts) >= clearance_m
         for i0, i1 in _runs(ok):
             s0, s1 = along[i0] + end_trim_m, along[i1] - end_trim_m
             if s1 - s0 < min_segment_m:
@@ -212,8 +219,9 @@ def _dedupe(wp: np.ndarray, tol_m: float = 1e-6) -> np.ndarray:
 class _Grid:
     """Coarse 2-D grid of usable cells at one altitude, with grid search and path shortening."""
 
-    def __init__(self, known_map: KnownMap, z_m: float, clearance_m: float, cell_m: float) -> None:
-        self.map = known_map
+    def __init__(self, clearance: LevelClearance, z_m: float, clearance_m: float, cell_m: float) -> None:
+        known_map = self.map = clearance.map
+        self.clearance = clearance
         self.z_m = float(z_m)
         self.clearance_m = float(clearance_m)
         self.cell_m = float(cell_m)
@@ -224,7 +232,7 @@ class _Grid:
         ys = self.lo[1] + (np.arange(self.ny) + 0.5) * cell_m
         gx, gy = np.meshgrid(xs, ys, indexing="ij")
         pts = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, self.z_m)])
-        self.free = (known_map.clearance_at(pts) >= clearance_m).reshape(self.nx, self.ny)
+        self.free = (clearance.at(pts) >= clearance_m).reshape(self.nx, self.ny)
 
     def centre(self, cell: tuple[int, int]) -> np.ndarray:
         return self.lo + (np.array(cell, dtype=float) + 0.5) * self.cell_m
@@ -301,7 +309,9 @@ class _Grid:
     def los(self, a: np.ndarray, b: np.ndarray) -> bool:
         """Collision-free straight leg with the clearance."""
         z = self.z_m
-        return self.map.segment_free((a[0], a[1], z), (b[0], b[1], z), radius_m=self.clearance_m)
+        if self.clearance_m <= 0.0:
+            return self.map.segment_free((a[0], a[1], z), (b[0], b[1], z))
+        return self.clearance.segment_free((a[0], a[1], z), (b[0], b[1], z), self.clearance_m)
 
     def connect(self, a: np.ndarray, b: np.ndarray, cells: list[tuple[int, int]] | None = None) -> list[np.ndarray]:
         """Waypoints from a (excluded) to b (included) along a collision-free path."""

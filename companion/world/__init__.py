@@ -1,10 +1,12 @@
 """The world model shared by the companion and the simulator harness.
 
 Scenario files (:func:`load_scenario`), the known voxel map with collision queries and ray
-casting (:class:`KnownMap`), the exploration grid (:class:`ExplorationGrid`) and a top-view
-renderer (:func:`render_top_view`). World frame: ENU, metres, z = 0 on the floor.
+casting (:class:`KnownMap`), its clearance layer by layer (:class:`LevelClearance`), the
+exploration grid (:class:`ExplorationGrid`) and a top-view renderer (:func:`render_top_view`).
+World frame: ENU, metres, z = 0 on the floor.
 """
 
+from companion.world.clearance import LevelClearance, exact_cap_m
 from companion.world.grid import ExplorationGrid
 from companion.world.known_map import KnownMap, raycast_boxes_analytic
 from companion.world.render import height_color_bgr, render_top_view, top_view_size_px
@@ -26,11 +28,13 @@ __all__ = [
     "ExplorationGrid",
     "Hall",
     "KnownMap",
+    "LevelClearance",
     "Scenario",
     "ScenarioError",
     "StartPose",
     "Target",
     "Wall",
+    "exact_cap_m",
     "height_color_bgr",
     "load_scenario",
     "raycast_boxes_analytic",

@@ -228,6 +228,71 @@ def squared_edt(occ):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
+def layer_squared_edt(occ, k, kk):  # pragma: no cover
+    """Squared distance (voxel units) from each voxel centre of layer ``k`` to the nearest occupied voxel of
+    the layers ``|k' - k| <= kk``; everything outside the grid is occupied (a layer beyond it entirely).
+
+    ``occ`` (nx, ny, nz) uint8; returns float64 (nx, ny). The slab's transform separates into each layer's
+    2-D transform E_k' (two 1-D passes, y then x) and a minimum over the layers::
+
+        D_k(i, j) = min over |k' - k| <= kk of  (k' - k)^2 + E_k'(i, j)
+
+    so it needs two work arrays of a layer's size, whatever ``kk``. A layer equal to the one before it (walls
+    are vertical: most are) reuses its E. Equal to the 3-D transform of the whole grid (:func:`squared_edt`)
+    wherever that is at most ``kk^2``.
+    """
+    nx, ny, nz = occ.shape
+    mx, my = nx + 2, ny + 2  # a ring of occupied voxels around the layer
+    n = max(mx, my)
+    f = np.empty(n)
+    o = np.empty(n)
+    loc = np.empty(n, dtype=np.int64)
+    bnd = np.empty(n + 1)
+    g = np.empty((mx, my))  # E_k' of the last layer transformed, with its ring
+    out = np.full((nx, ny), _BIG)
+    last = -1
+    for kp in range(k - kk, k + kk + 1):
+        dz2 = float((kp - k) * (kp - k))
+        if kp < 0 or kp >= nz:  # outside the grid: the whole layer is occupied
+            for i in range(nx):
+                for j in range(ny):
+                    out[i, j] = min(out[i, j], dz2)
+            continue
+        if last >= 0 and _same_layer(occ, last, kp):
+            for i in range(nx):
+                for j in range(ny):
+                    out[i, j] = min(out[i, j], g[i + 1, j + 1] + dz2)
+            continue
+        last = kp
+        for a in range(mx):
+            for b in range(my):
+                free = 1 <= a <= nx and 1 <= b <= ny and occ[a - 1, b - 1, kp] == 0
+                f[b] = _BIG if free else 0.0
+            _edt_line(f, o, my, loc, bnd)
+            for b in range(my):
+                g[a, b] = o[b]
+        for b in range(1, my - 1):
+            for a in range(mx):
+                f[a] = g[a, b]
+            _edt_line(f, o, mx, loc, bnd)
+            for a in range(1, mx - 1):
+                g[a, b] = o[a]
+                out[a - 1, b - 1] = min(out[a - 1, b - 1], o[a] + dz2)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _same_layer(occ, k0, k1):  # pragma: no cover
+    """Whether voxel layers ``k0`` and ``k1`` of ``occ`` are occupied alike."""
+    nx, ny, _ = occ.shape
+    for i in range(nx):
+        for j in range(ny):
+            if (occ[i, j, k0] != 0) != (occ[i, j, k1] != 0):
+                return False
+    return True
+
+
+@njit(cache=True, nogil=True)
 def points_occupied(occ, origin_grid, v, p, out):  # pragma: no cover
     """Occupancy of points ``p`` (N, 3) metres into ``out`` (N,) bool; outside the grid (or NaN) counts as
     occupied. Voxel index = floor((p - origin) / v), as :meth:`KnownMap.voxel_index`."""

@@ -352,3 +352,33 @@ def test_relocalisation_keeps_the_drift_rate_estimate(map_one: KnownMap) -> None
     np.testing.assert_allclose(ekf.drift_rate, rates)
     np.testing.assert_allclose(ekf.full_covariance[3:, 3:], p_rates)
     np.testing.assert_array_equal(ekf.full_covariance[:3, 3:], 0.0)
+
+
+def test_filter_core_matches_filterpy() -> None:
+    # the EKF's predict and Joseph-form update are filterpy's ExtendedKalmanFilter (the reference, a test
+    # dependency only: its package loads scipy.stats), to the last bit on random steps
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    from companion.localisation.ekf import _OdometryEKF
+
+    class Reference(ExtendedKalmanFilter):
+        predict_x = _OdometryEKF.predict_x
+
+    rng = np.random.default_rng(4)
+    ours, ref = _OdometryEKF(), Reference(dim_x=6, dim_z=1)
+    a = rng.normal(size=(6, 6))
+    ours.P, ref.P = a @ a.T + np.eye(6), a @ a.T + np.eye(6)
+    for _ in range(50):
+        f = np.eye(6) + 0.05 * rng.normal(size=(6, 6))
+        q = np.diag(rng.uniform(1e-4, 1e-2, 6))
+        u = np.r_[rng.normal(0, 0.1, 3), rng.uniform(0, 1, 2), rng.uniform(0.5, 1.0, 2)]
+        ours.F, ours.Q, ref.F, ref.Q = f, q, f.copy(), q.copy()
+        ours.predict(u)
+        ref.predict(u=u)
+        h = np.zeros((1, 6))
+        h[0, :3] = rng.normal(size=3)
+        z, hx, r = np.array([[rng.normal()]]), np.array([[rng.normal()]]), np.array([[rng.uniform(1e-3, 0.1)]])
+        ours.update(z, h, hx, r)
+        ref.update(z, lambda _x, h=h: h, lambda _x, hx=hx: hx, R=r)
+        np.testing.assert_array_equal(ours.x, ref.x)
+        np.testing.assert_array_equal(ours.P, ref.P)

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from companion.actions import Action, ActionSpeeds, Pose
-from companion.planner.search import REWARDS, AbstractSearchSim, AbtPolicy, LevelClearance, SearchModel, divided_zone
+from companion.planner.search import REWARDS, AbstractSearchSim, AbtPolicy, SearchModel, divided_zone
 from companion.planner.search import model as sm
-from companion.world import ExplorationGrid, KnownMap, load_scenario
+from companion.world import ExplorationGrid, KnownMap, LevelClearance, load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -288,6 +288,9 @@ def test_level_clearance_equals_the_full_field(world) -> None:
     km = world[0]
     lc = LevelClearance(km, [0.5, 1.5, 2.5], cap_m=0.8)
     assert sorted(lc.layers) == [10, 30, 50] and lc.cap_m == pytest.approx(0.825)
+    pts = np.array([[0.0, 6.0, 0.72], [-5.9, 6.0, 0.72], [0.0, 6.0, -1.0]])  # layer 14 is computed when asked
+    np.testing.assert_array_equal(lc.at(pts), np.minimum(km.clearance_at(pts), lc.cap_m))
+    assert sorted(lc.layers) == [10, 14, 30, 50]
     for k, lay in lc.layers.items():
         np.testing.assert_array_equal(lay, np.minimum(km.clearance_field_m[:, :, k], lc.cap_m))
     rng = np.random.default_rng(0)

@@ -58,6 +58,23 @@ def release_free_memory() -> bool:
     return True
 
 
+def peak_rss_bytes() -> int:
+    """Peak resident memory of this process, bytes: the kernel's high-water mark ``VmHWM``.
+
+    Not ``getrusage``'s ``ru_maxrss``: on Linux that is also at least the resident memory of the process
+    image an ``execve`` replaced, so a process started by a large parent (the simulator harness forks
+    each companion) reports the parent's size. ``ru_maxrss`` only where /proc is missing.
+    """
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
 @dataclass
 class ChangeReport:
     """Outcome of :meth:`ABTSolver.apply_changes`.
@@ -491,7 +508,7 @@ class ABTSolver:
             "particles": int(m[core.N_ROOT]),
             "model_steps": int(m[core.N_STEPS]),
             "tree_bytes": self.memory_bytes(),
-            "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+            "peak_rss_bytes": peak_rss_bytes(),
             "real_steps": self._steps_taken,
             "compiled": self.compiled,
         }

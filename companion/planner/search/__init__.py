@@ -5,13 +5,11 @@
 * :class:`AbtPolicy`: :class:`companion.policy.Policy` over the model (decide / observe / peer cells).
 * :class:`AbstractSearchSim`: the model's own abstract world (truth pose with the paper's noise, a
   fixed target), for tests and benchmarks.
-* :class:`LevelClearance`: the known map's clearance on the search altitudes only (collision tests of both).
 """
 
-from .clearance import LevelClearance
 from .model import REWARDS, SearchModel, divided_zone
 from .policy import STRATEGIES, AbtPolicy
 from .sim import AbstractSearchSim, SimResult, run_episode
 
-__all__ = ["REWARDS", "STRATEGIES", "AbstractSearchSim", "AbtPolicy", "LevelClearance", "SearchModel", "SimResult",
-           "divided_zone", "run_episode"]
+__all__ = ["REWARDS", "STRATEGIES", "AbstractSearchSim", "AbtPolicy", "SearchModel", "SimResult", "divided_zone",
+           "run_episode"]

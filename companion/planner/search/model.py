@@ -78,7 +78,7 @@ the action costs ``c``: Forward -10 / -3, Turns -10 / -5, Go-up and Go-down -10 
 
       hit  <=>  exists k: c(p_k) < min(r, c(p_0)),    c(p) = min { c_map(p') : |p' - p|_inf <= m }
 
-  ``c_map`` is the map's voxel clearance at the search altitudes (:class:`.clearance.LevelClearance`) and
+  ``c_map`` is the map's voxel clearance at the search altitudes (:class:`companion.world.LevelClearance`) and
   ``m = collision_margin_m`` (default ``q / 2``) covers every pose that snaps onto ``p``, so a pose whose
   lattice point the model calls free is at least ``r`` from the map: the model is at least as conservative
   as the mission's reflex (and the abstract simulator's, 0.2 m). ``c`` is precomputed in whole centimetres
@@ -146,9 +146,7 @@ import numba
 import numpy as np
 
 from companion.actions import ActionSpeeds
-from companion.world import ExplorationGrid, KnownMap
-
-from .clearance import LevelClearance
+from companion.world import ExplorationGrid, KnownMap, LevelClearance, exact_cap_m
 
 __all__ = [
     "FORWARD",
@@ -561,6 +559,9 @@ class SearchModel:
         (default ``lattice_m / 2``: every pose that snaps onto it).
     zone_m : (x0, y0, x1, y1), optional
         Assigned zone (strategy *divided*); leaving it is "out of flying zone".
+    level_clearance : LevelClearance, optional
+        The known map's clearance to share (the mission's, with ``cap_m >= max(0.8, uav_radius_m + 0.1)``);
+        by default one of the model's own, its layers at ``z_levels`` computed now.
     """
 
     n_actions = N_ACTIONS
@@ -587,6 +588,7 @@ class SearchModel:
         uav_radius_m: float = 0.2,
         collision_margin_m: float | None = None,
         zone_m: Sequence[float] | None = None,
+        level_clearance: LevelClearance | None = None,
     ) -> None:
         if reward_option not in REWARDS:
             raise ValueError(f"reward_option must be 'A' or 'B', got {reward_option!r}")
@@ -634,14 +636,21 @@ class SearchModel:
         # point (every pose that snaps to it), whole centimetres rounded down (O(1) lookups)
         self.uav_radius_m = float(uav_radius_m)
         self.collision_margin_m = q / 2.0 if collision_margin_m is None else float(collision_margin_m)
-        self.level_clearance = LevelClearance(known_map, self.z_levels, cap_m=max(0.8, self.uav_radius_m + 0.1))
+        cap_m = max(0.8, self.uav_radius_m + 0.1)
+        if level_clearance is None:
+            level_clearance = LevelClearance(known_map, self.z_levels, cap_m=cap_m)
+        elif level_clearance.map is not known_map or level_clearance.cap_m < cap_m:
+            raise ValueError(f"level_clearance must be of this known map with cap_m >= {cap_m} m")
+        self.level_clearance = level_clearance
+        cap_exact_m = exact_cap_m(cap_m, known_map.voxel_m)  # a shared one may reach farther: same field here
         gx = self.x0 + q * np.arange(nx)
         gy = self.y0 + q * np.arange(ny)
         px, py = np.meshgrid(gx, gy, indexing="ij")
         clear = np.zeros((nx, ny, nz), np.uint8)
         for k, z in enumerate(self.z_levels):
             pts = np.column_stack([px.ravel(), py.ravel(), np.full(px.size, z)])
-            c_cm = np.floor(100.0 * self.level_clearance.min_in_square(pts, self.collision_margin_m) + 1e-6)
+            c_m = np.minimum(self.level_clearance.min_in_square(pts, self.collision_margin_m), cap_exact_m)
+            c_cm = np.floor(100.0 * c_m + 1e-6)
             clear[:, :, k] = np.clip(c_cm, 0, 255).reshape(nx, ny)
         self.clear_cm = clear
         self.blocked = blocked = clear < 100.0 * self.uav_radius_m

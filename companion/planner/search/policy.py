@@ -36,7 +36,7 @@ import numpy as np
 from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, Pose
 from companion.planner.abt import ABTSolver
 from companion.planner.abt import core as abt_core
-from companion.world import ExplorationGrid, KnownMap
+from companion.world import ExplorationGrid, KnownMap, LevelClearance
 
 from .model import SearchModel
 
@@ -86,6 +86,8 @@ class AbtPolicy:
         ``mission.seed``.
     n_particles : int
         Size of the target particle set and of each root belief.
+    clearance : LevelClearance, optional
+        The known map's clearance to share with the model (see :class:`SearchModel`'s ``level_clearance``).
     model_kwargs
         Passed to :class:`SearchModel` (lattice, noise, detection, radius).
     """
@@ -113,6 +115,7 @@ class AbtPolicy:
         aspect: float = 4.0 / 3.0,
         seed: int = 0,
         n_particles: int = 1000,
+        clearance: LevelClearance | None = None,
         **model_kwargs: float,
     ) -> None:
         if strategy not in STRATEGIES:
@@ -123,7 +126,8 @@ class AbtPolicy:
         self.model = SearchModel(known_map, grid, speeds, reward_option=reward_option, discount=discount,
                                  min_altitude_m=min_altitude_m, max_altitude_m=max_altitude_m,
                                  search_altitude_m=search_altitude_m, hfov_deg=hfov_deg, aspect=aspect,
-                                 zone_m=zone_m if strategy == "divided" else None, **model_kwargs)
+                                 zone_m=zone_m if strategy == "divided" else None, level_clearance=clearance,
+                                 **model_kwargs)
         self.grid = grid
         self.episodes_per_step = int(episodes_per_step)
         self.time_budget_s = time_budget_s

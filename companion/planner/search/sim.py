@@ -6,9 +6,9 @@ flight, not in the estimate), the action's pose change is applied with Eq. (3)-(
 footprint at the new pose marks the searchable cells whose centres it covers as explored, and a target
 in the footprint is detected with ``p_d(z)``. A move that would bring the UAV within ``uav_radius_m`` of
 the known map is stopped by the reflex (the UAV stays, a near-collision is counted), as is a move out of
-the altitude band or the hall. The reflex test is :meth:`KnownMap.segment_free` (sampled every half voxel);
-on the search altitudes it reads the model's :class:`~.clearance.LevelClearance`, equal to the map's field
-there, so the whole 3-D clearance field is never built (scenario two: peak RSS 233 MB, was 315).
+the altitude band or the hall. The reflex test is :meth:`KnownMap.segment_free` (sampled every half voxel)
+on the model's :class:`~companion.world.LevelClearance`, equal to the map's field up to its cap, so the whole
+3-D clearance field is never built (scenario two: peak RSS 233 MB, was 315).
 """
 
 from __future__ import annotations
@@ -112,11 +112,11 @@ class AbstractSearchSim:
     def _segment_free(self, a: tuple[float, float, float], b: tuple[float, float, float]) -> bool:
         """The reflex test: :meth:`KnownMap.segment_free` with the reflex radius.
 
-        On the search altitudes it uses the model's :class:`~.clearance.LevelClearance` (equal to the full
-        field there), so the map's whole 3-D clearance field is never built.
+        With a radius up to its cap it uses the model's :class:`~companion.world.LevelClearance` (equal to the
+        full field there), so the map's whole 3-D clearance field is never built.
         """
         lc = self.model.level_clearance
-        if 0.0 < self.uav_radius_m <= lc.cap_m and lc.layer(a[2]) in lc.layers:
+        if 0.0 < self.uav_radius_m <= lc.cap_m:
             return lc.segment_free(a, b, self.uav_radius_m)
         return self.model.known_map.segment_free(a, b, radius_m=self.uav_radius_m)
 

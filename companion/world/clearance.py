@@ -1,18 +1,19 @@
-r"""Clearance of the known map on the search altitudes only (the planner's and the simulator's collision test).
+r"""Clearance of the known map, layer by layer and exact up to a cap: the collision tests of the companion.
 
 :attr:`companion.world.KnownMap.clearance_field_m` is the exact 3-D distance transform of the whole hall
-(scenario two: 440 x 340 x 70 voxels, a float32 field of 42 MB and as much again in temporaries while it
-is built). The search only ever flies at its few altitude levels and only asks whether the clearance is
-below a radius of a few decimetres, so this computes, for each level, the distance transform of a slab of
-``2 K + 1`` voxel layers centred on the level's layer ``k``::
+(scenario two: 440 x 340 x 70 voxels, a float32 field of 42 MB and about 100 MB more in temporaries while it
+is built). The companion only ever asks whether a point or a segment keeps a radius of a few decimetres, and
+mostly at a few altitudes, so this computes, for each voxel layer ``k`` it is asked about, the distance to the
+nearest occupied voxel within ``K`` layers of it::
 
-    D_slab(i, j) = min over occupied (i', j', k') with |k' - k| <= K of (i - i')^2 + (j - j')^2 + (k - k')^2
+    D_k(i, j) = min over occupied (i', j', k') with |k' - k| <= K of (i - i')^2 + (j - j')^2 + (k - k')^2
 
-    c(i, j) = (sqrt(D_slab) - 1/2) v,   exact (equal to the full field) wherever c <= (K - 1/2) v
+    c(i, j) = (sqrt(D_k) - 1/2) v,   exact (equal to the full field) wherever c <= (K - 1/2) v
 
-because an occupied voxel outside the slab is more than ``K`` voxels away. Layers below the floor or above
-the grid are occupied (as the full field's padding), and so is everything beyond the hall in x, y. Values
-above ``cap_m = (K - 1/2) v`` are clipped to it.
+because an occupied voxel more than ``K`` layers away is more than ``K`` voxels away. Layers below the floor
+or above the grid are occupied (as the full field's padding), and so is everything beyond the hall in x, y.
+Values above ``cap_m = (K - 1/2) v`` are clipped to it. A layer costs one (nx, ny) float32 array, computed on
+first use (:func:`companion.world._kernels.layer_squared_edt`, with one 2-D work array).
 """
 
 from __future__ import annotations
@@ -22,68 +23,74 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from companion.world import KnownMap, _kernels
+from companion.world import _kernels
+from companion.world.known_map import KnownMap
 
-__all__ = ["LevelClearance"]
+__all__ = ["LevelClearance", "exact_cap_m"]
+
+
+def exact_cap_m(cap_m: float, voxel_m: float) -> float:
+    """The cap a :class:`LevelClearance` asked for ``cap_m`` has: ``(K - 1/2) v`` with ``K = ceil(cap / v + 1/2)``."""
+    return (_window(cap_m, voxel_m) - 0.5) * voxel_m
+
+
+def _window(cap_m: float, voxel_m: float) -> int:
+    return max(1, math.ceil(cap_m / voxel_m + 0.5))
 
 
 class LevelClearance:
-    """Clearance of horizontal voxel layers of a known map, exact up to ``cap_m``.
+    """Clearance of the horizontal voxel layers of a known map, exact up to ``cap_m``, each layer on first use.
 
     Parameters
     ----------
     known_map : KnownMap
     z_levels_m : sequence of float
-        Altitudes whose voxel layers are computed.
+        Altitudes whose layers are computed now (others when first asked).
     cap_m : float
         Clearances are exact up to this and clipped to it (rounded up to ``(K - 1/2) v``).
 
     Attributes
     ----------
     layers : dict of int -> float32 (nx, ny)
-        Clearance per voxel layer index ``k = floor(z / v)``, metres, 0 on occupied voxels.
+        Clearance of each layer computed so far, by voxel layer index ``k = floor(z / v)``, metres, 0 on
+        occupied voxels.
     """
 
-    def __init__(self, known_map: KnownMap, z_levels_m: Sequence[float], cap_m: float = 0.8) -> None:
+    def __init__(self, known_map: KnownMap, z_levels_m: Sequence[float] = (), cap_m: float = 0.8) -> None:
         self.map = known_map
         v = known_map.voxel_m
         self.voxel_m = v
-        kk = max(1, math.ceil(cap_m / v + 0.5))
-        self.cap_m = (kk - 0.5) * v
-        nx, ny, nz = known_map.shape
+        self._kk = _window(cap_m, v)
+        self.cap_m = exact_cap_m(cap_m, v)
         self.layers: dict[int, np.ndarray] = {}
         for z in z_levels_m:
-            k = self.layer(z)
-            if k in self.layers or not 0 <= k < nz:
-                continue
-            slab = np.ones((nx + 2, ny + 2, 2 * kk + 1), np.uint8)
-            lo, hi = max(0, k - kk), min(nz, k + kk + 1)
-            slab[1:-1, 1:-1, lo - (k - kk) : hi - (k - kk)] = known_map.occupancy[:, :, lo:hi]
-            d2 = _kernels.squared_edt(slab)[1:-1, 1:-1, kk]
-            c = (np.sqrt(d2) - np.float32(0.5)) * np.float32(v)
-            c[known_map.occupancy[:, :, k] != 0] = 0.0
-            self.layers[k] = np.ascontiguousarray(np.clip(c, 0.0, self.cap_m), dtype=np.float32)
+            self.layer_clearance(self.layer(z))
+
+    def layer_clearance(self, k: int) -> np.ndarray | None:
+        """Clearance of voxel layer ``k``, float32 (nx, ny), metres (computed now if it was not); None outside
+        the grid."""
+        lay = self.layers.get(k)
+        if lay is None and 0 <= k < self.map.shape[2]:
+            occ = self.map.occupancy
+            d2 = _kernels.layer_squared_edt(occ, k, self._kk).astype(np.float32)  # whole numbers: exact
+            c = (np.sqrt(d2) - np.float32(0.5)) * np.float32(self.voxel_m)  # as the full field, in float32
+            c[occ[:, :, k] != 0] = 0.0
+            lay = self.layers[k] = np.clip(c, 0.0, self.cap_m).astype(np.float32)
+        return lay
 
     def layer(self, z_m: float) -> int:
         """Voxel layer holding altitude ``z_m`` (the rule of :meth:`KnownMap.voxel_index`)."""
         return math.floor((z_m - self.map.origin_m[2]) / self.voxel_m)
 
     def at(self, points_m: np.ndarray) -> np.ndarray:
-        """Clearance of points ``(N, 3)``, metres (0 outside the grid; clipped to ``cap_m``).
-
-        Points on a layer that was not computed fall back to the full field of the known map.
-        """
+        """Clearance of points ``(N, 3)``, metres (0 outside the grid; clipped to ``cap_m``)."""
         p = np.asarray(points_m, dtype=float).reshape(-1, 3)
         idx, inside = self.map.voxel_index(p)
         out = np.zeros(p.shape[0])
-        for k in np.unique(idx[:, 2]):
-            sel = idx[:, 2] == k
-            lay = self.layers.get(int(k))
-            if lay is None:
-                out[sel] = np.minimum(self.map.clearance_at(p[sel]), self.cap_m)
-            else:
-                out[sel] = lay[idx[sel, 0], idx[sel, 1]]
-        return np.where(inside, out, 0.0)
+        for k in np.unique(idx[inside, 2]):
+            sel = inside & (idx[:, 2] == k)
+            out[sel] = self.layer_clearance(int(k))[idx[sel, 0], idx[sel, 1]]
+        return out
 
     def min_in_square(self, points_m: np.ndarray, half_m: float) -> np.ndarray:
         r"""Smallest clearance over every voxel of a point's layer that meets the square around it.
@@ -97,7 +104,7 @@ class LevelClearance:
         Parameters
         ----------
         points_m : array_like, shape (N, 3)
-            Points on computed layers.
+            Points inside the grid's layers.
         half_m : float
             Half-side of the square, metres (>= 0).
 
@@ -126,7 +133,7 @@ class LevelClearance:
                 c = np.zeros(p.shape[0])
                 for k in np.unique(ks[sel & inside]):
                     m = sel & inside & (ks == k)
-                    c[m] = self.layers[int(k)][a[m], b[m]]
+                    c[m] = self.layer_clearance(int(k))[a[m], b[m]]
                 out = np.where(sel, np.minimum(out, c), out)
         return out
 
