@@ -43,6 +43,11 @@ from .model import SearchModel
 __all__ = ["STRATEGIES", "AbtPolicy"]
 
 STRATEGIES = ("independent", "divided", "informed")
+#: Tree capacity (nodes) of a decision on a wall-time budget: about one node per episode, and 0.8 s makes 50-100 k
+#: episodes here (more on a faster core). Unused capacity is address space, not memory; a tree that outgrows the
+#: solver's default (65,536) is copied once into arrays twice as large, briefly holding both (measured: the
+#: companion's peak 277 MB instead of 250 in a realtime scenario-two mission).
+TIMED_CAPACITY_NODES = 1 << 18
 
 
 class AbtPolicy:
@@ -167,8 +172,9 @@ class AbtPolicy:
         cell0 = int(m.target_particles[0])
         m.root_state = m.encode(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, cell0)
         seed = int(np.random.SeedSequence([self.seed, self._step]).generate_state(1)[0] >> 1)
+        capacity = {"capacity": TIMED_CAPACITY_NODES} if self.time_budget_s is not None else {}
         solver = ABTSolver(m, seed=seed, ucb_c=self.ucb_c, max_depth=self.max_depth,
-                           min_particles=self.n_particles, estimator=self.estimator)
+                           min_particles=self.n_particles, estimator=self.estimator, **capacity)
         if self.time_budget_s is not None:
             left = self.time_budget_s - (time.perf_counter() - t0)
             solver.improve(time_s=max(left, 1e-3))
