@@ -15,7 +15,7 @@ seeds fly the lawnmower baseline (:func:`companion.planner.lawnmower.lawnmower_p
 Printed: ABT episodes/s and ms per decision (whole ``decide``), this process's peak RSS, and per target the
 success rate within 600 s and the median (IQR) time to find. Then, per scenario, the peak RSS of a real
 companion process (goal <= 300 MB): one ``sitl-harness run`` mission, 1 UAV, realtime clock (the planner's
-wall-time budget of 0.8 s a step, its largest trees), ``--companion-s`` seconds (default 60; 0 skips it).
+wall-time budget, 0.5 s a step: its largest trees), ``--companion-s`` seconds (default 60; 0 skips it).
 
 Measurements (option A, 2000 episodes/decision; success within 600 s, median time to find; the machine
 was shared with another benchmark, so the ms/decision are upper bounds)

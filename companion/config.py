@@ -18,7 +18,7 @@ typed, out-of-range or not-allowed value raises :class:`ConfigError`, whose mess
 
 Defaults that depend on other keys (``uav.sysid = uav.index + 1``, ``camera.port = 5600 + uav.index``,
 ``mesh.port = 15000 + uav.index``, ``scenario.start_index = uav.index``, ``planner.time_budget_s =
-0.8 * mission.t_f_s``) are filled in when the configuration is built, so
+0.5 * mission.t_f_s``) are filled in when the configuration is built, so
 a loaded configuration holds concrete values only, except ``mission.target_tag_ids`` (``None``: the
 scenario's targets, see :meth:`CompanionConfig.resolved_target_tag_ids`) and the optional start
 overrides. Relative paths of ``scenario.path`` and ``mesh.key_file`` are resolved against the config
@@ -288,7 +288,7 @@ class PlannerConfig:
     episodes_per_step: int = _opt(2000, "ABT episodes per decision step (the budget in lockstep)", ge=1,
                                   le=10_000_000)
     time_budget_s: float = _opt(None, "ABT wall-time budget per decision step in realtime (< mission.t_f_s), s",
-                                gt=0.0, auto="0.8 * mission.t_f_s")
+                                gt=0.0, auto="0.5 * mission.t_f_s")
     discount: float = _opt(0.95, "discount factor gamma", gt=0.0, lt=1.0)
     ucb_c: float = _opt(30.0, "UCB exploration constant c (rewards are in the hundreds)", ge=0.0, le=1000.0)
     max_depth: int = _opt(90, "longest simulated history, steps", ge=1, le=100_000)
@@ -387,7 +387,7 @@ class CompanionConfig:
         if self.mesh.port is None:
             object.__setattr__(self, "mesh", rp(self.mesh, port=15000 + i))
         if self.planner.time_budget_s is None:
-            object.__setattr__(self, "planner", rp(self.planner, time_budget_s=0.8 * self.mission.t_f_s))
+            object.__setattr__(self, "planner", rp(self.planner, time_budget_s=0.5 * self.mission.t_f_s))
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         """Plain nested dict ``{section: {key: value}}`` (paths and tuples as str / list), for logging."""

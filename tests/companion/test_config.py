@@ -66,7 +66,7 @@ def test_defaults_are_the_papers(tmp_path: Path) -> None:
     assert cfg.log.flush_s == 1.0 and cfg.log.camera_jpeg_hz == 1.0
     # derived defaults
     assert cfg.uav.sysid == 1 and cfg.camera.port == 5600 and cfg.mesh.port == 15000
-    assert cfg.planner.time_budget_s == pytest.approx(0.8)
+    assert cfg.planner.time_budget_s == pytest.approx(0.5)  # the 0.5 s at t_f = 1 s
     assert cfg.scenario.path == (tmp_path / "scenario.toml").resolve()
     assert CompanionConfig().uav.sysid == 1
 
@@ -168,7 +168,7 @@ def test_unparsable_and_missing_files(tmp_path: Path) -> None:
 def test_with_overrides(tmp_path: Path) -> None:
     cfg = load_config(CONFIGS / "sim-uav0.toml")
     other = cfg.with_overrides({"mission.t_f_s": 0.5}, uav__index=1)
-    assert other.mission.t_f_s == 0.5 and other.planner.time_budget_s == pytest.approx(0.4)
+    assert other.mission.t_f_s == 0.5 and other.planner.time_budget_s == pytest.approx(0.25)
     assert other.uav.sysid == 2 and other.scenario.start_index == 1
     assert other.camera.port == 5600  # set explicitly in the file: kept
     assert other.scenario.path == cfg.scenario.path

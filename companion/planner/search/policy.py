@@ -43,10 +43,11 @@ from .model import SearchModel
 __all__ = ["STRATEGIES", "AbtPolicy"]
 
 STRATEGIES = ("independent", "divided", "informed")
-#: Tree capacity (nodes) of a decision on a wall-time budget: about one node per episode, and 0.8 s makes 50-100 k
-#: episodes here (more on a faster core). Unused capacity is address space, not memory; a tree that outgrows the
-#: solver's default (65,536) is copied once into arrays twice as large, briefly holding both (measured: the
-#: companion's peak 277 MB instead of 250 in a realtime scenario-two mission).
+#: Tree capacity (nodes) of a decision on a wall-time budget: about one node per episode, and 0.8 s made 50-100 k
+#: episodes here (0.5 s, the default budget, about 60 % of that; more on a faster core). Unused capacity is address
+#: space, not memory; a tree that outgrows the solver's default (65,536) is copied once into arrays twice as large,
+#: briefly holding both (measured at 0.8 s: the companion's peak 277 MB instead of 263 in a realtime scenario-two
+#: mission).
 TIMED_CAPACITY_NODES = 1 << 18
 
 
