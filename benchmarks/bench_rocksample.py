@@ -24,12 +24,21 @@ first cached call about 60 MB more: LLVM's code pages and numba's typing modules
 are clean file-backed pages, 69 MB of them ``libllvmlite.so``, measured from /proc/self/smaps). The tree
 adds its used rows on top and nothing else: it is re-rooted in place, its spare capacity is never backed
 by memory, and at the default capacity it does not grow (a growth would hold it twice while copying).
+
+Where scipy is installed, numba loads its BLAS when its CPU target starts (``numba.np.arraymath`` checks for
+it): about 12 MB more. The development environment has scipy (filterpy, the EKF's test reference, needs it);
+a companion's install has not. To measure the planner process as a board runs it::
+
+    python3 -m venv /tmp/board && /tmp/board/bin/pip install . && /tmp/board/bin/python -m benchmarks.bench_rocksample
+
+The benchmark prints which case it measured.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 
 import numpy as np
@@ -159,6 +168,8 @@ def main(argv: list[str] | None = None) -> None:
           f"(after imports {rss_imports:.0f} MB, after warm-up {rss_after_compile:.0f} MB)")
     print(f"{'  of it anonymous (MB)':28s}{anon_peak:18.1f}   (file-backed now {file_mb:.0f} MB: LLVM's and the "
           "libraries' code pages)")
+    print(f"{'  scipy':28s}{'loaded' if 'scipy.linalg' in sys.modules else 'not installed':>18s}   "
+          "(numba loads its BLAS when it is installed, about 12 MB; a companion's install has none)")
     print(f"{'mean steps per run':28s}{steps / len(results):18.1f}")
     print(f"{'pure-Python model path':28s}{py['search_episodes'] / py['search_s']:18,.0f}   "
           f"episodes/s ({py['steps']} steps, {py['search_episodes']} episodes, same core via the bridge)")

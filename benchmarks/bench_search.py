@@ -53,6 +53,10 @@ action after two visits of the others; at c 30 the others get their share).
 P2 100 %, 118.5 s (98-162); P3 90 %, 313 s (167-462); P4 95 %, 151 s (63-286). Lawnmower 63.5, 277, 378,
 105.5 s. 20-41 ms/decision; peak RSS of this process 313 MB with a warm numba cache (as before the change;
 about 355 MB in the first run after an edit, which recompiles), 233 MB for one policy flying scenario two.
+Later, with the clearance computed layer by layer on first use (never the whole 3-D field) and shared by the
+policies and the lawnmower: the same figures to the second, this process 188 / 208 MB (was 349 / 472 MB), and
+a real companion in a 60 s realtime mission 233 MB in scenario one and 253 MB in scenario two (goal 300 MB;
+366 MB at the start of that session, then also counting the harness it was forked from).
 Left: near a wall (clearance 0.25-0.3 m) every search action hits in ~40 % of the model's histories (the
 pose noise), and this simulator's reflex only refuses moves, so a UAV that drifted there can stay for
 minutes (P3, seed 8: 200 s beside the office wall); P4 is found later than by the lawnmower, whose fixed
