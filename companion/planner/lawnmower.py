@@ -101,8 +101,8 @@ def lawnmower_path(
     min_segment_m : float
         Shorter free runs of a lane are dropped, metres.
     clearance : LevelClearance, optional
-        The map's clearance to read (a caller's shared one, with ``cap_m >= clearance_m``); default one of
-        its own.
+        The map's clearance to read (a caller's shared one, of ``known_map`` with ``cap_m >= clearance_m``);
+        default one of its own.
 
     Returns
     -------
@@ -113,8 +113,10 @@ def lawnmower_path(
         raise ValueError("lane_spacing_m and grid_m must be > 0, clearance_m >= 0")
     if axis not in ("x", "y"):
         raise ValueError(f"axis must be 'x' or 'y', got {axis!r}")
-    if clearance is None or clearance.map is not known_map or clearance.cap_m < clearance_m:
+    if clearance is None:
         clearance = LevelClearance(known_map, [altitude_m], cap_m=clearance_m)
+    elif clearance.map is not known_map or clearance.cap_m < clearance_m:
+        raise ValueError(f"clearance must be of this known map with cap_m >= clearance_m ({clearance_m} m)")
     segments = _lane_segments(clearance, altitude_m, lane_spacing_m, clearance_m, axis, min_segment_m, grid_m)
     if not segments:
         raise ValueError("no free lane segment at this altitude and clearance")

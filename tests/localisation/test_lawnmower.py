@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from companion.planner.lawnmower import lawnmower_path
-from companion.world import ExplorationGrid, KnownMap
+from companion.world import ExplorationGrid, KnownMap, LevelClearance
 
 ALT_M = 1.3
 
@@ -47,3 +47,14 @@ def test_deterministic_and_axis(map_one: KnownMap) -> None:
     np.testing.assert_allclose(seg[:, 0, 0], seg[:, 1, 0])  # lanes along y: constant x
     with pytest.raises(ValueError):
         lawnmower_path(map_one, ALT_M, lane_spacing_m=0.0)
+
+
+def test_shared_clearance_gives_the_same_path(map_one: KnownMap) -> None:
+    # the mission passes its own LevelClearance (cap 1 m, layers computed on first use): same path as the
+    # lawnmower's own; one that cannot answer for the clearance asked is refused
+    own = lawnmower_path(map_one, ALT_M, clearance_m=0.8, start_xy_m=(0.0, -1.0))
+    shared = lawnmower_path(map_one, ALT_M, clearance_m=0.8, start_xy_m=(0.0, -1.0),
+                            clearance=LevelClearance(map_one, cap_m=1.0))
+    np.testing.assert_array_equal(own.waypoints_m, shared.waypoints_m)
+    with pytest.raises(ValueError, match="cap_m"):
+        lawnmower_path(map_one, ALT_M, clearance_m=0.8, clearance=LevelClearance(map_one, cap_m=0.5))
