@@ -26,12 +26,15 @@ adds its used rows on top and nothing else: it is re-rooted in place, its spare 
 by memory, and at the default capacity it does not grow (a growth would hold it twice while copying).
 
 Where scipy is installed, numba loads its BLAS when its CPU target starts (``numba.np.arraymath`` checks for
-it): about 12 MB more. The development environment has scipy (filterpy, the EKF's test reference, needs it);
-a companion's install has not. To measure the planner process as a board runs it::
+it): about 12 MB more. Nothing of this project needs scipy, so neither a companion's install nor the development
+venv has it unless something else brought it; the benchmark prints whether it was loaded. To measure the
+planner process exactly as a board installs it::
 
     python3 -m venv /tmp/board && /tmp/board/bin/pip install . && /tmp/board/bin/python -m benchmarks.bench_rocksample
 
-The benchmark prints which case it measured.
+The file-backed part depends on the page cache: in the first runs after ``pip install`` wrote
+``libllvmlite.so`` the kernel maps more of its cached pages per fault (measured: 116 MB of file pages, peak
+195 MB) than once those pages have been evicted and read back (87 MB, peak 167 MB), as after a reboot.
 """
 
 from __future__ import annotations
@@ -169,7 +172,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{'  of it anonymous (MB)':28s}{anon_peak:18.1f}   (file-backed now {file_mb:.0f} MB: LLVM's and the "
           "libraries' code pages)")
     print(f"{'  scipy':28s}{'loaded' if 'scipy.linalg' in sys.modules else 'not installed':>18s}   "
-          "(numba loads its BLAS when it is installed, about 12 MB; a companion's install has none)")
+          "(numba loads its BLAS when it is installed, about 12 MB; nothing here needs it)")
     print(f"{'mean steps per run':28s}{steps / len(results):18.1f}")
     print(f"{'pure-Python model path':28s}{py['search_episodes'] / py['search_s']:18,.0f}   "
           f"episodes/s ({py['steps']} steps, {py['search_episodes']} episodes, same core via the bridge)")

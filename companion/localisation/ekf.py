@@ -74,8 +74,9 @@ to 40 deg 0.156 / 0.167 m, 3.46 / 3.18 deg, 6 / 6 runs, 3.06 / 1.43 m. An earlie
 older filter and benchmark, the rates reset at every relocalisation): random walk 0.32 / 0.77 m,
 95.6 / 91.4 %; tau = 0.5 s 0.38 / 0.69 m, 92.3 / 88.3 %; tau = 0.25 s 0.53 / 0.67 m. ``_OdometryEKF``
 holds x, P and runs ``predict`` and ``update`` with the equations and the arithmetic of filterpy's
-``ExtendedKalmanFilter`` (a test checks them against it); filterpy itself is not imported here: its
-``kalman`` package loads ``scipy.stats``, 45 MB of resident memory in every companion for two methods.
+``ExtendedKalmanFilter``, which this filter used until its ``kalman`` package was found to load ``scipy.stats``:
+45 MB of resident memory in every companion for two methods (the replacement gave bit-identical results, and a
+test checks it against the information form of the update).
 
 Update (rangers against the map)
 --------------------------------

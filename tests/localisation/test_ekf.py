@@ -354,31 +354,31 @@ def test_relocalisation_keeps_the_drift_rate_estimate(map_one: KnownMap) -> None
     np.testing.assert_array_equal(ekf.full_covariance[:3, 3:], 0.0)
 
 
-def test_filter_core_matches_filterpy() -> None:
-    # the EKF's predict and Joseph-form update are filterpy's ExtendedKalmanFilter (the reference, a test
-    # dependency only: its package loads scipy.stats), to the last bit on random steps
-    from filterpy.kalman import ExtendedKalmanFilter
 
+def test_filter_core_predict_and_joseph_update_are_the_kalman_equations() -> None:
+    # predict: P' = F P F^T + Q. Update against the information form, an independent statement of the same
+    # filter: P+^-1 = P^-1 + H^T R^-1 H and x+ = x + P+ H^T R^-1 (z - h(x)); the Joseph form must agree with it
+    # and keep P symmetric
     from companion.localisation.ekf import _OdometryEKF
 
-    class Reference(ExtendedKalmanFilter):
-        predict_x = _OdometryEKF.predict_x
-
     rng = np.random.default_rng(4)
-    ours, ref = _OdometryEKF(), Reference(dim_x=6, dim_z=1)
+    ekf = _OdometryEKF()
     a = rng.normal(size=(6, 6))
-    ours.P, ref.P = a @ a.T + np.eye(6), a @ a.T + np.eye(6)
+    ekf.P = a @ a.T + np.eye(6)
     for _ in range(50):
         f = np.eye(6) + 0.05 * rng.normal(size=(6, 6))
         q = np.diag(rng.uniform(1e-4, 1e-2, 6))
         u = np.r_[rng.normal(0, 0.1, 3), rng.uniform(0, 1, 2), rng.uniform(0.5, 1.0, 2)]
-        ours.F, ours.Q, ref.F, ref.Q = f, q, f.copy(), q.copy()
-        ours.predict(u)
-        ref.predict(u=u)
+        p0 = ekf.P.copy()
+        ekf.F, ekf.Q = f, q
+        ekf.predict(u)
+        np.testing.assert_allclose(ekf.P, np.einsum("ij,jk,lk->il", f, p0, f) + q, rtol=1e-12, atol=1e-14)
         h = np.zeros((1, 6))
         h[0, :3] = rng.normal(size=3)
         z, hx, r = np.array([[rng.normal()]]), np.array([[rng.normal()]]), np.array([[rng.uniform(1e-3, 0.1)]])
-        ours.update(z, h, hx, r)
-        ref.update(z, lambda _x, h=h: h, lambda _x, hx=hx: hx, R=r)
-        np.testing.assert_array_equal(ours.x, ref.x)
-        np.testing.assert_array_equal(ours.P, ref.P)
+        x_prior, p_prior = ekf.x.copy(), ekf.P.copy()
+        ekf.update(z, h, hx, r)
+        p_info = np.linalg.inv(np.linalg.inv(p_prior) + h.T @ np.linalg.inv(r) @ h)
+        np.testing.assert_allclose(ekf.P, p_info, rtol=1e-8, atol=1e-10)
+        np.testing.assert_allclose(ekf.x, x_prior + p_info @ h.T @ np.linalg.inv(r) @ (z - hx), rtol=1e-8, atol=1e-10)
+        np.testing.assert_allclose(ekf.P, ekf.P.T, rtol=0.0, atol=1e-12)
