@@ -325,6 +325,11 @@ def _flight_log_figures(log_dir: Path, truth: list[tuple[float, float, float, fl
     return _LogFigures(round(float(np.sqrt(np.mean(ex * ex + ey * ey))), 3), peak_rss_mb)
 
 
+def _per_uav(values: list[float | None], fmt: str) -> str:
+    """``uav0 <value>, uav1 -, ...`` with ``fmt`` for each value present."""
+    return ", ".join(f"uav{i} {fmt.format(v)}" if v is not None else f"uav{i} -" for i, v in enumerate(values))
+
+
 def print_summary(s: dict[str, Any]) -> None:
     """The outcome, as a person reads it."""
     c = s["config"]
@@ -336,14 +341,10 @@ def print_summary(s: dict[str, Any]) -> None:
               f"{s['target_error_m']:.2f} m from the truth (> {SUCCESS_RADIUS_M} m)")
     else:
         print(f"outcome: target {c['target']} not found within {c['t_max_s']:g} s")
-    rmse = ", ".join(f"uav{i} {r:.2f} m" if r is not None else f"uav{i} -" for i, r in
-                     enumerate(s["localisation_rmse_m"]))
     print(f"  coverage {100 * s['coverage_fraction']:.1f} %, collisions {s['collisions']}, mesh messages sent "
           f"{s['messages_sent']}, lost {s['messages_lost']}")
-    print(f"  localisation RMSE: {rmse}")
-    rss = ", ".join(f"uav{i} {r:.0f} MB" if r is not None else f"uav{i} -" for i, r in
-                    enumerate(s["companion_peak_rss_mb"]))
-    print(f"  companion peak RSS: {rss}")
+    print(f"  localisation RMSE: {_per_uav(s['localisation_rmse_m'], '{:.2f} m')}")
+    print(f"  companion peak RSS: {_per_uav(s['companion_peak_rss_mb'], '{:.0f} MB')}")
     for o in s["uavs"]:
         print(f"  uav{o['uav']}: {o['outcome']}, {o['cells']} cells explored, exit {o['exit_code']}")
     print(f"  wall time {s['wall_time_s']:.1f} s, seed {s['seed']}")
