@@ -21,6 +21,7 @@ topic                           schema                     content
 ``p/actions``                   uav_search.Action          JSON: t_s, step, action, source, reason
 ``p/faults``                    uav_search.Fault           JSON: t_s, kind, detail (flushed at once)
 ``p/planner``                   uav_search.PlannerStep     JSON: t_s and a free-form dict
+``p/phase``                     uav_search.Phase           JSON: t_s, phase (one of :data:`PHASES`), at each change
 ==============================  =========================  ====================================================
 
 Metadata records: ``config`` (the configuration flattened to ``"section.key": str``), ``mission`` (seed,
@@ -94,6 +95,8 @@ __all__ = [
     "EKF_SCHEMA",
     "FAULT_SCHEMA",
     "MESH_SCHEMA",
+    "PHASES",
+    "PHASE_SCHEMA",
     "PLANNER_SCHEMA",
     "RANGER_ORIENTATIONS",
     "FlightLog",
@@ -164,6 +167,18 @@ PLANNER_SCHEMA: dict[str, Any] = {
     "type": "object",
     "properties": {"t_s": {"type": "number"}},
     "required": ["t_s"],
+}
+#: The phases of a flight, in order (``p/phase``): from arming to the end of the take-off climb, the hover that
+#: initialises localisation, the search, the hold until the team acknowledged a detection, and the landing
+#: (the move to the spot, the floor check and the descent).
+PHASES = ("take-off", "init hover", "search", "ack hold", "landing")
+#: JSON schema of ``p/phase``.
+PHASE_SCHEMA: dict[str, Any] = {
+    "title": "uav_search.Phase",
+    "description": "The flight phase the mission entered",
+    "type": "object",
+    "properties": {"t_s": {"type": "number"}, "phase": {"type": "string", "enum": list(PHASES)}},
+    "required": ["t_s", "phase"],
 }
 MESH_SCHEMA: dict[str, Any] = {
     "title": "uav_search.MeshStatus",
@@ -352,7 +367,7 @@ class FlightLog:
             "pose": f"{p}/pose", "odometry": f"{p}/odometry", "tf": "/tf", "camera": f"{p}/camera/jpeg",
             "explored": f"{p}/explored", "detections": f"{p}/detections", "log": f"{p}/log", "ekf": f"{p}/ekf",
             "actions": f"{p}/actions", "faults": f"{p}/faults", "planner": f"{p}/planner",
-            "mesh": f"{p}/mesh",
+            "mesh": f"{p}/mesh", "phase": f"{p}/phase",
             **{f"ranger/{n}": f"{p}/ranger/{n}" for n in RANGER_ORIENTATIONS},
         }
         self.body_frame = f"{uav_name}/base_link"
@@ -389,6 +404,7 @@ class FlightLog:
         self._faults_ch = foxglove.Channel(self.topics["faults"], schema=FAULT_SCHEMA, context=ctx)
         self._planner = foxglove.Channel(self.topics["planner"], schema=PLANNER_SCHEMA, context=ctx)
         self._mesh = foxglove.Channel(self.topics["mesh"], schema=MESH_SCHEMA, context=ctx)
+        self._phase = foxglove.Channel(self.topics["phase"], schema=PHASE_SCHEMA, context=ctx)
 
         if self._writer is not None:
             flat = _flatten(config_dict)
@@ -717,6 +733,12 @@ class FlightLog:
     def planner(self, t_s: float, info: Mapping[str, Any]) -> None:
         """Log one planner step (free-form dict)."""
         self._json("planner", self._planner, t_s, info)
+
+    def phase(self, t_s: float, phase: str) -> None:
+        """Log the flight phase entered (one of :data:`PHASES`)."""
+        if phase not in PHASES:
+            self._fault("encode", ValueError(f"phase {phase!r} not in {PHASES}"))
+        self._json("phase", self._phase, t_s, {"phase": str(phase)})
 
     def mesh(self, t_s: float, status: Mapping[str, Any]) -> None:
         """Log the observation-sharing status (:data:`MESH_SCHEMA`)."""

@@ -187,6 +187,7 @@ class Mission:
         self._pending_rangers: dict[float, dict[int, float]] = {}
         self._next_wall = self._t0_wall = 0.0
         self._clock_s = 0.0  # lockstep: simulated time at the end of the last committed step
+        self.phase = "take-off"  # the flight phase (companion.flightlog.PHASES)
 
     def make_policy(self, episodes_per_step: int | None = None) -> Policy:
         """The configured policy; built after the clock probe (ABT's budget depends on it).
@@ -274,21 +275,26 @@ class Mission:
         if self.team_cells:
             self.policy.apply_peer_cells(self.team_cells)
         altitude = cfg.mission.search_altitude_m
+        self._enter("take-off")
         await link.arm_and_take_off(altitude)
         await self._wait_state(lambda: self._odom_alt() > altitude - 0.15, 30.0, "take-off")
         await self._start_offboard()
         # initialise localisation over the start, in offboard: the autopilot alone would hold its drifting
         # odometry and creep (seen: 1.1 m into a wall within 3 s); through the EKF the drift is corrected
         start = Pose(self.start.x_m, self.start.y_m, altitude, self.start.yaw_rad)
+        self._enter("init hover")
         await self._hold(lambda: False, cfg.mission.hover_init_s, at=start)
+        self._enter("search")
         while not await self._manoeuvre():
             pass
         self.result.t_s = self.t_s  # the search ends here; landing follows
         if self.mesh is not None:
             if self.result.outcome in ("found", "found by peer"):  # hold until the team has heard
+                self._enter("ack hold")
                 await self._hold(lambda: self.mesh.detection_acked or not self.mesh.live_peers(),
                                  self.cfg.mesh.ack_wait_s)
             self.mesh.end_mission()
+        self._enter("landing")
         spot = await self._to_clear_floor(await self._to_landing_spot())
         await self._lower_to(LANDING_HANDOVER_ALTITUDE_M, spot)
         self.notifier.status("landing")
@@ -784,6 +790,12 @@ class Mission:
                 await asyncio.sleep(backoff)
                 backoff *= 2
         raise _Fault("failed", self._fault("offboard", f"refused {ap.offboard_retry_max} times"))
+
+    def _enter(self, phase: str) -> None:
+        """Enter a flight phase (:data:`companion.flightlog.PHASES`): logged, and what the reflex reports."""
+        self.phase = phase
+        self.flog.phase(self.t_s, phase)
+        log.info("phase: %s", phase)
 
     def _fault(self, kind: str, detail: str) -> str:
         text = f"{kind}: {detail}"
