@@ -234,8 +234,10 @@ class MissionConfig:
     v_psi_deg_s: float = _opt(30.0, "yaw rate v_psi (Turn-left / Turn-right), deg/s", gt=0.0, le=180.0)
     d_c_m: tuple[float, ...] = _opt((0.3, 0.3, 0.3), "safety zone d_c (x, y, z) that triggers avoidance, m",
                                     gt=0.0, le=5.0, length=3)
-    reflex_latency_s: float = _opt(0.15, "from a ranger reading to the autopilot braking (the reflex fires when "
-                                   "the range less the stopping distance at the closing speed is inside d_c), s",
+    reflex_latency_s: float = _opt(0.3, "from a ranger reading to the airframe braking: the step, the setpoint and "
+                                   "the attitude's reversal (the reflex fires when the range less the stopping "
+                                   "distance at the closing speed is inside d_c; 0.31 s measured on the simulated "
+                                   "quadrotor from 0.8 m/s), s",
                                    ge=0.0, le=2.0)
     min_altitude_m: float = _opt(0.5, "lowest altitude the planner may choose, m", gt=0.0)
     max_altitude_m: float = _opt(2.5, "highest altitude the planner may choose, m", gt=0.0)

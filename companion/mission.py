@@ -36,14 +36,15 @@ import numpy as np
 from companion.actions import Action, ActionSpeeds, Pose, action_reference, apply_action
 from companion.config import CompanionConfig
 from companion.flightlog import FlightLog, prune_logs
-from companion.frames import wrap_pi, yaw_ned_to_enu
+from companion.frames import wrap_pi, yaw_enu_to_ned, yaw_ned_to_enu
 from companion.link import LinkError, MavsdkLink, OdometrySample, RangerSample
-from companion.localisation import RANGER_INDEX_BY_ORIENTATION, EkfConfig, RangerEkf, ranger_index
+from companion.localisation import RANGER_INDEX_BY_ORIENTATION, EkfConfig, Localiser, RangerEkf, ranger_index
 from companion.mesh_link import MeshLink
 from companion.planner.avoidance import ClosingSpeeds, avoidance_action, peer_avoidance_action
 from companion.planner.lawnmower import lawnmower_path
 from companion.planner.search import AbtPolicy, divided_zone
 from companion.policy import LawnmowerPolicy, Policy
+from companion.reference import ReferenceLimiter
 from companion.service import ServiceNotifier
 from companion.vision import (
     CameraIntrinsics,
@@ -54,7 +55,7 @@ from companion.vision import (
     tag_world_position,
 )
 from companion.vision import Pose as CameraPose
-from companion.world import ExplorationGrid, KnownMap, LevelClearance
+from companion.world import ExplorationGrid, KnownMap, LevelClearance, StartPose
 
 __all__ = ["LAWNMOWER_CLEARANCE_M", "Mission", "MissionResult"]
 #: Lanes keep this far from obstacles: d_c (0.3 m) + half the frame (0.15 m) + one second of the paper's drift
@@ -84,6 +85,13 @@ LANDING_HANDOVER_ALTITUDE_M = 0.2
 #: lintel, at 1.2 m/s when the ranger reflex fired), m.
 PEER_MOVE_RADIUS_M = 0.2
 PEER_MOVE_MAX_M = 0.6
+#: An action starts from the last reference while the odometry is within this of it (the UAV tracks its plan),
+#: else from the odometry pose, m.
+PLAN_TRACK_M = 0.3
+#: During the autopilot's own take-off and landing the reflex is armed above this altitude (odometry), m.
+REFLEX_MIN_ALTITUDE_M = 0.1
+#: The autopilot's landing is commanded again after the reflex interrupted it, at most this often.
+LAND_ATTEMPTS = 3
 _DOWN = ranger_index("down")
 #: Lockstep: wall seconds to wait for a step's telemetry or camera frame before going on without it.
 LOCKSTEP_WAIT_S = 5.0
@@ -134,6 +142,9 @@ class Mission:
         The default opens :class:`MeshLink` from ``[mesh]`` when ``mesh.enabled``, on the mission clock.
     notifier : ServiceNotifier, optional
         systemd readiness and watchdog (fed on every step); the default is a no-op outside systemd.
+    localiser_factory : callable(config, known_map, start) -> Localiser
+        The default is the map-based EKF (:class:`RangerEkf`) from ``[localisation]``, started at the scenario
+        start; tests inject one that misbehaves (e.g. an estimate that jumps).
     """
 
     def __init__(self, config: CompanionConfig,
@@ -141,7 +152,8 @@ class Mission:
                  camera_factory: Callable[[CompanionConfig, CameraIntrinsics], object] | None = None,
                  log_factory: Callable[[CompanionConfig], FlightLog] | None = None,
                  mesh_factory: Callable[[CompanionConfig, int, Callable[[], float]], MeshLink | None] | None = None,
-                 notifier: ServiceNotifier | None = None) -> None:
+                 notifier: ServiceNotifier | None = None,
+                 localiser_factory: Callable[[CompanionConfig, KnownMap, StartPose], Localiser] | None = None) -> None:
         self.cfg = config
         self.notifier = notifier or ServiceNotifier(environ={})
         self._link_factory = link_factory or _default_link
@@ -160,14 +172,7 @@ class Mission:
         self.tag_ids = set(config.resolved_target_tag_ids(self.scenario))
         cam = config.camera
         self.intrinsics = CameraIntrinsics.from_hfov(cam.width_px, cam.height_px, cam.hfov_deg)
-        loc = config.localisation
-        self.ekf = RangerEkf(self.known_map, (self.start.x_m, self.start.y_m), self.start.yaw_rad,
-                             config=EkfConfig(initial_sigma_m=loc.initial_sigma_m,
-                                              initial_yaw_sigma_deg=loc.initial_yaw_sigma_deg,
-                                              drift_sigma_m_per_sqrt_s=loc.odom_drift_sigma_m,
-                                              drift_yaw_sigma_deg_per_sqrt_s=loc.odom_drift_yaw_sigma_deg,
-                                              range_sigma_m=loc.ranger_sigma_m, gate_sigma=loc.gate_sigma,
-                                              max_range_m=loc.ranger_max_m))
+        self.ekf = (localiser_factory or _default_localiser)(config, self.known_map, self.start)
         self.detector = TagDetector(self.tag_ids)
         self.explored: set[int] = set()
         self.team_cells: set[int] = set()  # peers' confirmed cells applied to the belief (strategy informed)
@@ -183,7 +188,8 @@ class Mission:
         self._last_odom: OdometrySample | None = None
         self._attitude = (0.0, 0.0, 0.0)  # roll, pitch, odometry yaw NED
         self._ranges = np.full(6, np.nan)
-        self._closing = ClosingSpeeds(self.ekf.config.max_range_m)  # towards what each ranger sees (the reflex)
+        self._closing = ClosingSpeeds(config.localisation.ranger_max_m)  # towards what each ranger sees (the reflex)
+        self._limiter = ReferenceLimiter(self.speeds, m.brake_m_s2)  # every reference sent (companion.reference)
         self._pending_rangers: dict[float, dict[int, float]] = {}
         self._next_wall = self._t0_wall = 0.0
         self._clock_s = 0.0  # lockstep: simulated time at the end of the last committed step
@@ -277,13 +283,15 @@ class Mission:
         altitude = cfg.mission.search_altitude_m
         self._enter("take-off")
         await link.arm_and_take_off(altitude)
-        await self._wait_state(lambda: self._odom_alt() > altitude - 0.15, 30.0, "take-off")
-        await self._start_offboard()
-        # initialise localisation over the start, in offboard: the autopilot alone would hold its drifting
-        # odometry and creep (seen: 1.1 m into a wall within 3 s); through the EKF the drift is corrected
-        start = Pose(self.start.x_m, self.start.y_m, altitude, self.start.yaw_rad)
+        climbed = lambda: self._odom_alt() > altitude - 0.15  # noqa: E731
+        if await self._wait_state(climbed, 30.0, "take-off", guarded=True):
+            await self._hold(climbed, 30.0, altitude_m=altitude)  # the reflex took over: climb on in offboard
+        else:
+            await self._start_offboard()
+        # initialise localisation over the start, holding the odometry point where the climb ended (an estimate
+        # that converges by metres must not move the airframe; module companion.reference)
         self._enter("init hover")
-        await self._hold(lambda: False, cfg.mission.hover_init_s, at=start)
+        await self._hold(lambda: False, cfg.mission.hover_init_s)
         self._enter("search")
         while not await self._manoeuvre():
             pass
@@ -298,21 +306,21 @@ class Mission:
         spot = await self._to_clear_floor(await self._to_landing_spot())
         await self._lower_to(LANDING_HANDOVER_ALTITUDE_M, spot)
         self.notifier.status("landing")
-        try:
-            await link.land()
-        except Exception as err:  # e.g. DENIED after a crash: report, do not die
-            self._fault("land", str(err))
-            return
-        await self._wait_state(lambda: not link.armed, 60.0, None)
+        for _ in range(LAND_ATTEMPTS):
+            try:
+                await link.land()
+            except Exception as err:  # e.g. DENIED after a crash: report, do not die
+                self._fault("land", str(err))
+                return
+            if not await self._wait_state(lambda: not link.armed, 60.0, None, guarded=True):
+                return
+        self._fault("land", f"the reflex interrupted the landing {LAND_ATTEMPTS} times: hovering for the failsafe")
 
     async def _manoeuvre(self) -> bool:
         """One decision and its execution over t_f; True when the mission is over.
 
-        The action's world target is fixed when it is chosen and flown as a reference with a velocity
-        feed-forward (:func:`companion.actions.action_reference`: constant velocity to the target, or a
-        braking stop); every 1 / setpoint_hz the reference is re-mapped into the autopilot's frame through
-        the latest estimate (so odometry drift is corrected as soon as the rangers see it), and the reflex
-        is checked on every ranger set (it pre-empts the action and starts its own reference).
+        The reflex first, else the policy on the estimate (and its uncertainty), then
+        :meth:`_fly_action` flies the action in the odometry frame while the camera looks.
         """
         m = self.cfg.mission
         if self.t_s >= m.t_max_s:
@@ -323,56 +331,105 @@ class Mission:
             return True
         if self._peer_found():
             return True
-        start, velocity = self._pose(), self._velocity_world()
-        reflex = self._reflex(start)
+        reflex = self._reflex()
         if reflex:
             action = reflex.action
         else:
-            action = self.policy.decide(start)
+            action = self.policy.decide(self._pose(), pose_sigma_m=self._sigma_max_m())
             self.flog.planner(self.t_s, self.policy.statistics())
+
+        def look() -> bool:
+            found = self._look(self.camera)
+            self.policy.observe(self.explored, found)
+            return found or self._peer_found()
+
+        return await self._fly_action(action, reflex, look)
+
+    async def _fly_action(self, action: Action, reflex: _Reflex | None,
+                          each_step: Callable[[], bool] | None = None) -> bool:
+        """Fly one action over t_f in the odometry frame; True as soon as ``each_step()`` (after every
+        setpoint period) says the mission is over.
+
+        The action's target is the odometry pose the plan starts from (:meth:`_plan_start`) moved by the
+        action's body displacement, fixed when it is chosen, and flown as a reference with a velocity
+        feed-forward (:func:`companion.actions.action_reference`) through :class:`ReferenceLimiter`. The
+        estimate does not enter: a relocalisation changes the next decision, not this one. The reflex is
+        checked on every ranger set: a ranger reflex pre-empts the action (and a peer's avoidance, whose
+        move may head for a wall), a peer's avoidance pre-empts only the policy; the pre-empting action
+        starts its own reference.
+        """
+        m = self.cfg.mission
+        start, velocity = self._plan_start(from_odometry=reflex is not None)
         target = self._target(start, action, "reflex" if reflex else "policy", reflex.reason if reflex else "")
         n_sub = max(1, round(m.t_f_s * m.setpoint_hz))
         dt, k0 = m.t_f_s / n_sub, 0
         for k in range(n_sub):
-            if not self.link.armed:
-                raise _Fault("crashed", self._fault("disarmed in flight", "the autopilot disarmed (collision?)"))
+            self._check_armed()
             ref, ref_velocity = action_reference(start, target, velocity, m.t_f_s, (k + 1 - k0) * dt, m.brake_m_s2)
-            await self._send_setpoint(self._pose(), ref, ref_velocity)
+            await self._send_reference(ref, ref_velocity, dt)
             await self._step(dt)
-            found = self._look(self.camera)
-            self.policy.observe(self.explored, found)
-            if found or self._peer_found():
+            if each_step is not None and each_step():
                 return True
-            # a ranger reflex pre-empts the policy and a peer's avoidance (whose move may head for a wall);
-            # a peer's avoidance pre-empts only the policy
             if reflex is None or reflex.from_peer:
-                new = self._reflex(self._pose(), with_peers=reflex is None)
+                new = self._reflex(with_peers=reflex is None)
                 if new is not None:
-                    reflex, start, velocity, k0 = new, self._pose(), self._velocity_world(), k + 1
-                    target = self._target(start, reflex.action, "reflex", reflex.reason)
+                    reflex, k0 = new, k + 1
+                    start, velocity = self._plan_start(from_odometry=True)
+                    target = self._target(start, new.action, "reflex", new.reason)
         return False
 
-    def _reflex(self, pose: Pose, with_peers: bool = True) -> _Reflex | None:
-        """The avoidance the reflex calls for: a ranger inside d_c first, then (``with_peers``) a peer inside the
-        safety zone."""
+    def _reflex(self, with_peers: bool = True) -> _Reflex | None:
+        """The avoidance the reflex calls for, from the raw rangers first, then (``with_peers``) the peers' shared
+        positions; never from the estimate, in every phase of flight.
+
+        The closing speed along each beam is the larger of the range rate and the commanded reference's speed
+        towards it (the companion knows what it commands; a range rate misses a fast approach it takes for a
+        beam's jump). The down ranger fires only on something above the floor (:data:`FLOOR_TOLERANCE_M`): the
+        floor is meant to be near at take-off and landing, furniture under a descent is not.
+
+        Peers: two UAVs closer than ``mesh.peer_safety_m`` resolve it by one rule both apply
+        (:func:`peer_avoidance_action`): the higher index gives way (moves away, or hovers when its move would
+        meet the map), the lower one holds. A lost peer is avoided at its last position (its autopilot's
+        failsafe holds it there, then lands) whatever the indices.
+        """
         m = self.cfg.mission
-        action = avoidance_action(self._ranges, m.d_c_m, self._closing.speeds_m_s, m.reflex_latency_s, m.brake_m_s2)
+        ranges = self._ranges.copy()
+        if not ranges[_DOWN] < self._odom_alt() - FLOOR_TOLERANCE_M:
+            ranges[_DOWN] = np.nan  # the floor itself (take-off, landing): only something standing on it fires
+        closing = np.maximum(self._closing.speeds_m_s, self._commanded_closing_m_s())
+        action = avoidance_action(ranges, m.d_c_m, closing, m.reflex_latency_s, m.brake_m_s2)
         if action is not None:
             return _Reflex(Action(action.lower()), f"ranges {np.round(self._ranges, 2).tolist()}", False)
         if self.mesh is None or not with_peers:
             return None
-        # a lost peer is avoided at its last position too: its autopilot's failsafe holds it there, then lands
+        pose = self._pose()
+        peer_table = self.mesh.peers()
         peers = {pid: (p.latest.x_m, p.latest.y_m, p.latest.altitude_m)
-                 for pid, p in self.mesh.peers().items() if p.latest is not None}
+                 for pid, p in peer_table.items() if p.latest is not None}
         hit = peer_avoidance_action(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, peers, self.cfg.mesh.peer_safety_m,
-                                    self.cfg.mesh.peer_altitude_band_m)
+                                    self.cfg.mesh.peer_altitude_band_m, own_id=self.cfg.uav.index,
+                                    live_ids={pid for pid, p in peer_table.items() if p.live})
         if hit is None:
             return None
         px, py, _ = peers[hit[1]]
         why = f"peer uav {hit[1]} at {math.hypot(px - pose.x_m, py - pose.y_m):.2f} m"
-        if not self._move_clear(pose, Action(hit[0].lower())):
-            return _Reflex(Action.HOVER, f"{why}; its avoidance move would meet the map", True)
-        return _Reflex(Action(hit[0].lower()), why, True)
+        if hit[0] == "Hover":
+            return _Reflex(Action.HOVER, f"{why}; it gives way (higher index), holding", True)
+        m = self.cfg.mission
+        for action in (Action(hit[0].lower()), Action.GO_UP, Action.GO_DOWN):  # away, else above or below it
+            z = apply_action(pose, action, self.speeds).z_m
+            if m.min_altitude_m - 1e-6 <= z <= m.max_altitude_m + 1e-6 and self._move_clear(pose, action):
+                return _Reflex(action, why, True)
+        return _Reflex(Action.HOVER, f"{why}; every avoidance move would meet the map", True)
+
+    def _commanded_closing_m_s(self) -> np.ndarray:
+        """The commanded reference's speed towards each ranger's beam (forward, back, left, right; up and down 0),
+        shape (6,), m/s, from the odometry frame's heading (the body axes do not drift)."""
+        vx, vy = self._limiter.velocity_m_s
+        psi = self._odom_pose().yaw_rad
+        f = math.cos(psi) * vx + math.sin(psi) * vy
+        left = -math.sin(psi) * vx + math.cos(psi) * vy
+        return np.maximum(np.array([f, -f, left, -left, 0.0, 0.0]), 0.0)
 
     def _move_clear(self, pose: Pose, action: Action) -> bool:
         """Whether ``action``'s straight path from ``pose``, and on by its braking distance ``v^2 / (2 a)``, keeps
@@ -401,16 +458,33 @@ class Mission:
         log.info("target found by uav %d at (%.2f, %.2f) m (heard over the mesh)", *det)
         return True
 
-    async def _hold(self, done: Callable[[], bool], limit_s: float, at: Pose | None = None) -> None:
-        """Hover where the UAV is, or fly to ``at`` (streaming the setpoint), until ``done()`` or ``limit_s``.
+    async def _hold(self, done: Callable[[], bool], limit_s: float, at: Pose | None = None,
+                    altitude_m: float | None = None) -> None:
+        """Hover, or move to the world point ``at``, until ``done()`` or ``limit_s``; the reflex guards it.
 
-        The world point is re-mapped through the latest estimate at ``setpoint_hz``, so the autopilot's
-        odometry drift is corrected while the UAV waits.
+        A hover holds the odometry point where it began (:meth:`_plan_start`), at ``altitude_m`` when given:
+        the estimate does not move it. A move maps ``at`` into the odometry frame through the estimate once
+        per t_f (the plan) and the reference travels there within the speeds (:class:`ReferenceLimiter`).
+        When the reflex fires, its avoidance is flown (:meth:`_fly_action`) and a hover then holds where
+        that left the UAV.
         """
-        hold, t_end = at or self._pose(), self.t_s + limit_s
+        m = self.cfg.mission
+        t_end, dt = self.t_s + limit_s, 1.0 / m.setpoint_hz
+        goal, next_plan_s = None, self.t_s
         while not done() and self.t_s < t_end - 1e-6:
-            await self._send_setpoint(self._pose(), hold)
-            await self._step(1.0 / self.cfg.mission.setpoint_hz)
+            self._check_armed()
+            reflex = self._reflex()
+            if reflex is not None:
+                await self._fly_action(reflex.action, reflex)
+                goal, next_plan_s = None, self.t_s
+                continue
+            if at is not None and self.t_s >= next_plan_s - 1e-9:
+                goal, next_plan_s = self._world_to_odom(at), self.t_s + m.t_f_s
+            elif goal is None:
+                here = self._plan_start()[0]
+                goal = here if altitude_m is None else Pose(here.x_m, here.y_m, altitude_m, here.yaw_rad)
+            await self._send_reference(goal, None, dt)
+            await self._step(dt)
             if self.camera is not None:  # keep the stream flowing (see _wait_state)
                 self.camera.read(timeout_s=0.0)
 
@@ -543,17 +617,32 @@ class Mission:
             await asyncio.sleep(0.0005)
         self._fault("lockstep", f"telemetry of the step ending at {t_s:.2f} s incomplete after {LOCKSTEP_WAIT_S:g} s")
 
-    async def _wait_state(self, done: Callable[[], bool], limit_s: float, what: str | None) -> None:
-        """Step (in 0.1 s steps) until ``done()`` or ``limit_s`` of mission time; a fault if ``what``."""
+    async def _wait_state(self, done: Callable[[], bool], limit_s: float, what: str | None,
+                          guarded: bool = False) -> bool:
+        """Step (in 0.1 s steps) until ``done()`` or ``limit_s`` of mission time; a fault if ``what``.
+
+        ``guarded`` (the autopilot's own take-off and landing): once airborne, the reflex is checked on every
+        step, and when it fires the companion takes over in OFFBOARD and flies the avoidance. Returns True
+        when it did (the UAV is then in OFFBOARD where the avoidance left it), False otherwise.
+        """
         t_end = self.t_s + limit_s
         while not done():
             if self.t_s >= t_end - 1e-6:
                 if what is not None:
                     raise _Fault("failed", self._fault(what, f"not done within {limit_s:g} s"))
-                return
+                return False
             await self._step(min(0.1, self.cfg.mission.t_f_s))
             if self.camera is not None:  # keep the stream flowing: the harness skips frames a full client cannot take
                 self.camera.read(timeout_s=0.0)
+            if guarded and self.link.armed and self._odom_alt() > REFLEX_MIN_ALTITUDE_M and not done():
+                reflex = self._reflex()
+                if reflex is not None:
+                    log.info("reflex during %s: %s (%s), taking over in offboard", self.phase,
+                             reflex.action.value, reflex.reason)
+                    await self._start_offboard()
+                    await self._fly_action(reflex.action, reflex)
+                    return True
+        return False
 
     async def _link_lost(self, detail: str) -> None:
         ap = self.cfg.autopilot
@@ -734,49 +823,62 @@ class Mission:
             "applied_cells": len(self.team_cells), "team_detection": mesh.team_detection})
 
     # ------------------------------------------------------------------ acting
-    def _local_turn_rad(self, pose: Pose) -> float:
-        r"""The autopilot's local frame is the world turned by :math:`\delta = \psi_{o,enu} - \psi`."""
-        return wrap_pi(yaw_ned_to_enu(self._attitude[2]) - pose.yaw_rad)
+    def _odom_pose(self) -> Pose:
+        """The autopilot's odometry pose written as ENU (x east, y north, z altitude, the ENU yaw of its heading):
+        the frame every reference is flown in (:mod:`companion.reference`)."""
+        o = self._last_odom
+        if o is None:
+            return Pose(0.0, 0.0, 0.0, 0.0)
+        return Pose(o.e_m, o.n_m, -o.d_m, yaw_ned_to_enu(self._attitude[2]))
 
-    async def _send_setpoint(self, pose: Pose, target: Pose,
-                             velocity_m_s: tuple[float, float, float] | None = None) -> None:
-        r"""World target (and velocity feed-forward) -> the autopilot's local NED frame, through the estimate.
+    def _world_to_odom(self, point: Pose) -> Pose:
+        r"""A world point in the odometry frame, through the estimate now (for a move to a world point only).
 
-        With the EKF pose (x, y, psi) and the odometry pose (n, e, psi_o) at the same instant::
+        With the estimate (x, y, psi) and the odometry pose (x_o, y_o, psi_o) at the same instant, the odometry
+        frame is the world turned by :math:`\delta = \psi_o - \psi`::
 
-            d_local = R(delta) (target_xy - xy),  v_local = R(delta) v_xy     (ENU components)
-            n' = n + d_local_y,  e' = e + d_local_x,  down' = down - (z_target - z)
-            yaw_ned' = psi_o - (psi_target - psi)
+            p_o = (x_o, y_o) + R(delta) (p - (x, y)),   psi_p,o = psi_p + delta,   z unchanged (not drifted)
         """
-        o = self._last_odom
-        if o is None:
-            return
-        c, s = math.cos(delta := self._local_turn_rad(pose)), math.sin(delta)
-        dx, dy = target.x_m - pose.x_m, target.y_m - pose.y_m
-        lx, ly = c * dx - s * dy, s * dx + c * dy
-        n, e = o.n_m + ly, o.e_m + lx
-        d = o.d_m - (target.z_m - pose.z_m)
-        yaw_ned = wrap_pi(self._attitude[2] - wrap_pi(target.yaw_rad - pose.yaw_rad))
-        vel_ned = None
-        if velocity_m_s is not None:
-            vx, vy, vz = velocity_m_s
-            vel_ned = (s * vx + c * vy, c * vx - s * vy, -vz)
-        await self.link.set_position_ned(n, e, d, yaw_ned, vel_ned)
+        est, odo = self._pose(), self._odom_pose()
+        delta = wrap_pi(odo.yaw_rad - est.yaw_rad)
+        c, s = math.cos(delta), math.sin(delta)
+        dx, dy = point.x_m - est.x_m, point.y_m - est.y_m
+        return Pose(odo.x_m + c * dx - s * dy, odo.y_m + s * dx + c * dy, point.z_m, wrap_pi(point.yaw_rad + delta))
 
-    def _velocity_world(self) -> tuple[float, float, float]:
-        """The UAV's world ENU velocity, m/s: the autopilot's local NED velocity turned back by delta."""
+    def _plan_start(self, from_odometry: bool = False) -> tuple[Pose, tuple[float, float, float]]:
+        """Where the next action starts (odometry frame) and with what velocity: the last reference while the UAV
+        tracks it (within :data:`PLAN_TRACK_M`), so that a string of actions flies as one smooth reference;
+        else, and always for an avoidance (``from_odometry``: the reference may lie towards what is avoided),
+        where the odometry is, at its velocity."""
+        odo, ref = self._odom_pose(), self._limiter.last
+        near = ref is not None and math.dist((ref.x_m, ref.y_m, ref.z_m), (odo.x_m, odo.y_m, odo.z_m)) <= PLAN_TRACK_M
+        if near and not from_odometry:
+            return ref, (*self._limiter.velocity_m_s, 0.0)
         o = self._last_odom
-        if o is None:
-            return 0.0, 0.0, 0.0
-        c, s = math.cos(delta := self._local_turn_rad(self._pose())), math.sin(delta)
-        lx, ly = o.ve_m_s, o.vn_m_s
-        return c * lx + s * ly, -s * lx + c * ly, -o.vd_m_s
+        velocity = (o.ve_m_s, o.vn_m_s, -o.vd_m_s) if o is not None else (0.0, 0.0, 0.0)
+        self._limiter.reset(odo, velocity[:2])
+        return odo, velocity
+
+    async def _send_reference(self, ref: Pose, velocity_m_s: tuple[float, float, float] | None, dt_s: float) -> None:
+        """Send an odometry-frame reference (and feed-forward) through the limiter, as local NED."""
+        if self._last_odom is None:
+            return
+        out = self._limiter.limit(ref, velocity_m_s, dt_s)
+        p, v = out.pose, out.velocity_m_s
+        vel_ned = (v[1], v[0], -v[2]) if velocity_m_s is not None else None
+        await self.link.set_position_ned(p.y_m, p.x_m, -p.z_m, yaw_enu_to_ned(p.yaw_rad), vel_ned)
+
+    def _check_armed(self) -> None:
+        if not self.link.armed:
+            raise _Fault("crashed", self._fault("disarmed in flight", "the autopilot disarmed (collision?)"))
 
     async def _start_offboard(self) -> None:
-        """Stream the current pose as a setpoint, then OFFBOARD, retrying with backoff."""
+        """Stream the odometry pose as a setpoint (the limiter starts there at rest), then OFFBOARD, retrying with
+        backoff."""
         ap = self.cfg.autopilot
-        pose = self._pose()
-        await self._send_setpoint(pose, pose)
+        here = self._odom_pose()
+        self._limiter.reset(here)
+        await self._send_reference(here, None, 0.0)
         await asyncio.sleep(ap.setpoint_stream_lead_s)  # PX4: the stream must live before the switch (wall)
         backoff = ap.offboard_retry_backoff_s
         for attempt in range(1, ap.offboard_retry_max + 1):
@@ -810,6 +912,17 @@ def _innovation(i: object) -> dict[str, object]:
     keys = ("measured_m", "predicted_m", "innovation_m", "s_m2", "status")
     return {k: (getattr(i, k) if not isinstance(getattr(i, k, None), float) or math.isfinite(getattr(i, k))
                 else None) for k in keys if hasattr(i, k)}
+
+
+def _default_localiser(cfg: CompanionConfig, known_map: KnownMap, start: StartPose) -> RangerEkf:
+    loc = cfg.localisation
+    return RangerEkf(known_map, (start.x_m, start.y_m), start.yaw_rad,
+                     config=EkfConfig(initial_sigma_m=loc.initial_sigma_m,
+                                      initial_yaw_sigma_deg=loc.initial_yaw_sigma_deg,
+                                      drift_sigma_m_per_sqrt_s=loc.odom_drift_sigma_m,
+                                      drift_yaw_sigma_deg_per_sqrt_s=loc.odom_drift_yaw_sigma_deg,
+                                      range_sigma_m=loc.ranger_sigma_m, gate_sigma=loc.gate_sigma,
+                                      max_range_m=loc.ranger_max_m))
 
 
 def _default_link(cfg: CompanionConfig) -> MavsdkLink:

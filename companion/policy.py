@@ -22,8 +22,9 @@ __all__ = ["LawnmowerPolicy", "Policy"]
 class Policy(Protocol):
     """Chooses the next search action."""
 
-    def decide(self, pose: Pose) -> Action:
-        """The action for the step that starts at ``pose`` (world ENU estimate)."""
+    def decide(self, pose: Pose, pose_sigma_m: float = 0.0) -> Action:
+        """The action for the step that starts at ``pose`` (world ENU estimate, whose largest position standard
+        deviation is ``pose_sigma_m``, metres)."""
         ...
 
     @property
@@ -106,8 +107,11 @@ class LawnmowerPolicy:
             return b
         return a + (t + self.lookahead_m / length) * ab
 
-    def decide(self, pose: Pose) -> Action:
-        """Turn when the bearing error to the pursuit point exceeds half a turn step, else Forward; Hover when done."""
+    def decide(self, pose: Pose, pose_sigma_m: float = 0.0) -> Action:
+        """Turn when the bearing error to the pursuit point exceeds half a turn step, else Forward; Hover when done.
+
+        ``pose_sigma_m`` is not used: the lanes keep their own margin from the map (the mission's
+        ``LAWNMOWER_CLEARANCE_M``), and the reflex guards the rest."""
         while not self.done:
             wx, wy = self.waypoints_m[self.index]
             if math.hypot(wx - pose.x_m, wy - pose.y_m) > self.reach_m:

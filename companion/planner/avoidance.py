@@ -18,15 +18,21 @@ after the reading, so the zone is entered when the range *at standstill* would b
 
     r_stop,i = r_i - v_i t_l - v_i^2 / (2 a)     (t_l latency, a braking)
 
-With the paper's d_c = 0.3 m measured from the centre and a 0.3 m frame, a UAV at 0.5 m/s needs about
-0.13 m of the 0.15 m left between the frame and the obstacle (0.15 s, 1.5 m/s^2): without this term the
-reflex fired 0.29 m from a partition and the UAV touched it 0.1 s later. v_i is the range rate of the last
+With the paper's d_c = 0.3 m measured from the centre and a 0.3 m frame, the term decides whether the UAV
+stops in the zone or in the wall: without it the reflex fired 0.29 m from a partition and the UAV touched it
+0.1 s later. t_l (``mission.reflex_latency_s``, 0.3 s) covers the step, the setpoint and the attitude's reversal:
+measured on the simulated quadrotor closing at 0.8 m/s, the reading at 0.58 m was followed by 0.46 m of travel
+(t_l = 0.31 s at a = 1.5 m/s^2); with 0.15 s the UAV met the wall, with 0.3 s it stopped 0.30 m from it (tests:
+the estimate-jump flights of tests/companion/test_mission_integration.py). v_i is also at least the commanded
+reference's speed along the beam (the mission passes the larger), which a range rate misses when it takes a fast
+approach for a beam's jump. v_i is the range rate of the last
 few readings (:class:`ClosingSpeeds`), not the autopilot's velocity: GPS-denied, that velocity carries the
 odometry's drift rate, and the UAV that touched the partition crept at 0.46 m/s while its autopilot
 reported 0.03 m/s towards it (holding its drifting position is exactly what made it creep).
 
 Peers (mesh): a peer whose shared position is within ``safety_m`` horizontally and ``band_m`` in altitude
-is avoided like an obstacle on the body axis that points most nearly at it (:func:`peer_avoidance_action`).
+is avoided like an obstacle on the body axis that points most nearly at it, by the UAV with the higher id; the
+lower one holds (:func:`peer_avoidance_action`). The rangers see a peer as well, whatever the mesh delivers.
 """
 
 from __future__ import annotations
@@ -144,7 +150,8 @@ def avoidance_action(ranges_m: np.ndarray, d_c_m: np.ndarray | tuple[float, floa
 
 
 def peer_avoidance_action(x_m: float, y_m: float, altitude_m: float, yaw_rad: float,
-                          peers_m: dict[int, tuple[float, float, float]], safety_m: float, band_m: float
+                          peers_m: dict[int, tuple[float, float, float]], safety_m: float, band_m: float,
+                          own_id: int | None = None, live_ids: frozenset[int] | set[int] = frozenset()
                           ) -> tuple[str, int] | None:
     r"""The avoidance action for the nearest peer inside the safety zone, or None.
 
@@ -155,16 +162,25 @@ def peer_avoidance_action(x_m: float, y_m: float, altitude_m: float, yaw_rad: fl
     picks the axis: ``|b_x| >= |b_y|`` -> Backward (ahead) or Forward (behind), else Go-right (on the left)
     or Go-left (on the right), as the rangers would for an obstacle there.
 
+    Right of way (``own_id`` given): two UAVs that see each other resolve it by one rule both apply, whatever
+    each believes of the other's motion: the higher id gives way (the move above), the lower one holds
+    ('Hover') while the nearest peer is live and has the higher id. A peer not in ``live_ids`` (lost: its
+    autopilot's failsafe holds it, then lands) is avoided whatever the ids.
+
     Parameters
     ----------
     x_m, y_m, altitude_m, yaw_rad : float
         Own estimated pose (world ENU, yaw from +x counter-clockwise).
     peers_m : dict of int -> (x_m, y_m, altitude_m)
-        Live peers' latest shared positions.
+        Peers' latest shared positions.
     safety_m : float
         Horizontal safety distance, m.
     band_m : float
         A peer is at the same altitude within this, m.
+    own_id : int, optional
+        This UAV's id; None: always avoid (no right of way).
+    live_ids : set of int
+        The peers heard within the mesh's timeout.
 
     Returns
     -------
@@ -180,6 +196,8 @@ def peer_avoidance_action(x_m: float, y_m: float, altitude_m: float, yaw_rad: fl
     if best is None:
         return None
     _, pid, dx, dy = best
+    if own_id is not None and pid > own_id and pid in live_ids:
+        return "Hover", pid
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     bx, by = c * dx + s * dy, -s * dx + c * dy
     if abs(bx) >= abs(by):

@@ -8,9 +8,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from companion.flightlog import read_flight_log
+from companion.localisation import RangerEkf
 from tests.conftest import ROOT, SCENARIO_ONE, free_tcp_base, harness_process
 
 pytestmark = pytest.mark.integration
@@ -82,8 +84,6 @@ def lawnmower_flight(tmp_path_factory: pytest.TempPathFactory) -> tuple[str, Pat
 
 def test_lawnmower_over_p1_finds_and_places_the_tag_without_collision(lawnmower_flight: tuple[str, Path, Path]
                                                                       ) -> None:
-    import numpy as np
-
     from sitl_harness.truthlog import read_truth
 
     out, truth_log, flight_log = lawnmower_flight
@@ -96,39 +96,79 @@ def test_lawnmower_over_p1_finds_and_places_the_tag_without_collision(lawnmower_
     assert log.topic("/uav0/detections") and log.topic("/uav0/explored") and log.topic("/uav0/ekf")
 
 
-def test_initialisation_hover_holds_the_start_against_odometry_drift(tmp_path: Path) -> None:
-    """The hover after take-off is flown in offboard over the start through the EKF: the autopilot alone would
-    hold its drifting odometry (0.2 m/sqrt(s)) and creep away, into a wall at times; the spawn error (0.5 m)
-    is flown out too, once the rangers have fixed the pose against the walls behind and beside start 0."""
-    import numpy as np
+class _JumpingEkf(RangerEkf):
+    """The mission's EKF, whose estimate jumps by ``jump_m`` (world x, y) from ``at_s`` on: a relocalisation gone
+    wrong, as the mission sees it."""
 
+    def __init__(self, *args: object, jump_m: tuple[float, float], at_s: float, **kw: object) -> None:
+        super().__init__(*args, **kw)
+        self.jump_m, self.at_s, self.t_s = jump_m, at_s, 0.0
+
+    def update_rangers(self, t_s: float, *args: object, **kw: object) -> object:
+        self.t_s = t_s
+        return super().update_rangers(t_s, *args, **kw)
+
+    @property
+    def pose(self) -> tuple[float, float, float, float]:
+        x, y, z, yaw = super().pose
+        if self.t_s >= self.at_s:
+            x, y = x + self.jump_m[0], y + self.jump_m[1]
+        return x, y, z, yaw
+
+
+def _fly_with_a_jump(tmp_path: Path, jump_m: tuple[float, float], at_s: float) -> np.ndarray:
+    """Start 0 of scenario one (the south wall 1.5 m behind, the west wall 2.5 m to the left), no odometry drift:
+    take off, hover 8 s with the estimate jumping by ``jump_m`` at ``at_s``; the truth (t, x, y, z, yaw) rows."""
+    import asyncio
+
+    from companion.config import load_config
+    from companion.mission import Mission, _default_localiser
     from sitl_harness.truthlog import read_truth
 
-    cam = free_tcp_base(1)
-    with harness_process(tmp_path, "--clock", "lockstep", "--seed", "5", camera_base_port=cam) as hp:
-        config = _config(tmp_path, hp.base_port, cam, mission__hover_init_s="20", mission__t_max_s="1",
-                         planner__policy='"lawnmower"')
-        proc = _companion(config)
-        out, _ = proc.communicate(timeout=180)
-    assert proc.returncode == 0 and "Traceback" not in out, out
-    poses, events = read_truth(next(hp.log_dir.glob("*.mcap")))
-    t_off = next(e["t_s"] for e in events if e["event"] == "offboard")
-    truth = np.array(poses[0])
-    late = truth[(truth[:, 0] > t_off + 10.0) & (truth[:, 0] < t_off + 19.5)]
-    off_start = np.hypot(late[:, 1] + 3.5, late[:, 2] + 1.0)  # start 0 of scenario one: (-3.5, -1.0)
-    # spawned 1.17 m north of the start with this seed; the hold then tracks the start within the EKF's error
-    # and the position loop's lag behind the drift (about 0.3 m)
-    assert np.hypot(truth[0, 1] + 3.5, truth[0, 2] + 1.0) > 1.0
-    assert len(late) > 50 and off_start.max() < 0.4, (off_start.max(), truth[0, 1:3])
+    with harness_process(tmp_path, "--clock", "lockstep", "--seed", "3", "--odom-init-sigma-m", "0",
+                         "--odom-drift-sigma-m", "0", "--odom-drift-yaw-sigma-deg", "0") as hp:
+        cfg = load_config(_config(tmp_path, hp.base_port, 5600, mission__hover_init_s="8", mission__t_max_s="1",
+                                  planner__policy='"lawnmower"', camera__source='"none"'))
+
+        def jumping(config: object, known_map: object, start: object) -> _JumpingEkf:
+            ekf = _default_localiser(config, known_map, start)
+            return _JumpingEkf(known_map, (start.x_m, start.y_m), start.yaw_rad, config=ekf.config, jump_m=jump_m,
+                               at_s=at_s)
+
+        result = asyncio.run(Mission(cfg, localiser_factory=jumping).run())
+    assert result.outcome == "not found", result
+    poses, events = read_truth(hp.log_file())
     assert not [e for e in events if "crash" in e["event"]], events
+    return np.array(poses[0])
+
+
+@pytest.mark.parametrize("jump_m", [(0.0, 2.0), (2.0, 0.0)], ids=["north, the wall behind", "east, open space"])
+def test_an_estimate_jump_in_the_hover_does_not_move_the_uav(tmp_path: Path, jump_m: tuple[float, float]) -> None:
+    """Issue 12: the EKF may correct itself by metres; the airframe must not follow. Followed, a 2 m jump north
+    would fly the UAV 2 m south, into the south wall 1.5 m behind it (east: 2 m towards the west wall). The hover
+    holds the odometry point instead: in the second after the jump the UAV moves less than 0.1 m, and it stays
+    clear of the walls by more than d_c (0.3 m) and at rest until the hover ends."""
+    from companion.world import KnownMap, load_scenario
+
+    at_s = 5.0  # the hover runs from about 2.6 s to 10.6 s
+    truth = _fly_with_a_jump(tmp_path, jump_m, at_s)
+    at = np.interp(at_s, truth[:, 0], truth[:, 1]), np.interp(at_s, truth[:, 0], truth[:, 2])
+    second = truth[(truth[:, 0] >= at_s) & (truth[:, 0] <= at_s + 1.0)]
+    assert len(second) > 10
+    moved = np.hypot(second[:, 1] - at[0], second[:, 2] - at[1]).max()
+    assert moved < 0.1, moved
+    hover = truth[(truth[:, 0] >= at_s) & (truth[:, 0] <= 10.0)]
+    known_map = KnownMap(load_scenario(SCENARIO_ONE))
+    clearance = [known_map.clearance_m(x, y, z) for x, y, z in hover[::10, 1:4]]
+    assert min(clearance) > 0.3, min(clearance)  # d_c, from the centre as the rangers measure
+    speed = np.hypot(*np.diff(hover[-5:, 1:3], axis=0).T) / np.diff(hover[-5:, 0])
+    assert speed.max() < 0.1, speed
 
 
 def test_landing_probes_for_clear_floor_when_furniture_is_not_on_the_map(tmp_path: Path) -> None:
     """A crate that the companion's map lacks stands where the mission ends, beside the start (where the rangers
     fix the pose): the down ranger sees it under the UAV, so the companion probes around for clear floor and
     lands beside it, not on it."""
-    import numpy as np
-
     from sitl_harness.truthlog import read_truth
 
     world = tmp_path / "hall_with_a_crate.toml"  # the harness's world: scenario one and one more box
@@ -148,8 +188,6 @@ def test_landing_probes_for_clear_floor_when_furniture_is_not_on_the_map(tmp_pat
 
 
 def test_lawnmower_flight_keeps_the_ekf_in_its_bounds(lawnmower_flight: tuple[str, Path, Path]) -> None:
-    import numpy as np
-
     from sitl_harness.truthlog import read_truth
 
     _, truth_log, flight_log = lawnmower_flight

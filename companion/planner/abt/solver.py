@@ -310,6 +310,22 @@ class ABTSolver:
             return np.zeros(0, np.int64)
         return np.flatnonzero(self._t.legal[0])
 
+    def forbid_root_actions(self, forbidden: np.ndarray) -> None:
+        """Make actions illegal at the root belief, on top of the model's own legal mask.
+
+        For what the caller knows of the real situation and the model's states cannot hold (e.g. how
+        uncertain the real state is). Takes effect for the episodes that follow; values already backed up
+        through a forbidden action are no longer reported (:meth:`action_values` skips illegal actions).
+
+        Parameters
+        ----------
+        forbidden : array_like of bool, shape (n_actions,)
+            True for an action that may not be chosen now.
+        """
+        mask = np.asarray(forbidden, dtype=bool).reshape(self.n_actions)
+        if self._t.meta[core.N_NODES] > 0:
+            self._t.legal[0] &= ~mask
+
     def best_action(self) -> int:
         """Recommended action: ``argmax_a Q(b0, a)`` over tried legal actions (lowest index on ties).
 

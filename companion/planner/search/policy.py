@@ -33,7 +33,7 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, Pose
+from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, Pose, apply_action
 from companion.planner.abt import ABTSolver
 from companion.planner.abt import core as abt_core
 from companion.world import ExplorationGrid, KnownMap, LevelClearance
@@ -49,6 +49,9 @@ STRATEGIES = ("independent", "divided", "informed")
 #: briefly holding both (measured at 0.8 s: the companion's peak 277 MB instead of 263 in a realtime scenario-two
 #: mission).
 TIMED_CAPACITY_NODES = 1 << 18
+#: A move is illegal at the root when, this many of the estimate's standard deviations off, its path would come
+#: within the safety distance of the map (:meth:`AbtPolicy.uncertain_moves`).
+POSE_SIGMAS = 2.0
 
 
 class AbtPolicy:
@@ -94,6 +97,9 @@ class AbtPolicy:
         Size of the target particle set and of each root belief.
     clearance : LevelClearance, optional
         The known map's clearance to share with the model (see :class:`SearchModel`'s ``level_clearance``).
+    safety_m : float
+        The avoidance reflex's horizontal safety distance d_c, m: a root move that would come within it of the
+        map under the estimate's uncertainty is illegal (:meth:`uncertain_moves`); 0 turns that off.
     model_kwargs
         Passed to :class:`SearchModel` (lattice, noise, detection, radius).
     """
@@ -122,6 +128,7 @@ class AbtPolicy:
         seed: int = 0,
         n_particles: int = 1000,
         clearance: LevelClearance | None = None,
+        safety_m: float = 0.3,
         **model_kwargs: float,
     ) -> None:
         if strategy not in STRATEGIES:
@@ -135,6 +142,8 @@ class AbtPolicy:
                                  zone_m=zone_m if strategy == "divided" else None, level_clearance=clearance,
                                  **model_kwargs)
         self.grid = grid
+        self.speeds = speeds or ActionSpeeds()
+        self.safety_m = float(safety_m)
         self.episodes_per_step = int(episodes_per_step)
         self.time_budget_s = time_budget_s
         self.ucb_c = float(ucb_c)
@@ -158,14 +167,52 @@ class AbtPolicy:
         self.target_particles = self._rng.choice(cells, size=self.n_particles, p=w / w.sum()).astype(np.int64)
         self._sync_model()
 
+    def uncertain_moves(self, pose: Pose, pose_sigma_m: float) -> np.ndarray:
+        r"""The search actions whose straight path, under the estimate's uncertainty, comes too close to the map.
+
+        The model's states carry the pose on a lattice with a fixed manoeuvre noise; the real estimate may be far
+        less certain (after open space, before the rangers fix it). A move from the estimate ``p_0`` along its
+        nominal path ``p(s)`` (Forward, Go-up, Go-down; sampled every half voxel) is unsafe when::
+
+            min_s c(p(s)) < min(d_c + k sigma, c(p_0)) - v / 2,      k = POSE_SIGMAS
+
+        with ``c`` the map's clearance (capped), ``sigma`` = ``pose_sigma_m`` and ``v`` the voxel: a UAV ``k`` sigma
+        off its estimate would meet the reflex's zone on the way. The ``c(p_0)`` term lets a UAV that is already
+        that close move along or away from the map (only getting closer is refused); turns and Hover are always
+        legal, so the UAV can look around until the rangers fix its pose.
+
+        Returns
+        -------
+        ndarray of bool, shape (len(SEARCH_ACTIONS),)
+        """
+        out = np.zeros(len(SEARCH_ACTIONS), bool)
+        if pose_sigma_m <= 0.0 or self.safety_m <= 0.0:
+            return out
+        clearance = self.model.level_clearance
+        v = clearance.voxel_m
+        a = np.array([pose.x_m, pose.y_m, pose.z_m])
+        c0 = float(clearance.at(a[None, :])[0])
+        limit = min(self.safety_m + POSE_SIGMAS * pose_sigma_m, clearance.cap_m, c0) - v / 2.0
+        for i, action in enumerate(SEARCH_ACTIONS):
+            if action not in (Action.FORWARD, Action.GO_UP, Action.GO_DOWN):
+                continue
+            t = apply_action(pose, action, self.speeds)
+            b = np.array([t.x_m, t.y_m, t.z_m])
+            n = max(2, int(np.ceil(np.linalg.norm(b - a) / (0.5 * v))) + 1)
+            path = a[None, :] + np.linspace(0.0, 1.0, n)[:, None] * (b - a)[None, :]
+            out[i] = float(clearance.at(path).min()) < limit
+        return out
+
     # ---- Policy protocol ---------------------------------------------------------------------------
     @property
     def done(self) -> bool:
         """True after a detection (the mission then lands)."""
         return self._found
 
-    def decide(self, pose: Pose) -> Action:
-        """Plan from ``pose`` (world ENU estimate) and the current target belief; return a search action."""
+    def decide(self, pose: Pose, pose_sigma_m: float = 0.0) -> Action:
+        """Plan from ``pose`` (world ENU estimate, its largest position standard deviation ``pose_sigma_m``) and
+        the current target belief; return a search action. Moves :meth:`uncertain_moves` calls unsafe are
+        illegal at the root."""
         t0 = time.perf_counter()
         if self._found:
             return Action.HOVER
@@ -176,6 +223,9 @@ class AbtPolicy:
         capacity = {"capacity": TIMED_CAPACITY_NODES} if self.time_budget_s is not None else {}
         solver = ABTSolver(m, seed=seed, ucb_c=self.ucb_c, max_depth=self.max_depth,
                            min_particles=self.n_particles, estimator=self.estimator, **capacity)
+        unsafe = self.uncertain_moves(pose, pose_sigma_m)
+        if unsafe.any():
+            solver.forbid_root_actions(unsafe)
         if self.time_budget_s is not None:
             left = self.time_budget_s - (time.perf_counter() - t0)
             solver.improve(time_s=max(left, 1e-3))
@@ -186,6 +236,7 @@ class AbtPolicy:
         q = solver.action_values()
         st = solver.statistics()
         self._step += 1
+        forbidden = [SEARCH_ACTIONS[i].value for i in np.flatnonzero(unsafe)]
         self._last_action = SEARCH_ACTIONS[a]
         self.last_stats = {
             "step": self._step,
@@ -204,6 +255,8 @@ class AbtPolicy:
             "belief_cells": int(np.unique(self.target_particles).size),
             "explored_cells": len(self._explored),
             "strategy": self.strategy,
+            "pose_sigma_m": float(pose_sigma_m),
+            "forbidden": forbidden,
         }
         return self._last_action
 
