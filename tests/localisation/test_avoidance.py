@@ -63,3 +63,16 @@ def test_peer_in_the_safety_zone_is_avoided_on_its_body_axis() -> None:
     peers = {1: (0.0, -0.8, 1.5), 2: (0.5, 0.0, 1.5), 3: (0.1, 0.0, 2.5)}
     assert peer_avoidance_action(0.0, 0.0, 1.5, 0.0, peers, 1.0, 0.5) == ("Backward", 2)
     assert peer_avoidance_action(0.0, 0.0, 1.5, 0.0, {1: (1.2, 0.0, 1.5), 3: (0.1, 0.0, 2.5)}, 1.0, 0.5) is None
+
+
+def test_two_peers_that_see_each_other_resolve_it_by_one_rule() -> None:
+    """Issue 12: UAVs 0 and 1 face each other 0.6 m apart; each applies the rule to what it heard of the other.
+    The higher index gives way (backs off), the lower one holds; a lost peer is avoided whatever its index."""
+    from companion.planner.avoidance import peer_avoidance_action
+
+    uav0, uav1 = (0.0, 0.0, 1.5), (0.6, 0.0, 1.5)
+    on0 = peer_avoidance_action(*uav0, 0.0, {1: uav1}, 1.0, 0.5, own_id=0, live_ids={1})
+    on1 = peer_avoidance_action(*uav1, math.pi, {0: uav0}, 1.0, 0.5, own_id=1, live_ids={0})
+    assert on0 == ("Hover", 1) and on1 == ("Backward", 0)
+    assert peer_avoidance_action(*uav0, 0.0, {1: uav1}, 1.0, 0.5, own_id=0, live_ids=set()) == ("Backward", 1)
+    assert peer_avoidance_action(*uav0, 0.0, {1: uav1}, 1.0, 0.5) == ("Backward", 1)  # no rule without an id

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.actions import Action, ActionSpeeds, Pose
+from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, Pose
 from companion.planner.search import REWARDS, AbstractSearchSim, AbtPolicy, SearchModel, divided_zone
 from companion.planner.search import model as sm
 from companion.world import ExplorationGrid, KnownMap, LevelClearance, load_scenario
@@ -361,3 +361,23 @@ def test_heuristic_levels_joined_under_a_lintel(world) -> None:
     i, j = (round((v - o) / m.lattice_m) // 2 for v, o in ((0.3, m.x0), (7.5, m.y0)))
     assert not free[round((1.0 - m.x0) / m.lattice_m) // 2, j, hi] and free[i, j, hi]
     assert m.hfield[i, j, hi] == pytest.approx(m.discount**2 * m.hfield[i, j, lo])
+
+
+def test_moves_unsafe_under_the_estimates_uncertainty_are_illegal_at_the_root(world) -> None:
+    """Issue 12: the planner knows its pose is uncertain. Facing the south wall (y = -2.5) from 1.3 m, Forward ends
+    0.5 m from it: legal for a sure estimate, illegal when 2 sigma would carry the path inside d_c (0.3 m). A UAV
+    already that close may still fly along the wall or away from it, never closer."""
+    pol = _policy(world, seed=3)
+    facing_wall = Pose(0.0, -1.2, 1.5, math.radians(-90))
+    forward = SEARCH_ACTIONS.index(Action.FORWARD)
+    assert not pol.uncertain_moves(facing_wall, 0.0).any()
+    assert not pol.uncertain_moves(facing_wall, 0.05)[forward]  # d_c + 0.1 m = 0.4 m < 0.5 m
+    unsafe = pol.uncertain_moves(facing_wall, 0.2)  # d_c + 0.4 m = 0.7 m > 0.5 m
+    assert unsafe[forward] and unsafe.sum() == 1  # turns and Hover stay legal; Up/Down keep their clearance
+    for seed in range(3, 6):
+        pol = _policy(world, seed=seed)
+        assert pol.decide(facing_wall, pose_sigma_m=0.2) is not Action.FORWARD
+        assert pol.statistics()["forbidden"] == ["forward"]
+    along = Pose(0.0, -2.15, 1.5, 0.0)  # 0.35 m from the wall, facing east
+    assert not pol.uncertain_moves(along, 0.3)[forward]
+    assert pol.uncertain_moves(Pose(0.0, -2.0, 1.5, math.radians(-90)), 0.3)[forward]
