@@ -223,10 +223,11 @@ class MissionConfig:
     t_max_s: float = _opt(600.0, "mission time limit t_max (failure when the target is not found), s", gt=0.0)
     search_altitude_m: float = _opt(1.5, "take-off and search altitude above the floor, m", gt=0.0)
     hover_init_s: float = _opt(5.0, "hover after take-off to initialise localisation and the mesh, s", ge=0.0)
-    setpoint_hz: float = _opt(10.0, "within a manoeuvre, re-map its world target through the latest estimate and "
-                              "check the avoidance reflex this often, Hz", gt=0.0, le=50.0)
+    setpoint_hz: float = _opt(10.0, "send the reference and check the avoidance reflex this often, in every phase "
+                              "of flight, Hz", gt=0.0, le=50.0)
     brake_m_s2: float = _opt(1.5, "deceleration of the reference when an action stops the UAV (a turn or hover "
-                             "after Forward), m/s^2", gt=0.0, le=10.0)
+                             "after Forward), and the largest acceleration of any reference, m/s^2", gt=0.0,
+                             le=10.0)
     v_x_m_s: float = _opt(0.8, "forward speed v_x (Forward moves v_x t_f; Backward -v_x t_f / 2), m/s",
                           gt=0.0, le=5.0)
     v_y_m_s: float = _opt(0.4, "sideways speed v_y (Go-left / Go-right), m/s", gt=0.0, le=5.0)

@@ -1,12 +1,17 @@
 """The mission loop: one decision every t_f, over small interfaces (link, localiser, camera, policy, log).
 
-Phases: connect -> wait for a local position and armable -> arm, take off to the search altitude ->
-stream setpoints, start OFFBOARD -> hover ``hover_init_s`` over the start (localisation settles) -> every step: fuse
-telemetry into the EKF, look for the tag, mark explored cells, pick an action (the avoidance reflex
-first, then the policy), send it as a position setpoint relative to the current estimated pose ->
-land when the target is found (by this UAV or, heard over the mesh, by a peer), the policy is done or
-t_max has passed. After a detection the UAV holds until every live peer has acknowledged it (or
-``mesh.ack_wait_s``), then lands.
+Phases (:data:`companion.flightlog.PHASES`): connect -> wait for a local position and armable -> arm, take off to
+the search altitude -> stream setpoints, start OFFBOARD -> hover ``hover_init_s`` (localisation settles) -> every
+step: fuse telemetry into the EKF, look for the tag, mark explored cells, pick an action (the avoidance reflex
+first, then the policy on the estimate and its uncertainty), fly it -> land when the target is found (by this UAV
+or, heard over the mesh, by a peer), the policy is done or t_max has passed. After a detection the UAV holds until
+every live peer has acknowledged it (or ``mesh.ack_wait_s``), then lands.
+
+Safety: every reference is flown in the autopilot's odometry frame through :class:`ReferenceLimiter`
+(:mod:`companion.reference`): the estimate chooses the action, the airframe flies the action's body displacement,
+so an estimate that jumps by metres never becomes a dash. The avoidance reflex reads the raw rangers (and the
+peers' shared positions) at ``setpoint_hz`` in every phase from take-off to touchdown, taking over from the
+autopilot's own take-off or landing in OFFBOARD when it must.
 
 Mesh (``mesh.enabled``): every t_f the companion publishes its explored cells, its position and the
 target status, and polls the peers' messages after each step. Every strategy reports a detection and

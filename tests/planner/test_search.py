@@ -373,7 +373,7 @@ def test_moves_unsafe_under_the_estimates_uncertainty_are_illegal_at_the_root(wo
     assert not pol.uncertain_moves(facing_wall, 0.0).any()
     assert not pol.uncertain_moves(facing_wall, 0.05)[forward]  # d_c + 0.1 m = 0.4 m < 0.5 m
     unsafe = pol.uncertain_moves(facing_wall, 0.2)  # d_c + 0.4 m = 0.7 m > 0.5 m
-    assert unsafe[forward] and unsafe.sum() == 1  # turns and Hover stay legal; Up/Down keep their clearance
+    assert unsafe[forward] and unsafe.sum() == 1  # turns, Hover, Up and Down stay legal
     for seed in range(3, 6):
         pol = _policy(world, seed=seed)
         assert pol.decide(facing_wall, pose_sigma_m=0.2) is not Action.FORWARD

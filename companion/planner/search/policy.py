@@ -171,15 +171,17 @@ class AbtPolicy:
         r"""The search actions whose straight path, under the estimate's uncertainty, comes too close to the map.
 
         The model's states carry the pose on a lattice with a fixed manoeuvre noise; the real estimate may be far
-        less certain (after open space, before the rangers fix it). A move from the estimate ``p_0`` along its
-        nominal path ``p(s)`` (Forward, Go-up, Go-down; sampled every half voxel) is unsafe when::
+        less certain (after open space, before the rangers fix it). Forward, the one search action that moves
+        the UAV horizontally, from the estimate ``p_0`` along its nominal path ``p(s)`` (sampled every half voxel)
+        is unsafe when::
 
             min_s c(p(s)) < min(d_c + k sigma, c(p_0)) - v / 2,      k = POSE_SIGMAS
 
         with ``c`` the map's clearance (capped), ``sigma`` = ``pose_sigma_m`` and ``v`` the voxel: a UAV ``k`` sigma
         off its estimate would meet the reflex's zone on the way. The ``c(p_0)`` term lets a UAV that is already
         that close move along or away from the map (only getting closer is refused); turns and Hover are always
-        legal, so the UAV can look around until the rangers fix its pose.
+        legal, so the UAV can look around until the rangers fix its pose. Go-up and Go-down are left to the model:
+        the altitude is exact (the down laser), and their horizontal uncertainty is the hover's.
 
         Returns
         -------
@@ -194,7 +196,7 @@ class AbtPolicy:
         c0 = float(clearance.at(a[None, :])[0])
         limit = min(self.safety_m + POSE_SIGMAS * pose_sigma_m, clearance.cap_m, c0) - v / 2.0
         for i, action in enumerate(SEARCH_ACTIONS):
-            if action not in (Action.FORWARD, Action.GO_UP, Action.GO_DOWN):
+            if action is not Action.FORWARD:
                 continue
             t = apply_action(pose, action, self.speeds)
             b = np.array([t.x_m, t.y_m, t.z_m])
