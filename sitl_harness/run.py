@@ -9,7 +9,9 @@ target over the mesh within :data:`SUCCESS_RADIUS_M` of the truth before t_max).
 
 When every companion has exited (or the simulated time has run out), the harness stops, and the
 summary (:func:`summarise`) is printed and written to ``DIR/summary.json`` beside the truth MCAP and
-every companion's flight log.
+every companion's flight log, with every collision explained from those logs
+(:func:`sitl_harness.report.collision_details`); then ``DIR/trajectories.png`` is drawn
+(:func:`sitl_harness.report.plot_trajectories`), whose failure is reported and never fails the mission.
 """
 
 from __future__ import annotations
@@ -32,12 +34,12 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from companion.flightlog import read_flight_log
 from companion.mesh_link import MeshDecodeError, decode
 from companion.world import ExplorationGrid
 from sitl_harness.ports import free_tcp_base, free_udp_base
+from sitl_harness.report import FlightTrack, MissionLogs, collision_details, is_collision, plot_trajectories
 from sitl_harness.server import Harness, HarnessConfig
-from sitl_harness.truthlog import read_truth
+from sitl_harness.truthlog import TruthPose
 
 __all__ = ["SUCCESS_RADIUS_M", "MissionSpec", "Referee", "print_summary", "run_mission"]
 
@@ -259,22 +261,47 @@ def run_mission(cfg: HarnessConfig, spec: MissionSpec, out: Path, echo: bool = T
                 harness.run(until_sim_s=spec.t_max_s + LANDING_MARGIN_S)
         truth_log = harness.log.path if harness.log is not None else None
         net = harness.net_stats() or {}
-    summary = summarise(cfg, spec, harness, referee, outcomes, truth_log, net, out)
+    logs = MissionLogs.read(out, truth_log, cfg.n_uavs)
+    summary = summarise(cfg, spec, harness, referee, outcomes, truth_log, net, out, logs)
     summary["wall_time_s"] = round(time.monotonic() - wall0, 2)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    _write_trajectories(out / "trajectories.png", harness, referee, summary, logs)
     return summary
 
 
+def _write_trajectories(path: Path, harness: Harness, referee: Referee, summary: dict[str, Any],
+                        logs: MissionLogs) -> None:
+    """``DIR/trajectories.png``; a failure is reported on stderr and does not fail the mission."""
+    c = summary["config"]
+    outcome = (f"found by uav{summary['found_by']} after {summary['time_to_find_s']:.1f} s" if summary["found"]
+               else "not found")
+    title = (f"{harness.scenario.name}: target {c['target']} {outcome}; {c['uavs']} UAVs, {c['strategy']}, "
+             f"reward {c['reward']}, seed {summary['seed']}; collisions {summary['collisions']}")
+    try:
+        plot_trajectories(path, harness.scenario, logs.truth, logs.tracks, c["target"], referee.detection,
+                          summary["collision_details"], title)
+    except Exception as err:  # a figure is a report, never a reason to fail the mission
+        print(f"sitl-harness run: {path.name} not written: {type(err).__name__}: {err}", file=sys.stderr)
+
+
 def summarise(cfg: HarnessConfig, spec: MissionSpec, harness: Harness, referee: Referee, outcomes: list[UavOutcome],
-              truth_log: Path | None, net: dict[str, Any], out: Path) -> dict[str, Any]:
-    """The figures of issue 5's summary.json (see the README for each key)."""
+              truth_log: Path | None, net: dict[str, Any], out: Path, logs: MissionLogs | None = None
+              ) -> dict[str, Any]:
+    """The figures of issue 5's summary.json (see the README for each key).
+
+    ``logs`` are the truth log and the companions' flight logs, read here from ``truth_log`` and
+    ``out / "uav<i>"`` when not given; each file is read once for the RMSE, the peak RSS and the collision
+    details.
+    """
     target = harness.scenario.targets[cfg.target]
-    truth, events = read_truth(truth_log) if truth_log is not None else ({}, [])
+    if logs is None:
+        logs = MissionLogs.read(out, truth_log, cfg.n_uavs)
+    truth, events, tracks = logs.truth, logs.events, logs.tracks
     det = referee.detection
     error = math.dist(det[2:], (target.x_m, target.y_m)) if det else None
     found = det is not None and error is not None and error <= SUCCESS_RADIUS_M and det[0] <= spec.t_max_s
     total = dict(net.get("total", {}))  # sent: datagrams the companions sent; lost: link copies dropped
-    figures = [_flight_log_figures(out / f"uav{i}", truth.get(i, [])) for i in range(cfg.n_uavs)]
+    figures = [_flight_log_figures(t, truth.get(i, [])) for i, t in enumerate(tracks)]
     return {
         "found": bool(found),
         "found_by": det[1] if found else None,
@@ -282,7 +309,8 @@ def summarise(cfg: HarnessConfig, spec: MissionSpec, harness: Harness, referee: 
         "target_error_m": round(error, 3) if error is not None else None,
         "reported_by": det[1] if det else None,
         "coverage_fraction": round(referee.coverage_fraction(), 4),
-        "collisions": sum(1 for e in events if "crash" in e["event"] or "collision" in e["event"]),
+        "collisions": sum(1 for e in events if is_collision(e)),
+        "collision_details": collision_details(events, truth, tracks),
         "messages_sent": int(total.get("received", 0)),
         "messages_lost": int(total.get("dropped_total", 0)),
         "network": total,
@@ -301,21 +329,14 @@ class _LogFigures(NamedTuple):
     peak_rss_mb: float | None  #: the companion's peak resident memory, from its planner statistics
 
 
-def _flight_log_figures(log_dir: Path, truth: list[tuple[float, float, float, float, float]]) -> _LogFigures:
-    """A companion's figures from its flight log (read once): EKF RMSE against ``truth``, peak RSS."""
-    logs = sorted(log_dir.glob("*.mcap"))
-    if not logs:
+def _flight_log_figures(track: FlightTrack | None, truth: list[TruthPose]) -> _LogFigures:
+    """A companion's figures from its flight log (already read): EKF RMSE against ``truth``, peak RSS."""
+    if track is None:
         return _LogFigures(None, None)
-    est, rss = [], []
-    for m in read_flight_log(logs[-1]).messages:
-        if m.topic.endswith("/ekf"):
-            est.append((m.message["t_s"], m.message["x_m"], m.message["y_m"]))
-        elif m.topic.endswith("/planner") and "peak_rss_bytes" in m.message:
-            rss.append(m.message["peak_rss_bytes"])
-    peak_rss_mb = round(max(rss) / 2**20, 1) if rss else None
-    if not est or len(truth) < 2:
+    peak_rss_mb = round(track.peak_rss_bytes / 2**20, 1) if track.peak_rss_bytes is not None else None
+    if not len(track.ekf) or len(truth) < 2:
         return _LogFigures(None, peak_rss_mb)
-    t, x, y = (np.asarray(v, dtype=float) for v in zip(*est, strict=True))
+    t, x, y = track.ekf[:, 0], track.ekf[:, 1], track.ekf[:, 2]
     tt = np.asarray([p[0] for p in truth])
     inside = (t >= tt[0]) & (t <= tt[-1])
     if not inside.any():
@@ -328,6 +349,19 @@ def _flight_log_figures(log_dir: Path, truth: list[tuple[float, float, float, fl
 def _per_uav(values: list[float | None], fmt: str) -> str:
     """``uav0 <value>, uav1 -, ...`` with ``fmt`` for each value present."""
     return ", ".join(f"uav{i} {fmt.format(v)}" if v is not None else f"uav{i} -" for i, v in enumerate(values))
+
+
+def _explain(d: dict[str, Any]) -> str:
+    """One collision detail in a line: who, when, what, in which phase, what it believed and did."""
+    text = f"uav{d['uav']} hit {d['object']} at {d['t_s']:.1f} s in {d['phase']}"
+    true, est = d.get("true_pose"), d.get("estimated_pose")
+    if true and est and None not in (true["x_m"], true["y_m"], est["x_m"], est["y_m"]):
+        off = math.dist((true["x_m"], true["y_m"]), (est["x_m"], est["y_m"]))
+        sigma = f", sigma {d['sigma_m']:.2f} m" if d.get("sigma_m") is not None else ""
+        text += f", estimate {off:.2f} m off{sigma}"
+    if d.get("last_action") is not None:
+        text += f", last action {d['last_action']} by the {d['chosen_by']}"
+    return text
 
 
 def print_summary(s: dict[str, Any]) -> None:
@@ -343,6 +377,8 @@ def print_summary(s: dict[str, Any]) -> None:
         print(f"outcome: target {c['target']} not found within {c['t_max_s']:g} s")
     print(f"  coverage {100 * s['coverage_fraction']:.1f} %, collisions {s['collisions']}, mesh messages sent "
           f"{s['messages_sent']}, lost {s['messages_lost']}")
+    for d in s.get("collision_details", ()):
+        print(f"  collision: {_explain(d)}")
     print(f"  localisation RMSE: {_per_uav(s['localisation_rmse_m'], '{:.2f} m')}")
     print(f"  companion peak RSS: {_per_uav(s['companion_peak_rss_mb'], '{:.0f} MB')}")
     for o in s["uavs"]:
