@@ -45,7 +45,7 @@ RANGER_ORDER = ("forward", "back", "left", "right", "up", "down")
 #: The trajectories figure draws the estimate's 2-sigma circle where 2 sigma exceeds this, m.
 SIGMA_BAND_MIN_M = 0.3
 #: Size of ``trajectories.png``, pixels (width, height).
-TRAJECTORIES_SIZE_PX = (1400, 1100)
+TRAJECTORIES_SIZE_PX = (1400, 1000)
 _DPI = 100
 _OBJECT = re.compile(r"collision with (?P<object>.+?)\s*$")
 
@@ -59,7 +59,7 @@ class FlightTrack:
     ekf : ndarray, shape (n, 8)
         Per EKF message: t_s, x_m, y_m, z_m, yaw_rad (world ENU), sigma_m (square root of the largest
         eigenvalue of the covariance's x, y block), yaw_sigma_rad, and 1 where the covariance was finite
-        (NaN in the sigma columns otherwise). Log order, which is time order.
+        (NaN in the sigma columns otherwise). In time order, as every list and array here.
     phases : list of (t_s, phase)
         The ``/<uav>/phase`` channel (:data:`companion.flightlog.PHASES`).
     actions : list of (t_s, action, source, reason)
@@ -153,10 +153,17 @@ def read_flight_track(log_dir: Path) -> FlightTrack | None:
         with np.errstate(invalid="ignore"):
             sigma, yaw_sigma = np.sqrt(np.maximum(lam, 0.0)), np.sqrt(np.maximum(cyaw, 0.0))
         finite = np.isfinite(sigma) & np.isfinite(yaw_sigma)
-        track.ekf = np.column_stack([raw[:, :5], sigma, yaw_sigma, finite.astype(float)])
-    track.rangers = {name: np.asarray(rows, dtype=float) for name, rows in rangers.items()}
+        track.ekf = _by_time(np.column_stack([raw[:, :5], sigma, yaw_sigma, finite.astype(float)]))
+    track.rangers = {name: _by_time(np.asarray(rows, dtype=float)) for name, rows in rangers.items()}
+    track.phases.sort(key=lambda p: p[0])  # stable: file order within one time
+    track.actions.sort(key=lambda a: a[0])
     track.peak_rss_bytes = max(rss) if rss else None
     return track
+
+
+def _by_time(rows: np.ndarray) -> np.ndarray:
+    """``rows`` sorted by their first column (stable; a log is written in time order, so usually as is)."""
+    return rows if np.all(np.diff(rows[:, 0]) >= 0) else rows[np.argsort(rows[:, 0], kind="stable")]
 
 
 def is_collision(event: Mapping[str, Any]) -> bool:
@@ -284,6 +291,7 @@ def plot_trajectories(path: Path, scenario: Scenario, truth: Mapping[int, Sequen
     Path
         ``path``.
     """
+    from matplotlib import colors as mcolors
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import EllipseCollection
     from matplotlib.figure import Figure
@@ -305,7 +313,7 @@ def plot_trajectories(path: Path, scenario: Scenario, truth: Mapping[int, Sequen
     ax = fig.add_subplot()
     ax.imshow(img[:, :, ::-1], extent=(left, left + w_px / px_per_m, top - h_px / px_per_m, top),
               interpolation="bilinear")
-    margin = 0.4
+    margin = 0.2  # the outer wall band (0.15 m at this scale), not render's title above it
     ax.set_xlim(hall.x_min_m - margin, hall.x_max_m + margin)
     ax.set_ylim(hall.y_min_m - margin, hall.y_max_m + margin)
     ax.set_aspect("equal")
@@ -331,7 +339,8 @@ def plot_trajectories(path: Path, scenario: Scenario, truth: Mapping[int, Sequen
                 d = 4 * wide[:, 5]  # diameter = 2 x (2 sigma)
                 ax.add_collection(EllipseCollection(d, d, np.zeros(len(wide)), units="xy",
                                                     offsets=wide[:, 1:3], offset_transform=ax.transData,
-                                                    facecolors=c, edgecolors=c, alpha=0.12, linewidths=0.5))
+                                                    facecolors=mcolors.to_rgba(c, 0.04),
+                                                    edgecolors=mcolors.to_rgba(c, 0.35), linewidths=0.6))
         handles.append(Line2D([], [], color=c, label=f"uav{uav}"))
     handles += [Line2D([], [], color="k", linestyle="-", label="true path"),
                 Line2D([], [], color="k", linestyle="--", label="estimate (2σ circles where > "
@@ -355,8 +364,9 @@ def plot_trajectories(path: Path, scenario: Scenario, truth: Mapping[int, Sequen
         x, y = pose["x_m"], pose["y_m"]
         ax.plot(x, y, marker="X", markersize=13, color="red", markeredgecolor="white", linestyle="none")
         ax.annotate(f"uav{col['uav']} {col['t_s']:.1f} s: {col['object']} ({col['phase']})", (x, y),
-                    xytext=(8, 6 + 11 * (k % 3)), textcoords="offset points", fontsize=8, color="darkred",
-                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.7})
+                    xytext=(14, 10 + 14 * (k % 3)), textcoords="offset points", fontsize=8, color="darkred",
+                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.7},
+                    arrowprops={"arrowstyle": "-", "color": "darkred", "linewidth": 0.6, "shrinkB": 5})
     if collisions:
         handles.append(Line2D([], [], marker="X", markersize=10, color="red", linestyle="none", label="collision"))
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9)
