@@ -32,7 +32,9 @@ arguments) are kept in ``DIR/campaign.json`` and a restart with different ones i
 
 At the end (and after an interruption) the campaign writes ``DIR/summary.csv`` and ``DIR/summary.md`` (per
 configuration: runs, failures, success rate, median and IQR of the time to find among the runs that found
-the target) and ``DIR/boxplot_<scenario>-<target>-u<uavs>.png``, and prints the table.
+the target, missions with a collision, UAVs lost / UAV flights) and
+``DIR/boxplot_<scenario>-<target>-u<uavs>.png``, and prints the table. Each run's own folder also holds the
+mission's ``trajectories.png``.
 """
 
 from __future__ import annotations
@@ -238,7 +240,10 @@ class ResultRow:
     ``status`` is ``ok`` (the mission ran; found or not), ``failed`` (non-zero exit, no readable summary,
     or a worker error) or ``timeout``; ``reason`` says why for the last two. The mission's figures are
     None unless ``status`` is ``ok``; ``localisation_rmse_m`` is the mean over the UAVs of each one's
-    RMSE. ``wall_time_s`` is the wall time of the mission process, start-up included.
+    RMSE. ``wall_time_s`` is the wall time of the mission process, start-up included. ``uavs_lost`` is the
+    number of distinct UAVs with a collision (from the summary's ``collision_details``; None when the
+    summary has none, as a mission of an older version). New columns go last, so an older results.csv's
+    columns are a prefix of these (see :class:`ResultsFile`).
     """
 
     run_id: str
@@ -260,6 +265,7 @@ class ResultRow:
     messages_lost: int | None = None
     localisation_rmse_m: float | None = None
     wall_time_s: float | None = None
+    uavs_lost: int | None = None
 
     @property
     def configuration(self) -> Configuration:
@@ -519,6 +525,8 @@ def run_mission(spec: MissionSpec, stop: threading.Event | None = None) -> Resul
         row.messages_sent = _opt(int, s["messages_sent"])
         row.messages_lost = _opt(int, s["messages_lost"])
         row.localisation_rmse_m = _mean_rmse(s["localisation_rmse_m"])
+        if isinstance(details := s.get("collision_details"), list):
+            row.uavs_lost = len({int(d["uav"]) for d in details})
     except (ValueError, TypeError) as err:
         row.found = row.found_by = row.time_to_find_s = None
         row.reason = str(err)
@@ -532,6 +540,11 @@ class ResultsFile:
 
     A last line cut short by a crash of the campaign itself is dropped (and cut from the file) before
     anything is appended, so a resumed campaign redoes that run.
+
+    A results.csv of an older version, whose columns are a prefix of today's (columns are only ever added
+    at the end, e.g. ``uavs_lost``), is upgraded in place when opened: rewritten with today's header and
+    the missing columns empty, so its runs are kept (read as unknown there, not redone) and new rows line
+    up with the header. Any other set of columns is refused with :class:`CampaignError` by :meth:`rows`.
     """
 
     def __init__(self, path: Path) -> None:
@@ -546,6 +559,24 @@ class ResultsFile:
         if data and not data.endswith(b"\n"):
             with self.path.open("r+b") as f:
                 f.truncate(data.rfind(b"\n") + 1)
+        self._upgrade()
+
+    def _upgrade(self) -> None:
+        """Rewrite an older version's file (its columns a proper prefix of today's) with today's columns."""
+        with self.path.open(newline="") as f:
+            reader = csv.DictReader(f)
+            old = reader.fieldnames
+            if not old or len(old) >= len(_COLUMNS) or list(old) != _COLUMNS[:len(old)]:
+                return  # today's file, empty, or not a results.csv at all (rows() refuses the last)
+            records = list(reader)
+        tmp = self.path.with_name(self.path.name + ".upgrade")
+        with tmp.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=_COLUMNS, restval="")
+            writer.writeheader()
+            writer.writerows(records)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.path)
 
     def rows(self) -> dict[str, ResultRow]:
         """The recorded rows by run id; for a run recorded twice (``--retry-failed``), the later row.
@@ -585,7 +616,9 @@ class SummaryRow:
 
     ``success_rate`` is ``found / completed``: a run that failed or timed out is a fault of the software,
     not a failed search, and is counted in ``failed`` instead. Quartiles are numpy's linear interpolation;
-    they are None when no run found the target.
+    they are None when no run found the target. Safety, over the completed runs: ``collided`` missions had
+    a collision; ``uavs_lost`` UAVs of ``uav_flights`` (team size x completed runs that know their
+    ``uavs_lost``; runs of an older results.csv do not) had one.
     """
 
     config: Configuration
@@ -596,6 +629,9 @@ class SummaryRow:
     median_s: float | None
     q1_s: float | None
     q3_s: float | None
+    collided: int = 0
+    uavs_lost: int = 0
+    uav_flights: int = 0
 
     @property
     def iqr_s(self) -> float | None:
@@ -628,8 +664,12 @@ def summarise(rows: Iterable[ResultRow]) -> list[SummaryRow]:
         if times:
             q1, median, q3 = (float(q) for q in np.percentile(times, [25, 50, 75]))
         found = sum(1 for r in completed if r.found)
+        known = [r for r in completed if r.uavs_lost is not None]
         out.append(SummaryRow(config, len(runs), len(runs) - len(completed), found,
-                              found / len(completed) if completed else None, median, q1, q3))
+                              found / len(completed) if completed else None, median, q1, q3,
+                              collided=sum(1 for r in completed if r.collisions),
+                              uavs_lost=sum(r.uavs_lost or 0 for r in known),
+                              uav_flights=sum(r.uavs for r in known)))
     return out
 
 
@@ -651,14 +691,15 @@ def format_summary(summary: Sequence[SummaryRow]) -> str:
         The table, one line per configuration.
     """
     head = ["scenario", "UAVs", "strategy", "reward", "target", "runs", "failed", "found", "success",
-            "median time to find (s)", "IQR (s)", "Q1-Q3 (s)"]
+            "median time to find (s)", "IQR (s)", "Q1-Q3 (s)", "with a collision", "UAVs lost"]
     lines = [head]
     for s in summary:
         c = s.config
         rate = "-" if s.success_rate is None else f"{100 * s.success_rate:.1f} %"
         quartiles = "-" if s.q1_s is None else f"{s.q1_s:.1f}-{s.q3_s:.1f}"
         lines.append([c.scenario, str(c.uavs), c.strategy, c.reward, c.target, str(s.runs), str(s.failed),
-                      str(s.found), rate, _fmt(s.median_s), _fmt(s.iqr_s), quartiles])
+                      str(s.found), rate, _fmt(s.median_s), _fmt(s.iqr_s), quartiles, str(s.collided),
+                      f"{s.uavs_lost} / {s.uav_flights}"])
     widths = [max(len(line[i]) for line in lines) for i in range(len(head))]
     rows = ["| " + " | ".join(cell.ljust(w) for cell, w in zip(line, widths, strict=True)) + " |" for line in lines]
     rows.insert(1, "|" + "|".join("-" * (w + 2) for w in widths) + "|")
@@ -682,17 +723,21 @@ def write_summary(summary: Sequence[SummaryRow], out: Path) -> tuple[Path, Path]
     """
     csv_path, md_path = out / "summary.csv", out / "summary.md"
     columns = ["scenario", "uavs", "strategy", "reward", "target", "runs", "failed", "found", "success_rate",
-               "median_time_to_find_s", "q1_time_to_find_s", "q3_time_to_find_s", "iqr_time_to_find_s"]
+               "median_time_to_find_s", "q1_time_to_find_s", "q3_time_to_find_s", "iqr_time_to_find_s",
+               "missions_with_collision", "uavs_lost", "uav_flights"]
     with csv_path.open("w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(columns)
         for s in summary:
             values = [s.success_rate, s.median_s, s.q1_s, s.q3_s, s.iqr_s]
             writer.writerow([*asdict(s.config).values(), s.runs, s.failed, s.found,
-                             *("" if v is None else f"{v:.6g}" for v in values)])
+                             *("" if v is None else f"{v:.6g}" for v in values), s.collided, s.uavs_lost,
+                             s.uav_flights])
     md_path.write_text("# Campaign summary\n\nSuccess rate: runs that found the target among the runs that "
                        "completed (`failed` counts crashed and timed-out missions). Time to find: among the "
-                       "runs that found the target.\n\n" + format_summary(summary) + "\n")
+                       "runs that found the target. With a collision: completed missions in which something was "
+                       "touched; UAVs lost: UAVs with a collision / UAV flights (team size x completed runs)."
+                       "\n\n" + format_summary(summary) + "\n")
     return csv_path, md_path
 
 

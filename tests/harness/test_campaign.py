@@ -38,11 +38,12 @@ from sitl_harness.campaign import (
 from tests.conftest import ROOT, SCENARIO_ONE, SCENARIO_TWO
 
 # The fake `sitl-harness run`: takes the mission's options, and before them its own: --crash-seed, --hang-seed,
-# --silent-seed (exit 0 without summary.json), --sleep-s, --journal (a file where it appends start/end times).
+# --silent-seed (exit 0 without summary.json), --collide-seed (three collision events: uav0 with a wall, uav1 and
+# uav2 with each other), --sleep-s, --journal (a file where it appends start/end times).
 FAKE_MISSION = r"""
 import argparse, json, os, subprocess, sys, time
 p = argparse.ArgumentParser()
-for name in ("--crash-seed", "--hang-seed", "--silent-seed"):
+for name in ("--crash-seed", "--hang-seed", "--silent-seed", "--collide-seed"):
     p.add_argument(name, type=int, default=-1)
 p.add_argument("--sleep-s", type=float, default=0.0)
 p.add_argument("--journal", default=None)
@@ -68,8 +69,11 @@ time.sleep(a.sleep_s)
 if a.seed != a.silent_seed:
     t = 10.0 * (a.seed + 1) + (5.0 if a.strategy == "informed" else 0.0)
     found = a.seed % 4 != 3
+    hits = [(0, "hall wall"), (1, "uav2"), (2, "uav1")] if a.seed == a.collide_seed else []
+    details = [{"uav": u, "t_s": 5.0, "phase": "search", "object": o} for u, o in hits]
     summary = {"found": found, "found_by": a.seed % a.uavs if found else None, "time_to_find_s": t if found else None,
-               "target_error_m": 0.25 if found else None, "coverage_fraction": 0.5, "collisions": 0,
+               "target_error_m": 0.25 if found else None, "coverage_fraction": 0.5, "collisions": len(hits),
+               "collision_details": details,
                "messages_sent": 100, "messages_lost": 7, "localisation_rmse_m": [0.1, 0.3, None],
                "wall_time_s": a.sleep_s, "seed": a.seed, "config": {"t_max_s": a.t_max_s, "clock": a.clock}}
     with open(os.path.join(a.out, "summary.json"), "w") as f:
@@ -341,6 +345,54 @@ def test_results_rows_round_trip(tmp_path: Path) -> None:
     (tmp_path / "other.csv").write_text("x,y\n1,2\n")
     with pytest.raises(CampaignError, match="columns"):
         ResultsFile(tmp_path / "other.csv").rows()
+
+
+def test_uavs_lost_and_missions_with_a_collision_per_configuration(tmp_path: Path) -> None:
+    cfg = config(tmp_path, fake("--collide-seed", "2", "--crash-seed", "3"), strategies=("divided", "informed"),
+                 runs=5)
+    result = run_campaign(cfg, progress=io.StringIO())
+    rows = {(r["strategy"], int(r["seed"])): r for r in read_results(cfg.out)}
+    assert rows["informed", 2]["uavs_lost"] == "3" and rows["informed", 2]["collisions"] == "3"
+    assert rows["informed", 0]["uavs_lost"] == "0" and rows["informed", 3]["uavs_lost"] == ""  # crashed
+    divided, informed = result.summary
+    # 4 completed runs of 3 UAVs each; one mission with three UAVs lost (uav1 and uav2 with each other)
+    assert (informed.collided, informed.uavs_lost, informed.uav_flights) == (1, 3, 12)
+    assert (divided.collided, divided.uavs_lost, divided.uav_flights) == (1, 3, 12)
+    summary = list(csv.DictReader((cfg.out / "summary.csv").open()))
+    assert [(s["missions_with_collision"], s["uavs_lost"], s["uav_flights"]) for s in summary] == [("1", "3", "12")] * 2
+    table = format_summary(result.summary)
+    assert "with a collision" in table.splitlines()[0] and "| 3 / 12 " in table.splitlines()[2]
+    assert "| 3 / 12 " in (cfg.out / "summary.md").read_text()
+
+
+def test_uavs_lost_counts_distinct_uavs() -> None:
+    rows = [_row("a", t=1.0), _row("b", t=2.0), _row("c", status="failed", found=None)]
+    rows[0].collisions, rows[0].uavs_lost = 4, 1  # one UAV, several events: one UAV lost
+    rows[1].collisions, rows[1].uavs_lost = 0, 0
+    s = summarise(rows)[0]
+    assert (s.collided, s.uavs_lost, s.uav_flights) == (1, 1, 6)
+
+
+def test_an_older_results_csv_is_upgraded_and_resumed(tmp_path: Path) -> None:
+    """A results.csv without the uavs_lost column: its runs are kept (uavs_lost unknown), new rows line up."""
+    cfg = config(tmp_path, fake("--collide-seed", "1"), runs=2)
+    cfg.out.mkdir(parents=True)
+    old_columns = [c for c in campaign._COLUMNS if c != "uavs_lost"]
+    old = ResultRow("s1-u3-informed-B-P1-r00", "s1", 3, "informed", "B", "P1", 0, "ok", found=True,
+                    time_to_find_s=12.0, collisions=2).to_csv()
+    with (cfg.out / "results.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=old_columns, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerow(old)
+    result = run_campaign(cfg, progress=io.StringIO())
+    assert (result.ran, result.skipped) == (1, 1)
+    with (cfg.out / "results.csv").open(newline="") as f:
+        reader = csv.DictReader(f)
+        records = list(reader)
+    assert reader.fieldnames == campaign._COLUMNS and None not in records[0] and None not in records[1]
+    assert [(r["seed"], r["uavs_lost"]) for r in records] == [("0", ""), ("1", "3")]
+    s = result.summary[0]
+    assert (s.collided, s.uavs_lost, s.uav_flights) == (2, 3, 3)  # the old run collided; its losses unknown
 
 
 def test_missing_dask_is_a_clear_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
