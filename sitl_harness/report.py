@@ -44,6 +44,10 @@ __all__ = [
 RANGER_ORDER = ("forward", "back", "left", "right", "up", "down")
 #: The trajectories figure draws the estimate's 2-sigma circle where 2 sigma exceeds this, m.
 SIGMA_BAND_MIN_M = 0.3
+#: ... from the search phase on (before, the prior of take-off and hover is metres wide) and in flight
+#: (estimated height above this, m), at most this radius, m, so that one lost estimate does not cover the map.
+_SIGMA_BAND_MIN_Z_M = 0.3
+_SIGMA_BAND_MAX_M = 2.0
 #: Size of ``trajectories.png``, pixels (width, height).
 TRAJECTORIES_SIZE_PX = (1400, 1000)
 _DPI = 100
@@ -265,8 +269,9 @@ def plot_trajectories(path: Path, scenario: Scenario, truth: Mapping[int, Sequen
     Drawn over the scenario's own top view (:func:`companion.world.render_top_view`: walls, doors, boxes
     coloured by height, starts, targets): each UAV's true path (solid) and its EKF estimate (dashed, same
     colour), the estimate's 2-sigma circle where it is wider than :data:`SIGMA_BAND_MIN_M` (about one a
-    second), the mission's target, the position the referee saw reported, and each collision as a red X
-    at the true pose with a label. Paths are subsampled, so a 600 s mission draws in well under 2 s.
+    second, in flight from the search phase on, at most 2 m in radius), the mission's target, the position
+    the referee saw reported, and each collision as a red X at the true pose with a label. Paths are
+    subsampled, so a 600 s mission draws in well under 2 s.
 
     Parameters
     ----------
@@ -334,9 +339,11 @@ def plot_trajectories(path: Path, scenario: Scenario, truth: Mapping[int, Sequen
             # 2-sigma circles where wide, about one per second of the estimate
             span_s = float(track.ekf[-1, 0] - track.ekf[0, 0])
             s = track.ekf[_subsample(len(track.ekf), max(2, int(span_s)))]
-            wide = s[np.nan_to_num(2 * s[:, 5]) > SIGMA_BAND_MIN_M]
+            search_s = min((t for t, phase in track.phases if phase == "search"), default=-math.inf)
+            wide = s[(np.nan_to_num(2 * s[:, 5]) > SIGMA_BAND_MIN_M) & (s[:, 3] > _SIGMA_BAND_MIN_Z_M)
+                     & (s[:, 0] >= search_s)]
             if len(wide):
-                d = 4 * wide[:, 5]  # diameter = 2 x (2 sigma)
+                d = 2 * np.minimum(2 * wide[:, 5], _SIGMA_BAND_MAX_M)  # diameter of the 2-sigma circle
                 ax.add_collection(EllipseCollection(d, d, np.zeros(len(wide)), units="xy",
                                                     offsets=wide[:, 1:3], offset_transform=ax.transData,
                                                     facecolors=mcolors.to_rgba(c, 0.04),

@@ -128,3 +128,22 @@ def test_trajectories_drawn_over_the_scenarios_map(logs: MissionLogs, tmp_path: 
     b = plot_trajectories(tmp_path / "b.png", load_scenario(SCENARIO_ONE), logs.truth, logs.tracks, None)
     ia, ib = matplotlib.image.imread(a), matplotlib.image.imread(b)
     assert ia.shape == ib.shape and np.abs(ia - ib).mean() > 0.01
+
+
+def test_a_failing_figure_is_reported_and_does_not_fail_the_mission(logs: MissionLogs, tmp_path: Path,
+                                                                     monkeypatch: pytest.MonkeyPatch,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    from types import SimpleNamespace
+
+    from sitl_harness import run
+
+    def broken(*_: object) -> Path:
+        raise RuntimeError("no fonts today")
+
+    monkeypatch.setattr(run, "plot_trajectories", broken)
+    summary = {"config": {"target": "P3", "uavs": 3, "strategy": "informed", "reward": "B"}, "found": False,
+               "found_by": None, "time_to_find_s": None, "seed": 1, "collisions": 0, "collision_details": []}
+    harness = SimpleNamespace(scenario=load_scenario(SCENARIO_TWO))
+    run._write_trajectories(tmp_path / "trajectories.png", harness, SimpleNamespace(detection=None), summary, logs)
+    assert "trajectories.png not written: RuntimeError: no fonts today" in capsys.readouterr().err
+    assert not (tmp_path / "trajectories.png").exists()
