@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.flightlog import read_flight_log
+from companion.flightlog import RANGER_ORIENTATIONS, read_flight_log
 from companion.world import ExplorationGrid, Scenario, render_top_view
 from sitl_harness.truthlog import TruthPose, read_truth
 
@@ -40,8 +40,9 @@ __all__ = [
     "read_flight_track",
 ]
 
-#: Order of ``rangers_m`` in a collision detail (the companion's ranger array order).
-RANGER_ORDER = ("forward", "back", "left", "right", "up", "down")
+#: Order of ``rangers_m`` in a collision detail: the flight log's ranger names, in the companion's array order
+#: (forward, back, left, right, up, down).
+RANGER_ORDER: tuple[str, ...] = tuple(RANGER_ORIENTATIONS)
 #: The trajectories figure draws the estimate's 2-sigma circle where 2 sigma exceeds this, m.
 SIGMA_BAND_MIN_M = 0.3
 #: ... from the search phase on (before, the prior of take-off and hover is metres wide) and in flight
