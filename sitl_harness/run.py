@@ -338,7 +338,7 @@ def _flight_log_figures(track: FlightTrack | None, truth: list[TruthPose]) -> _L
         return _LogFigures(None, peak_rss_mb)
     t, x, y = track.ekf[:, 0], track.ekf[:, 1], track.ekf[:, 2]
     tt = np.asarray([p[0] for p in truth])
-    inside = (t >= tt[0]) & (t <= tt[-1])
+    inside = (t >= tt[0]) & (t <= tt[-1]) & np.isfinite(x) & np.isfinite(y)  # null: a non-finite estimate
     if not inside.any():
         return _LogFigures(None, peak_rss_mb)
     ex = x[inside] - np.interp(t[inside], tt, [p[1] for p in truth])

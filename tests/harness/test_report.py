@@ -147,3 +147,11 @@ def test_a_failing_figure_is_reported_and_does_not_fail_the_mission(logs: Missio
     run._write_trajectories(tmp_path / "trajectories.png", harness, SimpleNamespace(detection=None), summary, logs)
     assert "trajectories.png not written: RuntimeError: no fonts today" in capsys.readouterr().err
     assert not (tmp_path / "trajectories.png").exists()
+
+
+def test_the_printed_summary_has_a_line_per_collision(logs: MissionLogs) -> None:
+    from sitl_harness.run import _explain
+
+    wall = collision_details(logs.events, logs.truth, logs.tracks)[0]
+    assert _explain(wall) == ("uav0 hit pillar_sw at 12.0 s in search, estimate 0.30 m off, sigma 0.31 m, "
+                              "last action north by the policy")
