@@ -92,13 +92,13 @@ def safety(args: argparse.Namespace, out: Path) -> None:
             rate = "-" if s.success_rate is None else f"{100 * s.success_rate:.1f} %"
             median = "-" if s.median_s is None else f"{s.median_s:.1f} s"
             goal_n, goal_d = GOAL_LOST[label]
+            goal = "none" if goal_n == 0 else f"at most {goal_n} in {goal_d}"
             verdict = ("no UAV flight" if not s.uav_flights else
                        "meets" if s.uavs_lost * goal_d <= goal_n * s.uav_flights else "misses")
             print(f"  {label} {t}: found {s.found} / {completed} runs ({rate}; paper, informed: "
                   f"{PAPER_INFORMED.get(t, float('nan')):.1f} %), {s.failed} failed; UAVs lost {s.uavs_lost} / "
-                  f"{s.uav_flights} UAV flights (goal at most {goal_n} in {goal_d}: "
-                  f"{verdict}); {s.collided} missions with a collision; median time to "
-                  f"find {median}")
+                  f"{s.uav_flights} UAV flights (goal {goal}: {verdict}); missions with a collision "
+                  f"{s.collided} / {completed}; median time to find {median}")
             ds = details.get(t, [])
             print(f"    {len(ds)} collisions; by phase: {_breakdown(Counter(d['phase'] for d in ds))}; "
                   f"by object: {_breakdown(Counter(d['object'] for d in ds))}")
