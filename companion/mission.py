@@ -296,7 +296,7 @@ class Mission:
         # initialise localisation over the start, holding the odometry point where the climb ended (an estimate
         # that converges by metres must not move the airframe; module companion.reference)
         self._enter("init hover")
-        await self._hold(lambda: False, cfg.mission.hover_init_s)
+        await self._hold(lambda: False, cfg.mission.hover_init_s, altitude_m=altitude)
         self._enter("search")
         while not await self._manoeuvre():
             pass

@@ -55,7 +55,8 @@ AVOIDANCE_ACTIONS: tuple[tuple[str, int], ...] = (
 )
 
 #: Faster range changes are not motion but a beam meeting another surface (an edge, a max-range reading ending).
-MAX_CLOSING_M_S = 1.5
+#: Two UAVs meeting head-on at v_x close at 1.6 m/s, which the estimator must still see as motion.
+MAX_CLOSING_M_S = 2.0
 
 
 class ClosingSpeeds:
