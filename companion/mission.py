@@ -93,6 +93,12 @@ PEER_MOVE_MAX_M = 0.6
 #: An action starts from the last reference while the odometry is within this of it (the UAV tracks its plan),
 #: else from the odometry pose, m.
 PLAN_TRACK_M = 0.3
+#: A correction larger than this within one step is a relocalisation: it moves the plan, never the aircraft, m.
+CORRECTION_JUMP_M = 0.3
+#: Corrections are followed only while the estimate's largest position sigma is at most this: those of a converged
+#: estimate are the odometry's drift; those of one still converging (after take-off, after open space) fix the
+#: estimate, and move the plan only, m.
+CORRECTION_SIGMA_M = 0.15
 #: During the autopilot's own take-off and landing the reflex is armed above this altitude (odometry), m.
 REFLEX_MIN_ALTITUDE_M = 0.1
 #: The autopilot's landing is commanded again after the reflex interrupted it, at most this often.
@@ -195,6 +201,9 @@ class Mission:
         self._ranges = np.full(6, np.nan)
         self._closing = ClosingSpeeds(config.localisation.ranger_max_m)  # towards what each ranger sees (the reflex)
         self._limiter = ReferenceLimiter(self.speeds, m.brake_m_s2)  # every reference sent (companion.reference)
+        self._mapping: tuple[Pose, Pose] | None = None  # (estimate, odometry) at the last step
+        self._pending_m = (0.0, 0.0)  # estimate corrections not yet flown (odometry frame)
+        self._shift_m = (0.0, 0.0)  # the part of them this step flies
         self._pending_rangers: dict[float, dict[int, float]] = {}
         self._next_wall = self._t0_wall = 0.0
         self._clock_s = 0.0  # lockstep: simulated time at the end of the last committed step
@@ -371,8 +380,9 @@ class Mission:
         for k in range(n_sub):
             self._check_armed()
             ref, ref_velocity = action_reference(start, target, velocity, m.t_f_s, (k + 1 - k0) * dt, m.brake_m_s2)
-            await self._send_reference(ref, ref_velocity, dt)
+            await self._send_reference(ref, self._with_shift_rate(ref_velocity, dt), dt)
             await self._step(dt)
+            start, target = (_shifted(p, self._shift_m) for p in (start, target))
             if each_step is not None and each_step():
                 return True
             if reflex is None or reflex.from_peer:
@@ -488,8 +498,9 @@ class Mission:
             elif goal is None:
                 here = self._plan_start()[0]
                 goal = here if altitude_m is None else Pose(here.x_m, here.y_m, altitude_m, here.yaw_rad)
-            await self._send_reference(goal, None, dt)
+            await self._send_reference(goal, self._with_shift_rate((0.0, 0.0, 0.0), dt), dt)
             await self._step(dt)
+            goal = _shifted(goal, self._shift_m)
             if self.camera is not None:  # keep the stream flowing (see _wait_state)
                 self.camera.read(timeout_s=0.0)
 
@@ -600,6 +611,7 @@ class Mission:
                 await self._link_lost("no telemetry")
                 self._next_wall = time.monotonic()  # the clock goes on from now, not from before the loss
         self._ingest()
+        self._track_estimate(dt)
         self._share()
 
     async def _telemetry_until(self, t_s: float) -> None:
@@ -873,6 +885,46 @@ class Mission:
         vel_ned = (v[1], v[0], -v[2]) if velocity_m_s is not None else None
         await self.link.set_position_ned(p.y_m, p.x_m, -p.z_m, yaw_enu_to_ned(p.yaw_rad), vel_ned)
 
+    def _track_estimate(self, dt_s: float) -> None:
+        r"""After a step: how far the plan moves (odometry frame) to follow the estimate's latest correction.
+
+        The estimate moved by :math:`\Delta\hat p` and the odometry by :math:`\Delta p_o` over the step; what the
+        odometry did not see is the estimate's correction, which in the odometry frame (turned by delta) is::
+
+            c = (p_o' - p_o) - R(delta') (p' - p)
+
+        A small one of a converged estimate (``|c| <= CORRECTION_JUMP_M``, sigma <= :data:`CORRECTION_SIGMA_M`: the
+        rangers pulling the estimate back as the odometry drifts) is queued and flown at most v_x (the reference's
+        own limit; 0.4 m/s lagged behind the paper's drift), with its rate as a feed-forward, so the airframe stays
+        where the estimate says without a dash; any other (a relocalisation, an estimate still converging) is
+        dropped with what was queued, and moves only the next plan (the next decision, the next world target). Sets
+        ``_shift_m`` for the step.
+        """
+        est, odo = self._pose(), self._odom_pose()
+        prev, self._mapping = self._mapping, (est, odo)
+        self._shift_m = (0.0, 0.0)
+        if prev is None or self._last_odom is None:
+            return
+        delta = wrap_pi(odo.yaw_rad - est.yaw_rad)
+        c, s = math.cos(delta), math.sin(delta)
+        ex, ey = est.x_m - prev[0].x_m, est.y_m - prev[0].y_m
+        cx = (odo.x_m - prev[1].x_m) - (c * ex - s * ey)
+        cy = (odo.y_m - prev[1].y_m) - (s * ex + c * ey)
+        if math.hypot(cx, cy) > CORRECTION_JUMP_M or self._sigma_max_m() > CORRECTION_SIGMA_M:
+            self._pending_m = (0.0, 0.0)
+            return
+        px, py = self._pending_m[0] + cx, self._pending_m[1] + cy
+        n, step = math.hypot(px, py), self.speeds.v_x_m_s * dt_s
+        k = 1.0 if n <= step else step / n
+        self._shift_m = (px * k, py * k)
+        self._pending_m = (px - self._shift_m[0], py - self._shift_m[1])
+        self._limiter.shift(*self._shift_m)
+
+    def _with_shift_rate(self, velocity_m_s: tuple[float, float, float], dt_s: float) -> tuple[float, float, float]:
+        """A feed-forward plus the rate at which the last step's correction moved the plan (so that the position
+        loop does not lag behind a drift being flown out)."""
+        return velocity_m_s[0] + self._shift_m[0] / dt_s, velocity_m_s[1] + self._shift_m[1] / dt_s, velocity_m_s[2]
+
     def _check_armed(self) -> None:
         if not self.link.armed:
             raise _Fault("crashed", self._fault("disarmed in flight", "the autopilot disarmed (collision?)"))
@@ -883,6 +935,7 @@ class Mission:
         ap = self.cfg.autopilot
         here = self._odom_pose()
         self._limiter.reset(here)
+        self._pending_m = (0.0, 0.0)
         await self._send_reference(here, None, 0.0)
         await asyncio.sleep(ap.setpoint_stream_lead_s)  # PX4: the stream must live before the switch (wall)
         backoff = ap.offboard_retry_backoff_s
@@ -911,6 +964,10 @@ class Mission:
         if hasattr(self, "flog"):
             self.flog.fault(self.t_s, kind, detail)
         return text
+
+
+def _shifted(p: Pose, d_m: tuple[float, float]) -> Pose:
+    return Pose(p.x_m + d_m[0], p.y_m + d_m[1], p.z_m, p.yaw_rad)
 
 
 def _innovation(i: object) -> dict[str, object]:

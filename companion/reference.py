@@ -11,7 +11,9 @@ companion flies everything in that frame:
 * an action is a body-frame displacement (:func:`companion.actions.apply_action`); it is applied to the
   *odometry* pose when the action starts, so the estimate only decides *which* action (the plan), never
   where the airframe is now;
-* a hover holds the odometry point where it began;
+* a hover holds the odometry point where it began, moved only by the small corrections of a converged estimate
+  (the odometry's drift flown out, at most v_x; :meth:`companion.mission.Mission._track_estimate`): a
+  correction larger than 0.3 m in a step, or one of an estimate still converging, moves the next plan only;
 * a move to a world point (the landing spot) maps the point into the odometry frame through the estimate
   once per manoeuvre, and :class:`ReferenceLimiter` makes the reference travel there at the paper's speeds:
   a relocalisation moves where the move ends, not the aircraft.
@@ -93,6 +95,13 @@ class ReferenceLimiter:
         where the UAV is, at its speed, after it was pushed off its reference)."""
         self._last = pose
         self._rate_xy = self._ff_xy = _clip_norm(*velocity_xy_m_s, self.v_h_m_s)
+
+    def shift(self, dx_m: float, dy_m: float) -> None:
+        """Move the last reference by (dx, dy) without counting it as motion: the plan itself moved (the
+        mission follows a small correction of the estimate at its own bounded speed)."""
+        if self._last is not None:
+            p = self._last
+            self._last = Pose(p.x_m + dx_m, p.y_m + dy_m, p.z_m, p.yaw_rad)
 
     def limit(self, pose: Pose, velocity_m_s: tuple[float, float, float] | None, dt_s: float) -> LimitedReference:
         """The reference ``pose`` (odometry frame) with its feed-forward, limited over ``dt_s`` (> 0) since the last.

@@ -165,6 +165,30 @@ def test_an_estimate_jump_in_the_hover_does_not_move_the_uav(tmp_path: Path, jum
     assert speed.max() < 0.1, speed
 
 
+def test_the_hover_flies_out_the_odometry_drift_without_chasing_the_estimate(tmp_path: Path) -> None:
+    """The hover holds the odometry point where it began and follows the estimate's small corrections at most
+    0.4 m/s: the autopilot alone would creep with its odometry's drift (0.2 m/sqrt(s): about 0.9 m in 20 s, into a
+    wall at times). With the paper's drift, over 40 s beside the walls of start 0, the UAV stays within 1.5 m of
+    where the hover began: 0.99 m measured (the EKF's error and the lag of the correction, which the rangers see a
+    second or two late), against 2.54 m for the same flight without following the corrections."""
+    from sitl_harness.truthlog import read_truth
+
+    cam = free_tcp_base(1)
+    with harness_process(tmp_path, "--clock", "lockstep", "--seed", "5", camera_base_port=cam) as hp:
+        config = _config(tmp_path, hp.base_port, cam, mission__hover_init_s="40", mission__t_max_s="1",
+                         planner__policy='"lawnmower"')
+        proc = _companion(config)
+        out, _ = proc.communicate(timeout=180)
+    assert proc.returncode == 0 and "Traceback" not in out, out
+    poses, events = read_truth(next(hp.log_dir.glob("*.mcap")))
+    t_off = next(e["t_s"] for e in events if e["event"] == "offboard")
+    truth = np.array(poses[0])
+    hover = truth[(truth[:, 0] > t_off + 1.0) & (truth[:, 0] < t_off + 40.0)]
+    drift = np.hypot(hover[:, 1] - hover[0, 1], hover[:, 2] - hover[0, 2])
+    assert len(hover) > 100 and drift.max() < 1.5, drift.max()
+    assert not [e for e in events if "crash" in e["event"]], events
+
+
 def test_landing_probes_for_clear_floor_when_furniture_is_not_on_the_map(tmp_path: Path) -> None:
     """A crate that the companion's map lacks stands where the mission ends, beside the start (where the rangers
     fix the pose): the down ranger sees it under the UAV, so the companion probes around for clear floor and
