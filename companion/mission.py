@@ -98,7 +98,7 @@ CORRECTION_JUMP_M = 0.3
 #: Corrections are followed only while the estimate's largest position sigma is at most this: those of a converged
 #: estimate are the odometry's drift; those of one still converging (after take-off, after open space) fix the
 #: estimate, and move the plan only, m.
-CORRECTION_SIGMA_M = 0.15
+CORRECTION_SIGMA_M = 0.3
 #: During the autopilot's own take-off and landing the reflex is armed above this altitude (odometry), m.
 REFLEX_MIN_ALTITUDE_M = 0.1
 #: The autopilot's landing is commanded again after the reflex interrupted it, at most this often.
@@ -403,9 +403,9 @@ class Mission:
         floor is meant to be near at take-off and landing, furniture under a descent is not.
 
         Peers: two UAVs closer than ``mesh.peer_safety_m`` resolve it by one rule both apply
-        (:func:`peer_avoidance_action`): the higher index gives way (moves away, or hovers when its move would
-        meet the map), the lower one holds. A lost peer is avoided at its last position (its autopilot's
-        failsafe holds it there, then lands) whatever the indices.
+        (:func:`peer_avoidance_action`): they part vertically, the higher index up and the lower down (a move
+        that would meet the map becomes a hover). A lost peer is avoided at its last position (its autopilot's
+        failsafe holds it there, then lands), horizontally.
         """
         m = self.cfg.mission
         ranges = self._ranges.copy()
@@ -421,21 +421,20 @@ class Mission:
         peer_table = self.mesh.peers()
         peers = {pid: (p.latest.x_m, p.latest.y_m, p.latest.altitude_m)
                  for pid, p in peer_table.items() if p.latest is not None}
+        m = self.cfg.mission
         hit = peer_avoidance_action(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, peers, self.cfg.mesh.peer_safety_m,
                                     self.cfg.mesh.peer_altitude_band_m, own_id=self.cfg.uav.index,
-                                    live_ids={pid for pid, p in peer_table.items() if p.live})
+                                    live_ids={pid for pid, p in peer_table.items() if p.live},
+                                    altitude_band_m=(m.min_altitude_m, m.max_altitude_m),
+                                    climb_m=self.speeds.v_z_m_s * self.speeds.t_f_s)
         if hit is None:
             return None
         px, py, _ = peers[hit[1]]
         why = f"peer uav {hit[1]} at {math.hypot(px - pose.x_m, py - pose.y_m):.2f} m"
-        if hit[0] == "Hover":
-            return _Reflex(Action.HOVER, f"{why}; it gives way (higher index), holding", True)
-        m = self.cfg.mission
-        for action in (Action(hit[0].lower()), Action.GO_UP, Action.GO_DOWN):  # away, else above or below it
-            z = apply_action(pose, action, self.speeds).z_m
-            if m.min_altitude_m - 1e-6 <= z <= m.max_altitude_m + 1e-6 and self._move_clear(pose, action):
-                return _Reflex(action, why, True)
-        return _Reflex(Action.HOVER, f"{why}; every avoidance move would meet the map", True)
+        action = Action(hit[0].lower())
+        if action is Action.HOVER or self._move_clear(pose, action):
+            return _Reflex(action, why, True)
+        return _Reflex(Action.HOVER, f"{why}; its avoidance move would meet the map", True)
 
     def _commanded_closing_m_s(self) -> np.ndarray:
         """The commanded reference's speed towards each ranger's beam (forward, back, left, right; up and down 0),

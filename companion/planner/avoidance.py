@@ -30,9 +30,10 @@ few readings (:class:`ClosingSpeeds`), not the autopilot's velocity: GPS-denied,
 odometry's drift rate, and the UAV that touched the partition crept at 0.46 m/s while its autopilot
 reported 0.03 m/s towards it (holding its drifting position is exactly what made it creep).
 
-Peers (mesh): a peer whose shared position is within ``safety_m`` horizontally and ``band_m`` in altitude
-is avoided like an obstacle on the body axis that points most nearly at it, by the UAV with the higher id; the
-lower one holds (:func:`peer_avoidance_action`). The rangers see a peer as well, whatever the mesh delivers.
+Peers (mesh): two live UAVs whose shared positions are within ``safety_m`` horizontally and ``band_m`` in
+altitude part vertically, the higher id up and the lower down (:func:`peer_avoidance_action`); a lost peer is
+avoided like an obstacle on the body axis that points most nearly at it. The rangers see a peer as well,
+whatever the mesh delivers.
 """
 
 from __future__ import annotations
@@ -67,9 +68,11 @@ class ClosingSpeeds:
 
         v_i = max(0, -sum_k (t_k - t_bar)(r_ik - r_bar) / sum_k (t_k - t_bar)^2)
 
-    A beam is 0 while its window holds a nan, a max-range reading or a step faster than
-    :data:`MAX_CLOSING_M_S`; up and down are always 0 (the altitude is held on the exact down laser, and the
-    altitude band keeps clear of floor and ceiling).
+    The slope is taken over the readings since the last nan, max-range reading or step faster than
+    :data:`MAX_CLOSING_M_S` (at least two): a beam that has just swept onto a near surface (a turn bringing a
+    pillar into view) measures its closing speed from its second reading on, not after a whole window (seen: a
+    pillar met at 0.4 m/s while the window still held the sweep's jump). Up and down are always 0 (the altitude
+    is held on the exact down laser, and the altitude band keeps clear of floor and ceiling).
 
     Parameters
     ----------
@@ -101,12 +104,17 @@ class ClosingSpeeds:
         if len(t) < 2 or not np.all(dt > 0.0):
             return v
         r = np.stack(self._r)[:, :4]  # (n, 4) horizontal beams
-        ok = np.all(np.isfinite(r) & (r < self.max_range_m), axis=0)
+        good = np.isfinite(r) & (r < self.max_range_m)  # (n, 4)
         with np.errstate(invalid="ignore"):
-            ok &= np.all(np.abs(np.diff(r, axis=0)) <= MAX_CLOSING_M_S * dt[:, None], axis=0)
-        tc = t - t.mean()
-        slope = (tc @ np.where(ok, r, 0.0)) / float(tc @ tc)
-        v[:4] = np.where(ok, np.maximum(-slope, 0.0), 0.0)
+            steady = np.abs(np.diff(r, axis=0)) <= MAX_CLOSING_M_S * dt[:, None]  # (n - 1, 4)
+        for i in range(4):
+            k = len(t) - 1  # the suffix of readings since the last jump or invalid one
+            while k > 0 and good[k - 1, i] and good[k, i] and steady[k - 1, i]:
+                k -= 1
+            if len(t) - k < 2:
+                continue
+            tc = t[k:] - t[k:].mean()
+            v[i] = max(0.0, -float(tc @ r[k:, i]) / float(tc @ tc))
         return v
 
 
@@ -152,21 +160,25 @@ def avoidance_action(ranges_m: np.ndarray, d_c_m: np.ndarray | tuple[float, floa
 
 def peer_avoidance_action(x_m: float, y_m: float, altitude_m: float, yaw_rad: float,
                           peers_m: dict[int, tuple[float, float, float]], safety_m: float, band_m: float,
-                          own_id: int | None = None, live_ids: frozenset[int] | set[int] = frozenset()
+                          own_id: int | None = None, live_ids: frozenset[int] | set[int] = frozenset(),
+                          altitude_band_m: tuple[float, float] = (-math.inf, math.inf), climb_m: float = 0.0
                           ) -> tuple[str, int] | None:
     r"""The avoidance action for the nearest peer inside the safety zone, or None.
 
-    The peer's offset in the body frame (x forward, y left)::
+    A peer that does not move (lost: its autopilot's failsafe holds it, then lands), or any peer when ``own_id``
+    is None, is avoided like an obstacle on the body axis that points most nearly at it, with the peer's offset
+    in the body frame (x forward, y left)::
 
         b_x =  cos(psi) dx + sin(psi) dy,    b_y = -sin(psi) dx + cos(psi) dy
 
-    picks the axis: ``|b_x| >= |b_y|`` -> Backward (ahead) or Forward (behind), else Go-right (on the left)
-    or Go-left (on the right), as the rangers would for an obstacle there.
+    ``|b_x| >= |b_y|`` -> Backward (ahead) or Forward (behind), else Go-right (on the left) or Go-left (on the
+    right), as the rangers would for an obstacle there.
 
-    Right of way (``own_id`` given): two UAVs that see each other resolve it by one rule both apply, whatever
-    each believes of the other's motion: the higher id gives way (the move above), the lower one holds
-    ('Hover') while the nearest peer is live and has the higher id. A peer not in ``live_ids`` (lost: its
-    autopilot's failsafe holds it, then lands) is avoided whatever the ids.
+    Two live UAVs that see each other resolve it by one rule both apply, whatever each believes of the other's
+    motion, and away from the walls (a horizontal escape between two UAVs and a wall met the wall or the peer):
+    they part vertically. The higher id climbs ('Go-up'), the lower one descends ('Go-down'), each by ``climb_m``
+    while that stays inside ``altitude_band_m``, else it holds ('Hover'); one that holds at the band's edge
+    leaves the parting to the other, which has the room.
 
     Parameters
     ----------
@@ -179,9 +191,13 @@ def peer_avoidance_action(x_m: float, y_m: float, altitude_m: float, yaw_rad: fl
     band_m : float
         A peer is at the same altitude within this, m.
     own_id : int, optional
-        This UAV's id; None: always avoid (no right of way).
+        This UAV's id; None: always avoid on the body axis (no rule).
     live_ids : set of int
         The peers heard within the mesh's timeout.
+    altitude_band_m : (float, float)
+        Lowest and highest altitude the UAV may take, m.
+    climb_m : float
+        Height of a Go-up / Go-down (v_z t_f), m.
 
     Returns
     -------
@@ -197,8 +213,11 @@ def peer_avoidance_action(x_m: float, y_m: float, altitude_m: float, yaw_rad: fl
     if best is None:
         return None
     _, pid, dx, dy = best
-    if own_id is not None and pid > own_id and pid in live_ids:
-        return "Hover", pid
+    if own_id is not None and pid in live_ids:
+        lo, hi = altitude_band_m
+        if pid < own_id:
+            return ("Go-up" if altitude_m + climb_m <= hi + 1e-6 else "Hover"), pid
+        return ("Go-down" if altitude_m - climb_m >= lo - 1e-6 else "Hover"), pid
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     bx, by = c * dx + s * dy, -s * dx + c * dy
     if abs(bx) >= abs(by):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from companion.planner.avoidance import ClosingSpeeds, avoidance_action
 
@@ -51,6 +52,10 @@ def test_closing_speeds_follow_the_range_rate_and_ignore_jumps() -> None:
     for k, fwd in enumerate([3.0, 3.0, 0.8, 0.8]):  # a beam swept onto a nearer surface: not motion
         v = jump.update(0.1 * k, np.array([fwd, 3.0, 3.0, 3.0, 1.0, 1.5]))
     assert v[0] == 0.0
+    swept = ClosingSpeeds(max_range_m=4.0)  # a turn brings a pillar into the beam, then the UAV closes on it
+    for k, fwd in enumerate([3.1, 0.55, 0.50]):
+        v = swept.update(0.1 * k, np.array([fwd, 3.0, 3.0, 3.0, 1.0, 1.5]))
+    assert v[0] == pytest.approx(0.5)  # from the two readings since the sweep, not zero until the window clears
 
 
 def test_peer_in_the_safety_zone_is_avoided_on_its_body_axis() -> None:
@@ -67,12 +72,21 @@ def test_peer_in_the_safety_zone_is_avoided_on_its_body_axis() -> None:
 
 def test_two_peers_that_see_each_other_resolve_it_by_one_rule() -> None:
     """Issue 12: UAVs 0 and 1 face each other 0.6 m apart; each applies the rule to what it heard of the other.
-    The higher index gives way (backs off), the lower one holds; a lost peer is avoided whatever its index."""
+    They part vertically, the higher id up and the lower down; at the band's edge one holds and the other parts;
+    a lost peer is avoided horizontally whatever its index."""
     from companion.planner.avoidance import peer_avoidance_action
 
+    band = (0.5, 2.5)
+
+    def rule(own: int, at: tuple[float, float, float], yaw: float, other: int, where: tuple[float, float, float],
+             live: bool = True) -> tuple[str, int] | None:
+        live_ids = {other} if live else set()
+        return peer_avoidance_action(*at, yaw, {other: where}, 1.0, 0.5, own_id=own, live_ids=live_ids,
+                                     altitude_band_m=band, climb_m=0.5)
+
     uav0, uav1 = (0.0, 0.0, 1.5), (0.6, 0.0, 1.5)
-    on0 = peer_avoidance_action(*uav0, 0.0, {1: uav1}, 1.0, 0.5, own_id=0, live_ids={1})
-    on1 = peer_avoidance_action(*uav1, math.pi, {0: uav0}, 1.0, 0.5, own_id=1, live_ids={0})
-    assert on0 == ("Hover", 1) and on1 == ("Backward", 0)
-    assert peer_avoidance_action(*uav0, 0.0, {1: uav1}, 1.0, 0.5, own_id=0, live_ids=set()) == ("Backward", 1)
+    assert rule(0, uav0, 0.0, 1, uav1) == ("Go-down", 1) and rule(1, uav1, math.pi, 0, uav0) == ("Go-up", 0)
+    top0, top1 = (0.0, 0.0, 2.5), (0.6, 0.0, 2.4)
+    assert rule(0, top0, 0.0, 1, top1) == ("Go-down", 1) and rule(1, top1, math.pi, 0, top0) == ("Hover", 0)
+    assert rule(0, uav0, 0.0, 1, uav1, live=False) == ("Backward", 1)
     assert peer_avoidance_action(*uav0, 0.0, {1: uav1}, 1.0, 0.5) == ("Backward", 1)  # no rule without an id
