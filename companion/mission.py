@@ -45,7 +45,7 @@ from companion.frames import wrap_pi, yaw_enu_to_ned, yaw_ned_to_enu
 from companion.link import LinkError, MavsdkLink, OdometrySample, RangerSample
 from companion.localisation import RANGER_INDEX_BY_ORIENTATION, EkfConfig, Localiser, RangerEkf, ranger_index
 from companion.mesh_link import MeshLink
-from companion.planner.avoidance import ClosingSpeeds, avoidance_action, peer_avoidance_action
+from companion.planner.avoidance import AVOIDANCE_ACTIONS, ClosingSpeeds, avoidance_action, peer_avoidance_action
 from companion.planner.lawnmower import lawnmower_path
 from companion.planner.search import AbtPolicy, divided_zone
 from companion.policy import LawnmowerPolicy, Policy
@@ -124,11 +124,13 @@ class MissionResult:
 
 
 class _Reflex(NamedTuple):
-    """An avoidance action the reflex calls for, why, and whether a peer (not a ranger) called for it."""
+    """An avoidance action the reflex calls for, why, whether a peer (not a ranger) called for it, and the speed at
+    which the ranger that fired saw its obstacle close (m/s; 0 for a peer)."""
 
     action: Action
     reason: str
     from_peer: bool
+    closing_m_s: float = 0.0
 
 
 class _Fault(Exception):
@@ -375,14 +377,17 @@ class Mission:
         m = self.cfg.mission
         start, velocity = self._plan_start(from_odometry=reflex is not None)
         target = self._target(start, action, "reflex" if reflex else "policy", reflex.reason if reflex else "")
+        push = self._push(start, target, reflex)
         n_sub = max(1, round(m.t_f_s * m.setpoint_hz))
         dt, k0 = m.t_f_s / n_sub, 0
         for k in range(n_sub):
             self._check_armed()
             ref, ref_velocity = action_reference(start, target, velocity, m.t_f_s, (k + 1 - k0) * dt, m.brake_m_s2)
+            ref_velocity = (ref_velocity[0] + push[0], ref_velocity[1] + push[1], ref_velocity[2])
             await self._send_reference(ref, self._with_shift_rate(ref_velocity, dt), dt)
             await self._step(dt)
-            start, target = (_shifted(p, self._shift_m) for p in (start, target))
+            moved = (self._shift_m[0] + push[0] * dt, self._shift_m[1] + push[1] * dt)
+            start, target = (_shifted(p, moved) for p in (start, target))
             if each_step is not None and each_step():
                 return True
             if reflex is None or reflex.from_peer:
@@ -391,6 +396,7 @@ class Mission:
                     reflex, k0 = new, k + 1
                     start, velocity = self._plan_start(from_odometry=True)
                     target = self._target(start, new.action, "reflex", new.reason)
+                    push = self._push(start, target, reflex)
         return False
 
     def _reflex(self, with_peers: bool = True) -> _Reflex | None:
@@ -414,7 +420,9 @@ class Mission:
         closing = np.maximum(self._closing.speeds_m_s, self._commanded_closing_m_s())
         action = avoidance_action(ranges, m.d_c_m, closing, m.reflex_latency_s, m.brake_m_s2)
         if action is not None:
-            return _Reflex(Action(action.lower()), f"ranges {np.round(self._ranges, 2).tolist()}", False)
+            beam = [a for a, _ in AVOIDANCE_ACTIONS].index(action)
+            return _Reflex(Action(action.lower()), f"ranges {np.round(self._ranges, 2).tolist()}", False,
+                           float(self._closing.speeds_m_s[beam]))
         if self.mesh is None or not with_peers:
             return None
         pose = self._pose()
@@ -435,6 +443,18 @@ class Mission:
         if action is Action.HOVER or self._move_clear(pose, action):
             return _Reflex(action, why, True)
         return _Reflex(Action.HOVER, f"{why}; its avoidance move would meet the map", True)
+
+    @staticmethod
+    def _push(start: Pose, target: Pose, reflex: _Reflex | None) -> tuple[float, float]:
+        """A ranger reflex's extra velocity away from its obstacle (odometry frame, m/s): the speed the ranger saw it
+        close with, along the avoidance move. The odometry does not see a creep (its own drift), so the move alone
+        (0.4 m/s) only slowed a UAV creeping at 0.5 m/s towards a wall; with it the reference backs off faster
+        than the creep, within the limiter's v_x."""
+        if reflex is None or reflex.from_peer or reflex.closing_m_s <= 0.0:
+            return 0.0, 0.0
+        dx, dy = target.x_m - start.x_m, target.y_m - start.y_m
+        n = math.hypot(dx, dy)
+        return (0.0, 0.0) if n < 1e-6 else (reflex.closing_m_s * dx / n, reflex.closing_m_s * dy / n)
 
     def _commanded_closing_m_s(self) -> np.ndarray:
         """The commanded reference's speed towards each ranger's beam (forward, back, left, right; up and down 0),
