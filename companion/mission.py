@@ -99,6 +99,9 @@ CORRECTION_JUMP_M = 0.3
 #: estimate are the odometry's drift; those of one still converging (after take-off, after open space) fix the
 #: estimate, and move the plan only, m.
 CORRECTION_SIGMA_M = 0.3
+#: A ranger reflex backs off faster by at most this (the paper's v_y): a false closing speed must not become a dash,
+#: m/s.
+PUSH_MAX_M_S = 0.4
 #: During the autopilot's own take-off and landing the reflex is armed above this altitude (odometry), m.
 REFLEX_MIN_ALTITUDE_M = 0.1
 #: The autopilot's landing is commanded again after the reflex interrupted it, at most this often.
@@ -453,8 +456,8 @@ class Mission:
         if reflex is None or reflex.from_peer or reflex.closing_m_s <= 0.0:
             return 0.0, 0.0
         dx, dy = target.x_m - start.x_m, target.y_m - start.y_m
-        n = math.hypot(dx, dy)
-        return (0.0, 0.0) if n < 1e-6 else (reflex.closing_m_s * dx / n, reflex.closing_m_s * dy / n)
+        n, v = math.hypot(dx, dy), min(reflex.closing_m_s, PUSH_MAX_M_S)
+        return (0.0, 0.0) if n < 1e-6 else (v * dx / n, v * dy / n)
 
     def _commanded_closing_m_s(self) -> np.ndarray:
         """The commanded reference's speed towards each ranger's beam (forward, back, left, right; up and down 0),

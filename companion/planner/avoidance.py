@@ -55,9 +55,11 @@ AVOIDANCE_ACTIONS: tuple[tuple[str, int], ...] = (
     ("Go-up", 2),  # down ranger
 )
 
-#: Faster range changes are not motion but a beam meeting another surface (an edge, a max-range reading ending).
-#: Two UAVs meeting head-on at v_x close at 1.6 m/s, which the estimator must still see as motion.
-MAX_CLOSING_M_S = 2.0
+#: Faster range changes are not motion but a beam meeting another surface (an edge, a max-range reading ending) or
+#: sweeping along an oblique wall in a turn (2 m/s there fired false reflexes; two peers part vertically instead).
+MAX_CLOSING_M_S = 1.5
+#: Readings a slope needs since a beam's last jump: two steady steps (one let a turn's sweep along a wall count).
+MIN_STEADY_READINGS = 3
 
 
 class ClosingSpeeds:
@@ -69,10 +71,10 @@ class ClosingSpeeds:
         v_i = max(0, -sum_k (t_k - t_bar)(r_ik - r_bar) / sum_k (t_k - t_bar)^2)
 
     The slope is taken over the readings since the last nan, max-range reading or step faster than
-    :data:`MAX_CLOSING_M_S` (at least two): a beam that has just swept onto a near surface (a turn bringing a
-    pillar into view) measures its closing speed from its second reading on, not after a whole window (seen: a
-    pillar met at 0.4 m/s while the window still held the sweep's jump). Up and down are always 0 (the altitude
-    is held on the exact down laser, and the altitude band keeps clear of floor and ceiling).
+    :data:`MAX_CLOSING_M_S` (at least :data:`MIN_STEADY_READINGS`): a beam that has just swept onto a near surface
+    (a turn bringing a pillar into view) measures its closing speed from its third reading on, not after a whole
+    window (seen: a pillar met at 0.4 m/s while the window still held the sweep's jump). Up and down are always 0
+    (the altitude is held on the exact down laser, and the altitude band keeps clear of floor and ceiling).
 
     Parameters
     ----------
@@ -111,7 +113,7 @@ class ClosingSpeeds:
             k = len(t) - 1  # the suffix of readings since the last jump or invalid one
             while k > 0 and good[k - 1, i] and good[k, i] and steady[k - 1, i]:
                 k -= 1
-            if len(t) - k < 2:
+            if len(t) - k < MIN_STEADY_READINGS:
                 continue
             tc = t[k:] - t[k:].mean()
             v[i] = max(0.0, -float(tc @ r[k:, i]) / float(tc @ tc))

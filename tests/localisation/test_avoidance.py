@@ -53,9 +53,9 @@ def test_closing_speeds_follow_the_range_rate_and_ignore_jumps() -> None:
         v = jump.update(0.1 * k, np.array([fwd, 3.0, 3.0, 3.0, 1.0, 1.5]))
     assert v[0] == 0.0
     swept = ClosingSpeeds(max_range_m=4.0)  # a turn brings a pillar into the beam, then the UAV closes on it
-    for k, fwd in enumerate([3.1, 0.55, 0.50]):
+    for k, fwd in enumerate([3.1, 0.55, 0.50, 0.45]):
         v = swept.update(0.1 * k, np.array([fwd, 3.0, 3.0, 3.0, 1.0, 1.5]))
-    assert v[0] == pytest.approx(0.5)  # from the two readings since the sweep, not zero until the window clears
+        assert v[0] == (0.0 if k < 3 else pytest.approx(0.5))  # from the third reading since the sweep on
 
 
 def test_peer_in_the_safety_zone_is_avoided_on_its_body_axis() -> None:
