@@ -146,9 +146,13 @@ class LevelClearance:
         """
         if not 0.0 < radius_m <= self.cap_m:
             raise ValueError(f"radius_m must be in (0, {self.cap_m}], got {radius_m}")
+        return self.segment_min(a_m, b_m) >= radius_m
+
+    def segment_min(self, a_m: Sequence[float], b_m: Sequence[float]) -> float:
+        """Least clearance along the segment a -> b (each shape (3,)), sampled every ``v / 2``, metres (capped)."""
         a = np.asarray(a_m, dtype=float).reshape(3)
         b = np.asarray(b_m, dtype=float).reshape(3)
         length = float(np.linalg.norm(b - a))
         n = max(2, math.ceil(length / (0.5 * self.voxel_m)) + 1)
         s = np.linspace(0.0, 1.0, n)[:, None]
-        return bool(np.all(self.at(a[None, :] + s * (b - a)[None, :]) >= radius_m))
+        return float(self.at(a[None, :] + s * (b - a)[None, :]).min())

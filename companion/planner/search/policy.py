@@ -199,10 +199,7 @@ class AbtPolicy:
             if action is not Action.FORWARD:
                 continue
             t = apply_action(pose, action, self.speeds)
-            b = np.array([t.x_m, t.y_m, t.z_m])
-            n = max(2, int(np.ceil(np.linalg.norm(b - a) / (0.5 * v))) + 1)
-            path = a[None, :] + np.linspace(0.0, 1.0, n)[:, None] * (b - a)[None, :]
-            out[i] = float(clearance.at(path).min()) < limit
+            out[i] = clearance.segment_min(a, (t.x_m, t.y_m, t.z_m)) < limit
         return out
 
     # ---- Policy protocol ---------------------------------------------------------------------------
