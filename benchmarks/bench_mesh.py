@@ -5,7 +5,7 @@ Run: ``.venv/bin/python -m benchmarks.bench_mesh [--repeat K]``
 For scenario one's and scenario two's exploration grids, messages with every field set (a detection
 and a latest cell) and four explored sets: none, half explored as one sweep (the first half of the
 cells, what a lawnmower leaves: run-length coded), half explored at random (worst case: raw bitset)
-and all. Reported per set: datagram bytes (header 27 + cell set + tag 16), the cell coding picked,
+and all. Reported per set: datagram bytes (header 39 + cell set + tag 16), the cell coding picked,
 and ``encode`` / ``decode`` (with the grid check) time per message, median of K runs, microseconds.
 """
 

@@ -328,6 +328,10 @@ class MeshConfig:
     key_file: Path | None = _opt(  # noqa: RUF009
         None, "file holding the HMAC key (relative to the config file's folder)",
         relative_to_config=True, auto="none: unauthenticated (refused when enabled)")
+    mission_id: str = _opt("", "the mission's identity, the same for the whole team and new for every mission (the "
+                           "harness draws one per run; on boards the launch sets it): messages of any other mission "
+                           "under the same key are rejected; empty: none (a recording of an earlier mission is then "
+                           "told apart only by its timestamps)")
     peer_timeout_s: float = _opt(3.0, "a peer not heard for this long is lost, s", gt=0.0)
     max_age_s: float = _opt(5.0, "messages older than this (mission time) are stale and dropped, s", gt=0.0)
     detection_repeat_s: float = _opt(0.25, "repeat a detection this often until every live peer acknowledged it, s",

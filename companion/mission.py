@@ -45,7 +45,7 @@ from companion.frames import wrap_pi, yaw_enu_to_ned, yaw_ned_to_enu
 from companion.link import LinkError, MavsdkLink, OdometrySample, RangerSample
 from companion.localisation import RANGER_INDEX_BY_ORIENTATION, EkfConfig, Localiser, RangerEkf, ranger_index
 from companion.localisation.consistency import MapAgreement
-from companion.mesh_link import MeshLink
+from companion.mesh_link import MeshLink, load_key
 from companion.planner.avoidance import (
     AVOIDANCE_ACTIONS,
     ClosingSpeeds,
@@ -183,6 +183,11 @@ class Mission:
         self._camera_factory = camera_factory or _default_camera
         self._log_factory = log_factory or _default_log
         self._mesh_factory = mesh_factory or _default_mesh
+        if config.mesh.enabled and config.mesh.key_file is not None:
+            load_key(config.mesh.key_file)  # MeshKeyError: asked for the mesh and cannot have it, a config error
+            if not config.mesh.mission_id:
+                log.warning("mesh: no mesh.mission_id: a recording of an earlier mission under this key is told "
+                            "apart only by its timestamps; set a new one for every mission (docs/DEPLOY.md)")
         self.scenario = config.load_scenario()
         self.known_map = KnownMap(self.scenario)
         # every clearance test of the mission and its planner, layer by layer (never the whole 3-D field)

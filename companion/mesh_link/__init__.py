@@ -20,6 +20,7 @@ from companion.mesh_link.codec import (
     encode,
     encoded_size,
     load_key,
+    mission_tag,
 )
 from companion.mesh_link.guard import ReplayGuard
 from companion.mesh_link.link import MeshCounters, MeshLink, PeerInfo, parse_peer
@@ -40,5 +41,6 @@ __all__ = [
     "encode",
     "encoded_size",
     "load_key",
+    "mission_tag",
     "parse_peer",
 ]

@@ -6,40 +6,45 @@ cells) plus the sender's position and altitude for UAV-to-UAV avoidance. :func:`
 one datagram, :func:`decode` turns a datagram back into a message or raises :class:`MeshDecodeError`
 (and nothing else) with a :class:`DecodeReason`.
 
-Wire format, version 1 (little-endian, 27-byte header, then the explored-cell set, then the tag)::
+Wire format, version 2 (little-endian, 39-byte header, then the explored-cell set, then the tag)::
 
     offset size  field
-     0     u8    version (= 1)
+     0     u8    version (= 2)
      1     u8    flags: bit 0 target detected, bit 1 latest cell present, bit 2 cell set run-length coded;
                  other bits 0
      2     u8    sender id (0 .. 254)
      3     u8    detector id (0 .. 254; 255 = none, exactly when no target is detected)
      4     u8    explorer id of the latest cell (0 .. 254; 255 = none, exactly when no latest cell)
-     5     u32   sequence number (per sender, increasing)
-     9     u32   timestamp, mission time in ms
-    13     i16   target x, cm (world ENU)  } 0 when no target is detected
-    15     i16   target y, cm              }
-    17     u16   latest explored cell id (0 when none)
-    19     i16   sender x, cm
-    21     i16   sender y, cm
-    23     i16   sender altitude, cm
-    25     u16   n_cells: cells of the sender's exploration grid (checked against the receiver's)
-    27     ...   explored cells: raw bitset (ceil(n_cells / 8) bytes, cell i = bit i % 8 of byte i // 8,
+     5     u64   mission: the mission's identity (:func:`mission_tag` of ``mesh.mission_id``)
+    13     u64   sequence number (per sender, increasing; 64 bits never wrap)
+    21     u32   timestamp, mission time in ms
+    25     i16   target x, cm (world ENU)  } 0 when no target is detected
+    27     i16   target y, cm              }
+    29     u16   latest explored cell id (0 when none)
+    31     i16   sender x, cm
+    33     i16   sender y, cm
+    35     i16   sender altitude, cm
+    37     u16   n_cells: cells of the sender's exploration grid (checked against the receiver's)
+    39     ...   explored cells: raw bitset (ceil(n_cells / 8) bytes, cell i = bit i % 8 of byte i // 8,
                  padding bits 0) or, with flag bit 2, runs of alternately unexplored / explored cells
                  (first run unexplored, may be 0; the others > 0; they sum to n_cells) as LEB128 varints
     -16    16    tag: HMAC-SHA256 under the team key of every preceding byte, truncated to 16 bytes
 
+Version 1 had no mission and 32-bit sequences: a recording of an earlier mission under the same key was
+accepted (its timestamps fall inside the new mission's), and a sender's sequence wrapped into "replayed".
+
 Positions are fixed-point centimetres (range +-327.67 m, resolution 1 cm); the timestamp is mission time
 in milliseconds (up to ~49.7 days). The encoder picks whichever cell coding is shorter (raw on a tie),
-so a datagram is at most ``27 + ceil(n_cells / 8) + 16`` bytes: 63 bytes on scenario one's 156 cells,
-90 bytes on scenario two's 374 cells, and :data:`MAX_DATAGRAM_BYTES` (1200) allows grids up to 9256
-cells. The encoding is canonical: one message has exactly one datagram, and every byte of a datagram
-is checked on decoding.
+so a datagram is at most ``39 + ceil(n_cells / 8) + 16`` bytes: 75 bytes on scenario one's 156 cells,
+102 bytes on scenario two's 374 cells, and :data:`MAX_DATAGRAM_BYTES` (1200) allows grids up to 9160
+cells. The encoding is canonical: one message has exactly one datagram (a bitset where the run lengths are
+shorter, or run lengths that are not, is ``malformed``), and every byte of a datagram is checked on decoding.
 
 Decoding checks, in order: the length (``truncated`` / ``oversized``), the version byte
 (``bad_version``), the tag in constant time (``forged``), then the content (``malformed``,
-``grid_mismatch``). Replayed, duplicate and stale messages are the business of
-:class:`companion.mesh_link.guard.ReplayGuard`, which raises the same :class:`MeshDecodeError`.
+``grid_mismatch``, ``other_mission``). Replayed, duplicate, stale and future messages are the business of
+:class:`companion.mesh_link.guard.ReplayGuard`, which raises the same :class:`MeshDecodeError`; it is the one
+error type of every rejection.
 
 The team key is read from ``mesh.key_file`` by :func:`load_key`.
 """
@@ -73,10 +78,11 @@ __all__ = [
     "encode",
     "encoded_size",
     "load_key",
+    "mission_tag",
 ]
 
 #: Wire-format version written in byte 0.
-VERSION = 1
+VERSION = 2
 #: Largest datagram sent or accepted, bytes (the usual safe UDP payload over any path MTU).
 MAX_DATAGRAM_BYTES = 1200
 #: Bytes of the truncated HMAC-SHA256 tag.
@@ -86,7 +92,7 @@ MIN_KEY_BYTES = 16
 #: Id meaning "none" in the detector / explorer id bytes; UAV ids are 0 .. 254.
 NO_ID = 255
 
-_HEADER = struct.Struct("<BBBBBIIhhHhhhH")
+_HEADER = struct.Struct("<BBBBBQQIhhHhhhH")
 #: Bytes of the fixed header.
 HEADER_BYTES = _HEADER.size
 #: Shortest well-formed datagram, bytes (one byte of cell set).
@@ -101,6 +107,7 @@ _F_KNOWN = _F_DETECTED | _F_LATEST | _F_RLE
 
 _I16_MIN, _I16_MAX = -(2**15), 2**15 - 1
 _U32_MAX = 2**32 - 1
+_U64_MAX = 2**64 - 1
 
 
 class DecodeReason(StrEnum):
@@ -126,6 +133,10 @@ class DecodeReason(StrEnum):
     STALE = "stale"
     #: Authentic message from an id outside the team (raised by the receiver).
     UNKNOWN_SENDER = "unknown_sender"
+    #: Authentic message of another mission under the same team key (a recording replayed).
+    OTHER_MISSION = "other_mission"
+    #: Timestamp ahead of the receiver's clock by more than the allowed skew (raised by the replay guard).
+    FUTURE = "future"
 
 
 class MeshDecodeError(ValueError):
@@ -163,7 +174,7 @@ class ShareMessage:
     sender_id : int
         UAV index of the sender, 0 .. 254.
     sequence : int
-        Per-sender sequence number, 0 .. 2**32 - 1 (:class:`~companion.mesh_link.link.MeshLink` stamps it).
+        Per-sender sequence number, 0 .. 2**64 - 1 (:class:`~companion.mesh_link.link.MeshLink` stamps it).
     timestamp_s : float
         Mission time of the message, s (>= 0, sent with 1 ms resolution).
     n_cells : int
@@ -182,6 +193,8 @@ class ShareMessage:
         Id of the UAV that explored ``latest_cell`` (``None`` exactly when ``latest_cell`` is).
     x_m, y_m, altitude_m : float
         Sender's world position and altitude above the floor, m (1 cm resolution, +-327.67 m).
+    mission : int
+        The mission's identity, 0 .. 2**64 - 1 (:func:`mission_tag`; the link stamps it).
 
     Raises
     ------
@@ -203,13 +216,16 @@ class ShareMessage:
     x_m: float = 0.0
     y_m: float = 0.0
     altitude_m: float = 0.0
+    mission: int = 0
 
     def __post_init__(self) -> None:
         if not isinstance(self.explored, frozenset):
             object.__setattr__(self, "explored", frozenset(int(c) for c in self.explored))
         _check_id("sender_id", self.sender_id)
-        if not 0 <= self.sequence <= _U32_MAX:
-            raise ValueError(f"sequence must be within 0 .. 2**32 - 1, got {self.sequence}")
+        if not 0 <= self.sequence <= _U64_MAX:
+            raise ValueError(f"sequence must be within 0 .. 2**64 - 1, got {self.sequence}")
+        if not 0 <= self.mission <= _U64_MAX:
+            raise ValueError(f"mission must be within 0 .. 2**64 - 1, got {self.mission}")
         if not 0.0 <= self.timestamp_s <= _U32_MAX / 1000:
             raise ValueError(f"timestamp_s must be within 0 .. {_U32_MAX / 1000} s, got {self.timestamp_s}")
         if not 1 <= self.n_cells <= MAX_CELLS:
@@ -245,6 +261,14 @@ class ShareMessage:
         if self.explored:
             mask[np.fromiter(self.explored, dtype=np.int64, count=len(self.explored))] = True
         return mask
+
+
+def mission_tag(mission_id: str) -> int:
+    """The 64-bit mission identity of a mission id (the first 8 bytes of its SHA-256, little-endian); 0 for ``""``
+    (no mission given: then only the key, the sequence window and the timestamps tell missions apart)."""
+    if not mission_id:
+        return 0
+    return int.from_bytes(hashlib.sha256(mission_id.encode("utf-8")).digest()[:8], "little")
 
 
 def _check_id(name: str, value: int) -> None:
@@ -360,7 +384,7 @@ def encode(message: ShareMessage, key: bytes) -> bytes:
     Returns
     -------
     bytes
-        The datagram, at most ``27 + ceil(n_cells / 8) + 16`` <= :data:`MAX_DATAGRAM_BYTES` bytes.
+        The datagram, at most ``39 + ceil(n_cells / 8) + 16`` <= :data:`MAX_DATAGRAM_BYTES` bytes.
 
     Raises
     ------
@@ -378,7 +402,7 @@ def encode(message: ShareMessage, key: bytes) -> bytes:
         VERSION, flags, m.sender_id,
         NO_ID if m.detector_id is None else m.detector_id,
         NO_ID if m.explorer_id is None else m.explorer_id,
-        m.sequence, round(m.timestamp_s * 1000.0),
+        m.mission, m.sequence, round(m.timestamp_s * 1000.0),
         _to_cm("target_x_m", m.target_x_m), _to_cm("target_y_m", m.target_y_m),
         0 if m.latest_cell is None else m.latest_cell,
         _to_cm("x_m", m.x_m), _to_cm("y_m", m.y_m), _to_cm("altitude_m", m.altitude_m),
@@ -393,7 +417,8 @@ def encoded_size(message: ShareMessage) -> int:
     return HEADER_BYTES + len(_encode_cells(message.explored_mask())[1]) + TAG_BYTES
 
 
-def decode(data: bytes | bytearray | memoryview, key: bytes, *, grid_cells: int | None = None) -> ShareMessage:
+def decode(data: bytes | bytearray | memoryview, key: bytes, *, grid_cells: int | None = None,
+           mission: int | None = None) -> ShareMessage:
     """Decode and authenticate one datagram.
 
     Parameters
@@ -404,6 +429,8 @@ def decode(data: bytes | bytearray | memoryview, key: bytes, *, grid_cells: int 
         Team key, at least :data:`MIN_KEY_BYTES` bytes.
     grid_cells : int, optional
         Cells of the receiver's exploration grid; the message's ``n_cells`` must equal it.
+    mission : int, optional
+        The receiver's mission (:func:`mission_tag`); the message's must equal it.
 
     Returns
     -------
@@ -413,14 +440,15 @@ def decode(data: bytes | bytearray | memoryview, key: bytes, *, grid_cells: int 
     ------
     MeshDecodeError
         For any datagram that is not an authentic, well-formed message, with ``reason`` one of
-        ``truncated``, ``oversized``, ``bad_version``, ``forged``, ``malformed``, ``grid_mismatch``.
+        ``truncated``, ``oversized``, ``bad_version``, ``forged``, ``malformed``, ``grid_mismatch``,
+        ``other_mission``.
         No other exception escapes for any ``data`` (a bad ``key`` raises ``ValueError`` / ``TypeError``).
     """
     key = _check_key(key)
     try:
         view = memoryview(data).cast("B")
-    except TypeError:
-        raise MeshDecodeError(DecodeReason.MALFORMED, f"not bytes: {type(data).__name__}") from None
+    except (TypeError, ValueError) as e:  # not bytes-like; a released memoryview
+        raise MeshDecodeError(DecodeReason.MALFORMED, f"not a datagram: {type(data).__name__}: {e}") from None
     n = len(view)
     if n < MIN_DATAGRAM_BYTES:
         raise MeshDecodeError(DecodeReason.TRUNCATED, f"{n} bytes < {MIN_DATAGRAM_BYTES}")
@@ -432,21 +460,24 @@ def decode(data: bytes | bytearray | memoryview, key: bytes, *, grid_cells: int 
     if not hmac.compare_digest(_tag(key, body), view[-TAG_BYTES:]):
         raise MeshDecodeError(DecodeReason.FORGED, "tag mismatch")
     try:
-        return _parse(body, grid_cells)
+        return _parse(body, grid_cells, mission)
     except MeshDecodeError:
         raise
     except (ValueError, OverflowError, struct.error) as e:  # field checks of ShareMessage
         raise MeshDecodeError(DecodeReason.MALFORMED, str(e)) from None
 
 
-def _parse(body: memoryview, grid_cells: int | None) -> ShareMessage:
-    (_, flags, sender, detector, explorer, seq, t_ms, tx, ty, latest, x, y, alt, n_cells) = _HEADER.unpack_from(body)
+def _parse(body: memoryview, grid_cells: int | None, mission: int | None) -> ShareMessage:
+    (_, flags, sender, detector, explorer, m_id, seq, t_ms, tx, ty, latest, x, y, alt,
+     n_cells) = _HEADER.unpack_from(body)
     if flags & ~_F_KNOWN:
         raise MeshDecodeError(DecodeReason.MALFORMED, f"unknown flags 0x{flags:02x}")
     if not 1 <= n_cells <= MAX_CELLS:
         raise MeshDecodeError(DecodeReason.MALFORMED, f"n_cells = {n_cells}")
     if grid_cells is not None and n_cells != grid_cells:
         raise MeshDecodeError(DecodeReason.GRID_MISMATCH, f"sender grid {n_cells} cells, receiver {grid_cells}")
+    if mission is not None and m_id != mission:
+        raise MeshDecodeError(DecodeReason.OTHER_MISSION, f"mission {m_id:016x}, receiver {mission:016x}")
     detected = bool(flags & _F_DETECTED)
     if not detected and (detector != NO_ID or tx or ty):
         raise MeshDecodeError(DecodeReason.MALFORMED, "target fields set without a detection")
@@ -465,6 +496,8 @@ def _parse(body: memoryview, grid_cells: int | None) -> ShareMessage:
         if bits[n_cells:].any():
             raise MeshDecodeError(DecodeReason.MALFORMED, "bitset padding bits set")
         mask = bits[:n_cells].astype(bool)
+        if _varint_bytes(_runs(mask)) < len(cells):
+            raise MeshDecodeError(DecodeReason.MALFORMED, "bitset where the run-length coding is shorter")
     return ShareMessage(
         sender_id=sender, sequence=seq, timestamp_s=t_ms / 1000.0, n_cells=n_cells,
         explored=frozenset(np.flatnonzero(mask).tolist()),
@@ -473,7 +506,7 @@ def _parse(body: memoryview, grid_cells: int | None) -> ShareMessage:
         detector_id=detector if detected else None,
         latest_cell=latest if has_latest else None,
         explorer_id=explorer if has_latest else None,
-        x_m=x / 100.0, y_m=y / 100.0, altitude_m=alt / 100.0,
+        x_m=x / 100.0, y_m=y / 100.0, altitude_m=alt / 100.0, mission=m_id,
     )
 
 

@@ -7,14 +7,15 @@ within the window and not yet seen; it is a *duplicate* when within the window a
 *replayed* when below the window. Out-of-order delivery within the window is accepted.
 
 A message is *stale* when its timestamp (the sender's mission time) is more than ``max_age_s`` older
-than the receiver's clock; this needs a common mission time base for the team (the lockstep clock
-in simulation, a synchronised mission start otherwise). Timestamps ahead of the receiver's clock are
-not rejected (clock skew). The guard is fed authenticated messages only (after
+than the receiver's clock, and from the *future* when it is more than ``max_ahead_s`` ahead of it (a
+recording of a longer mission, or a sender whose clock is not the team's); this needs a common mission time
+base for the team (the lockstep clock in simulation, a synchronised mission start otherwise), ``max_ahead_s``
+being the skew allowed between the team's clocks. The guard is fed authenticated messages only (after
 :func:`~companion.mesh_link.codec.decode`), so a forger cannot advance a sender's window.
 
 A restarted sender must not start its sequence below the numbers it sent before, or its messages are
 taken for replays until it overtakes them; :class:`~companion.mesh_link.link.MeshLink` starts its
-sequence from the wall clock for that reason.
+sequence from the wall clock (microseconds: 64 bits never wrap) for that reason.
 """
 
 from __future__ import annotations
@@ -41,13 +42,18 @@ class ReplayGuard:
         Sequences remembered below the highest accepted one (the window width), >= 1.
     max_age_s : float or None
         Reject messages whose timestamp is more than this older than ``now_s``, s; ``None``: no age check.
+    max_ahead_s : float or None
+        Reject messages whose timestamp is more than this ahead of ``now_s``, s; ``None``: no check.
     """
 
-    def __init__(self, *, window: int = 64, max_age_s: float | None = 5.0) -> None:
+    def __init__(self, *, window: int = 64, max_age_s: float | None = 5.0, max_ahead_s: float | None = 1.0) -> None:
         if window < 1:
             raise ValueError(f"window must be >= 1, got {window}")
         if max_age_s is not None and not max_age_s > 0:
             raise ValueError(f"max_age_s must be > 0 or None, got {max_age_s}")
+        if max_ahead_s is not None and not max_ahead_s >= 0:
+            raise ValueError(f"max_ahead_s must be >= 0 or None, got {max_ahead_s}")
+        self.max_ahead_s = max_ahead_s
         self.window = int(window)
         self.max_age_s = max_age_s
         self._mask = (1 << self.window) - 1
@@ -66,8 +72,14 @@ class ReplayGuard:
         Raises
         ------
         MeshDecodeError
-            With reason ``stale``, ``duplicate`` or ``replayed``.
+            With reason ``stale``, ``future``, ``duplicate`` or ``replayed``.
         """
+        if self.max_ahead_s is not None and message.timestamp_s - now_s > self.max_ahead_s:
+            raise MeshDecodeError(
+                DecodeReason.FUTURE,
+                f"sender {message.sender_id} timestamp {message.timestamp_s:.3f} s is "
+                f"{message.timestamp_s - now_s:.3f} s ahead (> {self.max_ahead_s} s)",
+            )
         if self.max_age_s is not None and now_s - message.timestamp_s > self.max_age_s:
             raise MeshDecodeError(
                 DecodeReason.STALE,
@@ -106,7 +118,7 @@ class ReplayGuard:
         Raises
         ------
         MeshDecodeError
-            With reason ``stale``, ``duplicate`` or ``replayed`` (the message is then not recorded).
+            With reason ``stale``, ``future``, ``duplicate`` or ``replayed`` (the message is then not recorded).
         """
         self.check(message, now_s)
         self.record(message)

@@ -3,11 +3,20 @@
 A :class:`MeshLink` binds a UDP socket on ``(host, port)`` and sends every published message to each
 destination of its peer list: unicast addresses (``mode="unicast"``), broadcast addresses
 (``"broadcast"``, ``SO_BROADCAST`` set) or multicast groups (``"multicast"``: the socket joins every
-group of the list and sends with TTL 1). IPv4 only. :meth:`MeshLink.poll` reads every waiting datagram
-without blocking (:meth:`MeshLink.fileno` serves ``select`` / ``loop.add_reader``), and passes each
-through :func:`~companion.mesh_link.codec.decode`, the sender check and the
+group of the list and sends with TTL 1). IPv4 only. :meth:`MeshLink.poll` passes every datagram waiting
+through :func:`~companion.mesh_link.codec.decode` (with the mission's identity: a message of another mission
+under the same key is ``other_mission``), the sender check and the
 :class:`~companion.mesh_link.guard.ReplayGuard`; a rejected datagram is counted in
 :class:`MeshCounters` and dropped, never raised.
+
+Junk cannot crowd out a peer
+    The kernel's receive buffer holds about 256 small datagrams, and the mission polls once per step: 300
+    junk datagrams between two polls used to push a genuine one out. A reader thread (``reader=True``, the
+    default) empties the socket as datagrams arrive into one bounded queue per source address
+    (``source_queue`` datagrams, the oldest dropped first, counted as ``flooded``; at most ``max_sources``
+    addresses, the least recently heard forgotten first); :meth:`MeshLink.poll` takes the queues in turn,
+    so a flood from one address costs the others nothing but CPU: at most ``source_queue`` authentications
+    per address and poll.
 
 Peer table
     Keyed by the authenticated sender id: last-heard time on the injected clock, live while heard
@@ -40,7 +49,9 @@ import ipaddress
 import logging
 import socket
 import struct
+import threading
 import time
+from collections import OrderedDict, deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,6 +65,7 @@ from companion.mesh_link.codec import (
     decode,
     encode,
     load_key,
+    mission_tag,
 )
 from companion.mesh_link.guard import ReplayGuard
 
@@ -68,6 +80,9 @@ Mode = Literal["unicast", "broadcast", "multicast"]
 PeerStatus = Literal["live", "lost", "unknown"]
 #: Receive buffer per datagram, bytes (larger than any datagram, so oversized ones are seen whole).
 _RECV_BYTES = 65536
+#: Socket receive buffer asked for, bytes (the kernel caps it at net.core.rmem_max).
+_SOCKET_BUFFER_BYTES = 1 << 20
+_U64_MASK = 2**64 - 1
 
 _MALFORMED_REASONS = {
     DecodeReason.TRUNCATED, DecodeReason.OVERSIZED, DecodeReason.BAD_VERSION, DecodeReason.MALFORMED,
@@ -86,19 +101,23 @@ class MeshCounters:
     applied : int
         Messages accepted and applied to the peer table.
     dropped : int
-        Datagrams rejected, whatever the reason (``received = applied + dropped``).
+        Datagrams rejected, whatever the reason (``received = applied + dropped``; ``flooded`` ones were never read).
     forged : int
         Rejected: the tag does not match (wrong key or altered bytes).
     duplicate : int
         Rejected: sequence already received within the replay window.
     late : int
-        Rejected: stale timestamp.
+        Rejected: stale timestamp, or one too far ahead of the receiver's clock.
     replayed : int
         Rejected: sequence below the replay window.
     malformed : int
         Rejected: truncated, oversized, bad version, malformed content, grid mismatch or unknown sender.
     own : int
         Rejected: this link's own messages heard back (broadcast / multicast loop).
+    other_mission : int
+        Rejected: authentic, of another mission under the same key (a recording replayed).
+    flooded : int
+        Dropped unread: the oldest of a source address's full queue (a flood from that address).
     sent : int
         Datagrams sent (one per destination and message).
     resent : int
@@ -118,6 +137,8 @@ class MeshCounters:
     replayed: int = 0
     malformed: int = 0
     own: int = 0
+    other_mission: int = 0
+    flooded: int = 0
     sent: int = 0
     resent: int = 0
     send_errors: int = 0
@@ -187,8 +208,46 @@ def parse_peer(peer: str) -> tuple[str, int]:
 
 
 def _default_first_sequence() -> int:
-    # centiseconds of wall time: a restarted sender starts above what it sent before (at < 100 msg/s)
-    return (time.time_ns() // 10_000_000) & 0xFFFFFFFF
+    # microseconds of wall time: a restarted sender starts above what it sent before (at < 10**6 msg/s), and 64
+    # bits do not wrap for 584,000 years
+    return (time.time_ns() // 1000) & _U64_MASK
+
+
+class _Inbox:
+    """Datagrams read off the socket, queued per source address (thread-safe): see the module docstring."""
+
+    def __init__(self, source_queue: int, max_sources: int) -> None:
+        self.source_queue = source_queue
+        self.max_sources = max_sources
+        self.flooded = 0
+        self._queues: OrderedDict[tuple[str, int], deque[bytes]] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def put(self, data: bytes, address: tuple[str, int]) -> None:
+        with self._lock:
+            q = self._queues.get(address)
+            if q is None:
+                if len(self._queues) >= self.max_sources:
+                    _, old = self._queues.popitem(last=False)
+                    self.flooded += len(old)
+                q = self._queues[address] = deque()
+            else:
+                self._queues.move_to_end(address)
+            if len(q) >= self.source_queue:
+                q.popleft()
+                self.flooded += 1
+            q.append(data)
+
+    def take(self) -> list[tuple[bytes, tuple[str, int]]]:
+        """Every queued datagram, the sources taken in turn (one from each, then the next from each ...)."""
+        with self._lock:
+            queues = [(a, list(q)) for a, q in self._queues.items() if q]
+            for q in self._queues.values():
+                q.clear()
+        out: list[tuple[bytes, tuple[str, int]]] = []
+        for k in range(max((len(q) for _, q in queues), default=0)):
+            out.extend((q[k], a) for a, q in queues if k < len(q))
+        return out
 
 
 class MeshLink:
@@ -229,10 +288,21 @@ class MeshLink:
     on_confirmed : callable, optional
         ``on_confirmed(peer_id, cells)`` with cells newly confirmed by the double-check, during :meth:`poll`.
     first_sequence : int, optional
-        Sequence number of the first message; default from the wall clock (centiseconds, mod 2**32), so
-        that a restarted companion is not taken for a replayer.
+        Sequence number of the first message; default from the wall clock (microseconds), so that a
+        restarted companion is not taken for a replayer.
     multicast_interface : str
         With ``mode="multicast"``: the local interface address joining the groups.
+    mission_id : str
+        The mission's identity, the same for the whole team and new for every mission (``mesh.mission_id``;
+        the harness draws one per run): messages of any other mission are rejected. ``""``: none (a
+        recording of an earlier mission under the same key is then told apart only by its timestamps).
+    max_ahead_s : float or None
+        Messages stamped more than this ahead of ``clock`` are rejected, s (the team's clock skew).
+    reader : bool
+        Empty the socket from a reader thread as datagrams arrive (see the module docstring); without it
+        only :meth:`poll` reads the socket.
+    source_queue, max_sources : int
+        Datagrams queued per source address between two polls, and addresses tracked.
 
     Attributes
     ----------
@@ -259,6 +329,11 @@ class MeshLink:
         on_confirmed: Callable[[int, frozenset[int]], None] | None = None,
         first_sequence: int | None = None,
         multicast_interface: str = "0.0.0.0",
+        mission_id: str = "",
+        max_ahead_s: float | None = 1.0,
+        reader: bool = True,
+        source_queue: int = 64,
+        max_sources: int = 64,
     ) -> None:
         if isinstance(node_id, bool) or not 0 <= node_id < NO_ID:
             raise ValueError(f"node_id must be within 0 .. {NO_ID - 1}, got {node_id!r}")
@@ -280,12 +355,13 @@ class MeshLink:
         self.counters = MeshCounters()
         self.destinations: list[tuple[str, int]] = [p if isinstance(p, tuple) else parse_peer(p) for p in peers]
         self._key = bytes(key)
-        self._guard = ReplayGuard(window=replay_window, max_age_s=max_age_s)
+        self._guard = ReplayGuard(window=replay_window, max_age_s=max_age_s, max_ahead_s=max_ahead_s)
+        self.mission = mission_tag(mission_id)
         if clock is None:
             t0 = time.monotonic()
             clock = lambda: time.monotonic() - t0  # noqa: E731
         self._clock = clock
-        self._sequence = _default_first_sequence() if first_sequence is None else int(first_sequence) & 0xFFFFFFFF
+        self._sequence = _default_first_sequence() if first_sequence is None else int(first_sequence) & _U64_MASK
         self._peers: dict[int, _Peer] = {}
         self._status: dict[int, PeerStatus] = {}
         self._pending: dict[int, set[int]] = {}
@@ -295,7 +371,17 @@ class MeshLink:
         self._team_detection: tuple[int, float, float] | None = None
         self._detection_published = False
         self._ended = False
+        self._inbox = _Inbox(source_queue, max_sources)
         self._sock = self._open(host, port, multicast_interface)
+        self._stop = threading.Event()
+        self._reader: threading.Thread | None = None
+        # readable while the inbox holds datagrams: what fileno() serves to select (the reader empties the socket)
+        self._wake_r, self._wake_w = socket.socketpair()
+        for end in (self._wake_r, self._wake_w):
+            end.setblocking(False)
+        if reader:
+            self._reader = threading.Thread(target=self._read_forever, name=f"mesh-reader-{node_id}", daemon=True)
+            self._reader.start()
 
     # -----------------------------------------------------------------------------------------------------
     # lifecycle
@@ -307,6 +393,8 @@ class MeshLink:
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
             if self.mode == "multicast":
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, _SOCKET_BUFFER_BYTES)
             sock.bind((host, port))
             if self.mode == "multicast":
                 sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
@@ -331,8 +419,9 @@ class MeshLink:
         ----------
         config : CompanionConfig
             Its ``uav.index`` is the node id; ``mesh.host``, ``mesh.port``, ``mesh.mode``, ``mesh.peers``,
-            ``mesh.team_size``, ``mesh.peer_timeout_s``, ``mesh.max_age_s``, ``mesh.detection_repeat_s`` and
-            ``mesh.key_file`` (loaded with :func:`~companion.mesh_link.codec.load_key`) are used.
+            ``mesh.team_size``, ``mesh.peer_timeout_s``, ``mesh.max_age_s``, ``mesh.detection_repeat_s``,
+            ``mesh.mission_id`` and ``mesh.key_file`` (loaded with :func:`~companion.mesh_link.codec.load_key`)
+            are used.
         grid_cells : int
             ``ExplorationGrid.n_cells``.
         clock : callable, optional
@@ -353,7 +442,7 @@ class MeshLink:
         params: dict[str, Any] = {
             "peers": mesh.peers, "host": mesh.host, "port": mesh.port, "mode": mesh.mode, "team_size": mesh.team_size,
             "peer_timeout_s": mesh.peer_timeout_s, "max_age_s": mesh.max_age_s,
-            "detection_repeat_s": mesh.detection_repeat_s, "clock": clock,
+            "detection_repeat_s": mesh.detection_repeat_s, "clock": clock, "mission_id": mesh.mission_id,
         }
         return cls(config.uav.index, load_key(Path(mesh.key_file)), grid_cells=grid_cells, **{**params, **kwargs})
 
@@ -364,9 +453,41 @@ class MeshLink:
         self.close()
 
     def close(self) -> None:
-        """Stop repeating and close the socket (idempotent)."""
+        """Stop repeating, stop the reader and close the socket (idempotent)."""
         self._ended = True
+        self._stop.set()
+        if self._reader is not None and self._reader is not threading.current_thread():
+            self._reader.join()
         self._sock.close()
+        self._wake_r.close()
+        self._wake_w.close()
+
+    def _read_forever(self) -> None:
+        """The reader thread: wait for the socket, then empty it into the inbox, until :meth:`close`."""
+        import select
+
+        while not self._stop.is_set():
+            try:
+                ready, _, _ = select.select([self._sock], [], [], 0.05)
+            except (OSError, ValueError):  # closed under us
+                return
+            if ready:
+                self._drain()
+
+    def _drain(self) -> None:
+        """Read every datagram waiting on the socket into the inbox (never blocks)."""
+        while True:
+            try:
+                data, addr = self._sock.recvfrom(_RECV_BYTES)
+            except (BlockingIOError, InterruptedError):
+                return
+            except (ConnectionResetError, ConnectionRefusedError):  # ICMP echo of an earlier send
+                continue
+            except OSError:  # closed
+                return
+            self._inbox.put(data, (str(addr[0]), int(addr[1])))
+            with contextlib.suppress(OSError):  # full (a wake-up is pending anyway) or closed
+                self._wake_w.send(b"\0")
 
     @property
     def closed(self) -> bool:
@@ -380,8 +501,9 @@ class MeshLink:
         return str(host), int(port)
 
     def fileno(self) -> int:
-        """The socket's file descriptor (readable when :meth:`poll` has datagrams to read)."""
-        return self._sock.fileno()
+        """A file descriptor readable when :meth:`poll` has datagrams to check (for ``select`` /
+        ``loop.add_reader``): the reader's wake-up, or the socket without a reader."""
+        return self._wake_r.fileno() if self._reader is not None else self._sock.fileno()
 
     def end_mission(self) -> None:
         """Stop repeating the detection (the mission is over); the link keeps sending and receiving."""
@@ -429,8 +551,9 @@ class MeshLink:
 
     def _send(self, message: ShareMessage) -> ShareMessage:
         now = self._clock()
-        message = dataclasses.replace(message, sender_id=self.node_id, sequence=self._sequence, timestamp_s=now)
-        self._sequence = (self._sequence + 1) & 0xFFFFFFFF
+        message = dataclasses.replace(message, sender_id=self.node_id, sequence=self._sequence, timestamp_s=now,
+                                      mission=self.mission)
+        self._sequence = (self._sequence + 1) & _U64_MASK
         data = encode(message, self._key)
         for dest in self.destinations:
             try:
@@ -464,13 +587,12 @@ class MeshLink:
     # -----------------------------------------------------------------------------------------------------
     # receiving
 
-    def poll(self, *, max_datagrams: int = 1000, repeat: bool = True) -> list[ShareMessage]:
-        """Read every waiting datagram without blocking; then repeat a pending detection when due.
+    def poll(self, *, repeat: bool = True) -> list[ShareMessage]:
+        """Check every datagram waiting (the reader's queues, then the socket) without blocking; then repeat a
+        pending detection when due.
 
         Parameters
         ----------
-        max_datagrams : int
-            Read at most this many datagrams in one call.
         repeat : bool
             Re-publish an unacknowledged detection when ``detection_repeat_s`` has passed.
 
@@ -482,16 +604,15 @@ class MeshLink:
         accepted: list[ShareMessage] = []
         if self.closed:
             return accepted
-        for _ in range(max_datagrams):
-            try:
-                data, addr = self._sock.recvfrom(_RECV_BYTES)
-            except (BlockingIOError, InterruptedError):
-                break
-            except (ConnectionResetError, ConnectionRefusedError):  # ICMP echo of an earlier send
-                continue
+        with contextlib.suppress(OSError):
+            while self._wake_r.recv(4096):
+                pass
+        self._drain()
+        for data, addr in self._inbox.take():
             m = self.receive_datagram(data, addr)
             if m is not None:
                 accepted.append(m)
+        self.counters.flooded = self._inbox.flooded
         now = self._clock()
         self._update_status(now)
         if repeat:
@@ -517,7 +638,7 @@ class MeshLink:
         c.received += 1
         now = self._clock()
         try:
-            m = decode(data, self._key, grid_cells=self.grid_cells)
+            m = decode(data, self._key, grid_cells=self.grid_cells, mission=self.mission)
             if m.sender_id == self.node_id:
                 c.dropped += 1
                 c.own += 1
@@ -544,8 +665,10 @@ class MeshLink:
             c.duplicate += 1
         elif reason == DecodeReason.REPLAYED:
             c.replayed += 1
-        elif reason == DecodeReason.STALE:
+        elif reason in (DecodeReason.STALE, DecodeReason.FUTURE):
             c.late += 1
+        elif reason == DecodeReason.OTHER_MISSION:
+            c.other_mission += 1
         elif reason in _MALFORMED_REASONS:
             c.malformed += 1
 

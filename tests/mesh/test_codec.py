@@ -21,7 +21,7 @@ from companion.mesh_link import (
     encoded_size,
     load_key,
 )
-from companion.mesh_link.codec import HEADER_BYTES, MAX_CELLS, MIN_DATAGRAM_BYTES, TAG_BYTES
+from companion.mesh_link.codec import HEADER_BYTES, MAX_CELLS, MIN_DATAGRAM_BYTES, TAG_BYTES, VERSION
 from tests.mesh.conftest import KEY
 
 
@@ -106,7 +106,7 @@ def test_largest_grid_fits_one_datagram() -> None:
 @pytest.mark.parametrize(
     "kwargs",
     [
-        {"sender_id": 255}, {"sender_id": -1}, {"sequence": 2**32}, {"timestamp_s": -1.0},
+        {"sender_id": 255}, {"sender_id": -1}, {"sequence": 2**64}, {"mission": -1}, {"timestamp_s": -1.0},
         {"n_cells": 0}, {"n_cells": MAX_CELLS + 1}, {"explored": {10}}, {"target_detected": True},
         {"detector_id": 1}, {"target_x_m": 1.0}, {"latest_cell": 3}, {"explorer_id": 1},
         {"latest_cell": 10, "explorer_id": 1}, {"x_m": 400.0}, {"altitude_m": float("nan")},
@@ -149,14 +149,14 @@ def test_truncated_oversized_random() -> None:
     assert reason_of(data + bytes(MAX_DATAGRAM_BYTES)) == "oversized"
     rng = random.Random(1)
     for _ in range(50):
-        junk = bytes([1]) + rng.randbytes(rng.randrange(MIN_DATAGRAM_BYTES, 200))
+        junk = bytes([VERSION]) + rng.randbytes(rng.randrange(MIN_DATAGRAM_BYTES, 200))
         assert reason_of(junk) == "forged"
 
 
 def test_bad_version() -> None:
     data = bytearray(encode(full_message(), KEY))
-    data[0] = 2
-    with pytest.raises(MeshDecodeError, match="version 2") as err:
+    data[0] = 1  # version 1 had no mission: refused, not misread
+    with pytest.raises(MeshDecodeError, match="version 1") as err:
         decode(bytes(data), KEY)
     assert err.value.reason == DecodeReason.BAD_VERSION
 
@@ -179,8 +179,8 @@ def _body(m: ShareMessage) -> bytearray:
         lambda b: b.__setitem__(3, 255),  # detected without a detector
         lambda b: b.__setitem__(1, b[1] & ~0x01),  # not detected, target fields still set
         lambda b: b.__setitem__(1, b[1] & ~0x02),  # no latest cell, latest fields still set
-        lambda b: struct.pack_into("<H", b, 17, 9999),  # latest cell beyond the grid
-        lambda b: struct.pack_into("<H", b, 25, 0),  # n_cells 0
+        lambda b: struct.pack_into("<H", b, 29, 9999),  # latest cell beyond the grid
+        lambda b: struct.pack_into("<H", b, 37, 0),  # n_cells 0
         lambda b: b.__setitem__(len(b) - 1, 0xFF),  # bitset padding bits set (374 = 46 * 8 + 6)
         lambda b: b.pop(),  # bitset one byte short
         lambda b: b.append(0),  # bitset one byte long

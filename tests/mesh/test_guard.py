@@ -60,7 +60,9 @@ def test_stale_rejected_and_not_recorded() -> None:
     assert reason(g, msg(1, 1, t_s=94.9), now_s=100.0) == "stale"
     assert g.highest(1) is None
     g.accept(msg(1, 1, t_s=95.0), 100.0)  # exactly max_age old: fresh
-    g.accept(msg(1, 2, t_s=200.0), 100.0)  # ahead of the receiver (clock skew): accepted
+    g.accept(msg(1, 2, t_s=101.0), 100.0)  # ahead of the receiver within the skew allowed (1 s): accepted
+    assert reason(g, msg(1, 3, t_s=101.1), now_s=100.0) == "future"  # an earlier, longer mission's
+    assert g.highest(1) == 2
     assert ReplayGuard(max_age_s=None).accept(msg(1, 1, t_s=0.0), 1e6).sequence == 1
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from companion.config import load_config
-from companion.mesh_link import MeshLink, ShareMessage, encode
+from companion.mesh_link import VERSION, MeshLink, ShareMessage, encode
 from tests.conftest import free_udp_base
 from tests.mesh.conftest import KEY, FakeClock
 
@@ -73,7 +73,7 @@ def test_sequence_increases_and_publish_checks_grid(clock: FakeClock) -> None:
     with team(2, clock) as (a, b):
         s1 = a.publish(a.make_message()).sequence
         s2 = a.publish(a.make_message()).sequence
-        assert s2 == (s1 + 1) & 0xFFFFFFFF
+        assert s2 == s1 + 1
         assert len(poll_until(b, 2)) == 2
         with pytest.raises(ValueError, match="grid"):
             a.publish(ShareMessage(0, n_cells=156))
@@ -87,7 +87,7 @@ def test_rejections_are_counted_never_raised(clock: FakeClock) -> None:
         stranger = encode(ShareMessage(0, sequence=m.sequence + 1, timestamp_s=clock(), n_cells=N_CELLS,
                                        explored=range(N_CELLS)), b"not the team key!!")
         small_grid = encode(ShareMessage(0, sequence=m.sequence + 2, timestamp_s=clock(), n_cells=156), KEY)
-        for data in (captured, stranger, small_grid, b"", b"\x01" * 50, bytes(2000)):
+        for data in (captured, stranger, small_grid, b"", bytes([VERSION]) + b"\x01" * 59, bytes(2000)):
             raw.sendto(data, b.address)
         drain(b)
         c = b.counters
@@ -257,7 +257,7 @@ def test_closed_link(clock: FakeClock) -> None:
 
 def test_broadcast_mode_sets_the_socket_option() -> None:
     with MeshLink(0, KEY, grid_cells=N_CELLS, host=HOST, mode="broadcast", peers=["127.255.255.255:9"]) as link:
-        sock = socket.socket(fileno=socket.dup(link.fileno()))
+        sock = socket.socket(fileno=socket.dup(link._sock.fileno()))
         with sock:
             assert sock.getsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST) == 1
     with pytest.raises(ValueError, match="not a multicast group"):

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from companion.config import load_config
 from companion.flightlog import read_flight_log
-from companion.mesh_link import ShareMessage, encode, load_key
+from companion.mesh_link import ShareMessage, encode, load_key, mission_tag
 from companion.world import ExplorationGrid, load_scenario
 from tests.conftest import SCENARIO_ONE
 
@@ -142,7 +142,8 @@ def test_forged_replayed_truncated_and_random_datagrams_are_counted_and_dropped(
         cfg = tomllib.loads((out / "uav0.toml").read_text())
         port, key = cfg["mesh"]["port"], load_key(out / "mesh.key")
         n_cells = ExplorationGrid(load_scenario(SCENARIO_ONE)).n_cells
-        genuine_old = encode(ShareMessage(1, sequence=1, timestamp_s=1.0, n_cells=n_cells), key)
+        genuine_old = encode(ShareMessage(1, sequence=1, timestamp_s=1.0, n_cells=n_cells,
+                                          mission=mission_tag(cfg["mesh"]["mission_id"])), key)
         forged = encode(ShareMessage(1, sequence=2**31, timestamp_s=1.0, n_cells=n_cells), b"x" * 32)
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             for k in range(20):
@@ -150,6 +151,8 @@ def test_forged_replayed_truncated_and_random_datagrams_are_counted_and_dropped(
                 s.sendto(genuine_old[: len(genuine_old) - 1 - k], ("127.0.0.1", port))  # truncated
                 s.sendto(forged, ("127.0.0.1", port))  # wrong key
                 s.sendto(genuine_old, ("127.0.0.1", port))  # an old sequence, replayed
+                if k % 4 == 3:  # in bursts the companion reads whole (a longer one fills its queue: "flooded")
+                    time.sleep(1.0)
         summary = finish(proc, out)
     counters = mesh_status(out, 0)[-1]["counters"]
     assert counters["forged"] >= 20
@@ -171,3 +174,43 @@ def _pid_of_companion(config: Path) -> int:
         if str(config).encode() in argv and b"companion.cli" in argv:
             return int(proc.name)
     raise AssertionError(f"no companion process runs {config}")
+
+
+#: 1 MB/s of 63-byte junk datagrams at the port argv[1] until terminated; prints how many it sent.
+FLOOD = """
+import os, signal, socket, sys, time
+port, sent, junk = int(sys.argv[1]), 0, [os.urandom(63) for _ in range(64)]
+signal.signal(signal.SIGTERM, lambda *_: (print(sent, flush=True), sys.exit(0)))
+s, t0 = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), time.monotonic()
+while True:
+    while sent * 63 < 1_000_000 * (time.monotonic() - t0):
+        s.sendto(junk[sent % 64], ("127.0.0.1", port))
+        sent += 1
+    time.sleep(0.002)
+"""
+
+
+def test_a_junk_flood_at_one_mesh_port_changes_nothing(tmp_path: Path) -> None:
+    """Issue 14: 1 MB/s of junk (random 63-byte datagrams, another process) at uav0's mesh port for the whole
+    mission: the mission is the same seed's without it, and uav0 applies every genuine message it applied
+    without it (genuine messages lost to the flood: the difference, 0)."""
+    calm = run(tmp_path / "calm", "--strategy", "informed", seed=2)
+    out = tmp_path / "flood"
+    with mission(out, "--strategy", "informed", seed=2) as proc:
+        wait_for("uav0's configuration", lambda: (out / "uav0.toml").exists(), timeout_s=60)
+        port = tomllib.loads((out / "uav0.toml").read_text())["mesh"]["port"]
+        flooder = subprocess.Popen([sys.executable, "-c", FLOOD, str(port)], stdout=subprocess.PIPE, text=True)
+        try:
+            flood = finish(proc, out)
+        finally:
+            flooder.terminate()
+            sent = int(flooder.communicate(timeout=10)[0] or 0)
+    keys = ("found", "found_by", "time_to_find_s", "coverage_fraction", "collisions")
+    assert {k: flood[k] for k in keys} == {k: calm[k] for k in keys}
+    quiet, flooded = (mesh_status(tmp_path / d, 0)[-1]["counters"] for d in ("calm", "flood"))
+    print(f"junk flood: {sent} datagrams ({sent * 63 / 1e6:.1f} MB) at uav0's mesh port; uav0 applied "
+          f"{flooded['applied']} genuine messages (without the flood {quiet['applied']}: "
+          f"{quiet['applied'] - flooded['applied']} lost), dropped {flooded['dropped']}, {flooded['flooded']} "
+          f"unread (its queue for the flooding address full)")
+    assert sent * 63 > 1_000_000  # at least a second of it
+    assert flooded["applied"] == quiet["applied"] and flooded["dropped"] + flooded["flooded"] > sent // 2
