@@ -154,6 +154,16 @@ def _check_host(host: str) -> str | None:
     return None if re.fullmatch(r"[A-Za-z0-9.\-:]+", host) else "must be a host name or IP address"
 
 
+def _check_folder(path: Path) -> str | None:
+    """A folder that exists or can be made: no file in its place or on its way."""
+    for p in (path, *path.parents):
+        if p.exists():
+            if p.is_dir():
+                return None
+            return "a file, not a folder" if p == path else f"{p} is a file, not a folder"
+    return None
+
+
 def _check_name(name: str) -> str | None:
     if not re.fullmatch(r"[A-Za-z0-9_\-]+", name):
         return "must be non-empty letters, digits, '_' or '-' (it names log topics and files)"
@@ -343,7 +353,8 @@ class MeshConfig:
 class LogConfig:
     """``[log]``: the flight log (one MCAP per mission) and its retention."""
 
-    dir: Path = _opt(Path("logs"), "folder of the MCAP flight logs (relative to the working directory)")  # noqa: RUF009
+    dir: Path = _opt(Path("logs"), "folder of the MCAP flight logs (relative to the working directory)",  # noqa: RUF009
+                     check=_check_folder)
     keep_n: int = _opt(20, "keep at most this many flight logs (oldest deleted first)", ge=1)
     keep_gb: float = _opt(2.0, "keep at most this many gigabytes of flight logs, GB", gt=0.0)
     camera_jpeg_hz: float = _opt(1.0, "camera frames written to the log per second (0: none), Hz", ge=0.0, le=120.0)
@@ -517,7 +528,7 @@ def _convert_scalar(tp: Any, value: Any) -> tuple[bool, Any]:
     if tp is int:
         return isinstance(value, int) and not isinstance(value, bool), value
     if tp is float:
-        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and _is_finite(value)
         return ok, float(value) if ok else value
     if tp is str:
         return isinstance(value, str), value
@@ -525,6 +536,14 @@ def _convert_scalar(tp: Any, value: Any) -> tuple[bool, Any]:
         ok = isinstance(value, str | Path) and str(value) != ""
         return ok, Path(value) if ok else value
     raise TypeError(f"unsupported config type {tp!r}")  # pragma: no cover
+
+
+def _is_finite(value: float) -> bool:
+    """Whether a TOML number is a finite float (an integer of 309 digits or more is not: it overflows)."""
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 def _convert(tp: Any, value: Any) -> tuple[bool, Any]:
@@ -567,7 +586,9 @@ def _field_value(source: str, key: str, f: dataclasses.Field, tp: Any, value: An
     meta = f.metadata
     ok, v = _convert(tp, value)
     if not ok:
-        raise ConfigError(source, key, value, f"must be {_type_name(tp)}")
+        number = isinstance(value, int | float) and not isinstance(value, bool)
+        finite = " a finite" if number and _type_name(tp) == "float" else ""  # nan, inf, or a 309-digit integer
+        raise ConfigError(source, key, value, f"must be{finite} {_type_name(tp)}")
     if meta["choices"] is not None and v not in meta["choices"]:
         raise ConfigError(source, key, value, f"must be one of {list(meta['choices'])}")
     if isinstance(v, tuple):
@@ -586,7 +607,11 @@ def _field_value(source: str, key: str, f: dataclasses.Field, tp: Any, value: An
         if problem:
             raise ConfigError(source, key, value, problem)
     if meta["relative_to_config"] and isinstance(v, Path):
-        v = (base_dir / v.expanduser()).resolve() if not v.expanduser().is_absolute() else v.expanduser()
+        try:
+            home = v.expanduser()
+        except RuntimeError:  # ~user of no such user, or ~ without a home folder
+            raise ConfigError(source, key, value, f"{v.parts[0]}: no such user's home folder") from None
+        v = home if home.is_absolute() else (base_dir / home).resolve()
     return v
 
 
@@ -667,7 +692,14 @@ def load_config(path: str | Path) -> CompanionConfig:
             raw = tomllib.load(f)
     except FileNotFoundError:
         raise ConfigError(path, "<file>", str(path), "no such file") from None
-    except tomllib.TOMLDecodeError as e:
+    except IsADirectoryError:
+        raise ConfigError(path, "<file>", str(path), "a folder, not a configuration file") from None
+    except OSError as e:
+        raise ConfigError(path, "<file>", str(path), f"cannot read it: {e.strerror or e}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(path, "<file>", str(path), f"not valid TOML: not UTF-8 ({e.reason} at byte {e.start})"
+                          ) from None
+    except ValueError as e:  # tomllib.TOMLDecodeError, and an integer beyond Python's digit limit
         raise ConfigError(path, "<file>", str(path), f"not valid TOML: {e}") from None
     return _build(raw, source=str(path), base_dir=path.resolve().parent)
 

@@ -6,35 +6,58 @@ import argparse
 import signal
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NoReturn
 
+from sitl_harness.options import (
+    MAX_PORT,
+    NON_NEGATIVE,
+    PORT,
+    PORT_OR_ZERO,
+    POSITIVE,
+    SEED,
+    T_MAX_S,
+    TEAM_SIZE,
+    image_file,
+    integer,
+    real,
+)
 from sitl_harness.sensors import OdometryNoise
 
 if TYPE_CHECKING:
     from sitl_harness.server import HarnessConfig
 
-__all__ = ["main"]
+__all__ = ["OptionError", "build_parser", "check_run_options", "main"]
+
+#: Camera image sides, px (the companion's ``camera.width_px`` and ``height_px`` range).
+_IMAGE_PX = integer(ge=16, le=8192)
 
 
-def _harness_config(args: argparse.Namespace) -> HarnessConfig | int:
-    """Options -> HarnessConfig, or exit code 2 after a clear message naming what is wrong."""
-    from companion.world import ScenarioError, load_scenario
+def _harness_config(args: argparse.Namespace) -> HarnessConfig:
+    """Options -> HarnessConfig.
+
+    Raises
+    ------
+    ValueError
+        Naming the option, or the scenario file and key, and the value (:class:`ScenarioError` is one).
+    """
+    from companion.world import load_scenario
     from sitl_harness.camera import CameraModel
     from sitl_harness.netem import net_config_from_args
     from sitl_harness.server import HarnessConfig
     from sitl_harness.sim import SimConfig
 
-    try:
-        scenario = load_scenario(Path(args.scenario))
-        scenario.starts_for(args.uavs)
-        params = _parse_params(args.param)
-        net = net_config_from_args(args, scenario)
-        if args.target is not None and args.target not in scenario.targets:
-            raise ValueError(f"--target {args.target}: the scenario's targets are {sorted(scenario.targets)}")
-    except (ScenarioError, ValueError) as err:
-        print(f"sitl-harness: {err}", file=sys.stderr)
-        return 2
+    scenario = load_scenario(Path(args.scenario))
+    scenario.starts_for(args.uavs)
+    for option in ("base_port", "camera_base_port", "relay_base_port", "mesh_base_port"):
+        if (base := getattr(args, option)) and base + args.uavs - 1 > MAX_PORT:
+            raise ValueError(f"--{option.replace('_', '-')} {base}: UAV {args.uavs - 1} would need port "
+                             f"{base + args.uavs - 1} (ports end at {MAX_PORT})")
+    params = _parse_params(args.param)
+    net = net_config_from_args(args, scenario, n_uavs=args.uavs)
+    if args.target is not None and args.target not in scenario.targets:
+        raise ValueError(f"--target {args.target}: the scenario's targets are {sorted(scenario.targets)}")
     noise = OdometryNoise(args.odom_init_sigma_m, args.odom_drift_sigma_m, args.odom_drift_yaw_sigma_deg)
     sim = SimConfig(physics=args.physics, odometry=noise, ranger_max_m=args.ranger_max_m,
                     ranger_noise_m=args.ranger_noise_m, params=params)
@@ -50,10 +73,19 @@ def _harness_config(args: argparse.Namespace) -> HarnessConfig | int:
     )
 
 
+def _checked_config(args: argparse.Namespace) -> HarnessConfig | int:
+    """:func:`_harness_config`, or exit code 2 after its message."""
+    try:
+        return _harness_config(args)
+    except ValueError as err:
+        print(f"sitl-harness: {err}", file=sys.stderr)
+        return 2
+
+
 def _serve(args: argparse.Namespace) -> int:
     from sitl_harness.server import Harness
 
-    config = _harness_config(args)
+    config = _checked_config(args)
     if isinstance(config, int):
         return config
     with Harness(config) as harness:
@@ -83,7 +115,7 @@ def _serve(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from sitl_harness.run import MissionSpec, print_summary, run_mission
 
-    config = _harness_config(args)
+    config = _checked_config(args)
     if isinstance(config, int):
         return config
     out = Path(args.out) if args.out else Path("logs") / f"run-{time.strftime('%Y%m%d-%H%M%S')}-seed{args.seed}"
@@ -123,7 +155,11 @@ def _map(args: argparse.Namespace) -> int:
     except ScenarioError as err:
         print(f"sitl-harness: {err}", file=sys.stderr)
         return 2
-    render_top_view(scenario, KnownMap(scenario), ExplorationGrid(scenario), Path(args.png))
+    try:
+        render_top_view(scenario, KnownMap(scenario), ExplorationGrid(scenario), args.png)
+    except OSError as err:
+        print(f"sitl-harness: --png {args.png}: {err}", file=sys.stderr)
+        return 2
     print(f"wrote {args.png}")
     return 0
 
@@ -133,32 +169,76 @@ def _world_options(s: argparse.ArgumentParser, clock: str, ports: int | None = N
     from sitl_harness.netem import add_net_arguments
 
     s.add_argument("--scenario", required=True, help="scenario file (TOML)")
-    s.add_argument("--uavs", type=int, default=3, help="team size (default 3)")
+    s.add_argument("--uavs", type=TEAM_SIZE, default=3, help="team size, 1 .. 255 (default 3)")
     s.add_argument("--clock", choices=("realtime", "lockstep"), default=clock)
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=SEED, default=0, help="seeds every noise stream, >= 0")
     s.add_argument("--target", default=None, help="lay only this target's tag on the floor (e.g. P1); default all")
-    s.add_argument("--base-port", type=int, default=14540 if ports is None else ports,
-                   help="UAV i's companion listens on this + i (0: free ports)")
-    s.add_argument("--gcs-port", type=int, default=14550 if ports is None else 0, help="GCS link port, 0 to disable")
+    s.add_argument("--base-port", type=PORT if ports is None else PORT_OR_ZERO,
+                   default=14540 if ports is None else ports,
+                   help="UAV i's companion listens on this + i" + ("" if ports is None else " (0: free ports)"))
+    s.add_argument("--gcs-port", type=PORT_OR_ZERO, default=14550 if ports is None else 0,
+                   help="GCS link port, 0 to disable")
     s.add_argument("--physics", choices=("jsbsim", "python"), default="jsbsim")
-    s.add_argument("--speed", type=float, default=1.0, help="realtime: sim seconds per wall second")
-    s.add_argument("--step-timeout-s", type=float, default=10.0 if ports is None else 60.0,
+    s.add_argument("--speed", type=POSITIVE, default=1.0, help="realtime: sim seconds per wall second")
+    s.add_argument("--step-timeout-s", type=POSITIVE, default=10.0 if ports is None else 60.0,
                    help="lockstep: drop a companion silent this long, wall s (a drop ends the seed's repeatability)")
-    s.add_argument("--join-timeout-s", type=float, default=60.0, help="lockstep: wait for a first commit")
-    s.add_argument("--odom-init-sigma-m", type=float, default=0.5)
-    s.add_argument("--odom-drift-sigma-m", type=float, default=0.2, help="per sqrt(s) of flight")
-    s.add_argument("--odom-drift-yaw-sigma-deg", type=float, default=5.0, help="per sqrt(s) of flight")
-    s.add_argument("--ranger-max-m", type=float, default=4.0)
-    s.add_argument("--ranger-noise-m", type=float, default=0.01)
-    s.add_argument("--camera-base-port", type=int, default=5600 if ports is None else 0,
+    s.add_argument("--join-timeout-s", type=POSITIVE, default=60.0, help="lockstep: wait for a first commit")
+    s.add_argument("--odom-init-sigma-m", type=NON_NEGATIVE, default=0.5)
+    s.add_argument("--odom-drift-sigma-m", type=NON_NEGATIVE, default=0.2, help="per sqrt(s) of flight")
+    s.add_argument("--odom-drift-yaw-sigma-deg", type=NON_NEGATIVE, default=5.0, help="per sqrt(s) of flight")
+    s.add_argument("--ranger-max-m", type=real(gt=0.0, le=100.0), default=4.0, help="0 .. 100 m, as the companion's")
+    s.add_argument("--ranger-noise-m", type=NON_NEGATIVE, default=0.01)
+    s.add_argument("--camera-base-port", type=PORT_OR_ZERO, default=5600 if ports is None else 0,
                    help="UAV i's camera on TCP this + i (serve: 0 turns them off; run: 0 picks free ports)")
-    s.add_argument("--camera-hz", type=float, default=10.0, help="camera rate, Hz of simulated time")
-    s.add_argument("--camera-width-px", type=int, default=640)
-    s.add_argument("--camera-height-px", type=int, default=480)
-    s.add_argument("--camera-hfov-deg", type=float, default=70.0)
+    s.add_argument("--camera-hz", type=real(gt=0.0, le=120.0), default=10.0,
+                   help="camera rate, Hz of simulated time (at most 120, as the companion's)")
+    s.add_argument("--camera-width-px", type=_IMAGE_PX, default=640)
+    s.add_argument("--camera-height-px", type=_IMAGE_PX, default=480)
+    s.add_argument("--camera-hfov-deg", type=real(gt=1.0, lt=179.0), default=70.0)
     s.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="PX4 parameter override, e.g. COM_OF_LOSS_T=0.5 (repeatable)")
     add_net_arguments(s, free_ports=ports is not None)
+
+
+def _run_options(r: argparse.ArgumentParser) -> None:
+    """The options of `run` (and of every mission of a campaign)."""
+    _world_options(r, clock="lockstep", ports=0)
+    r.add_argument("--strategy", choices=("independent", "divided", "informed"), default="informed")
+    r.add_argument("--reward", choices=("A", "B"), default="B", help="the paper's reward option")
+    r.add_argument("--t-max-s", type=T_MAX_S, default=600.0, help="mission time limit t_max, s (at least 1)")
+    r.add_argument("--policy", choices=("lawnmower", "abt"), default="abt", help="the companions' planner.policy")
+    r.add_argument("--out", default=None, help="folder for summary.json and the logs (default logs/run-<time>-seed<N>)")
+    r.set_defaults(func=_run, target="P1")
+
+
+class _RaisingParser(argparse.ArgumentParser):
+    """An argument parser that raises :class:`OptionError` where argparse would print the usage and exit 2."""
+
+    def error(self, message: str) -> NoReturn:
+        raise OptionError(message)
+
+
+class OptionError(ValueError):
+    """A mission option that argparse refused, in its words (``argument --t-max-s: '-5': must be >= 1``)."""
+
+
+def check_run_options(argv: Sequence[str]) -> None:
+    """Check the options of one `sitl-harness run` as the mission would, without starting anything.
+
+    Parameters
+    ----------
+    argv : sequence of str
+        The options after ``run``.
+
+    Raises
+    ------
+    ValueError
+        Naming the option, or the scenario file and key, and the value: :class:`OptionError` for what
+        argparse refuses, :class:`companion.world.ScenarioError` for the scenario.
+    """
+    r = _RaisingParser(prog="sitl-harness run")
+    _run_options(r)
+    _harness_config(r.parse_args(list(argv)))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -167,20 +247,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("serve", help="run the simulated team behind PX4-like MAVLink endpoints")
     _world_options(s, clock="realtime")
-    s.add_argument("--duration-s", type=float, default=0.0, help="stop after this simulated time (0: never)")
+    s.add_argument("--duration-s", type=NON_NEGATIVE, default=0.0, help="stop after this simulated time (0: never)")
     s.add_argument("--log-dir", default=None, help="write the ground-truth MCAP here")
     s.set_defaults(func=_serve)
-    r = sub.add_parser("run", help="fly one mission: the harness plus one companion process per UAV")
-    _world_options(r, clock="lockstep", ports=0)
-    r.add_argument("--strategy", choices=("independent", "divided", "informed"), default="informed")
-    r.add_argument("--reward", choices=("A", "B"), default="B", help="the paper's reward option")
-    r.add_argument("--t-max-s", type=float, default=600.0, help="mission time limit t_max, s")
-    r.add_argument("--policy", choices=("lawnmower", "abt"), default="abt", help="the companions' planner.policy")
-    r.add_argument("--out", default=None, help="folder for summary.json and the logs (default logs/run-<time>-seed<N>)")
-    r.set_defaults(func=_run, target="P1")
+    _run_options(sub.add_parser("run", help="fly one mission: the harness plus one companion process per UAV"))
     m = sub.add_parser("map", help="render a scenario's top view to PNG")
     m.add_argument("scenario")
-    m.add_argument("--png", required=True)
+    m.add_argument("--png", required=True, type=image_file, help="the image to write (.png, .jpg ...)")
     m.set_defaults(func=_map)
     from sitl_harness.campaign import add_campaign_parser
 

@@ -79,6 +79,7 @@ import numpy as np
 
 from companion.world import KnownMap, Scenario
 from companion.world.scenario import NetworkSpec, NetworkSpecError, Partition
+from sitl_harness.options import PORT, PORT_OR_ZERO
 
 __all__ = [
     "DROP_REASONS",
@@ -517,10 +518,11 @@ def add_net_arguments(parser: argparse.ArgumentParser, free_ports: bool = False)
     With ``free_ports`` (``sitl-harness run``) the relay is always on and a port 0 means a free one.
     """
     g = parser.add_argument_group("mesh network emulator (override the scenario's [network] table)")
-    g.add_argument("--relay-base-port", type=int, default=0, metavar="PORT",
+    g.add_argument("--relay-base-port", type=PORT_OR_ZERO, default=0, metavar="PORT",
                    help="relay UAV i's mesh datagrams from UDP this + i (companion i's mesh peer); 0: "
                    + ("free ports" if free_ports else "no relay"))
-    g.add_argument("--mesh-base-port", type=int, default=0 if free_ports else 15000, metavar="PORT",
+    g.add_argument("--mesh-base-port", type=PORT_OR_ZERO if free_ports else PORT, default=0 if free_ports else 15000,
+                   metavar="PORT",
                    help="companion i listens for mesh datagrams on UDP this + i (default "
                    + ("free ports)" if free_ports else "15000)"))
     for key, kind, metavar, text in _SCALAR_OPTIONS:
@@ -531,8 +533,18 @@ def add_net_arguments(parser: argparse.ArgumentParser, free_ports: bool = False)
                    help="links between groups down, e.g. 30:40:0,1/2 (repeatable); a UAV in no group is cut off")
 
 
-def net_config_from_args(args: argparse.Namespace, scenario: Scenario) -> NetworkSpec | None:
+def net_config_from_args(args: argparse.Namespace, scenario: Scenario, n_uavs: int | None = None
+                         ) -> NetworkSpec | None:
     """The scenario's ``[network]`` with the options given on the command line applied over it.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed by a parser with :func:`add_net_arguments`.
+    scenario : Scenario
+    n_uavs : int, optional
+        The team size: a ``--net-partition`` naming a UAV beyond it is an error (the scenario's own
+        partitions may name more UAVs than a small team has).
 
     Returns
     -------
@@ -542,7 +554,7 @@ def net_config_from_args(args: argparse.Namespace, scenario: Scenario) -> Networ
     Raises
     ------
     ValueError
-        For a value out of range, naming the option.
+        For a value out of range, or a partition naming a UAV beyond ``n_uavs``, naming the option.
     """
     given: dict[str, Any] = {key: getattr(args, "net_" + key) for key, _, _, _ in _SCALAR_OPTIONS
                              if getattr(args, "net_" + key) is not None}
@@ -550,6 +562,11 @@ def net_config_from_args(args: argparse.Namespace, scenario: Scenario) -> Networ
         given["blackouts"] = tuple(args.net_blackout)
     if args.net_partition is not None:
         given["partitions"] = tuple(args.net_partition)
+        for part in args.net_partition:
+            if n_uavs is not None and (beyond := [u for g in part.groups for u in g if u >= n_uavs]):
+                groups = "/".join(",".join(map(str, g)) for g in part.groups)
+                raise ValueError(f"--net-partition {part.t_start_s:g}:{part.t_end_s:g}:{groups}: the team has no "
+                                 f"UAV {beyond[0]} (--uavs {n_uavs}: UAVs 0 .. {n_uavs - 1})")
     if not given:
         return scenario.network
     try:

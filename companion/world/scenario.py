@@ -84,7 +84,18 @@ TAG36H11_COUNT = 587
 START_OBSTACLE_MIN_M = 0.15
 #: Two starts closer than this (3-D distance) are rejected by the loader.
 START_SEPARATION_MIN_M = 0.6
+#: Most voxels a scenario's known map may have (scenario two: 10.5 million at 0.05 m; the harness's clearance field
+#: takes about 14 bytes a voxel, so this bound is about 1.4 GB).
+MAX_VOXELS = 100_000_000
 _EPS = 1e-9
+
+
+def _finite(x: float) -> bool:
+    """Whether a TOML number is finite as a float (an integer of 309 digits or more overflows)."""
+    try:
+        return math.isfinite(x)
+    except OverflowError:
+        return False
 
 
 class ScenarioError(FileKeyError):
@@ -530,7 +541,7 @@ class _Reader:
             raise self.fail(key, None, "missing required key")
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise self.fail(key, v, f"expected a number, got {type(v).__name__}")
-        if not math.isfinite(v):
+        if not _finite(v):
             raise self.fail(key, v, "must be finite")
         if positive and v <= 0:
             raise self.fail(key, v, "must be > 0")
@@ -556,7 +567,7 @@ class _Reader:
         if not isinstance(v, list) or len(v) not in lengths:
             raise self.fail(key, v, f"expected an array of {want} numbers")
         for x in v:
-            if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+            if isinstance(x, bool) or not isinstance(x, int | float) or not _finite(x):
                 raise self.fail(key, v, f"expected an array of {want} finite numbers")
             if positive and x <= 0:
                 raise self.fail(key, v, "every component must be > 0")
@@ -645,6 +656,17 @@ def _footprint_box(name: str, kind: str, center: tuple[float, ...], size: tuple[
     return Box(name, (cx - sx / 2, cy - sy / 2, 0.0), (cx + sx / 2, cy + sy / 2, h), kind)
 
 
+def _check_voxel_count(r: _Reader, hall: Hall, voxel_m: float) -> None:
+    """The known map's grid, shaped as :class:`companion.world.KnownMap` shapes it, within :data:`MAX_VOXELS`."""
+    extent_m = (hall.width_m, hall.depth_m, hall.ceiling_m)
+    shape = [math.ceil(e / voxel_m - 1e-9) for e in extent_m]
+    if math.prod(shape) > MAX_VOXELS:
+        smallest_m = math.ceil(1000.0 * (math.prod(extent_m) / MAX_VOXELS) ** (1.0 / 3.0)) / 1000.0
+        raise r.fail("grid.voxel_m", voxel_m, f"the known map would have {' x '.join(map(str, shape))} = "
+                     f"{math.prod(shape):.3g} voxels, more than {MAX_VOXELS:,}: this hall needs "
+                     f"grid.voxel_m >= {smallest_m:g}")
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Load and validate a scenario file.
 
@@ -672,7 +694,14 @@ def load_scenario(path: str | Path) -> Scenario:
             doc = tomllib.load(fh)
     except FileNotFoundError as exc:
         raise ScenarioError(source, "<file>", str(source), "file not found") from exc
-    except tomllib.TOMLDecodeError as exc:
+    except IsADirectoryError as exc:
+        raise ScenarioError(source, "<file>", str(source), "a folder, not a scenario file") from exc
+    except OSError as exc:
+        raise ScenarioError(source, "<file>", str(source), f"cannot read it: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(source, "<toml>", f"{exc.reason} at byte {exc.start}", "not valid TOML: not UTF-8"
+                            ) from exc
+    except ValueError as exc:  # tomllib.TOMLDecodeError, and an integer beyond Python's digit limit
         raise ScenarioError(source, "<toml>", str(exc), "not valid TOML") from exc
 
     r.keys(
@@ -709,6 +738,7 @@ def load_scenario(path: str | Path) -> Scenario:
         voxel = r.number(gt, "voxel_m", "grid", default=0.05, positive=True)
         if voxel > cell:
             raise r.fail("grid.voxel_m", voxel, f"must not exceed grid.cell_size_m = {cell}")
+    _check_voxel_count(r, hall, voxel)
 
     boxes: list[Box] = []
     names: dict[str, str] = {}
