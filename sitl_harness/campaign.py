@@ -60,6 +60,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from sitl_harness.options import COUNT, POSITIVE, SEED, T_MAX_S
+
 __all__ = [
     "STRATEGIES",
     "CampaignConfig",
@@ -227,8 +229,12 @@ class MissionSpec:
     def argv(self) -> list[str]:
         """The mission's command line."""
         command = list(self.command) if self.command else [sys.executable, "-m", "sitl_harness.cli", "run"]
+        return [*command, *self.run_options()]
+
+    def run_options(self) -> list[str]:
+        """The mission's options (those of `sitl-harness run`)."""
         c = self.config
-        return [*command, "--scenario", self.scenario_path, "--uavs", str(c.uavs), "--strategy", c.strategy,
+        return ["--scenario", self.scenario_path, "--uavs", str(c.uavs), "--strategy", c.strategy,
                 "--reward", c.reward, "--target", c.target, "--seed", str(self.seed), "--out", self.out_dir,
                 *self.mission_options]
 
@@ -334,9 +340,11 @@ def plan(config: CampaignConfig) -> list[MissionSpec]:
     Raises
     ------
     CampaignError
-        On an empty or invalid grid, a target that no scenario has, or two scenarios with the same label.
+        On an empty or invalid grid, a target that no scenario has, two scenarios with the same label, or
+        options that a configuration's missions would refuse (:func:`sitl_harness.cli.check_run_options`).
     """
     from companion.world import ScenarioError, load_scenario
+    from sitl_harness.cli import check_run_options
 
     g = config.grid
     if g.runs < 1:
@@ -376,8 +384,14 @@ def plan(config: CampaignConfig) -> list[MissionSpec]:
             for target in targets:
                 c = Configuration(label, uavs, strategy, reward, target)
                 run_id = f"{label}-u{uavs}-{strategy}-{reward}-{target}-r{k:02d}"
-                specs.append(MissionSpec(run_id, c, str(path), k, g.base_seed + k, str(out / "runs" / run_id),
-                                         options, timeout_s, config.command))
+                spec = MissionSpec(run_id, c, str(path), k, g.base_seed + k, str(out / "runs" / run_id), options,
+                                   timeout_s, config.command)
+                if k == 0:  # every configuration's options, as its missions will parse them, before any starts
+                    try:
+                        check_run_options(spec.run_options())
+                    except ValueError as err:
+                        raise CampaignError(f"mission {run_id}: {err}") from err
+                specs.append(spec)
     return specs
 
 
@@ -918,7 +932,13 @@ def _check_resume(config: CampaignConfig) -> None:
     path = config.out / "campaign.json"
     options = config.mission_options()
     if path.exists():
-        recorded = json.loads(path.read_text())
+        try:
+            recorded = json.loads(path.read_text())
+        except (OSError, ValueError) as err:  # ValueError: not JSON, or not UTF-8
+            raise CampaignError(f"{path}: not a campaign's record ({err}): use another --out") from err
+        if not isinstance(recorded, dict):
+            raise CampaignError(f"{path}: not a campaign's record (a JSON {type(recorded).__name__}, not an "
+                                f"object): use another --out")
         if diff := [k for k in options if recorded.get(k) != options[k]]:
             k = diff[0]
             raise CampaignError(f"{config.out} holds a campaign run with {k} = {recorded.get(k)!r}, not "
@@ -964,13 +984,19 @@ def run_campaign(config: CampaignConfig, progress: IO[str] | None = None) -> Cam
     Raises
     ------
     CampaignError
-        When the campaign cannot start (see :func:`plan`, and a resumed folder with other mission options).
+        When the campaign cannot start (see :func:`plan`; an ``out`` that is not a folder; a resumed folder
+        with other mission options, or whose ``campaign.json`` is not a campaign's record).
     """
     stream = progress if progress is not None else sys.stderr
     if config.workers < 1:
         raise CampaignError(f"--workers {config.workers}: at least one is needed")
     specs = plan(config)
-    config.out.mkdir(parents=True, exist_ok=True)
+    if config.out.exists() and not config.out.is_dir():
+        raise CampaignError(f"--out {config.out}: a file, not a folder")
+    try:
+        config.out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise CampaignError(f"--out {config.out}: {err.strerror or err}") from err
     _check_resume(config)
     results = ResultsFile(config.out / "results.csv")
     recorded = results.rows()
@@ -1080,14 +1106,14 @@ def add_campaign_parser(subparsers: argparse._SubParsersAction) -> argparse.Argu
     c.add_argument("--strategy", default="informed", help=f"comma-separated, of {', '.join(STRATEGIES)}")
     c.add_argument("--reward", default="B", help="reward options, comma-separated, of A, B (default B)")
     c.add_argument("--target", default="P1", help="targets, comma-separated; each scenario flies those it has")
-    c.add_argument("--runs", type=int, default=40, help="runs per configuration (default 40)")
-    c.add_argument("--seed", type=int, default=0, help="base seed: run k flies seed + k in every configuration")
-    c.add_argument("--workers", type=int, default=2, help="missions at once on this machine (default 2)")
+    c.add_argument("--runs", type=COUNT, default=40, help="runs per configuration (default 40)")
+    c.add_argument("--seed", type=SEED, default=0, help="base seed: run k flies seed + k in every configuration")
+    c.add_argument("--workers", type=COUNT, default=2, help="missions at once on this machine (default 2)")
     c.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="run on this Dask scheduler, e.g. tcp://HOST:8786 (needs the dask extra)")
     c.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
-    c.add_argument("--t-max-s", type=float, default=600.0, help="mission time limit t_max, s (default 600)")
-    c.add_argument("--timeout-s", type=float, default=None,
+    c.add_argument("--t-max-s", type=T_MAX_S, default=600.0, help="mission time limit t_max, s (default 600)")
+    c.add_argument("--timeout-s", type=POSITIVE, default=None,
                    help="kill a mission after this wall time, s (default 2 t_max + 120)")
     c.add_argument("--retry-failed", action="store_true", help="redo runs recorded as failed or timeout")
     c.add_argument("--out", required=True, help="campaign folder; the same folder resumes a campaign")
