@@ -57,12 +57,20 @@ usage: $(basename "$0") [options]
   --uninstall       remove what was installed; keep /etc/$APP, /var/lib/$APP and the user
   --purge           with --uninstall: remove those too
   -h, --help        this text
+
+exit status: 0 done, 1 failed, 2 bad options (nothing changed)
 EOF
 }
 
 die() {
     echo "install.sh: $*" >&2
     exit 1
+}
+
+# bad_option MESSAGE: a bad command line (exit 2, nothing changed)
+bad_option() {
+    echo "install.sh: $*" >&2
+    exit 2
 }
 
 while (($#)); do
@@ -77,12 +85,17 @@ while (($#)); do
         --python) PYTHON="${2:?--python needs an interpreter}"; shift 2 ;;
         --pip-args) PIP_ARGS="${2?--pip-args needs a value}"; shift 2 ;;
         -h | --help) usage; exit 0 ;;
-        *) usage >&2; die "unknown option $1" ;;
+        *) usage >&2; bad_option "unknown option $1" ;;
     esac
 done
 
-[[ -z "$UAV" || "$UAV" =~ ^[0-9]+$ && "$UAV" -le 254 ]] || die "--uav must be 0 .. 254, got $UAV"
-((PURGE == 0 || UNINSTALL == 1)) || die "--purge goes with --uninstall"
+# decimal digits without a leading zero: bash would read 010 as octal 8, and TOML refuses index = 010
+[[ -z "$UAV" || "$UAV" =~ ^(0|[1-9][0-9]{0,2})$ && "$UAV" -le 254 ]] ||
+    bad_option "--uav must be 0 .. 254 in decimal without leading zeros, got $UAV"
+((PURGE == 0 || UNINSTALL == 1)) || bad_option "--purge goes with --uninstall"
+existing="$ROOT"  # the folder DIR is, or the one it would be made in
+while [[ ! -e "$existing" ]]; do existing="$(dirname "$existing")"; done
+[[ -d "$existing" ]] || bad_option "--root $ROOT: $existing is not a folder"
 if [[ "$ROOT" != / ]]; then
     ((DRY_RUN)) || mkdir -p "$ROOT" || die "cannot create --root $ROOT"
     [[ "$ROOT" == /* ]] || ROOT="$PWD/$ROOT"
@@ -146,7 +159,6 @@ install_package() {
     local py="$VENV/bin/python" pkg="$WHEEL"
     # shellcheck disable=SC2086  # PIP_ARGS is a list of words
     if [[ -z "$pkg" ]]; then
-        [[ -f "$SOURCE/pyproject.toml" ]] || die "--source $SOURCE: no pyproject.toml"
         if ((DRY_RUN)); then
             BUILD_DIR="<temporary folder>"
         else
@@ -165,7 +177,8 @@ install_package() {
 }
 
 do_install() {
-    [[ -z "$WHEEL" || -f "$WHEEL" ]] || die "--wheel $WHEEL: no such file"
+    [[ -z "$WHEEL" || -f "$WHEEL" ]] || bad_option "--wheel $WHEEL: no such file"
+    [[ -n "$WHEEL" || -f "$SOURCE/pyproject.toml" ]] || bad_option "--source $SOURCE: no pyproject.toml"
     if [[ -n "$WHEEL" ]]; then WHEEL="$(cd "$(dirname "$WHEEL")" && pwd)/$(basename "$WHEEL")"; fi
     command -v "$PYTHON" >/dev/null || die "no $PYTHON (give --python)"
     "$PYTHON" -c 'import sys; sys.exit(sys.version_info < (3, 11))' ||
