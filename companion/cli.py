@@ -34,7 +34,10 @@ def _run(args: argparse.Namespace) -> int:
     notifier = ServiceNotifier()  # systemd readiness and watchdog; a no-op from a shell
     try:
         mission = Mission(config, notifier=notifier)
-    except (ConfigError, ValueError) as err:
+    except ConfigError as err:  # names the file itself
+        print(f"companion: {err}", file=sys.stderr)
+        return 2
+    except ValueError as err:
         print(f"companion: {args.config}: {err}", file=sys.stderr)
         return 2
 

@@ -466,6 +466,8 @@ class CompanionConfig:
         """
         from companion.world.scenario import load_scenario
 
+        if self.scenario.path.is_dir():
+            raise ConfigError(self.source, "scenario.path", str(self.scenario.path), "a folder, not a scenario file")
         if not self.scenario.path.is_file():
             raise ConfigError(self.source, "scenario.path", str(self.scenario.path), "no such file")
         return load_scenario(self.scenario.path)

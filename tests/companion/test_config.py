@@ -112,6 +112,8 @@ def test_types_convert(tmp_path: Path) -> None:
         ("[uav]\nindex = true\n", "uav.index", "True", "must be int"),
         ('[mission]\nd_c_m = [0.3, "x", 0.3]\n', "mission.d_c_m", "[0.3, 'x', 0.3]", "must be list[float]"),
         ("[mission]\ntarget_tag_ids = 3\n", "mission.target_tag_ids", "3", "must be list[int]"),
+        ("[mission]\nt_max_s = " + "9" * 401 + "\n", "mission.t_max_s", "9" * 401, "must be a finite float"),
+        ("[mission]\nt_max_s = nan\n", "mission.t_max_s", "nan", "must be a finite float"),
         # out of range
         ("[mission]\nt_f_s = -1.0\n", "mission.t_f_s", "-1.0", "must be > 0"),
         ("[uav]\nindex = -1\n", "uav.index", "-1", "must be >= 0"),
@@ -135,6 +137,8 @@ def test_types_convert(tmp_path: Path) -> None:
         ('[mesh]\npeers = ["10.0.0.2"]\n', "mesh.peers[0]", "'10.0.0.2'", "host:port"),
         ("[mesh]\nenabled = true\n", "mesh.key_file", "None", "required when mesh.enabled"),
         ('[uav]\nname = "uav 0"\n', "uav.name", "'uav 0'", "letters, digits"),
+        ('[scenario]\npath = "~no-such-user/x"\n', "scenario.path", "'~no-such-user/x'", "no such user"),
+        ('[mesh]\nkey_file = "~no-such-user/k"\n', "mesh.key_file", "'~no-such-user/k'", "no such user"),
     ],
 )
 def test_errors_name_file_key_value(tmp_path: Path, text: str, key: str, value: str, problem: str) -> None:
@@ -163,6 +167,30 @@ def test_unparsable_and_missing_files(tmp_path: Path) -> None:
     cfg = load_config(write(tmp_path, '[scenario]\npath = "missing.toml"\n'))
     with pytest.raises(ConfigError, match=r"scenario\.path"):
         cfg.load_scenario()
+
+
+@pytest.mark.parametrize(("content", "problem"), [
+    (None, "a folder, not a configuration file"),
+    (b'[uav]\nname = "\xff"\n', "not valid TOML: not UTF-8"),
+    (b"[mission]\nseed = " + b"1" * 5000 + b"\n", "not valid TOML: Exceeds the limit"),
+], ids=["folder", "not UTF-8", "5000 digits"])
+def test_unreadable_files_name_the_file(tmp_path: Path, content: bytes | None, problem: str) -> None:
+    path = tmp_path / "c.toml"
+    if content is None:
+        path.mkdir()
+    else:
+        path.write_bytes(content)
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    assert str(info.value).startswith(f"{path}: <file> = {str(path)!r}: ") and problem in str(info.value)
+
+
+def test_log_dir_must_be_a_folder(tmp_path: Path) -> None:
+    afile = write(tmp_path, "", "afile")
+    for value, problem in ((afile, "a file, not a folder"), (afile / "sub", f"{afile} is a file, not a folder")):
+        with pytest.raises(ConfigError, match=f"log.dir = '{value}': {problem}"):
+            load_config(write(tmp_path, f'[log]\ndir = "{value}"\n'))
+    assert load_config(write(tmp_path, f'[log]\ndir = "{tmp_path / "new" / "logs"}"\n')).log.dir.parent.name == "new"
 
 
 def test_with_overrides(tmp_path: Path) -> None:
