@@ -12,7 +12,7 @@ the floor). Its schema, every key checked (unknown keys are errors)::
 
     [grid]                                 # optional
     cell_size_m = 1.0                      # exploration cell edge (default 1.0)
-    voxel_m = 0.05                         # known-map voxel edge (default 0.05)
+    voxel_m = 0.05                         # known-map voxel edge (default 0.05; at most MAX_VOXELS voxels)
 
     [[walls]]                              # optional, axis-aligned segments
     name, start_m = [x, y], end_m = [x, y], thickness_m, height_m (default: ceiling)
@@ -685,7 +685,8 @@ def load_scenario(path: str | Path) -> Scenario:
     ScenarioError
         On unreadable TOML, unknown / missing / mistyped keys, non-positive sizes, starts or
         targets outside the hall or inside (starts: within 0.15 m of) an obstacle, starts closer
-        than 0.6 m to each other, duplicate target names or tag ids, malformed walls or doors.
+        than 0.6 m to each other, duplicate target names or tag ids, malformed walls or doors, a known
+        map of more than :data:`MAX_VOXELS` voxels; and on a folder or a file that is not UTF-8.
     """
     source = Path(path)
     r = _Reader(source)

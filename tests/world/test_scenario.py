@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from companion.world import ExplorationGrid, KnownMap, Scenario, ScenarioError, load_scenario
+from companion.world.scenario import MAX_VOXELS
 from tests.world.conftest import to_toml
 
 PAPER = {
@@ -238,6 +239,14 @@ BAD_CASES = [
     ("furniture above ceiling", _mut(("furniture", 0, "height_m"), 4.0), "furniture.sofa.height_m", "4.0"),
     ("no starts", _mut(("starts",), []), "starts", "[]"),
     ("unsupported tag family", _mut(("tag_family",), "tag25h9"), "tag_family", "'tag25h9'"),
+    ("a number of 401 digits", _mut(("hall", "x_max_m"), int("9" * 401)), "hall.x_max_m", "9" * 401),
+    (
+        "a coordinate of 401 digits",
+        _mut(("targets", 0, "position_m"), [int("9" * 401), 4.0]),
+        "targets.P1.position_m",
+        "9" * 401,
+    ),
+    ("a grid of 1.4e14 voxels", _mut(("grid", "voxel_m"), 0.0001), "grid.voxel_m", "0.0001"),
 ]
 
 
@@ -260,6 +269,26 @@ def test_invalid_toml_and_missing_file(tmp_path: Path) -> None:
         load_scenario(path)
     with pytest.raises(ScenarioError, match="file not found"):
         load_scenario(tmp_path / "nope.toml")
+    with pytest.raises(ScenarioError, match=f"{tmp_path}: <file> = '{tmp_path}': a folder, not a scenario file"):
+        load_scenario(tmp_path)
+    path.write_bytes(b'name = "\xff"\n')
+    with pytest.raises(ScenarioError, match=r"broken\.toml: <toml> = 'invalid start byte at byte 8': not valid TOML"):
+        load_scenario(path)
+    path.write_text("name = " + "1" * 5000 + "\n")
+    with pytest.raises(ScenarioError, match=r"broken\.toml: <toml> = 'Exceeds the limit .*': not valid TOML"):
+        load_scenario(path)
+
+
+def test_the_known_map_is_bounded_and_the_error_says_what_fits(tmp_path: Path) -> None:
+    path = _write(tmp_path, _mut(("grid", "voxel_m"), 0.0001))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert "60000 x 80000 x 30000 = 1.44e+14 voxels, more than 100,000,000" in str(info.value)
+    smallest = float(str(info.value).rsplit(">= ", 1)[1])
+    assert smallest == 0.012  # (6 x 8 x 3 m^3 / 1e8)^(1/3) = 0.0113 m, rounded up to the millimetre
+    fits = load_scenario(_write(tmp_path, _mut(("grid", "voxel_m"), smallest)))
+    assert math.prod(math.ceil(e / smallest - 1e-9) for e in (6.0, 8.0, 3.0)) <= MAX_VOXELS
+    assert fits.voxel_m == smallest
 
 
 # ------------------------------------------------------------------------------------------
