@@ -166,6 +166,37 @@ def test_invalid_grids_are_refused(tmp_path: Path, grid: dict[str, object], mess
         plan(config(tmp_path, fake(), **grid))
 
 
+@pytest.mark.parametrize(("change", "message"), [
+    ({"mission_args": ("--net-loss", "2")}, "mission s1-u3-informed-B-P1-r00: --net-loss 2.0: must be a probability"),
+    ({"mission_args": ("--camera-hz", "0")}, r"argument --camera-hz: '0': must be > 0"),
+    ({"mission_args": ("--net-partition", "0:1:0/3")}, "the team has no UAV 3"),
+    ({"mission_args": ("--frobnicate",)}, "unrecognized arguments: --frobnicate"),
+    ({"t_max_s": -5.0}, r"argument --t-max-s: '-5': must be >= 1"),
+    ({"grid": Grid(scenarios=(SCENARIO_ONE,), uavs=(3, 40), strategies=("informed",), rewards=("B",),
+                   targets=("P1",), runs=2)}, "mission s1-u40-informed-B-P1-r00: .*starts_for"),
+])
+def test_mission_options_are_checked_before_any_mission_starts(tmp_path: Path, change: dict[str, object],
+                                                               message: str) -> None:
+    cfg = CampaignConfig(**{**config(tmp_path, fake()).__dict__, **change})
+    with pytest.raises(CampaignError, match=message):
+        run_campaign(cfg, progress=io.StringIO())
+    assert not cfg.out.exists()  # no mission started, nothing written
+
+
+def test_an_out_that_is_not_a_campaign_folder_is_refused(tmp_path: Path) -> None:
+    cfg = config(tmp_path, fake(), runs=1)
+    cfg.out.write_text("")
+    with pytest.raises(CampaignError, match="a file, not a folder"):
+        run_campaign(cfg, progress=io.StringIO())
+    cfg.out.unlink()
+    cfg.out.mkdir()
+    for record in ("", "[]", "\xff"):
+        (cfg.out / "campaign.json").write_text(record, encoding="latin-1")
+        with pytest.raises(CampaignError, match=r"campaign\.json: not a campaign's record"):
+            run_campaign(cfg, progress=io.StringIO())
+    assert [p.name for p in cfg.out.iterdir()] == ["campaign.json"]
+
+
 def test_worker_call_is_picklable_for_dask(tmp_path: Path) -> None:
     spec = plan(config(tmp_path, fake()))[0]
     fn, back = pickle.loads(pickle.dumps((run_mission, spec)))

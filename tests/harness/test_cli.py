@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import cv2
+import pytest
 
 from tests.conftest import ROOT, SCENARIO_ONE
 
@@ -43,3 +44,105 @@ def test_map_renders_a_png(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     img = cv2.imread(str(out))
     assert img is not None and img.shape[0] > 300 and img.shape[1] > 300
+
+
+# ---------------------------------------------------------------------------------------------------------
+# bad input (issue 14): one line naming the option (or the file and key) and the value, exit 2, nothing
+# started, nothing written, no traceback
+
+S1 = str(SCENARIO_ONE)
+SERVE = ("serve", "--scenario", S1, "--gcs-port", "0", "--camera-base-port", "0")
+BAD_INPUTS = [
+    # (id, command line ({tmp}: the test's folder), what the last line of stderr says)
+    ("serve scenario folder", ("serve", "--scenario", "{tmp}/folder"),
+     "sitl-harness: {tmp}/folder: <file> = '{tmp}/folder': a folder, not a scenario file"),
+    ("run scenario folder", ("run", "--scenario", "{tmp}/folder", "--out", "{tmp}/out"),
+     "sitl-harness: {tmp}/folder: <file> = '{tmp}/folder': a folder, not a scenario file"),
+    ("campaign scenario folder", ("campaign", "--scenario", "{tmp}/folder", "--out", "{tmp}/out"),
+     "sitl-harness campaign: {tmp}/folder: <file> = '{tmp}/folder': a folder, not a scenario file"),
+    ("map voxel 0.0001", ("map", "{tmp}/tiny.toml", "--png", "{tmp}/out.png"),
+     "sitl-harness: {tmp}/tiny.toml: grid.voxel_m = 0.0001: the known map would have 120000 x 130000 x 30000 = "
+     "4.68e+14 voxels, more than 100,000,000: this hall needs grid.voxel_m >= 0.017"),
+    ("map png folder", ("map", S1, "--png", "{tmp}/folder"),
+     "sitl-harness map: error: argument --png: '{tmp}/folder': a folder, not an image file"),
+    ("map png no extension", ("map", S1, "--png", "{tmp}/out"),
+     "sitl-harness map: error: argument --png: '{tmp}/out': not an image file name (give an extension such as .png)"),
+    ("map png under a file", ("map", S1, "--png", "{tmp}/afile/out.png"),
+     "sitl-harness map: error: argument --png: '{tmp}/afile/out.png': {tmp}/afile is a file, not a folder"),
+    ("serve seed -1", (*SERVE, "--seed", "-1"), "sitl-harness serve: error: argument --seed: '-1': must be >= 0"),
+    ("serve speed 0", (*SERVE, "--speed", "0"), "sitl-harness serve: error: argument --speed: '0': must be > 0"),
+    ("serve speed -1", (*SERVE, "--speed", "-1"), "sitl-harness serve: error: argument --speed: '-1': must be > 0"),
+    ("serve speed nan", (*SERVE, "--speed", "nan"),
+     "sitl-harness serve: error: argument --speed: 'nan': must be a finite number"),
+    ("serve camera-hz 0", (*SERVE, "--camera-hz", "0"),
+     "sitl-harness serve: error: argument --camera-hz: '0': must be > 0"),
+    ("serve ranger-max-m -1", (*SERVE, "--ranger-max-m", "-1"),
+     "sitl-harness serve: error: argument --ranger-max-m: '-1': must be > 0"),
+    ("serve duration-s -1", (*SERVE, "--duration-s", "-1"),
+     "sitl-harness serve: error: argument --duration-s: '-1': must be >= 0"),
+    ("serve odom-init-sigma-m -1", (*SERVE, "--odom-init-sigma-m", "-1"),
+     "sitl-harness serve: error: argument --odom-init-sigma-m: '-1': must be >= 0"),
+    ("serve uavs 0", (*SERVE, "--uavs", "0"), "sitl-harness serve: error: argument --uavs: '0': must be >= 1"),
+    ("serve base-port 0", (*SERVE, "--base-port", "0"),
+     "sitl-harness serve: error: argument --base-port: '0': must be >= 1"),
+    ("serve base-port 65535", (*SERVE, "--base-port", "65535"),
+     "sitl-harness: --base-port 65535: UAV 2 would need port 65537 (ports end at 65535)"),
+    ("serve mesh-base-port 0", (*SERVE, "--mesh-base-port", "0"),
+     "sitl-harness serve: error: argument --mesh-base-port: '0': must be >= 1"),
+    ("serve partition beyond the team", (*SERVE, "--net-partition", "0:10:0,1/7"),
+     "sitl-harness: --net-partition 0:10:0,1/7: the team has no UAV 7 (--uavs 3: UAVs 0 .. 2)"),
+    ("run t-max-s -5", ("run", "--scenario", S1, "--t-max-s", "-5", "--out", "{tmp}/out"),
+     "sitl-harness run: error: argument --t-max-s: '-5': must be >= 1"),
+    ("campaign t-max-s -5", ("campaign", "--scenario", S1, "--t-max-s", "-5", "--out", "{tmp}/out"),
+     "sitl-harness campaign: error: argument --t-max-s: '-5': must be >= 1"),
+    ("campaign runs 0", ("campaign", "--scenario", S1, "--runs", "0", "--out", "{tmp}/out"),
+     "sitl-harness campaign: error: argument --runs: '0': must be >= 1"),
+    ("campaign -- net-loss 2", ("campaign", "--scenario", S1, "--out", "{tmp}/out", "--", "--net-loss", "2"),
+     "sitl-harness campaign: mission s1-u3-informed-B-P1-r00: --net-loss 2.0: must be a probability within 0 .. 1"),
+    ("campaign -- speed 0", ("campaign", "--scenario", S1, "--out", "{tmp}/out", "--", "--speed", "0"),
+     "sitl-harness campaign: mission s1-u3-informed-B-P1-r00: argument --speed: '0': must be > 0"),
+    ("campaign out a file", ("campaign", "--scenario", S1, "--out", "{tmp}/afile"),
+     "sitl-harness campaign: --out {tmp}/afile: a file, not a folder"),
+    ("campaign out with an empty campaign.json", ("campaign", "--scenario", S1, "--out", "{tmp}/empty"),
+     "sitl-harness campaign: {tmp}/empty/campaign.json: not a campaign's record (Expecting value: line 1 column 1 "
+     "(char 0)): use another --out"),
+]
+
+
+@pytest.fixture
+def nothing_starts(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A harness, a mission or a campaign's mission that starts fails the test at once (instead of running)."""
+    import sitl_harness.campaign
+    import sitl_harness.run
+    import sitl_harness.server
+
+    def started(*_: object, **__: object) -> None:
+        raise AssertionError("it started: the bad input was accepted")
+
+    monkeypatch.setattr(sitl_harness.server, "Harness", started)
+    monkeypatch.setattr(sitl_harness.run, "run_mission", started)
+    monkeypatch.setattr(sitl_harness.campaign, "run_mission", started)
+
+
+@pytest.mark.parametrize(("argv", "message"), [c[1:] for c in BAD_INPUTS], ids=[c[0] for c in BAD_INPUTS])
+def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str], nothing_starts: None,
+                                          argv: tuple[str, ...], message: str) -> None:
+    from sitl_harness.cli import main
+
+    (tmp_path / "folder").mkdir()
+    (tmp_path / "afile").write_text("")
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "campaign.json").write_text("")
+    (tmp_path / "tiny.toml").write_text(SCENARIO_ONE.read_text().replace("voxel_m = 0.05", "voxel_m = 0.0001"))
+    before = sorted(tmp_path.rglob("*"))
+    try:
+        code = main([a.format(tmp=tmp_path) for a in argv])
+    except SystemExit as exit_:  # argparse's refusal: its usage, then the error line
+        code = exit_.code
+    err = capsys.readouterr().err
+    assert code == 2
+    lines = err.splitlines()
+    assert lines[-1] == message.format(tmp=tmp_path)
+    assert lines[:-1] == [] or lines[0].startswith("usage: "), err
+    assert "Traceback" not in err
+    assert sorted(tmp_path.rglob("*")) == before  # nothing written
