@@ -180,9 +180,9 @@ do_install() {
     [[ -z "$WHEEL" || -f "$WHEEL" ]] || bad_option "--wheel $WHEEL: no such file"
     [[ -n "$WHEEL" || -f "$SOURCE/pyproject.toml" ]] || bad_option "--source $SOURCE: no pyproject.toml"
     if [[ -n "$WHEEL" ]]; then WHEEL="$(cd "$(dirname "$WHEEL")" && pwd)/$(basename "$WHEEL")"; fi
-    command -v "$PYTHON" >/dev/null || die "no $PYTHON (give --python)"
+    command -v "$PYTHON" >/dev/null || bad_option "no $PYTHON (give --python)"
     "$PYTHON" -c 'import sys; sys.exit(sys.version_info < (3, 11))' ||
-        die "$PYTHON is $("$PYTHON" -V 2>&1); the companion needs Python >= 3.11 (give --python)"
+        bad_option "$PYTHON is $("$PYTHON" -V 2>&1); the companion needs Python >= 3.11 (give --python)"
     command -v systemctl >/dev/null || die "no systemctl: the board needs systemd"
     [[ -f /etc/debian_version ]] || echo "install.sh: not a Debian-like system; going on" >&2
     echo "installing $APP into ${ROOT} ($(uname -m), $("$PYTHON" -V 2>&1))"

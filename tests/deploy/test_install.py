@@ -134,14 +134,27 @@ def test_dry_run_prints_the_plan_and_changes_nothing(tmp_path: Path, wheel: Path
     assert tree(staged) == before
 
 
-@pytest.mark.parametrize(("args", "message"), [
-    (("--uav", "255"), "--uav must be 0 .. 254"),
-    (("--purge",), "--purge goes with --uninstall"),
-    (("--wheel", "/nonexistent.whl"), "no such file"),
-    (("--python", "python2.7-not-here"), "no python2.7-not-here"),
-    (("--frobnicate",), "unknown option"),
+@pytest.mark.parametrize(("args", "code", "message"), [
+    (("--uav", "255"), 2, "--uav must be 0 .. 254"),
+    (("--uav", "010"), 2, "--uav must be 0 .. 254 in decimal without leading zeros, got 010"),  # not octal 8
+    (("--uav", "010", "--dry-run"), 2, "got 010"),
+    (("--purge",), 2, "--purge goes with --uninstall"),
+    (("--wheel", "/nonexistent.whl"), 2, "no such file"),
+    (("--source", "/nonexistent"), 2, "--source /nonexistent: no pyproject.toml"),
+    (("--python", "python2.7-not-here"), 2, "no python2.7-not-here"),
+    (("--frobnicate",), 2, "unknown option"),
 ])
-def test_bad_arguments_are_refused(tmp_path: Path, args: tuple[str, ...], message: str) -> None:
+def test_bad_arguments_are_refused(tmp_path: Path, args: tuple[str, ...], code: int, message: str) -> None:
     r = install(tmp_path, *args)
-    assert r.returncode != 0 and message in r.stderr, r.stderr
+    assert r.returncode == code and message in r.stderr, r.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("dry_run", [(), ("--dry-run",)], ids=["install", "dry run"])
+def test_a_root_that_is_or_lies_under_a_file_is_refused(tmp_path: Path, dry_run: tuple[str, ...]) -> None:
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    for root in (afile, afile / "tree"):
+        r = install(root, "--uav", "0", *dry_run)
+        assert (r.returncode, r.stderr) == (2, f"install.sh: --root {root}: {afile} is not a folder\n")
+    assert [p.name for p in tmp_path.iterdir()] == ["afile"] and afile.read_text() == ""
