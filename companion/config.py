@@ -154,9 +154,10 @@ def _check_host(host: str) -> str | None:
     return None if re.fullmatch(r"[A-Za-z0-9.\-:]+", host) else "must be a host name or IP address"
 
 
-def _check_folder(path: Path) -> str | None:
-    """A folder that exists or can be made: no file in its place or on its way."""
-    for p in (path, *path.parents):
+def _check_log_dir(path: Path) -> str | None:
+    """A folder that exists or can be made: no file in its place or on its way (a path ending in ``.mcap``
+    names the flight log itself, as :class:`companion.flightlog.FlightLog` takes it: only its folders count)."""
+    for p in path.parents if path.suffix == ".mcap" else (path, *path.parents):
         if p.exists():
             if p.is_dir():
                 return None
@@ -354,7 +355,7 @@ class LogConfig:
     """``[log]``: the flight log (one MCAP per mission) and its retention."""
 
     dir: Path = _opt(Path("logs"), "folder of the MCAP flight logs (relative to the working directory)",  # noqa: RUF009
-                     check=_check_folder)
+                     check=_check_log_dir)
     keep_n: int = _opt(20, "keep at most this many flight logs (oldest deleted first)", ge=1)
     keep_gb: float = _opt(2.0, "keep at most this many gigabytes of flight logs, GB", gt=0.0)
     camera_jpeg_hz: float = _opt(1.0, "camera frames written to the log per second (0: none), Hz", ge=0.0, le=120.0)

@@ -191,6 +191,10 @@ def test_log_dir_must_be_a_folder(tmp_path: Path) -> None:
         with pytest.raises(ConfigError, match=f"log.dir = '{value}': {problem}"):
             load_config(write(tmp_path, f'[log]\ndir = "{value}"\n'))
     assert load_config(write(tmp_path, f'[log]\ndir = "{tmp_path / "new" / "logs"}"\n')).log.dir.parent.name == "new"
+    mcap = write(tmp_path, "", "flight.mcap")  # log.dir naming the log file itself
+    assert load_config(write(tmp_path, f'[log]\ndir = "{mcap}"\n')).log.dir == mcap
+    with pytest.raises(ConfigError, match=f"{afile} is a file, not a folder"):
+        load_config(write(tmp_path, f'[log]\ndir = "{afile / "flight.mcap"}"\n'))
 
 
 def test_with_overrides(tmp_path: Path) -> None:
