@@ -186,7 +186,8 @@ def _world_options(s: argparse.ArgumentParser, clock: str, ports: int | None = N
     s.add_argument("--odom-init-sigma-m", type=NON_NEGATIVE, default=0.5)
     s.add_argument("--odom-drift-sigma-m", type=NON_NEGATIVE, default=0.2, help="per sqrt(s) of flight")
     s.add_argument("--odom-drift-yaw-sigma-deg", type=NON_NEGATIVE, default=5.0, help="per sqrt(s) of flight")
-    s.add_argument("--ranger-max-m", type=real(gt=0.0, le=100.0), default=4.0, help="0 .. 100 m, as the companion's")
+    s.add_argument("--ranger-max-m", type=real(gt=0.0, le=100.0), default=4.0,
+                   help="ranger range, m: > 0 and <= 100, as the companion's localisation.ranger_max_m")
     s.add_argument("--ranger-noise-m", type=NON_NEGATIVE, default=0.01)
     s.add_argument("--camera-base-port", type=PORT_OR_ZERO, default=5600 if ports is None else 0,
                    help="UAV i's camera on TCP this + i (serve: 0 turns them off; run: 0 picks free ports)")
