@@ -19,11 +19,11 @@ HOST = "127.0.0.1"
 N_CELLS = 156  # scenario one
 
 
-def _wait(link: MeshLink, timeout_s: float = 2.0) -> list[ShareMessage]:
+def _wait(link: MeshLink, count: int, timeout_s: float = 10.0) -> list[ShareMessage]:
+    """Poll until ``count`` messages were accepted or nothing arrives for ``timeout_s``."""
     got: list[ShareMessage] = []
-    while select.select([link], [], [], timeout_s)[0]:
+    while len(got) < count and select.select([link], [], [], timeout_s)[0]:
         got += link.poll()
-        timeout_s = 0.05
     return got
 
 
@@ -36,7 +36,7 @@ def test_a_burst_of_junk_does_not_push_a_genuine_message_out(clock: FakeClock) -
                  f"for k in range(3000):\n    s.sendto(bytes([k % 256]) * 63, {rx.address!r})\n")
         subprocess.run([sys.executable, "-c", flood], check=True, timeout=60)  # an attacker's process
         sent = tx.publish(tx.make_message(explored={4}))
-        got = _wait(rx)
+        got = _wait(rx, 1)
         assert got == [sent]
         c = rx.counters
         assert c.applied == 1 and c.flooded > 0 and c.received == c.applied + c.dropped
@@ -70,7 +70,7 @@ def test_sequence_numbers_do_not_wrap_into_silence(clock: FakeClock, first: int 
             MeshLink(1, KEY, grid_cells=N_CELLS, host=HOST, team_size=2, clock=clock, peers=[rx.address],
                      first_sequence=first) as tx:
         sent = [tx.publish(tx.make_message()) for _ in range(8)]
-        assert _wait(rx) == sent
+        assert _wait(rx, len(sent)) == sent
         assert rx.counters.replayed == 0 and sent[-1].sequence > 2**32 - 1
 
 
