@@ -93,6 +93,8 @@ from foxglove.messages import (
 __all__ = [
     "ACTION_SCHEMA",
     "EKF_SCHEMA",
+    "FAULT_COMPILED_IN_FLIGHT",
+    "FAULT_LOCKSTEP_WAIT",
     "FAULT_SCHEMA",
     "MESH_SCHEMA",
     "PHASES",
@@ -160,6 +162,10 @@ FAULT_SCHEMA: dict[str, Any] = {
     "properties": {"t_s": {"type": "number"}, "kind": {"type": "string"}, "detail": {"type": "string"}},
     "required": ["t_s", "kind"],
 }
+#: Fault kind of a lockstep step that went on without its telemetry or camera frame after waiting for them.
+FAULT_LOCKSTEP_WAIT = "lockstep wait"
+#: Fault kind of a numba compilation once the mission's clock runs (it stalled a step).
+FAULT_COMPILED_IN_FLIGHT = "compiled in flight"
 #: JSON schema of ``p/planner``.
 PLANNER_SCHEMA: dict[str, Any] = {
     "title": "uav_search.PlannerStep",

@@ -23,6 +23,13 @@ simulated time; otherwise it is the wall clock and a step is a t_f period. The s
 Faults (link lost, offboard refused, a telemetry glitch) are logged to the console and the flight log,
 and handled as configured: the autopilot's own failsafe holds or lands, the companion waits for the
 link to return or exits. No fault raises out of :meth:`Mission.run`.
+
+Start-up: the compiled code (the planner's numba kernels) is built, or loaded from numba's cache, before the
+autopilot link opens (:meth:`Mission.warm_up`), so the companion's first heartbeat says it is ready to fly
+(the harness counts its lockstep join time-out from it). Once the clock runs, a step that goes on without
+its telemetry or camera frame (:data:`LOCKSTEP_WAIT_S`) and a numba compilation are faults of the kinds
+:data:`companion.flightlog.FAULT_LOCKSTEP_WAIT` and :data:`companion.flightlog.FAULT_COMPILED_IN_FLIGHT`,
+which make a lockstep mission unrepeatable (the harness marks it invalid).
 """
 
 from __future__ import annotations
@@ -40,8 +47,9 @@ import numpy as np
 
 from companion.actions import Action, ActionSpeeds, Pose, action_reference, apply_action
 from companion.config import CompanionConfig
-from companion.flightlog import FlightLog, prune_logs
+from companion.flightlog import FAULT_COMPILED_IN_FLIGHT, FAULT_LOCKSTEP_WAIT, FlightLog, prune_logs
 from companion.frames import wrap_pi, yaw_enu_to_ned, yaw_ned_to_enu
+from companion.jit import CompileWatch
 from companion.link import LinkError, MavsdkLink, OdometrySample, RangerSample
 from companion.localisation import RANGER_INDEX_BY_ORIENTATION, EkfConfig, Localiser, RangerEkf, ranger_index
 from companion.mesh_link import MeshLink
@@ -107,7 +115,8 @@ REFLEX_MIN_ALTITUDE_M = 0.1
 #: The autopilot's landing is commanded again after the reflex interrupted it, at most this often.
 LAND_ATTEMPTS = 3
 _DOWN = ranger_index("down")
-#: Lockstep: wall seconds to wait for a step's telemetry or camera frame before going on without it.
+#: Lockstep: wall seconds to wait for a step's telemetry or camera frame before going on without it (a fault:
+#: the step may then differ between runs).
 LOCKSTEP_WAIT_S = 5.0
 log = logging.getLogger("companion.mission")
 
@@ -212,6 +221,7 @@ class Mission:
         self._pending_rangers: dict[float, dict[int, float]] = {}
         self._next_wall = self._t0_wall = 0.0
         self._clock_s = 0.0  # lockstep: simulated time at the end of the last committed step
+        self._clock_started = False  # the first step is committed (lockstep) or the wall clock runs
         self.phase = "take-off"  # the flight phase (companion.flightlog.PHASES)
 
     def make_policy(self, episodes_per_step: int | None = None) -> Policy:
@@ -237,12 +247,26 @@ class Mission:
                               start_xy_m=(self.start.x_m, self.start.y_m), clearance=self.clearance)
         return LawnmowerPolicy(plan.waypoints_m, self.speeds)
 
+    def warm_up(self) -> float:
+        """Build the compiled code of the mission (numba compiles it, or loads it from its cache) before any clock.
+
+        A short decision of a throwaway policy from the start pose compiles the planner. Returns the wall time, s.
+        """
+        t0 = time.monotonic()
+        s = self.start
+        self.make_policy(episodes_per_step=20).decide(Pose(s.x_m, s.y_m, self.cfg.mission.search_altitude_m,
+                                                           s.yaw_rad))
+        elapsed_s = time.monotonic() - t0
+        log.info("planner ready (%.1f s)", elapsed_s)
+        return elapsed_s
+
     # ------------------------------------------------------------------ the mission
     async def run(self) -> MissionResult:
         """Fly the mission; never raises for a fault (the result says how it ended)."""
-        with self._log_factory(self.cfg) as flog:
+        with self._log_factory(self.cfg) as flog, CompileWatch(self._on_compile):
             self.flog = flog
             logging.getLogger("companion").addHandler(flog.handler(clock=lambda: self.t_s))
+            self.warm_up()  # before the link: the first heartbeat tells the harness this companion is ready
             try:
                 camera = self._camera_factory(self.cfg, self.intrinsics)
             except Exception as err:  # a missing camera is a fault, not a crash
@@ -286,10 +310,6 @@ class Mission:
         await link.wait_ready()
         if camera is not None:
             camera.read(timeout_s=0.0)  # connect now: the harness renders frames for connected clients only
-        t0 = time.monotonic()
-        warm_up = Pose(self.start.x_m, self.start.y_m, cfg.mission.search_altitude_m, self.start.yaw_rad)
-        self.make_policy(episodes_per_step=20).decide(warm_up)  # compile the planner before the clock runs
-        log.info("planner ready (%.1f s)", time.monotonic() - t0)
         await self._detect_clock()
         if link.armed:  # e.g. the watchdog restarted this process in flight: do not start a new mission
             self._fault("armed at start", "the autopilot is already armed (a restart in flight?): landing")
@@ -611,6 +631,7 @@ class Mission:
             if mode == "lockstep" and not self.lockstep:
                 raise _Fault("failed", self._fault("clock", "lockstep requested but the autopilot does not support it"))
         log.info("clock: %s", "lockstep (simulated time)" if self.lockstep else "realtime")
+        self._clock_started = True
         self._next_wall = self._t0_wall = time.monotonic()
         self._ingest()
 
@@ -643,18 +664,24 @@ class Mission:
         can overtake the last samples of any stream; fusing a step only once every stream's last sample is
         there keeps a seed's mission the same. The harness sends odometry and attitude at 30 Hz and the
         rangers at 10 Hz of simulated time. A wall-time limit (:data:`LOCKSTEP_WAIT_S`) guards against a
-        harness that stopped sending; running past it is a fault (the step may then differ between runs).
+        harness that stopped sending; running past it is a fault (the step may then differ between runs). What
+        arrived is checked once more at the limit, so a process stopped while it waited is not a fault by itself.
         """
         q = self.link.q
         deadline = time.monotonic() + LOCKSTEP_WAIT_S
-        while time.monotonic() < deadline:
+        while True:
             odom_in = bool(q.odometry) and q.odometry[-1].t_s > t_s - 1.0 / 30.0 - 0.005  # 30 Hz: the last one
             att_in = bool(q.attitude) and q.attitude[-1].t_s > t_s - 1.0 / 30.0 - 0.005
             rangers_in = len(q.rangers) >= 6 and q.rangers[-6].t_s == q.rangers[-1].t_s > t_s - 0.1 - 0.005  # 10 Hz
             if odom_in and att_in and rangers_in:
                 return
+            if time.monotonic() >= deadline:
+                break
             await asyncio.sleep(0.0005)
-        self._fault("lockstep", f"telemetry of the step ending at {t_s:.2f} s incomplete after {LOCKSTEP_WAIT_S:g} s")
+        missing = [name for name, arrived in (("odometry", odom_in), ("attitude", att_in), ("rangers", rangers_in))
+                   if not arrived]
+        self._fault(FAULT_LOCKSTEP_WAIT, f"step ending at t={t_s:.2f} s ran past its telemetry wait "
+                    f"({LOCKSTEP_WAIT_S:g} s): {', '.join(missing)} incomplete")
 
     async def _wait_state(self, done: Callable[[], bool], limit_s: float, what: str | None,
                           guarded: bool = False) -> bool:
@@ -807,15 +834,20 @@ class Mission:
 
     def _frame(self, camera: object) -> object | None:
         """The newest camera frame. In lockstep, the one the harness rendered at the end of the step just
-        simulated (waiting up to :data:`LOCKSTEP_WAIT_S` for it), so that the same seed sees the same frames."""
+        simulated (waiting up to :data:`LOCKSTEP_WAIT_S` for it, else a fault and the newest older one), so that the
+        same seed sees the same frames."""
         if not self.lockstep:
             return camera.read(timeout_s=0.0)
         frame, deadline = None, time.monotonic() + LOCKSTEP_WAIT_S
-        while time.monotonic() < deadline:
+        while True:
             newer = camera.read(timeout_s=max(0.0, deadline - time.monotonic()))
             frame = newer or frame
             if frame is not None and frame.t_s >= self._clock_s - 0.05:
                 return frame
+            if time.monotonic() >= deadline:
+                break
+        self._fault(FAULT_LOCKSTEP_WAIT, f"step ending at t={self._clock_s:.2f} s ran past its camera wait "
+                    f"({LOCKSTEP_WAIT_S:g} s): no frame of the step")
         return frame
 
     # ------------------------------------------------------------------ sharing
@@ -978,6 +1010,12 @@ class Mission:
         self.phase = phase
         self.flog.phase(self.t_s, phase)
         log.info("phase: %s", phase)
+
+    def _on_compile(self, name: str, duration_s: float) -> None:
+        """A numba compilation (:class:`CompileWatch`): a fault once the clock runs, since it stalled a step."""
+        if self._clock_started:
+            self._fault(FAULT_COMPILED_IN_FLIGHT, f"{name} compiled at t={self.t_s:.1f} s, after the clock started "
+                        f"({duration_s:.1f} s)")
 
     def _fault(self, kind: str, detail: str) -> str:
         text = f"{kind}: {detail}"

@@ -64,7 +64,7 @@ class HarnessConfig:
     speed : float
         Realtime only: simulated seconds per wall second.
     step_timeout_s, join_timeout_s : float
-        Lockstep drop time-outs, wall seconds.
+        Lockstep drop time-outs, wall seconds; the join time-out counts from a companion's first heartbeat.
     pose_log_hz : float
         Truth pose rate in the log, Hz of simulated time.
     camera_base_port : int
@@ -322,7 +322,8 @@ class Harness:
         self._flush()
         if self.lockstep is not None:
             gone = [-math.inf < ap.companion_seen_wall < wall - COMPANION_LOST_S for ap in self.autopilots]
-            for uav in self.lockstep.check_timeouts(self.sim.ticks, wall, gone):
+            ready = [ap.companion_seen_wall > -math.inf for ap in self.autopilots]  # its first heartbeat
+            for uav in self.lockstep.check_timeouts(self.sim.ticks, wall, gone, ready):
                 why = "gone (no heartbeat)" if gone[uav] else "silent"
                 self.sim.event(uav, f"lockstep: companion {why}, uav{uav} dropped from the lockstep")
                 self.autopilots[uav].statustext("lockstep: dropped, failsafe applies", severity=4)

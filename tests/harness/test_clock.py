@@ -43,3 +43,17 @@ def test_a_companion_whose_heartbeats_stopped_is_dropped_at_once() -> None:
     assert ls.check_timeouts(25, wall_s=1.0, gone=[False, False]) == []
     assert ls.check_timeouts(25, wall_s=1.1, gone=[False, True]) == [1]  # long before the 60 s time-out
     assert ls.active == [True, False]
+
+
+def test_the_join_time_out_counts_from_ready_and_drops_and_rejoins_are_kept() -> None:
+    ls = Lockstep(2, 0.004, step_timeout_s=2.0, join_timeout_s=5.0)
+    ls.commit(0, 1.0, seq=1, now_tick=0)
+    # uav1's companion is still building its planner (not heard): the clock waits for it, however long
+    assert ls.check_timeouts(0, wall_s=0.0, ready=[True, False]) == []
+    assert ls.check_timeouts(0, wall_s=100.0, ready=[True, False]) == []
+    assert ls.check_timeouts(0, wall_s=101.0, ready=[True, True]) == []  # ready: its join time-out starts
+    assert ls.check_timeouts(0, wall_s=105.5, ready=[True, True]) == []
+    assert ls.check_timeouts(0, wall_s=106.5, ready=[True, True]) == [1]
+    assert ls.drops == [(1, 0)] and ls.rejoins == []
+    ls.commit(1, 1.0, seq=1, now_tick=100)
+    assert ls.rejoins == [(1, 100)]
