@@ -1,6 +1,7 @@
 """``companion``: the onboard process of one UAV.
 
     companion run --config deploy/config/sim-uav0.toml
+    companion warm-up --config deploy/config/sim-uav0.toml   # build the compiled planner now, then exit
     companion config-reference        # every configuration key, as Markdown
 """
 
@@ -59,6 +60,26 @@ def _run(args: argparse.Namespace) -> int:
         return asyncio.run(fly())
 
 
+def _warm_up(args: argparse.Namespace) -> int:
+    """Build the mission's compiled code into numba's cache (``NUMBA_CACHE_DIR``), as ``run`` does first."""
+    from companion.config import ConfigError, load_config
+
+    try:
+        config = load_config(Path(args.config))
+        from companion.jit import CompileWatch
+        from companion.mission import Mission
+
+        mission = Mission(config)
+    except (ConfigError, ValueError) as err:
+        print(f"companion: {args.config}: {err}", file=sys.stderr)
+        return 2
+    with CompileWatch() as watch:
+        elapsed_s = mission.warm_up()
+    built = f"{watch.compiled} function(s) compiled" if watch.compiled else "all from the cache"
+    print(f"warm-up: compiled code ready in {elapsed_s:.1f} s ({built})", flush=True)
+    return 0
+
+
 def _reference(_: argparse.Namespace) -> int:
     from companion.config import config_reference_markdown
 
@@ -73,6 +94,9 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("run", help="fly one mission")
     r.add_argument("--config", required=True, help="configuration file (TOML), see deploy/config/")
     r.set_defaults(func=_run)
+    w = sub.add_parser("warm-up", help="build the compiled planner (numba cache) for this configuration, then exit")
+    w.add_argument("--config", required=True, help="configuration file (TOML), see deploy/config/")
+    w.set_defaults(func=_warm_up)
     c = sub.add_parser("config-reference", help="print every configuration key as Markdown")
     c.set_defaults(func=_reference)
     args = p.parse_args(argv)

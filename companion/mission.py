@@ -250,9 +250,12 @@ class Mission:
     def warm_up(self) -> float:
         """Build the compiled code of the mission (numba compiles it, or loads it from its cache) before any clock.
 
-        A short decision of a throwaway policy from the start pose compiles the planner. Returns the wall time, s.
+        A short decision of a throwaway policy from the start pose compiles the planner, and one query of each kind
+        the map's ray and point kernels (:meth:`KnownMap.warm_up`: the EKF, the camera footprint, the landing spot).
+        Returns the wall time, s.
         """
         t0 = time.monotonic()
+        self.known_map.warm_up()
         s = self.start
         self.make_policy(episodes_per_step=20).decide(Pose(s.x_m, s.y_m, self.cfg.mission.search_altitude_m,
                                                            s.yaw_rad))

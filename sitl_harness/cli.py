@@ -89,12 +89,17 @@ def _run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("logs") / f"run-{time.strftime('%Y%m%d-%H%M%S')}-seed{args.seed}"
     spec = MissionSpec(strategy=args.strategy, reward=args.reward, policy=args.policy, t_max_s=args.t_max_s)
     try:
-        summary = run_mission(config, spec, out)
+        summary = run_mission(config, spec, out, warm=not args.skip_warm_up)
     except (ValueError, OSError) as err:
         print(f"sitl-harness: {err}", file=sys.stderr)
         return 2
+    except RuntimeError as err:  # the warm-up failed: the companions would not start either
+        print(f"sitl-harness: {err}", file=sys.stderr)
+        return 1
     print_summary(summary)
     print(f"summary: {out / 'summary.json'}")
+    if not summary["valid"]:
+        return 3
     return 0 if all(o["outcome"] != "no report" for o in summary["uavs"]) else 1  # a crash is an outcome
 
 
@@ -177,6 +182,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--t-max-s", type=float, default=600.0, help="mission time limit t_max, s")
     r.add_argument("--policy", choices=("lawnmower", "abt"), default="abt", help="the companions' planner.policy")
     r.add_argument("--out", default=None, help="folder for summary.json and the logs (default logs/run-<time>-seed<N>)")
+    r.add_argument("--skip-warm-up", action="store_true",
+                   help="do not build the compiled code first (a campaign builds it once for all its missions)")
     r.set_defaults(func=_run, target="P1")
     m = sub.add_parser("map", help="render a scenario's top view to PNG")
     m.add_argument("scenario")

@@ -73,6 +73,8 @@ class FlightTrack:
         Per ranger name (:data:`RANGER_ORDER`): (t_s, range_m) rows.
     peak_rss_bytes : int or None
         The largest ``peak_rss_bytes`` of the ``/<uav>/planner`` channel.
+    faults : list of (t_s, kind, detail)
+        The ``/<uav>/faults`` channel.
     """
 
     ekf: np.ndarray = field(default_factory=lambda: np.empty((0, 8)))
@@ -80,6 +82,7 @@ class FlightTrack:
     actions: list[tuple[float, str, str, str]] = field(default_factory=list)
     rangers: dict[str, np.ndarray] = field(default_factory=dict)
     peak_rss_bytes: int | None = None
+    faults: list[tuple[float, str, str]] = field(default_factory=list)
 
 
 @dataclass
@@ -150,6 +153,9 @@ def read_flight_track(log_dir: Path) -> FlightTrack | None:
             track.actions.append((float(a["t_s"]), str(a["action"]), str(a["source"]), str(a.get("reason", ""))))
         elif topic.endswith("/planner") and "peak_rss_bytes" in m.message:
             rss.append(int(m.message["peak_rss_bytes"]))
+        elif topic.endswith("/faults"):
+            f = m.message
+            track.faults.append((float(f["t_s"]), str(f["kind"]), str(f.get("detail", ""))))
     if ekf:
         raw = np.asarray(ekf, dtype=float)
         cxx, cxy, cyy, cyaw = raw[:, 5], raw[:, 6], raw[:, 7], raw[:, 8]
@@ -162,6 +168,7 @@ def read_flight_track(log_dir: Path) -> FlightTrack | None:
     track.rangers = {name: _by_time(np.asarray(rows, dtype=float)) for name, rows in rangers.items()}
     track.phases.sort(key=lambda p: p[0])  # stable: file order within one time
     track.actions.sort(key=lambda a: a[0])
+    track.faults.sort(key=lambda f: f[0])
     track.peak_rss_bytes = max(rss) if rss else None
     return track
 

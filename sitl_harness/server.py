@@ -23,6 +23,7 @@ from types import TracebackType
 
 import numpy as np
 
+from companion.jit import CompileWatch
 from companion.world import KnownMap, Scenario, load_scenario
 from companion.world.scenario import NetworkSpec
 from sitl_harness.autopilot import Autopilot
@@ -121,6 +122,12 @@ class Harness:
         Already loaded scenario (else loaded from ``config.scenario``).
     known_map : KnownMap, optional
         Already built map, reused.
+
+    Attributes
+    ----------
+    compiled_in_flight : list of (str, float, float)
+        (function, simulated time s, wall time of the compilation s) of every numba compilation in :meth:`run`
+        once simulated time has advanced: each stalled every companion's step.
     """
 
     def __init__(self, config: HarnessConfig, scenario: Scenario | None = None,
@@ -178,6 +185,7 @@ class Harness:
         self._stop = threading.Event()
         self._next_progress_wall = 0.0
         self.overruns = 0
+        self.compiled_in_flight: list[tuple[str, float, float]] = []
 
     # ------------------------------------------------------------------ public
     def camera_ports(self) -> list[int]:
@@ -215,7 +223,19 @@ class Harness:
         self._stop.set()
 
     def run(self, until_sim_s: float = math.inf, until_wall_s: float = math.inf) -> None:
-        """Run until :meth:`stop`, or until simulated / wall time reaches a bound."""
+        """Run until :meth:`stop`, or until simulated / wall time reaches a bound.
+
+        The map's kernels are built (or loaded from numba's cache) first, before simulated time can advance.
+        """
+        self.sim.known_map.warm_up()
+        with CompileWatch(self._on_compile):
+            self._run(until_sim_s, until_wall_s)
+
+    def _on_compile(self, name: str, duration_s: float) -> None:
+        if self.sim.ticks > 0:
+            self.compiled_in_flight.append((name, self.sim.t_s, duration_s))
+
+    def _run(self, until_sim_s: float, until_wall_s: float) -> None:
         wall0 = time.monotonic()
         sim0 = self.sim.t_s
         dt = self.sim.dt_s

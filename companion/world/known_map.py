@@ -313,7 +313,7 @@ class KnownMap:
         norm = math.sqrt(float(d @ d))
         if not norm > 0.0 or not math.isfinite(norm):
             raise ValueError(f"direction must be non-zero and finite, got {d.tolist()}")
-        return float(_kernels.raycast_one(self.occupancy, self.origin_m, self.voxel_m, o, d, max_range_m))
+        return float(_kernels.raycast_one(self.occupancy, self.origin_m, self.voxel_m, o, d, float(max_range_m)))
 
     def raycast_batch(self, origins_m: np.ndarray, directions: np.ndarray, max_range_m: float) -> np.ndarray:
         """Batched :meth:`raycast` (numba, parallel over rays, deterministic).
@@ -343,6 +343,22 @@ class KnownMap:
         kernel = _kernels.raycast_many if len(o) >= PARALLEL_MIN_RAYS else _kernels.raycast_many_serial
         kernel(self.occupancy, self.origin_m, self.voxel_m, o, d, float(max_range_m), out)
         return out
+
+    def warm_up(self) -> None:
+        """Compile the kernels of the point and ray queries, or load them from numba's cache, with one query each.
+
+        numba compiles a kernel on its first call (seconds each with an empty cache); a process that keeps a clock
+        calls this before it starts, so that no query of its mission compiles: :meth:`is_occupied` (and
+        :meth:`segment_free`), :meth:`raycast`, :meth:`raycast_batch` on the calling thread and in parallel, and
+        :meth:`landing_spot`'s distance transform.
+        """
+        centre = self.origin_m + 0.5 * self.voxel_m * np.asarray(self.shape, dtype=float)
+        ahead = np.array([1.0, 0.0, 0.0])
+        self.is_occupied(centre[None, :])
+        self.raycast(centre, ahead, 1.0)
+        for n_rays in (1, PARALLEL_MIN_RAYS):
+            self.raycast_batch(np.tile(centre, (n_rays, 1)), np.tile(ahead, (n_rays, 1)), 1.0)
+        self.landing_spot(float(centre[0]), float(centre[1]), 1.0, self.voxel_m)
 
     def raycast_analytic(
         self, origins_m: np.ndarray, directions: np.ndarray, max_range_m: float
