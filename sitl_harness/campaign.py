@@ -24,14 +24,22 @@ the mission's own ``--out`` folder, with the mission's console output in ``missi
 
 A mission that exits non-zero, ends without a readable ``summary.json``, or outlives its timeout (its
 whole process group is then killed) is recorded as ``failed`` or ``timeout`` with its reason; the other
-missions go on. ``DIR/results.csv`` gets one row per run as it finishes (flushed), so an interrupted
-campaign restarted with the same ``--out`` skips every run id already recorded; a failed or timed-out run
-is done again only with ``--retry-failed``. The mission options (clock, ``t_max``, base seed, extra mission
+missions go on. A mission whose summary says it is not valid (``valid`` false: a companion dropped from the
+lockstep and back, a step past its telemetry wait, code compiled once the clock ran; see
+:func:`sitl_harness.run.invalid_reasons`) is recorded as ``invalid`` with those reasons: not a measurement,
+it is counted apart from the failures and never in a success rate or a time. ``DIR/results.csv`` gets one
+row per run as it finishes (flushed), so an interrupted campaign restarted with the same ``--out`` skips
+every run id already recorded; a failed or timed-out run is done again only with ``--retry-failed``, an
+invalid one only with ``--retry-invalid``.
+
+The compiled code (numba) is built once before the first mission (:func:`sitl_harness.run.warm_up`, with
+its progress line), and the missions skip their own warm-up; on a Dask cluster each mission builds it on its
+machine. The mission options (clock, ``t_max``, base seed, extra mission
 arguments) are kept in ``DIR/campaign.json`` and a restart with different ones is refused, so one
 ``results.csv`` never mixes incomparable runs.
 
 At the end (and after an interruption) the campaign writes ``DIR/summary.csv`` and ``DIR/summary.md`` (per
-configuration: runs, failures, success rate, median and IQR of the time to find among the runs that found
+configuration: runs, failures, invalid runs, success rate, median and IQR of the time to find among the runs that found
 the target, missions with a collision, UAVs lost / UAV flights) and
 ``DIR/boxplot_<scenario>-<target>-u<uavs>.png``, and prints the table. Each run's own folder also holds the
 mission's ``trajectories.png``.
@@ -94,6 +102,8 @@ _NUMBER_WORDS = {"one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6,
 _SUMMARY_KEYS = ("found", "found_by", "time_to_find_s", "target_error_m", "coverage_fraction", "collisions",
                  "messages_sent", "messages_lost", "localisation_rmse_m")
 _KILL_GRACE_S = 5.0
+#: ``sitl-harness run``'s exit status for a mission that ran but is not valid (its summary says why).
+_INVALID_EXIT = 3
 _POLL_S = 0.2
 
 
@@ -237,12 +247,14 @@ class MissionSpec:
 class ResultRow:
     """One row of ``results.csv``: one run, whatever its outcome.
 
-    ``status`` is ``ok`` (the mission ran; found or not), ``failed`` (non-zero exit, no readable summary,
-    or a worker error) or ``timeout``; ``reason`` says why for the last two. The mission's figures are
-    None unless ``status`` is ``ok``; ``localisation_rmse_m`` is the mean over the UAVs of each one's
-    RMSE. ``wall_time_s`` is the wall time of the mission process, start-up included. ``uavs_lost`` is the
-    number of distinct UAVs with a collision (from the summary's ``collision_details``; None when the
-    summary has none, as a mission of an older version). New columns go last, so an older results.csv's
+    ``status`` is ``ok`` (the mission ran; found or not), ``invalid`` (it ran, but its summary says it is not
+    a valid measurement), ``failed`` (non-zero exit, no readable summary, or a worker error) or ``timeout``;
+    ``reason`` says why for the last three (an invalid run's reasons joined by ``; ``). The mission's figures
+    are None unless ``status`` is ``ok`` or ``invalid`` (an invalid run's are kept to look at, never counted);
+    ``localisation_rmse_m`` is the mean over the UAVs of each one's RMSE. ``wall_time_s`` is the wall time
+    of the mission process, start-up included. ``uavs_lost`` is the number of distinct UAVs with a collision
+    (from the summary's ``collision_details``; None when the summary has none, as a mission of an older
+    version). New columns go last, so an older results.csv's
     columns are a prefix of these (see :class:`ResultsFile`).
     """
 
@@ -368,7 +380,8 @@ def plan(config: CampaignConfig) -> list[MissionSpec]:
         raise CampaignError(f"--target {missing[0]}: no scenario of the campaign has it")
     out = config.out.resolve()
     timeout_s = config.timeout_s if config.timeout_s is not None else default_timeout_s(config.t_max_s)
-    options = ("--clock", config.clock, "--t-max-s", f"{config.t_max_s:g}", *config.mission_args)
+    options = ("--clock", config.clock, "--t-max-s", f"{config.t_max_s:g}", *config.mission_args,
+               *(("--skip-warm-up",) if config.warms_up_once else ()))
     specs = []
     for k in range(g.runs):
         for (label, path, targets), uavs, strategy, reward in itertools.product(scenarios, g.uavs, g.strategies,
@@ -511,11 +524,14 @@ def run_mission(spec: MissionSpec, stop: threading.Event | None = None) -> Resul
     if code is None:
         row.status, row.reason = "timeout", f"no end after {spec.timeout_s:g} s; process group killed"
         return row
-    if code != 0:
+    if code not in (0, 1, _INVALID_EXIT):
         row.reason = _exit_reason(code, log_path)
         return row
     try:
         s = _read_summary(out / "summary.json")
+        if code == 1 and s.get("valid", True):  # a companion ended without a report in a valid mission
+            row.reason = _exit_reason(code, log_path)
+            return row
         row.found = bool(s["found"])
         row.found_by = _opt(int, s["found_by"])
         row.time_to_find_s = _opt(float, s["time_to_find_s"])
@@ -529,9 +545,12 @@ def run_mission(spec: MissionSpec, stop: threading.Event | None = None) -> Resul
             row.uavs_lost = len({int(d["uav"]) for d in details})
     except (ValueError, TypeError) as err:
         row.found = row.found_by = row.time_to_find_s = None
-        row.reason = str(err)
+        row.reason = _exit_reason(code, log_path) if code else str(err)
         return row
-    row.status = "ok"
+    if s.get("valid", True):  # a summary of an older version, without the key, was valid by its rules
+        row.status = "ok"
+    else:
+        row.status, row.reason = "invalid", "; ".join(map(str, s.get("invalid_reasons") or ["invalid"]))
     return row
 
 
@@ -615,10 +634,11 @@ class SummaryRow:
     """Per configuration: runs, failures, success rate and the time to find among the runs that found.
 
     ``success_rate`` is ``found / completed``: a run that failed or timed out is a fault of the software,
-    not a failed search, and is counted in ``failed`` instead. Quartiles are numpy's linear interpolation;
-    they are None when no run found the target. Safety, over the completed runs: ``collided`` missions had
-    a collision; ``uavs_lost`` UAVs of ``uav_flights`` (team size x completed runs that know their
-    ``uavs_lost``; runs of an older results.csv do not) had one.
+    not a failed search, and is counted in ``failed`` instead; an ``invalid`` run is not a measurement and is
+    counted in ``invalid``, in neither the rate nor the times nor the safety figures. Quartiles are numpy's
+    linear interpolation; they are None when no run found the target. Safety, over the completed runs:
+    ``collided`` missions had a collision; ``uavs_lost`` UAVs of ``uav_flights`` (team size x completed runs
+    that know their ``uavs_lost``; runs of an older results.csv do not) had one.
     """
 
     config: Configuration
@@ -632,6 +652,7 @@ class SummaryRow:
     collided: int = 0
     uavs_lost: int = 0
     uav_flights: int = 0
+    invalid: int = 0
 
     @property
     def iqr_s(self) -> float | None:
@@ -665,11 +686,12 @@ def summarise(rows: Iterable[ResultRow]) -> list[SummaryRow]:
             q1, median, q3 = (float(q) for q in np.percentile(times, [25, 50, 75]))
         found = sum(1 for r in completed if r.found)
         known = [r for r in completed if r.uavs_lost is not None]
-        out.append(SummaryRow(config, len(runs), len(runs) - len(completed), found,
+        invalid = sum(1 for r in runs if r.status == "invalid")
+        out.append(SummaryRow(config, len(runs), len(runs) - len(completed) - invalid, found,
                               found / len(completed) if completed else None, median, q1, q3,
                               collided=sum(1 for r in completed if r.collisions),
                               uavs_lost=sum(r.uavs_lost or 0 for r in known),
-                              uav_flights=sum(r.uavs for r in known)))
+                              uav_flights=sum(r.uavs for r in known), invalid=invalid))
     return out
 
 
@@ -690,7 +712,7 @@ def format_summary(summary: Sequence[SummaryRow]) -> str:
     str
         The table, one line per configuration.
     """
-    head = ["scenario", "UAVs", "strategy", "reward", "target", "runs", "failed", "found", "success",
+    head = ["scenario", "UAVs", "strategy", "reward", "target", "runs", "failed", "invalid", "found", "success",
             "median time to find (s)", "IQR (s)", "Q1-Q3 (s)", "with a collision", "UAVs lost"]
     lines = [head]
     for s in summary:
@@ -698,7 +720,7 @@ def format_summary(summary: Sequence[SummaryRow]) -> str:
         rate = "-" if s.success_rate is None else f"{100 * s.success_rate:.1f} %"
         quartiles = "-" if s.q1_s is None else f"{s.q1_s:.1f}-{s.q3_s:.1f}"
         lines.append([c.scenario, str(c.uavs), c.strategy, c.reward, c.target, str(s.runs), str(s.failed),
-                      str(s.found), rate, _fmt(s.median_s), _fmt(s.iqr_s), quartiles, str(s.collided),
+                      str(s.invalid), str(s.found), rate, _fmt(s.median_s), _fmt(s.iqr_s), quartiles, str(s.collided),
                       f"{s.uavs_lost} / {s.uav_flights}"])
     widths = [max(len(line[i]) for line in lines) for i in range(len(head))]
     rows = ["| " + " | ".join(cell.ljust(w) for cell, w in zip(line, widths, strict=True)) + " |" for line in lines]
@@ -722,7 +744,8 @@ def write_summary(summary: Sequence[SummaryRow], out: Path) -> tuple[Path, Path]
         The CSV and the Markdown file.
     """
     csv_path, md_path = out / "summary.csv", out / "summary.md"
-    columns = ["scenario", "uavs", "strategy", "reward", "target", "runs", "failed", "found", "success_rate",
+    columns = ["scenario", "uavs", "strategy", "reward", "target", "runs", "failed", "invalid", "found",
+               "success_rate",
                "median_time_to_find_s", "q1_time_to_find_s", "q3_time_to_find_s", "iqr_time_to_find_s",
                "missions_with_collision", "uavs_lost", "uav_flights"]
     with csv_path.open("w", newline="") as f:
@@ -730,11 +753,12 @@ def write_summary(summary: Sequence[SummaryRow], out: Path) -> tuple[Path, Path]
         writer.writerow(columns)
         for s in summary:
             values = [s.success_rate, s.median_s, s.q1_s, s.q3_s, s.iqr_s]
-            writer.writerow([*asdict(s.config).values(), s.runs, s.failed, s.found,
+            writer.writerow([*asdict(s.config).values(), s.runs, s.failed, s.invalid, s.found,
                              *("" if v is None else f"{v:.6g}" for v in values), s.collided, s.uavs_lost,
                              s.uav_flights])
     md_path.write_text("# Campaign summary\n\nSuccess rate: runs that found the target among the runs that "
-                       "completed (`failed` counts crashed and timed-out missions). Time to find: among the "
+                       "completed (`failed` counts crashed and timed-out missions, `invalid` the missions that ran "
+                       "but are not valid measurements, counted nowhere else). Time to find: among the "
                        "runs that found the target. With a collision: completed missions in which something was "
                        "touched; UAVs lost: UAVs with a collision / UAV flights (team size x completed runs)."
                        "\n\n" + format_summary(summary) + "\n")
@@ -814,12 +838,12 @@ class _Progress:
         self.total, self.done, self.stream = total, done, stream
         self.tty = stream.isatty()
         self.found = 0
-        self.faults = {"failed": 0, "timeout": 0}
+        self.faults = {"failed": 0, "timeout": 0, "invalid": 0}
         self.start, self.started = time.monotonic(), done
 
     def update(self, row: ResultRow) -> None:
         self.done += 1
-        self.found += bool(row.found)
+        self.found += bool(row.found) and row.status == "ok"
         if row.status in self.faults:
             self.faults[row.status] += 1
             self._write(f"{row.run_id}: {row.status}: {row.reason}\n")
@@ -833,7 +857,8 @@ class _Progress:
         eta = _clock(elapsed / finished * (self.total - self.done)) if finished else "--:--"
         f = self.faults
         line = (f"campaign [{'#' * filled}{'.' * (n - filled)}] {self.done}/{self.total}  found {self.found}  "
-                f"failed {f['failed']}  timeout {f['timeout']}  elapsed {_clock(elapsed)}  eta {eta}")
+                f"failed {f['failed']}  timeout {f['timeout']}  invalid {f['invalid']}  elapsed {_clock(elapsed)}  "
+                f"eta {eta}")
         self._write(line if self.tty else line + "\n")
 
     def _write(self, text: str) -> None:
@@ -876,6 +901,8 @@ class CampaignConfig:
         Run on this Dask scheduler (``tcp://HOST:8786``) instead of a local thread pool.
     retry_failed : bool
         Redo runs recorded as failed or timeout.
+    retry_invalid : bool
+        Redo runs recorded as invalid.
     command : tuple of str or None
         Mission command before its options (see :attr:`MissionSpec.command`).
     """
@@ -890,6 +917,12 @@ class CampaignConfig:
     dask_address: str | None = None
     retry_failed: bool = False
     command: tuple[str, ...] | None = None
+    retry_invalid: bool = False
+
+    @property
+    def warms_up_once(self) -> bool:
+        """Whether the campaign builds the compiled code itself, once, for its local real missions."""
+        return self.command is None and self.dask_address is None
 
     def mission_options(self) -> dict[str, Any]:
         """What must not change when a campaign is resumed (kept in ``campaign.json``)."""
@@ -975,10 +1008,13 @@ def run_campaign(config: CampaignConfig, progress: IO[str] | None = None) -> Cam
     results = ResultsFile(config.out / "results.csv")
     recorded = results.rows()
     todo = [s for s in specs if s.run_id not in recorded
-            or (config.retry_failed and recorded[s.run_id].status != "ok")]
+            or (config.retry_failed and recorded[s.run_id].status in ("failed", "timeout"))
+            or (config.retry_invalid and recorded[s.run_id].status == "invalid")]
     where = f"Dask at {config.dask_address}" if config.dask_address else f"{config.workers} workers"
     stream.write(f"campaign: {len(specs)} runs, {len(specs) - len(todo)} already in {results.path}, "
                  f"{len(todo)} to run on {where}\n")
+    if todo and config.warms_up_once:
+        _warm_up(todo[0], config, stream)
     bar = _Progress(len(specs), len(specs) - len(todo), stream)
     bar.draw()
     stop = threading.Event()
@@ -1017,6 +1053,28 @@ def run_campaign(config: CampaignConfig, progress: IO[str] | None = None) -> Cam
     return CampaignResult(rows, new, summary, len(specs) - len(todo), interrupted, files)
 
 
+def _warm_up(spec: MissionSpec, config: CampaignConfig, stream: IO[str]) -> None:
+    """Build the compiled code of the missions once (:func:`sitl_harness.run.warm_up`): their code does not
+    depend on the configuration, so the first mission's stands for all.
+
+    Raises
+    ------
+    CampaignError
+        When the warm-up fails.
+    """
+    from sitl_harness import run
+    from sitl_harness.server import HarnessConfig
+
+    c = spec.config
+    folder = config.out / "warm-up"
+    folder.mkdir(exist_ok=True)
+    try:
+        run.warm_up(HarnessConfig(Path(spec.scenario_path), c.uavs, clock=config.clock),
+                    run.MissionSpec(c.strategy, c.reward, t_max_s=config.t_max_s), folder, stream)
+    except RuntimeError as err:
+        raise CampaignError(str(err)) from err
+
+
 def _split(text: str) -> tuple[str, ...]:
     return tuple(v.strip() for v in text.split(",") if v.strip())
 
@@ -1040,7 +1098,8 @@ def _campaign_command(args: argparse.Namespace) -> int:
         return 2
     config = CampaignConfig(grid=grid, out=Path(args.out), workers=args.workers, clock=args.clock,
                             t_max_s=args.t_max_s, timeout_s=args.timeout_s, mission_args=tuple(mission_args),
-                            dask_address=args.dask, retry_failed=args.retry_failed)
+                            dask_address=args.dask, retry_failed=args.retry_failed,
+                            retry_invalid=args.retry_invalid)
     previous = signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM stops as Ctrl-C does
     try:
         result = run_campaign(config)
@@ -1051,6 +1110,9 @@ def _campaign_command(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGTERM, previous)
     print(format_summary(result.summary))
     print(f"wrote {', '.join(str(f) for f in result.files)}")
+    if invalid := sum(s.invalid for s in result.summary):
+        print(f"{invalid} invalid run(s), counted apart (results.csv's reason says why); --retry-invalid redoes them",
+              file=sys.stderr)
     if result.interrupted:
         print(f"interrupted: {result.ran} run(s) recorded this time; the same command resumes", file=sys.stderr)
         return 130
@@ -1074,7 +1136,7 @@ def add_campaign_parser(subparsers: argparse._SubParsersAction) -> argparse.Argu
         "campaign", help="run a grid of seeded missions concurrently; write results.csv, summaries, box plots",
         description="Run scenario x uavs x strategy x reward x target x runs missions (`sitl-harness run`), "
                     "resumable; options after -- go to every mission. Exit status: 0 every run ok, 1 some run "
-                    "failed or timed out, 2 bad options, 130 interrupted (the same command resumes).")
+                    "failed, timed out or is invalid, 2 bad options, 130 interrupted (the same command resumes).")
     c.add_argument("--scenario", required=True, help="scenario file(s), comma-separated")
     c.add_argument("--uavs", default="3", help="team sizes, comma-separated (default 3)")
     c.add_argument("--strategy", default="informed", help=f"comma-separated, of {', '.join(STRATEGIES)}")
@@ -1090,6 +1152,8 @@ def add_campaign_parser(subparsers: argparse._SubParsersAction) -> argparse.Argu
     c.add_argument("--timeout-s", type=float, default=None,
                    help="kill a mission after this wall time, s (default 2 t_max + 120)")
     c.add_argument("--retry-failed", action="store_true", help="redo runs recorded as failed or timeout")
+    c.add_argument("--retry-invalid", action="store_true",
+                   help="redo runs recorded as invalid (a companion out of the lockstep, a step past its wait, ...)")
     c.add_argument("--out", required=True, help="campaign folder; the same folder resumes a campaign")
     c.add_argument("mission_args", nargs=argparse.REMAINDER, help="-- then options for every `sitl-harness run`")
     c.set_defaults(func=_campaign_command)

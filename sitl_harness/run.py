@@ -165,17 +165,22 @@ dir = "{out / f'uav{uav}'}"
     return path
 
 
-def warm_up(config: Path, stream: IO[str] | None = None) -> float:
+def warm_up(cfg: HarnessConfig, spec: MissionSpec, out: Path, stream: IO[str] | None = None) -> float:
     """Build a mission's compiled code (numba) before any clock starts: ``companion warm-up`` in a subprocess.
 
     A fresh install has an empty numba cache: each companion would compile its planner for a minute or more
     (longer with several at once on a busy machine). Done once here, every companion then loads it from the
-    cache in seconds. Prints a progress line on ``stream`` (default stdout).
+    cache in seconds. Its configuration is UAV 0's (``out / "warm-up.toml"``; its ports are not used). Prints a
+    progress line on ``stream`` (default stdout).
 
     Parameters
     ----------
-    config : Path
-        A companion configuration of the mission (its scenario and planner).
+    cfg : HarnessConfig
+        The mission's harness configuration (its scenario and team size).
+    spec : MissionSpec
+        The mission's planner.
+    out : Path
+        An existing folder for the configuration.
     stream : IO[str], optional
         Where the progress line goes.
 
@@ -190,6 +195,7 @@ def warm_up(config: Path, stream: IO[str] | None = None) -> float:
         When the warm-up fails (with its last line of output).
     """
     stream = stream if stream is not None else sys.stdout
+    config = _companion_config(with_free_ports(cfg), spec, 0, out, out / "mesh.key", name="warm-up.toml")
     stream.write("compiling the planner (the first run after an install takes a minute or more)... ")
     stream.flush()
     t0 = time.monotonic()
@@ -306,8 +312,8 @@ def run_mission(cfg: HarnessConfig, spec: MissionSpec, out: Path, echo: bool = T
     key = secrets.token_bytes(32)  # a fresh team key per mission; the seed does not need to fix it
     key_file.write_text(key.hex())
     os.chmod(key_file, 0o600)
-    if warm:  # before any port is chosen: the mission's free ports are picked just before they are bound
-        warm_up(_companion_config(with_free_ports(cfg), spec, 0, out, key_file, name="warm-up.toml"))
+    if warm:  # before the mission's free ports are picked, which are bound at once
+        warm_up(cfg, spec, out)
     cfg = with_free_ports(replace(cfg, log_dir=out))
     outcomes = [UavOutcome(i) for i in range(cfg.n_uavs)]
     with Harness(cfg) as harness:
