@@ -39,12 +39,15 @@ from tests.conftest import ROOT, SCENARIO_ONE, SCENARIO_TWO
 
 # The fake `sitl-harness run`: takes the mission's options, and before them its own: --crash-seed, --hang-seed,
 # --silent-seed (exit 0 without summary.json), --collide-seed (three collision events: uav0 with a wall, uav1 and
-# uav2 with each other), --sleep-s, --journal (a file where it appends start/end times).
+# uav2 with each other), --invalid-seed (a summary with valid false and exit 3, as `run` does for an invalid
+# mission; --invalid-no-report: exit 1 instead, a companion without a report), --sleep-s, --journal (a file where
+# it appends start/end times).
 FAKE_MISSION = r"""
 import argparse, json, os, subprocess, sys, time
 p = argparse.ArgumentParser()
-for name in ("--crash-seed", "--hang-seed", "--silent-seed", "--collide-seed"):
+for name in ("--crash-seed", "--hang-seed", "--silent-seed", "--collide-seed", "--invalid-seed"):
     p.add_argument(name, type=int, default=-1)
+p.add_argument("--invalid-no-report", action="store_true")
 p.add_argument("--sleep-s", type=float, default=0.0)
 p.add_argument("--journal", default=None)
 for name in ("--scenario", "--strategy", "--reward", "--target", "--out", "--clock"):
@@ -75,12 +78,18 @@ if a.seed != a.silent_seed:
                "target_error_m": 0.25 if found else None, "coverage_fraction": 0.5, "collisions": len(hits),
                "collision_details": details,
                "messages_sent": 100, "messages_lost": 7, "localisation_rmse_m": [0.1, 0.3, None],
-               "wall_time_s": a.sleep_s, "seed": a.seed, "config": {"t_max_s": a.t_max_s, "clock": a.clock}}
+               "wall_time_s": a.sleep_s, "seed": a.seed, "config": {"t_max_s": a.t_max_s, "clock": a.clock},
+               "valid": a.seed != a.invalid_seed, "invalid_reasons": []}
+    if a.seed == a.invalid_seed:
+        summary["invalid_reasons"] = ["uav1 dropped from the lockstep at t=3.2 s (back at t=41.0 s)",
+                                      "uav0: step ending at t=12.00 s ran past its telemetry wait (5 s)"]
     with open(os.path.join(a.out, "summary.json"), "w") as f:
         json.dump(summary, f)
 if a.journal:
     with open(a.journal, "a") as f:
         f.write(f"{a.seed} {a.strategy} {a.reward} {start} {time.time()}\n")
+if a.seed == a.invalid_seed:
+    sys.exit(1 if a.invalid_no_report else 3)
 """
 
 
@@ -270,6 +279,52 @@ def test_resume_skips_recorded_runs_and_retries_failed_only_when_asked(tmp_path:
     assert (again.ran, again.skipped) == (0, 8)
 
 
+def test_invalid_runs_are_counted_apart_and_redone_only_with_retry_invalid(tmp_path: Path) -> None:
+    log = tmp_path / "journal.txt"
+    # seed 1 is invalid (exit 3, found after 25 s), seed 2 crashes; seed 0 finds after 15 s, seed 3 does not find
+    cfg = config(tmp_path, fake("--invalid-seed", "1", "--crash-seed", "2", "--journal", str(log)), runs=4)
+    first = run_campaign(cfg, progress=(progress := io.StringIO()))
+    rows = {r.run_id: r for r in first.rows}
+    invalid = rows["s1-u3-informed-B-P1-r01"]
+    assert invalid.status == "invalid" and invalid.found  # its figures are kept, to look at
+    assert invalid.reason == ("uav1 dropped from the lockstep at t=3.2 s (back at t=41.0 s); "
+                              "uav0: step ending at t=12.00 s ran past its telemetry wait (5 s)")
+    assert rows["s1-u3-informed-B-P1-r02"].status == "failed"
+    (summary,) = first.summary
+    # neither a success nor a failure: of 4 runs 1 failed, 1 invalid, 2 completed, of which 1 found, after 15 s
+    assert (summary.runs, summary.failed, summary.invalid, summary.found) == (4, 1, 1, 1)
+    assert summary.success_rate == 0.5
+    assert (summary.q1_s, summary.median_s, summary.q3_s) == (15.0, 15.0, 15.0)
+    lines = format_summary(first.summary).splitlines()
+    assert [c.strip() for c in lines[0].split("|")[7:11]] == ["failed", "invalid", "found", "success"]
+    assert [c.strip() for c in lines[2].split("|")[7:11]] == ["1", "1", "1", "50.0 %"]
+    assert "s1-u3-informed-B-P1-r01: invalid: uav1 dropped from the lockstep" in progress.getvalue()
+    assert "invalid 1" in progress.getvalue()
+    with (cfg.out / "summary.csv").open(newline="") as f:
+        (record,) = csv.DictReader(f)
+    assert (record["failed"], record["invalid"], record["found"], record["success_rate"]) == ("1", "1", "1", "0.5")
+    # resumed: nothing to do; --retry-failed redoes the failed run only, --retry-invalid the invalid one only
+    assert run_campaign(cfg, progress=io.StringIO()).ran == 0
+    fixed = fake("--journal", str(log))
+    retried = run_campaign(CampaignConfig(**{**cfg.__dict__, "command": fixed, "retry_failed": True}),
+                           progress=io.StringIO())
+    assert [r.run_id for r in retried.new] == ["s1-u3-informed-B-P1-r02"]
+    assert {r.run_id: r.status for r in retried.rows}["s1-u3-informed-B-P1-r01"] == "invalid"
+    redone = run_campaign(CampaignConfig(**{**cfg.__dict__, "command": fixed, "retry_invalid": True}),
+                          progress=io.StringIO())
+    assert [(r.run_id, r.status) for r in redone.new] == [("s1-u3-informed-B-P1-r01", "ok")]
+    (summary,) = redone.summary
+    assert (summary.runs, summary.failed, summary.invalid, summary.found, summary.median_s) == (4, 0, 0, 3, 25.0)
+    assert sorted(s for s, *_ in journal(log)) == [0, 1, 1, 2, 3]
+
+
+def test_an_invalid_mission_without_a_report_is_invalid_not_failed(tmp_path: Path) -> None:
+    """`run` exits 1 when a companion ended without a report: in an invalid mission that is no failure either."""
+    cfg = config(tmp_path, fake("--invalid-seed", "0", "--invalid-no-report"), runs=1)
+    (row,) = run_campaign(cfg, progress=io.StringIO()).rows
+    assert row.status == "invalid" and row.reason.startswith("uav1 dropped from the lockstep")
+
+
 class CtrlCAfterFirstRun(io.StringIO):
     """A progress stream that raises KeyboardInterrupt (as Ctrl-C would) when the first run is reported."""
 
@@ -314,13 +369,13 @@ def _row(run_id: str, status: str = "ok", found: bool | None = True, t: float | 
 def test_summary_statistics_on_known_values() -> None:
     rows = [_row(f"r{t}", t=t) for t in (50.0, 10.0, 40.0, 20.0, 30.0)]
     rows += [_row("miss", found=False), _row("crash", status="failed", found=None),
-             _row("hang", status="timeout", found=None)]
+             _row("hang", status="timeout", found=None), _row("stalled", status="invalid", t=1.0)]
     rows += [_row("i0", found=False, strategy="independent"), _row("i1", status="failed", found=None,
                                                                    strategy="independent")]
     summary = summarise(rows)
     assert [s.config.strategy for s in summary] == ["independent", "informed"]  # the paper's order
     independent, informed = summary
-    assert (informed.runs, informed.failed, informed.found) == (8, 2, 5)
+    assert (informed.runs, informed.failed, informed.invalid, informed.found) == (9, 2, 1, 5)
     assert informed.success_rate == pytest.approx(5 / 6)
     assert (informed.q1_s, informed.median_s, informed.q3_s, informed.iqr_s) == (20.0, 30.0, 40.0, 20.0)
     assert (independent.found, independent.success_rate, independent.median_s, independent.iqr_s) == (0, 0.0, None,
