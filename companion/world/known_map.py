@@ -29,6 +29,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from companion.world import _kernels
 from companion.world.scenario import Box, Scenario
@@ -143,7 +144,7 @@ class KnownMap:
         -------
         ndarray of bool, shape (N,)
         """
-        p = np.ascontiguousarray(points_m, dtype=np.float64).reshape(-1, 3)
+        p = _kernel_array(points_m).reshape(-1, 3)
         out = np.empty(p.shape[0], dtype=np.bool_)
         _kernels.points_occupied(self.occupancy, self.origin_m, self.voxel_m, p, out)
         return out
@@ -271,8 +272,8 @@ class KnownMap:
         -------
         bool
         """
-        a = np.asarray(a_m, dtype=float).reshape(3)
-        b = np.asarray(b_m, dtype=float).reshape(3)
+        a = _kernel_array(a_m).reshape(3)
+        b = _kernel_array(b_m).reshape(3)
         if radius_m < 0:
             raise ValueError(f"radius_m must be >= 0, got {radius_m}")
         if self.is_occupied(np.stack([a, b])).any():
@@ -308,8 +309,8 @@ class KnownMap:
             Distance to the entry of the first occupied voxel, metres; 0 when the origin is
             occupied or outside the grid; ``max_range_m`` when nothing is hit within it.
         """
-        o = np.asarray(origin_m, dtype=float).reshape(3)
-        d = np.asarray(direction, dtype=float).reshape(3)
+        o = _kernel_array(origin_m).reshape(3)
+        d = _kernel_array(direction).reshape(3)
         norm = math.sqrt(float(d @ d))
         if not norm > 0.0 or not math.isfinite(norm):
             raise ValueError(f"direction must be non-zero and finite, got {d.tolist()}")
@@ -332,8 +333,8 @@ class KnownMap:
         ndarray of float, shape (N,)
             Ranges, metres.
         """
-        o = np.ascontiguousarray(origins_m, dtype=np.float64).reshape(-1, 3)
-        d = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
+        o = _kernel_array(origins_m).reshape(-1, 3)
+        d = _kernel_array(directions).reshape(-1, 3)
         if o.shape != d.shape:
             raise ValueError(f"origins {o.shape} and directions {d.shape} differ in shape")
         norms = np.einsum("ij,ij->i", d, d)
@@ -379,6 +380,15 @@ class KnownMap:
         return raycast_boxes_analytic(
             origins_m, directions, max_range_m, self._boxes_min, self._boxes_max, self.origin_m, self.upper_m
         )
+
+
+def _kernel_array(values: npt.ArrayLike) -> np.ndarray:
+    """``values`` as a C-contiguous, writable float64 array (copied when it is not), as every kernel takes them.
+
+    numba types a read-only array apart from a writable one, so a read-only view (``np.broadcast_to`` of one row
+    is C-contiguous) would compile a kernel of its own on its first use, in flight.
+    """
+    return np.require(values, dtype=np.float64, requirements=("C", "W"))
 
 
 def raycast_boxes_analytic(

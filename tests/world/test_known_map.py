@@ -200,3 +200,35 @@ def test_coarser_voxels(scenario_one: Scenario) -> None:
     r = m.raycast((0.0, 6.0, 1.0), (1.0, 0.0, 0.0), 10.0)
     assert abs(r - 0.9) <= 0.1
     assert math.isclose(m.raycast((0.0, 0.0, 1.0), (0.0, 1.0, 0.0), 20.0), 10.5, abs_tol=0.1)
+
+
+# In a process of its own: the kernels' signatures depend on every call the process made before.
+_ONE_SIGNATURE_EACH = r"""
+import numpy as np
+from companion.world import KnownMap, _kernels, load_scenario
+km = KnownMap(load_scenario(__import__("sys").argv[1]))
+km.warm_up()
+row = np.broadcast_to(np.array([0.0, 0.0, 1.0]), (1, 3))  # a read-only, C-contiguous view
+km.raycast_batch(row, row, 4)
+km.raycast_batch(np.tile([0.0, 0.0, 1.0], (2000, 1)), np.broadcast_to([1.0, 0.0, 0.0], (2000, 3)), 4.0)
+km.raycast(row[0], (1, 0, 0), 4)
+km.is_occupied(row)
+km.segment_free(row[0], (1.0, 0.0, 1.0))
+km.landing_spot(0, 0, 1.0, 0.5)
+kernels = (_kernels.raycast_one, _kernels.raycast_many_serial, _kernels.raycast_many, _kernels.points_occupied,
+           _kernels.squared_edt)
+print([len(k.signatures) for k in kernels])
+"""
+
+
+def test_warm_up_builds_the_one_kernel_signature_every_query_uses() -> None:
+    """Whatever a caller passes (read-only views, lists, ints), a query after warm_up compiles nothing new."""
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT, SCENARIO_ONE
+
+    proc = subprocess.run([sys.executable, "-c", _ONE_SIGNATURE_EACH, str(SCENARIO_ONE)], capture_output=True,
+                          text=True, cwd=ROOT, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[1, 1, 1, 1, 1]"
