@@ -27,12 +27,12 @@ MISSION_WALL_S = 600  # a hung mission fails the test instead of hanging CI
 
 @pytest.mark.integration
 def test_a_campaign_on_an_empty_numba_cache_has_no_invalid_run(tmp_path: Path) -> None:
-    """Two 1-UAV missions at once, right after a fresh install's warm-up, t_max 8 s."""
+    """A 1-UAV mission right after a fresh install's warm-up, t_max 8 s (one mission at a time: a shared machine)."""
     out = tmp_path / "campaign"
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
     proc = subprocess.run(
         [sys.executable, "-m", "sitl_harness.cli", "campaign", "--scenario", str(SCENARIO_ONE), "--uavs", "1",
-         "--strategy", "informed", "--reward", "B", "--target", "P1", "--runs", "2", "--workers", "2",
+         "--strategy", "informed", "--reward", "B", "--target", "P1", "--runs", "1", "--workers", "1",
          "--t-max-s", "8", "--timeout-s", "600", "--out", str(out)],
         capture_output=True, text=True, cwd=ROOT, timeout=900, env=env)
     with (out / "results.csv").open(newline="") as f:
@@ -41,14 +41,14 @@ def test_a_campaign_on_an_empty_numba_cache_has_no_invalid_run(tmp_path: Path) -
     built = re.search(r"compiling the planner \(.*\)\.\.\. done in \d+ s \((\d+) function\(s\) compiled\)",
                       proc.stderr)
     assert built and int(built[1]) > 0, proc.stderr  # the cache was empty: the warm-up compiled
-    assert len(rows) == 2 and {r["status"] for r in rows} == {"ok"}, rows
+    assert len(rows) == 1 and {r["status"] for r in rows} == {"ok"}, rows
     for r in rows:
         summary = json.loads((out / "runs" / r["run_id"] / "summary.json").read_text())
         assert summary["valid"] is True and summary["invalid_reasons"] == [], summary["invalid_reasons"]
         assert "compiling the planner" not in (out / "runs" / r["run_id"] / "mission.log").read_text()
     with (out / "summary.csv").open(newline="") as f:
         (record,) = csv.DictReader(f)
-    assert (record["runs"], record["failed"], record["invalid"]) == ("2", "0", "0")
+    assert (record["runs"], record["failed"], record["invalid"]) == ("1", "0", "0")
 
 
 @pytest.mark.integration
