@@ -32,7 +32,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any, NamedTuple
@@ -223,9 +223,12 @@ def with_free_ports(cfg: HarnessConfig) -> HarnessConfig:
 
 
 @contextlib.contextmanager
-def _companions(configs: list[Path], out: Path, outcomes: list[UavOutcome], echo: bool
-                ) -> Iterator[list[threading.Thread]]:
-    """Start one `companion run` per config; yield the threads that follow their output; never leave one behind."""
+def _companions(configs: list[Path], out: Path, outcomes: list[UavOutcome], echo: bool,
+                on_exit: Callable[[int], None]) -> Iterator[list[threading.Thread]]:
+    """Start one `companion run` per config; yield the threads that follow their output; never leave one behind.
+
+    ``on_exit(i)`` is called (from a follower thread) when companion ``i``'s process has ended.
+    """
     procs: list[subprocess.Popen[str]] = []
 
     def follow(i: int) -> None:
@@ -241,6 +244,7 @@ def _companions(configs: list[Path], out: Path, outcomes: list[UavOutcome], echo
                     if echo:
                         print(line.strip(), flush=True)
         outcomes[i].exit_code = p.wait()
+        on_exit(i)
 
     try:
         for cfg in configs:
@@ -320,7 +324,7 @@ def run_mission(cfg: HarnessConfig, spec: MissionSpec, out: Path, echo: bool = T
         referee = Referee(key, ExplorationGrid(harness.scenario))
         harness.set_mesh_tap(referee.on_datagram)
         configs = [_companion_config(cfg, spec, i, out, key_file) for i in range(cfg.n_uavs)]
-        with _companions(configs, out, outcomes, echo) as followers:
+        with _companions(configs, out, outcomes, echo, harness.companion_ended) as followers:
             watcher = threading.Thread(target=lambda: ([f.join() for f in followers], harness.stop()), daemon=True)
             watcher.start()
             with _stop_on_signals(harness):

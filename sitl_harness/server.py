@@ -186,6 +186,7 @@ class Harness:
         self._next_progress_wall = 0.0
         self.overruns = 0
         self.compiled_in_flight: list[tuple[str, float, float]] = []
+        self._ended = [False] * config.n_uavs  # its companion's process has ended (companion_ended)
 
     # ------------------------------------------------------------------ public
     def camera_ports(self) -> list[int]:
@@ -221,6 +222,14 @@ class Harness:
     def stop(self) -> None:
         """Ask the loop to return (thread-safe; signal handlers call it)."""
         self._stop.set()
+
+    def companion_ended(self, uav: int) -> None:
+        """UAV ``uav``'s companion process has ended (thread-safe; the mission runner calls it).
+
+        Lockstep: it is dropped as soon as it holds the clock, as one whose heartbeats stopped, also when it was
+        never heard (it ended before connecting), for which the clock would otherwise wait.
+        """
+        self._ended[uav] = True
 
     def run(self, until_sim_s: float = math.inf, until_wall_s: float = math.inf) -> None:
         """Run until :meth:`stop`, or until simulated / wall time reaches a bound.
@@ -341,10 +350,12 @@ class Harness:
                     self.autopilots[uav].ack_step(*self._commit_src[uav], seq, 5)
         self._flush()
         if self.lockstep is not None:
-            gone = [-math.inf < ap.companion_seen_wall < wall - COMPANION_LOST_S for ap in self.autopilots]
-            ready = [ap.companion_seen_wall > -math.inf for ap in self.autopilots]  # its first heartbeat
+            heard = [ap.companion_seen_wall > -math.inf for ap in self.autopilots]  # ready: its first heartbeat
+            gone = [ended or (h and ap.companion_seen_wall < wall - COMPANION_LOST_S)
+                    for ended, h, ap in zip(self._ended, heard, self.autopilots, strict=True)]
+            ready = [h or ended for h, ended in zip(heard, self._ended, strict=True)]
             for uav in self.lockstep.check_timeouts(self.sim.ticks, wall, gone, ready):
-                why = "gone (no heartbeat)" if gone[uav] else "silent"
+                why = "ended" if self._ended[uav] else "gone (no heartbeat)" if gone[uav] else "silent"
                 self.sim.event(uav, f"lockstep: companion {why}, uav{uav} dropped from the lockstep")
                 self.autopilots[uav].statustext("lockstep: dropped, failsafe applies", severity=4)
                 self._drain_queue(uav)

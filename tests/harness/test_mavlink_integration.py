@@ -6,6 +6,8 @@ import asyncio
 import math
 import os
 import signal
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -146,14 +148,33 @@ def test_lockstep_same_seed_same_trajectory_bit_for_bit(tmp_path: Path) -> None:
 
 def test_lockstep_drops_a_silent_companion_and_goes_on(tmp_path: Path) -> None:
     args = ("--clock", "lockstep", "--join-timeout-s", "2", "--step-timeout-s", "2")
-    with harness_process(tmp_path, *args, uavs=2) as hp, RawCompanion(hp.base_port, 1) as c:
+    with harness_process(tmp_path, *args, uavs=2) as hp, RawCompanion(hp.base_port, 1) as c, \
+            RawCompanion(hp.base_port + 1, 2) as silent:
         c.heartbeat()
+        silent.heartbeat()  # ready, but it never commits: 2 s later it is dropped
         for _ in range(3):
-            c.step(1.0, timeout_s=10.0)  # uav1 never commits: after 2 s it is dropped
+            c.step(1.0, timeout_s=10.0)
         hp.stop()
     poses, events = read_truth(hp.log_file())
     assert any("uav1 dropped" in e["event"] and e["uav"] == 1 for e in events)
     assert poses[0][-1][0] == pytest.approx(3.0, abs=0.05)
+
+
+def test_lockstep_waits_for_a_companion_until_it_is_ready(tmp_path: Path) -> None:
+    """The join time-out counts from a companion's first heartbeat: one still building its planner holds the clock."""
+    args = ("--clock", "lockstep", "--join-timeout-s", "1", "--step-timeout-s", "1")
+    with harness_process(tmp_path, *args, uavs=2) as hp, RawCompanion(hp.base_port, 1) as c:
+        c.heartbeat()
+        c.seq += 1
+        c.conn.mav.command_long_send(1, 1, 31010, 0, 1.0, c.seq, 0, 0, 0, 0, 0)
+        done = lambda m: m.command == 31010 and m.result_param2 == c.seq and m.result == 0  # noqa: E731
+        assert c.recv("COMMAND_ACK", 3.0, done) is None  # uav1 not heard: the clock waits, past the join time-out
+        with RawCompanion(hp.base_port + 1, 2) as late:
+            late.heartbeat()  # ready; it never commits: 1 s later it is dropped and uav0's step completes
+            assert c.recv("COMMAND_ACK", 5.0, done) is not None
+        hp.stop()
+    _, events = read_truth(hp.log_file())
+    assert any("uav1 dropped" in e["event"] for e in events)
 
 
 def test_gcs_sees_every_vehicle(tmp_path: Path) -> None:
@@ -216,3 +237,24 @@ def test_downward_camera_streams_frames_on_simulated_time(tmp_path: Path) -> Non
     assert frames[0].t_s < frames[1].t_s < frames[2].t_s
     assert frames[0].image.mean() > 30  # the lit floor 10 cm below the camera, not a black frame
     assert (frames[0].image != frames[1].image).any()  # sensor noise differs frame to frame
+
+
+def test_a_companion_that_ended_before_it_was_heard_is_dropped_at_once() -> None:
+    """`run` tells the harness when a companion's process ends: one that never connected no longer holds the clock."""
+    from sitl_harness.server import Harness, HarnessConfig
+    from tests.conftest import SCENARIO_ONE
+
+    cfg = HarnessConfig(SCENARIO_ONE, n_uavs=2, clock="lockstep", base_port=free_udp_base(2), gcs_port=0,
+                        camera_base_port=0)
+    with Harness(cfg) as harness:
+        loop = threading.Thread(target=harness.run)
+        loop.start()
+        try:
+            time.sleep(1.0)
+            assert harness.lockstep.drops == []  # neither heard: the clock waits for both
+            harness.companion_ended(1)
+            time.sleep(0.5)
+            assert harness.lockstep.drops == [(1, 0)] and harness.lockstep.rejoins == []
+        finally:
+            harness.stop()
+            loop.join(timeout=10)
