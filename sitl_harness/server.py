@@ -23,6 +23,7 @@ from types import TracebackType
 
 import numpy as np
 
+from companion.jit import CompileWatch
 from companion.world import KnownMap, Scenario, load_scenario
 from companion.world.scenario import NetworkSpec
 from sitl_harness.autopilot import Autopilot
@@ -64,7 +65,7 @@ class HarnessConfig:
     speed : float
         Realtime only: simulated seconds per wall second.
     step_timeout_s, join_timeout_s : float
-        Lockstep drop time-outs, wall seconds.
+        Lockstep drop time-outs, wall seconds; the join time-out counts from a companion's first heartbeat.
     pose_log_hz : float
         Truth pose rate in the log, Hz of simulated time.
     camera_base_port : int
@@ -121,6 +122,12 @@ class Harness:
         Already loaded scenario (else loaded from ``config.scenario``).
     known_map : KnownMap, optional
         Already built map, reused.
+
+    Attributes
+    ----------
+    compiled_in_flight : list of (str, float, float)
+        (function, simulated time s, wall time of the compilation s) of every numba compilation in :meth:`run`
+        once simulated time has advanced: each stalled every companion's step.
     """
 
     def __init__(self, config: HarnessConfig, scenario: Scenario | None = None,
@@ -178,6 +185,8 @@ class Harness:
         self._stop = threading.Event()
         self._next_progress_wall = 0.0
         self.overruns = 0
+        self.compiled_in_flight: list[tuple[str, float, float]] = []
+        self._ended = [False] * config.n_uavs  # its companion's process has ended (companion_ended)
 
     # ------------------------------------------------------------------ public
     def camera_ports(self) -> list[int]:
@@ -214,8 +223,28 @@ class Harness:
         """Ask the loop to return (thread-safe; signal handlers call it)."""
         self._stop.set()
 
+    def companion_ended(self, uav: int) -> None:
+        """UAV ``uav``'s companion process has ended (thread-safe; the mission runner calls it).
+
+        Lockstep: it is dropped as soon as it holds the clock, as one whose heartbeats stopped, also when it was
+        never heard (it ended before connecting), for which the clock would otherwise wait.
+        """
+        self._ended[uav] = True
+
     def run(self, until_sim_s: float = math.inf, until_wall_s: float = math.inf) -> None:
-        """Run until :meth:`stop`, or until simulated / wall time reaches a bound."""
+        """Run until :meth:`stop`, or until simulated / wall time reaches a bound.
+
+        The map's kernels are built (or loaded from numba's cache) first, before simulated time can advance.
+        """
+        self.sim.known_map.warm_up()
+        with CompileWatch(self._on_compile):
+            self._run(until_sim_s, until_wall_s)
+
+    def _on_compile(self, name: str, duration_s: float) -> None:
+        if self.sim.ticks > 0:
+            self.compiled_in_flight.append((name, self.sim.t_s, duration_s))
+
+    def _run(self, until_sim_s: float, until_wall_s: float) -> None:
         wall0 = time.monotonic()
         sim0 = self.sim.t_s
         dt = self.sim.dt_s
@@ -321,9 +350,12 @@ class Harness:
                     self.autopilots[uav].ack_step(*self._commit_src[uav], seq, 5)
         self._flush()
         if self.lockstep is not None:
-            gone = [-math.inf < ap.companion_seen_wall < wall - COMPANION_LOST_S for ap in self.autopilots]
-            for uav in self.lockstep.check_timeouts(self.sim.ticks, wall, gone):
-                why = "gone (no heartbeat)" if gone[uav] else "silent"
+            heard = [ap.companion_seen_wall > -math.inf for ap in self.autopilots]  # ready: its first heartbeat
+            gone = [ended or (h and ap.companion_seen_wall < wall - COMPANION_LOST_S)
+                    for ended, h, ap in zip(self._ended, heard, self.autopilots, strict=True)]
+            ready = [h or ended for h, ended in zip(heard, self._ended, strict=True)]
+            for uav in self.lockstep.check_timeouts(self.sim.ticks, wall, gone, ready):
+                why = "ended" if self._ended[uav] else "gone (no heartbeat)" if gone[uav] else "silent"
                 self.sim.event(uav, f"lockstep: companion {why}, uav{uav} dropped from the lockstep")
                 self.autopilots[uav].statustext("lockstep: dropped, failsafe applies", severity=4)
                 self._drain_queue(uav)
