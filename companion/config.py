@@ -251,14 +251,6 @@ class MissionConfig:
                                    "distance at the closing speed is inside d_c; 0.31 s measured on the simulated "
                                    "quadrotor from 0.8 m/s), s",
                                    ge=0.0, le=2.0)
-    standoff_margin_m: float = _opt(0.2, "the keep-out filter holds every horizontal reference this much beyond "
-                                    "d_c from what the rangers saw (companion.planner.avoidance.Standoff), m",
-                                    ge=0.0, le=2.0)
-    standoff_gain_per_s: float = _opt(4.0, "how fast the keep-out filter pushes the UAV back out to its standoff "
-                                      "(push = gain x depth + closing speed, at most v_x), 1/s", gt=0.0, le=50.0)
-    standoff_memory_s: float = _opt(0.3, "how long the keep-out filter remembers a ranger's hit point (odometry "
-                                    "frame: it creeps against the world with the odometry's drift rate), s",
-                                    ge=0.0, le=10.0)
     min_altitude_m: float = _opt(0.5, "lowest altitude the planner may choose, m", gt=0.0)
     max_altitude_m: float = _opt(2.5, "highest altitude the planner may choose, m", gt=0.0)
     target_tag_ids: tuple[int, ...] | None = _opt(None, "AprilTag 36h11 ids that count as the target",
@@ -280,12 +272,6 @@ class LocalisationConfig:
     gate_sigma: float = _opt(3.0, "Mahalanobis gate on ranger innovations, standard deviations", gt=0.0, le=100.0)
     ranger_max_m: float = _opt(4.0, "ranger maximum range: a reading at or beyond it means nothing in range, m",
                                gt=0.0, le=100.0)
-    doubt_window_s: float = _opt(2.0, "the estimate is doubtful when, over this window, too many of the horizontal "
-                                 "rangers' hits disagree with the map (companion.localisation.consistency), s",
-                                 gt=0.0, le=60.0)
-    doubt_rejected: float = _opt(0.5, "doubtful above this share of rejected hits in the window (a right estimate: "
-                                 "at most a third in the missions looked at)", gt=0.0, le=1.0)
-    doubt_min_hits: int = _opt(8, "fewer horizontal hits in the window: no verdict", ge=1, le=10_000)
 
 
 @dataclass(frozen=True)

@@ -194,7 +194,7 @@ MESH_SCHEMA: dict[str, Any] = {
                    "applied_cells": {"type": "integer"}, "team_detection": {"type": ["array", "null"]}},
     "required": ["t_s"],
 }
-_ACTION_SOURCES = ("planner", "reflex", "policy", "guard")
+_ACTION_SOURCES = ("planner", "reflex", "policy")
 _LEVELS = {logging.DEBUG: LogLevel.Debug, logging.INFO: LogLevel.Info, logging.WARNING: LogLevel.Warning,
            logging.ERROR: LogLevel.Error, logging.CRITICAL: LogLevel.Fatal}
 

@@ -52,15 +52,8 @@ from companion.frames import wrap_pi, yaw_enu_to_ned, yaw_ned_to_enu
 from companion.jit import CompileWatch
 from companion.link import LinkError, MavsdkLink, OdometrySample, RangerSample
 from companion.localisation import RANGER_INDEX_BY_ORIENTATION, EkfConfig, Localiser, RangerEkf, ranger_index
-from companion.localisation.consistency import MapAgreement
 from companion.mesh_link import MeshLink, load_key
-from companion.planner.avoidance import (
-    AVOIDANCE_ACTIONS,
-    ClosingSpeeds,
-    Standoff,
-    avoidance_action,
-    peer_avoidance_action,
-)
+from companion.planner.avoidance import AVOIDANCE_ACTIONS, ClosingSpeeds, avoidance_action, peer_avoidance_action
 from companion.planner.lawnmower import lawnmower_path
 from companion.planner.search import AbtPolicy, divided_zone
 from companion.policy import LawnmowerPolicy, Policy
@@ -227,11 +220,6 @@ class Mission:
         self._ranges = np.full(6, np.nan)
         self._closing = ClosingSpeeds(config.localisation.ranger_max_m)  # towards what each ranger sees (the reflex)
         self._limiter = ReferenceLimiter(self.speeds, m.brake_m_s2)  # every reference sent (companion.reference)
-        loc = config.localisation
-        self._agreement = MapAgreement(loc.doubt_window_s, loc.doubt_rejected, loc.doubt_min_hits)
-        # keeps every horizontal reference off what the rangers saw (raw rangers, odometry frame)
-        self._standoff = Standoff(max(m.d_c_m[:2]) + m.standoff_margin_m, m.standoff_gain_per_s, m.v_x_m_s,
-                                  m.standoff_memory_s, config.localisation.ranger_max_m)
         self._mapping: tuple[Pose, Pose] | None = None  # (estimate, odometry) at the last step
         self._pending_m = (0.0, 0.0)  # estimate corrections not yet flown (odometry frame)
         self._shift_m = (0.0, 0.0)  # the part of them this step flies
@@ -385,7 +373,6 @@ class Mission:
         if self.t_s >= m.t_max_s:
             self.result.outcome = "not found"
             return True
-        source, reason = "policy", ""
         if self.policy.done:
             self.result.outcome = "policy done"
             return True
@@ -397,21 +384,16 @@ class Mission:
         else:
             action = self.policy.decide(self._pose(), pose_sigma_m=self._sigma_max_m())
             self.flog.planner(self.t_s, self.policy.statistics())
-            guard = self._guard(action)
-            if guard is not None:
-                action, reason = guard
-                source = "guard"
 
         def look() -> bool:
             found = self._look(self.camera)
             self.policy.observe(self.explored, found)
             return found or self._peer_found()
 
-        return await self._fly_action(action, reflex, look, source, reason)
+        return await self._fly_action(action, reflex, look)
 
     async def _fly_action(self, action: Action, reflex: _Reflex | None,
-                          each_step: Callable[[], bool] | None = None, source: str = "policy",
-                          reason: str = "") -> bool:
+                          each_step: Callable[[], bool] | None = None) -> bool:
         """Fly one action over t_f in the odometry frame; True as soon as ``each_step()`` (after every
         setpoint period) says the mission is over.
 
@@ -425,19 +407,17 @@ class Mission:
         """
         m = self.cfg.mission
         start, velocity = self._plan_start(from_odometry=reflex is not None)
-        target = self._target(start, action, "reflex" if reflex else source, reflex.reason if reflex else reason)
+        target = self._target(start, action, "reflex" if reflex else "policy", reflex.reason if reflex else "")
         push = self._push(start, target, reflex)
         n_sub = max(1, round(m.t_f_s * m.setpoint_hz))
         dt, k0 = m.t_f_s / n_sub, 0
         for k in range(n_sub):
             self._check_armed()
             ref, ref_velocity = action_reference(start, target, velocity, m.t_f_s, (k + 1 - k0) * dt, m.brake_m_s2)
-            ref_velocity = self._with_shift_rate((ref_velocity[0] + push[0], ref_velocity[1] + push[1],
-                                                  ref_velocity[2]), dt)
-            ref, ref_velocity, kept = self._keep_out(ref, ref_velocity, dt)
-            await self._send_reference(ref, ref_velocity, dt)
+            ref_velocity = (ref_velocity[0] + push[0], ref_velocity[1] + push[1], ref_velocity[2])
+            await self._send_reference(ref, self._with_shift_rate(ref_velocity, dt), dt)
             await self._step(dt)
-            moved = (self._shift_m[0] + (push[0] + kept[0]) * dt, self._shift_m[1] + (push[1] + kept[1]) * dt)
+            moved = (self._shift_m[0] + push[0] * dt, self._shift_m[1] + push[1] * dt)
             start, target = (_shifted(p, moved) for p in (start, target))
             if each_step is not None and each_step():
                 return True
@@ -495,25 +475,6 @@ class Mission:
             return _Reflex(action, why, True)
         return _Reflex(Action.HOVER, f"{why}; its avoidance move would meet the map", True)
 
-    def _guard(self, action: Action) -> tuple[Action, str] | None:
-        """A policy's Forward while the estimate disagrees with the map (:class:`MapAgreement`) is flown only
-        where the rangers see room for it: the move, its stopping distance and the standoff ahead, the standoff
-        on both sides. Otherwise the UAV turns towards the side with more room (the rangers sweep the walls the
-        relocaliser needs) and the planner decides again from the next estimate. A wrong estimate (metres off
-        with a small sigma) makes every map-based check, the planner's and :meth:`_move_clear`, say "clear"
-        beside a wall; the raw rangers are all that is left."""
-        if action is not Action.FORWARD or not self._agreement.doubtful:
-            return None
-        m, r, d_s = self.cfg.mission, self._ranges, self._standoff.standoff_m
-        v = self.speeds.v_x_m_s
-        ahead_m = v * self.speeds.t_f_s + v * m.reflex_latency_s + v * v / (2.0 * m.brake_m_s2) + d_s
-        if r[0] >= ahead_m and min(r[2], r[3]) >= d_s:
-            return None
-        turn = Action.TURN_LEFT if not r[2] < r[3] else Action.TURN_RIGHT
-        why = (f"estimate doubtful: {self._agreement.rejected_fraction:.0%} of {self._agreement.hits} ranger hits "
-               f"disagree with the map; ranges {np.round(r, 2).tolist()}, forward needs {ahead_m:.2f} m")
-        return turn, why
-
     @staticmethod
     def _push(start: Pose, target: Pose, reflex: _Reflex | None) -> tuple[float, float]:
         """A ranger reflex's extra velocity away from its obstacle (odometry frame, m/s): the speed the ranger saw it
@@ -525,18 +486,6 @@ class Mission:
         dx, dy = target.x_m - start.x_m, target.y_m - start.y_m
         n, v = math.hypot(dx, dy), min(reflex.closing_m_s, PUSH_MAX_M_S)
         return (0.0, 0.0) if n < 1e-6 else (v * dx / n, v * dy / n)
-
-    def _keep_out(self, ref: Pose, velocity_m_s: tuple[float, float, float], dt_s: float
-                  ) -> tuple[Pose, tuple[float, float, float], tuple[float, float]]:
-        """The reference and feed-forward (odometry frame) through the keep-out filter (:class:`Standoff`), and
-        the velocity change it made (m/s), which the caller integrates into what follows (the action's start and
-        target, the hover's goal) so that the position loop does not pull the UAV back."""
-        odo = self._odom_pose()
-        dv = self._standoff.correction(odo.x_m, odo.y_m, velocity_m_s[:2], self._closing.speeds_m_s)
-        if dv == (0.0, 0.0):
-            return ref, velocity_m_s, dv
-        ref = _shifted(ref, (dv[0] * dt_s, dv[1] * dt_s))
-        return ref, (velocity_m_s[0] + dv[0], velocity_m_s[1] + dv[1], velocity_m_s[2]), dv
 
     def _commanded_closing_m_s(self) -> np.ndarray:
         """The commanded reference's speed towards each ranger's beam (forward, back, left, right; up and down 0),
@@ -599,22 +548,15 @@ class Mission:
             elif goal is None:
                 here = self._plan_start()[0]
                 goal = here if altitude_m is None else Pose(here.x_m, here.y_m, altitude_m, here.yaw_rad)
-            goal, velocity, _ = self._keep_out(goal, self._with_shift_rate((0.0, 0.0, 0.0), dt), dt)
-            await self._send_reference(goal, velocity, dt)
+            await self._send_reference(goal, self._with_shift_rate((0.0, 0.0, 0.0), dt), dt)
             await self._step(dt)
             goal = _shifted(goal, self._shift_m)
             if self.camera is not None:  # keep the stream flowing (see _wait_state)
                 self.camera.read(timeout_s=0.0)
 
     async def _to_landing_spot(self) -> Pose:
-        """Move over clear floor first when furniture is under (or beside) the descent from here; returns the spot.
-        Not while the estimate is doubtful (:class:`MapAgreement`): a spot on the map is then anywhere; the UAV
-        lands where it is, after the floor check."""
+        """Move over clear floor first when furniture is under (or beside) the descent from here; returns the spot."""
         pose = self._pose()
-        if self._agreement.doubtful:
-            log.info("landing spot: the estimate is doubtful (%.0f %% of the ranger hits disagree with the map): "
-                     "landing where the UAV is", 100.0 * self._agreement.rejected_fraction)
-            return pose
         margin_m = min(LANDING_CLEARANCE_M + 2.0 * self._sigma_max_m(), 1.5)
         x, y = self.known_map.landing_spot(pose.x_m, pose.y_m, pose.z_m + 0.1, margin_m)
         spot = Pose(x, y, pose.z_m, pose.yaw_rad)
@@ -818,11 +760,8 @@ class Mission:
                 self.ekf.predict_odometry(o.t_s, o.n_m, o.e_m, self._attitude[2], in_air, odom_d_m=o.d_m)
             else:
                 self._closing.update(t, item)
-                odo = self._odom_pose()
-                self._standoff.observe(t, odo.x_m, odo.y_m, odo.yaw_rad, item)
                 self._ranges = item
                 upd = self.ekf.update_rangers(t, item, self._attitude[0], self._attitude[1])
-                self._agreement.add(t, getattr(upd, "innovations", ()))
                 x, y, z, yaw = self.ekf.pose
                 self.flog.rangers(t, item)
                 self.flog.pose(t, x, y, z, yaw, self.ekf.covariance)

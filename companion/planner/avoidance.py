@@ -43,8 +43,7 @@ from collections import deque
 
 import numpy as np
 
-__all__ = ["AVOIDANCE_ACTIONS", "MAX_CLOSING_M_S", "ClosingSpeeds", "Standoff", "avoidance_action",
-           "peer_avoidance_action"]
+__all__ = ["AVOIDANCE_ACTIONS", "MAX_CLOSING_M_S", "ClosingSpeeds", "avoidance_action", "peer_avoidance_action"]
 
 #: The avoidance action for each ranger (order of RANGER_GEOMETRY), and its axis into d_c (0 x, 1 y, 2 z).
 AVOIDANCE_ACTIONS: tuple[tuple[str, int], ...] = (
@@ -119,120 +118,6 @@ class ClosingSpeeds:
             tc = t[k:] - t[k:].mean()
             v[i] = max(0.0, -float(tc @ r[k:, i]) / float(tc @ tc))
         return v
-
-
-class Standoff:
-    r"""A keep-out filter on every horizontal reference: nothing the rangers saw in the last ``memory_s`` comes
-    closer than the standoff ``d_s``, whatever the mission commands and however the odometry creeps.
-
-    The discrete reflex (:func:`avoidance_action`) picks an avoidance action when a beam's stopping distance enters
-    d_c; between two of its decisions the UAV still flies its reference, and two things carried UAVs into walls
-    with the reflex firing: the odometry's creep (its own drift rate, unseen by the autopilot, up to 0.5 m/s for a
-    second at the paper's 0.2 m/s per axis) and an approach the beam sees obliquely or not at all (a door's jamb
-    beside a beam that looks through the door, a pillar at 45 deg). The filter works on the points the horizontal
-    beams hit (odometry frame, :meth:`observe`), the latest ones and those of the last ``memory_s`` (a turn paints
-    a pillar that no beam points at a moment later; the odometry frame is smooth over that time), each point's
-    nearest per sector of ``2 pi / sectors``. For each sector's nearest point at distance :math:`d_j < d_s`,
-    direction :math:`u_j` from the UAV (:meth:`correction`):
-
-    .. math::
-
-        v \leftarrow v - \max(0, v \cdot u_j)\, u_j \qquad \text{(no motion towards it)}
-
-        p \mathrel{+}= -\big(k (d_s - d_j) + c_j\big)\, u_j \qquad \text{(pushed away, faster when closing)}
-
-    with :math:`c_j` the beam's closing speed (:class:`ClosingSpeeds`; 0 for a remembered point) and the push
-    :math:`|p| \le` ``max_m_s``. Against a creep w towards a wall the UAV settles at :math:`d_s - w / k`, outside
-    d_c for w up to :math:`k (d_s - d_c)`. The result is the velocity change :math:`\Delta v = v' - v + p`, which
-    the mission adds to the feed-forward and integrates into the reference (so the position loop does not pull
-    the UAV back).
-
-    Parameters
-    ----------
-    standoff_m : float
-        d_s, metres from the rangers (the UAV's centre).
-    gain_per_s : float
-        k, 1/s.
-    max_m_s : float
-        Largest push, m/s.
-    memory_s : float
-        How long a hit point is remembered, s.
-    max_range_m : float
-        A reading at (or beyond) this is no hit.
-    sectors : int
-        Directions around the UAV in which only the nearest point counts.
-    """
-
-    def __init__(self, standoff_m: float, gain_per_s: float, max_m_s: float, memory_s: float,
-                 max_range_m: float, sectors: int = 16) -> None:
-        self.standoff_m = standoff_m
-        self.gain_per_s = gain_per_s
-        self.max_m_s = max_m_s
-        self.memory_s = memory_s
-        self.max_range_m = max_range_m
-        self.sectors = sectors
-        self._points: deque[tuple[float, np.ndarray]] = deque()  # (t_s, (k, 2) hit points, odometry frame)
-        self._latest = np.zeros((0, 2))  # the last set's hit points
-        self._latest_beams = np.zeros(0, dtype=int)  # their beams (0 forward, 1 back, 2 left, 3 right)
-
-    def observe(self, t_s: float, x_m: float, y_m: float, yaw_rad: float, ranges_m: np.ndarray) -> None:
-        """Add a ranger set read at odometry pose (x, y, yaw) (ENU-style: yaw from +x counter-clockwise).
-
-        Parameters
-        ----------
-        ranges_m : array_like, shape (6,)
-            Forward, back, left, right, up, down, metres; nan or max range: no hit.
-        """
-        r = np.asarray(ranges_m, dtype=float).reshape(6)[:4]
-        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-        dirs = np.array([(c, s), (-c, -s), (-s, c), (s, -c)])  # forward, back, left, right
-        hit = np.isfinite(r) & (r < self.max_range_m)
-        self._latest_beams = np.flatnonzero(hit)
-        self._latest = np.array([x_m, y_m]) + dirs[hit] * r[hit, None]
-        self._points.append((float(t_s), self._latest))
-        while self._points and self._points[0][0] < t_s - self.memory_s:
-            self._points.popleft()
-
-    def correction(self, x_m: float, y_m: float, velocity_m_s: tuple[float, float],
-                   closing_m_s: np.ndarray | None = None) -> tuple[float, float]:
-        r"""The velocity change (odometry frame, m/s) for the reference velocity ``velocity_m_s`` at (x, y).
-
-        Parameters
-        ----------
-        closing_m_s : array_like, shape (6,), optional
-            Closing speed of each beam (:class:`ClosingSpeeds`), m/s; applies to the latest set's points.
-
-        Returns
-        -------
-        (float, float)
-            :math:`\Delta v`; (0, 0) when nothing is within the standoff.
-        """
-        if not self._points:
-            return 0.0, 0.0
-        pts = np.concatenate([p for _, p in self._points])  # (n, 2)
-        closing = np.zeros(len(pts))
-        if closing_m_s is not None and len(self._latest):
-            closing[-len(self._latest):] = np.maximum(np.asarray(closing_m_s, dtype=float)[self._latest_beams], 0.0)
-        d = pts - np.array([x_m, y_m])
-        dist = np.hypot(d[:, 0], d[:, 1])
-        near = (dist < self.standoff_m) & (dist > 1e-6)
-        if not near.any():
-            return 0.0, 0.0
-        d, dist, closing = d[near], dist[near], closing[near]
-        sector = np.floor((np.arctan2(d[:, 1], d[:, 0]) + math.pi) / (2.0 * math.pi) * self.sectors).astype(int)
-        v = np.array(velocity_m_s, dtype=float)
-        v0, push = v.copy(), np.zeros(2)
-        for k in np.unique(sector):
-            j = np.flatnonzero(sector == k)
-            j = j[np.argmin(dist[j])]
-            u = d[j] / dist[j]
-            v -= max(0.0, float(v @ u)) * u
-            push -= (self.gain_per_s * (self.standoff_m - dist[j]) + closing[j]) * u
-        n = math.hypot(*push)
-        if n > self.max_m_s:
-            push *= self.max_m_s / n
-        dv = v - v0 + push
-        return float(dv[0]), float(dv[1])
 
 
 def avoidance_action(ranges_m: np.ndarray, d_c_m: np.ndarray | tuple[float, float, float],

@@ -7,20 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from companion.planner.avoidance import ClosingSpeeds, Standoff, avoidance_action
+from companion.planner.avoidance import ClosingSpeeds, avoidance_action
 
 D_C = (0.3, 0.3, 0.3)
-MAX_RANGE_M = 4.0
-
-
-def _standoff(memory_s: float = 1.0) -> Standoff:
-    """The mission's defaults: d_s = d_c + 0.2 m, k = 4 / s, pushes of at most v_x."""
-    return Standoff(0.5, 4.0, 0.8, memory_s, MAX_RANGE_M)
-
-
-def _ranges(forward: float = MAX_RANGE_M, back: float = MAX_RANGE_M, left: float = MAX_RANGE_M,
-            right: float = MAX_RANGE_M) -> np.ndarray:
-    return np.array([forward, back, left, right, 1.0, 1.5])
 
 
 def test_nothing_close_no_action() -> None:
@@ -101,64 +90,3 @@ def test_two_peers_that_see_each_other_resolve_it_by_one_rule() -> None:
     assert rule(0, top0, 0.0, 1, top1) == ("Go-down", 1) and rule(1, top1, math.pi, 0, top0) == ("Hover", 0)
     assert rule(0, uav0, 0.0, 1, uav1, live=False) == ("Backward", 1)
     assert peer_avoidance_action(*uav0, 0.0, {1: uav1}, 1.0, 0.5) == ("Backward", 1)  # no rule without an id
-
-
-def test_standoff_leaves_a_reference_alone_with_nothing_near() -> None:
-    s = _standoff()
-    s.observe(0.0, 0.0, 0.0, 0.0, _ranges(forward=0.9, left=2.0))
-    assert s.correction(0.0, 0.0, (0.8, 0.0)) == (0.0, 0.0)
-
-
-def test_standoff_stops_motion_towards_a_near_wall_and_pushes_out() -> None:
-    s = _standoff()
-    s.observe(0.0, 0.0, 0.0, 0.0, _ranges(forward=0.4))  # wall 0.4 m ahead (+x), inside d_s = 0.5
-    dvx, dvy = s.correction(0.0, 0.0, (0.8, 0.3))
-    assert dvx == pytest.approx(-0.8 - 4.0 * 0.1)  # no motion towards it, pushed 0.4 m/s away
-    assert dvy == pytest.approx(0.0)  # motion along the wall is left alone
-    # closing faster pushes harder, never beyond max_m_s
-    dvx, _ = s.correction(0.0, 0.0, (0.0, 0.0), closing_m_s=np.array([0.3, 0, 0, 0, 0, 0]))
-    assert dvx == pytest.approx(-0.7)
-    dvx, _ = s.correction(0.0, 0.0, (0.0, 0.0), closing_m_s=np.array([2.0, 0, 0, 0, 0, 0]))
-    assert dvx == pytest.approx(-0.8)
-
-
-def _creep_towards_wall(filtered: bool, creep_m_s: float, t_end_s: float = 6.0) -> float:
-    """A UAV holding its odometry point while its odometry drifts: truly creeping at ``creep_m_s`` towards a
-    wall 0.8 m east. The position loop tracks the reference (0.2 s lag); the filter sees the true range.
-    Returns the smallest true distance to the wall, m."""
-    s, dt = _standoff(), 0.1
-    odom_x = ref_x = 0.0
-    closing = ClosingSpeeds(MAX_RANGE_M)
-    nearest, t = math.inf, 0.0
-    while t < t_end_s:
-        true_x = odom_x + creep_m_s * t
-        r = _ranges(forward=0.8 - true_x)
-        nearest = min(nearest, 0.8 - true_x)
-        closing.update(t, r)
-        s.observe(t, odom_x, 0.0, 0.0, r)
-        v = 0.0
-        if filtered:
-            v += s.correction(odom_x, 0.0, (0.0, 0.0), closing.speeds_m_s)[0]
-        ref_x += v * dt
-        odom_x += (ref_x - odom_x) * dt / 0.2 + v * dt
-        t += dt
-    return nearest
-
-
-@pytest.mark.parametrize("creep_m_s", [0.3, 0.5])
-def test_standoff_holds_a_creeping_uav_outside_d_c(creep_m_s: float) -> None:
-    assert _creep_towards_wall(False, creep_m_s) < 0.15  # the frame's radius: without it, the UAV meets the wall
-    assert _creep_towards_wall(True, creep_m_s) > D_C[0]
-
-
-def test_standoff_remembers_a_pillar_no_beam_points_at_any_more() -> None:
-    s = _standoff()
-    # heading north-east, the forward beam sees a pillar 0.45 m away; then the UAV turns to face east
-    s.observe(0.0, 0.0, 0.0, math.pi / 4, _ranges(forward=0.45))
-    s.observe(0.5, 0.0, 0.0, 0.0, _ranges())
-    dvx, dvy = s.correction(0.0, 0.0, (0.4, 0.4))  # a move straight at it
-    ux = uy = math.sqrt(0.5)
-    assert (0.4 + dvx) * ux + (0.4 + dvy) * uy < 0.0  # away from it, not towards it
-    s.observe(1.6, 0.0, 0.0, 0.0, _ranges())  # remembered for memory_s only
-    assert s.correction(0.0, 0.0, (0.4, 0.4)) == (0.0, 0.0)
-
