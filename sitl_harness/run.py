@@ -199,7 +199,7 @@ def warm_up(cfg: HarnessConfig, spec: MissionSpec, out: Path, stream: IO[str] | 
         When the warm-up fails (with its last line of output).
     """
     stream = stream if stream is not None else sys.stdout
-    config = _companion_config(with_free_ports(cfg), spec, 0, out, out / "mesh.key", name="warm-up.toml")
+    config = _companion_config(with_free_ports(cfg), spec, 0, out, out / "mesh.key", "warm-up", name="warm-up.toml")
     stream.write("compiling the planner (the first run after an install takes a minute or more)... ")
     stream.flush()
     t0 = time.monotonic()
@@ -210,7 +210,8 @@ def warm_up(cfg: HarnessConfig, spec: MissionSpec, out: Path, stream: IO[str] | 
     if proc.returncode != 0:
         stream.write("failed\n")
         raise RuntimeError(f"the warm-up failed (exit {proc.returncode}): {lines[-1] if lines else 'no output'}")
-    built = re.search(r"\((.+)\)\s*$", lines[-1]) if lines else None
+    ready = [ln for ln in lines if ln.startswith("warm-up:")]
+    built = re.search(r"\((.+)\)\s*$", ready[-1]) if ready else None
     stream.write(f"done in {elapsed_s:.0f} s" + (f" ({built[1]})" if built else "") + "\n")
     stream.flush()
     return elapsed_s
