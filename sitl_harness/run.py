@@ -199,7 +199,11 @@ def warm_up(cfg: HarnessConfig, spec: MissionSpec, out: Path, stream: IO[str] | 
         When the warm-up fails (with its last line of output).
     """
     stream = stream if stream is not None else sys.stdout
-    config = _companion_config(with_free_ports(cfg), spec, 0, out, out / "mesh.key", "warm-up", name="warm-up.toml")
+    key_file = out / "mesh.key"
+    if not key_file.exists():  # a campaign's warm-up folder: a throwaway key (the companion refuses a mesh without)
+        key_file.write_text(secrets.token_bytes(32).hex())
+        os.chmod(key_file, 0o600)
+    config = _companion_config(with_free_ports(cfg), spec, 0, out, key_file, "warm-up", name="warm-up.toml")
     stream.write("compiling the planner (the first run after an install takes a minute or more)... ")
     stream.flush()
     t0 = time.monotonic()

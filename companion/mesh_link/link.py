@@ -374,6 +374,7 @@ class MeshLink:
         self._inbox = _Inbox(source_queue, max_sources)
         self._sock = self._open(host, port, multicast_interface)
         self._stop = threading.Event()
+        self._draining = threading.Lock()  # one reader of the socket at a time: the arrival order is kept
         self._reader: threading.Thread | None = None
         # readable while the inbox holds datagrams: what fileno() serves to select (the reader empties the socket)
         self._wake_r, self._wake_w = socket.socketpair()
@@ -476,6 +477,10 @@ class MeshLink:
 
     def _drain(self) -> None:
         """Read every datagram waiting on the socket into the inbox (never blocks)."""
+        with self._draining:
+            self._drain_locked()
+
+    def _drain_locked(self) -> None:
         while True:
             try:
                 data, addr = self._sock.recvfrom(_RECV_BYTES)
