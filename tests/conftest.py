@@ -80,3 +80,17 @@ def harness_process(tmp_path: Path, *args: str, uavs: int = 1, scenario: Path = 
 @pytest.fixture
 def scenario_one_path() -> Path:
     return SCENARIO_ONE
+
+
+def pid_of_companion(config: Path) -> int:
+    """The pid of the `companion run --config <config>` process (from /proc)."""
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            argv = (proc / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if str(config).encode() in argv and b"companion.cli" in argv:
+            return int(proc.name)
+    raise AssertionError(f"no companion process runs {config}")

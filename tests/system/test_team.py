@@ -18,7 +18,7 @@ from companion.config import load_config
 from companion.flightlog import read_flight_log
 from companion.mesh_link import ShareMessage, encode, load_key, mission_tag
 from companion.world import ExplorationGrid, load_scenario
-from tests.conftest import SCENARIO_ONE
+from tests.conftest import SCENARIO_ONE, pid_of_companion
 
 MISSION_WALL_S = 600  # a hung mission fails the test instead of hanging CI
 #: P2, 90 s: no collision without the kill (seed 5, used before, lost uav2 to a wall at 17 s whatever the kill)
@@ -111,7 +111,7 @@ def test_a_killed_companion_is_marked_lost_and_its_cells_stay_applied(tmp_path: 
             return bool(s) and s[-1]["peers"].get("1", {}).get("messages", 0) >= 3 and s[-1]["applied_cells"] > 0
         wait_for("uav0 to apply uav1's cells", heard_uav1)
         applied_at_kill = mesh_status(out, 0)[-1]["applied_cells"]
-        victim = _pid_of_companion(out / "uav1.toml")
+        victim = pid_of_companion(out / "uav1.toml")
         os.kill(victim, signal.SIGKILL)
         summary = finish(proc, out, status=1)  # the killed companion never reported
     by_uav = {u["uav"]: u for u in summary["uavs"]}
@@ -161,19 +161,6 @@ def test_forged_replayed_truncated_and_random_datagrams_are_counted_and_dropped(
     assert counters["dropped"] >= 79
     assert summary["uavs"][0]["exit_code"] == 0
 
-
-def _pid_of_companion(config: Path) -> int:
-    """The pid of the `companion run --config <config>` process (from /proc)."""
-    for proc in Path("/proc").iterdir():
-        if not proc.name.isdigit():
-            continue
-        try:
-            argv = (proc / "cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        if str(config).encode() in argv and b"companion.cli" in argv:
-            return int(proc.name)
-    raise AssertionError(f"no companion process runs {config}")
 
 
 #: 1 MB/s of 63-byte junk datagrams at the port argv[1] until terminated; prints how many it sent.

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from companion.flightlog import read_flight_log
-from tests.conftest import ROOT, SCENARIO_ONE
+from tests.conftest import ROOT, SCENARIO_ONE, pid_of_companion
 
 MISSION_WALL_S = 600  # a hung mission fails the test instead of hanging CI
 
@@ -64,7 +64,7 @@ def test_a_companion_that_stalls_is_dropped_and_the_mission_marked_invalid(tmp_p
         while "search" not in _phases(out / "uav0"):
             assert proc.poll() is None and time.monotonic() < deadline, "the mission ended before its search"
             time.sleep(0.2)
-        victim = _pid_of_companion(out / "uav0.toml")
+        victim = pid_of_companion(out / "uav0.toml")
         os.kill(victim, signal.SIGSTOP)
         time.sleep(6.0)
         os.kill(victim, signal.SIGCONT)
@@ -91,16 +91,3 @@ def _phases(log_dir: Path) -> list[str]:
     except Exception:  # a chunk still being written
         return []
 
-
-def _pid_of_companion(config: Path) -> int:
-    """The pid of the `companion run --config <config>` process (from /proc)."""
-    for proc in Path("/proc").iterdir():
-        if not proc.name.isdigit():
-            continue
-        try:
-            argv = (proc / "cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        if str(config).encode() in argv and b"companion.cli" in argv:
-            return int(proc.name)
-    raise AssertionError(f"no companion process runs {config}")
