@@ -47,6 +47,7 @@ import contextlib
 import dataclasses
 import ipaddress
 import logging
+import select
 import socket
 import struct
 import threading
@@ -465,8 +466,6 @@ class MeshLink:
 
     def _read_forever(self) -> None:
         """The reader thread: wait for the socket, then empty it into the inbox, until :meth:`close`."""
-        import select
-
         while not self._stop.is_set():
             try:
                 ready, _, _ = select.select([self._sock], [], [], 0.05)
@@ -476,23 +475,26 @@ class MeshLink:
                 self._drain()
 
     def _drain(self) -> None:
-        """Read every datagram waiting on the socket into the inbox (never blocks)."""
+        """Read every datagram waiting on the socket into the inbox (never blocks); one wake-up for the lot."""
         with self._draining:
-            self._drain_locked()
+            if self._drain_locked():
+                with contextlib.suppress(OSError):  # full (a wake-up is pending anyway) or closed
+                    self._wake_w.send(b"\0")
 
-    def _drain_locked(self) -> None:
+    def _drain_locked(self) -> bool:
+        """Move every waiting datagram into the inbox; True when there was any."""
+        got = False
         while True:
             try:
                 data, addr = self._sock.recvfrom(_RECV_BYTES)
             except (BlockingIOError, InterruptedError):
-                return
+                return got
             except (ConnectionResetError, ConnectionRefusedError):  # ICMP echo of an earlier send
                 continue
             except OSError:  # closed
-                return
+                return got
             self._inbox.put(data, (str(addr[0]), int(addr[1])))
-            with contextlib.suppress(OSError):  # full (a wake-up is pending anyway) or closed
-                self._wake_w.send(b"\0")
+            got = True
 
     @property
     def closed(self) -> bool:
