@@ -47,7 +47,6 @@ mission's ``trajectories.png``.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import csv
 import itertools
@@ -68,10 +67,9 @@ from typing import IO, Any
 
 import numpy as np
 
-from sitl_harness.options import COUNT, POSITIVE, SEED, T_MAX_S
-
 __all__ = [
     "STRATEGIES",
+    "STRATEGY_COLOURS",
     "CampaignConfig",
     "CampaignError",
     "CampaignResult",
@@ -82,7 +80,6 @@ __all__ = [
     "ResultRow",
     "ResultsFile",
     "SummaryRow",
-    "add_campaign_parser",
     "default_timeout_s",
     "format_summary",
     "plan",
@@ -95,10 +92,9 @@ __all__ = [
 ]
 
 STRATEGIES = ("independent", "divided", "informed")
+#: The strategies' colours in every box plot.
+STRATEGY_COLOURS = dict(zip(STRATEGIES, ("tab:orange", "tab:blue", "tab:green"), strict=True))
 REWARDS = ("A", "B")
-#: the mission options that the campaign sets itself, so they may not be passed after ``--``
-_OWNED_OPTIONS = ("--scenario", "--uavs", "--target", "--strategy", "--reward", "--seed", "--out", "--clock",
-                  "--t-max-s")
 _NUMBER_WORDS = {"one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7, "eight": 8,
                  "nine": 9}
 _SUMMARY_KEYS = ("found", "found_by", "time_to_find_s", "target_error_m", "coverage_fraction", "collisions",
@@ -800,48 +796,22 @@ def plot_boxplots(rows: Iterable[ResultRow], out: Path, t_max_s: float | None = 
     list of Path
         The PNG files written.
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from matplotlib.patches import Patch
+    from sitl_harness.boxplot import Box, Panel, draw_panels
 
     panels: dict[tuple[str, str, int], list[ResultRow]] = {}
     for row in rows:
         panels.setdefault((row.scenario, row.target, row.uavs), []).append(row)
-    colours = dict(zip(STRATEGIES, ("tab:orange", "tab:blue", "tab:green"), strict=True))
     written = []
     for (scenario, target, uavs), panel in sorted(panels.items()):
         configs = {r.configuration for r in panel}
         rewards = sorted({c.reward for c in configs})
         strategies = sorted({c.strategy for c in configs}, key=_strategy_rank)
-        fig = Figure(figsize=(1.6 + 1.1 * len(rewards) * len(strategies), 4.2), layout="constrained")
-        FigureCanvasAgg(fig)
-        ax = fig.add_subplot()
-        width = 0.8 / len(strategies)
-        for gi, reward in enumerate(rewards):
-            for si, strategy in enumerate(strategies):
-                x = gi + (si - (len(strategies) - 1) / 2) * width
-                runs = [r for r in panel if r.reward == reward and r.strategy == strategy and r.status == "ok"]
-                times = [r.time_to_find_s for r in runs if r.found and r.time_to_find_s is not None]
-                if times:
-                    box = ax.boxplot(times, positions=[x], widths=width * 0.85, patch_artist=True,
-                                     medianprops={"color": "black"})
-                    box["boxes"][0].set_facecolor(colours.get(strategy, "tab:gray"))
-                ax.annotate(f"{len(times)}/{len(runs)}", (x, 1.0), xycoords=("data", "axes fraction"),
-                            xytext=(0, 2), textcoords="offset points", ha="center", va="bottom", fontsize=8)
-        if t_max_s is not None:
-            ax.axhline(t_max_s, color="gray", linestyle="--", linewidth=0.8)
-        ax.set_xticks(range(len(rewards)), [f"reward option {r}" for r in rewards])
-        ax.set_xlim(-0.6, len(rewards) - 0.4)
-        ax.set_ylim(bottom=0)
-        ax.set_ylabel("time to find the target (s)")
-        ax.set_title(f"{scenario}, target {target}, {uavs} UAVs (found/completed above each box)", fontsize=9,
-                     pad=14)
-        ax.legend(handles=[Patch(facecolor=colours.get(s, "tab:gray"), label=s) for s in strategies],
-                  loc="best", fontsize=8)
-        ax.grid(axis="y", alpha=0.3)
+        boxes = tuple(Box.from_rows(f"reward option {reward}", strategy,
+                                    (r for r in panel if r.reward == reward and r.strategy == strategy))
+                      for reward in rewards for strategy in strategies)
         path = out / f"boxplot_{scenario}-{target}-u{uavs}.png"
-        fig.savefig(path, dpi=120)
-        written.append(path)
+        written.append(draw_panels([Panel(f"{scenario}, target {target}, {uavs} UAVs", boxes)], path, t_max_s,
+                                   STRATEGY_COLOURS))
     return written
 
 
@@ -1100,87 +1070,3 @@ def _warm_up(spec: MissionSpec, config: CampaignConfig, stream: IO[str]) -> None
     except RuntimeError as err:
         raise CampaignError(str(err)) from err
 
-
-def _split(text: str) -> tuple[str, ...]:
-    return tuple(v.strip() for v in text.split(",") if v.strip())
-
-
-def _campaign_command(args: argparse.Namespace) -> int:
-    mission_args = list(args.mission_args)
-    if mission_args and mission_args[0] == "--":
-        mission_args = mission_args[1:]
-    elif mission_args:
-        print(f"sitl-harness campaign: put mission options after --, not {mission_args[0]!r}", file=sys.stderr)
-        return 2
-    if owned := [a.split("=")[0] for a in mission_args if a.split("=")[0] in _OWNED_OPTIONS]:
-        print(f"sitl-harness campaign: {owned[0]} is set by the campaign itself, not after --", file=sys.stderr)
-        return 2
-    try:
-        grid = Grid(scenarios=tuple(Path(p) for p in _split(args.scenario)),
-                    uavs=tuple(int(u) for u in _split(args.uavs)), strategies=_split(args.strategy),
-                    rewards=_split(args.reward), targets=_split(args.target), runs=args.runs, base_seed=args.seed)
-    except ValueError as err:
-        print(f"sitl-harness campaign: --uavs {args.uavs}: {err}", file=sys.stderr)
-        return 2
-    config = CampaignConfig(grid=grid, out=Path(args.out), workers=args.workers, clock=args.clock,
-                            t_max_s=args.t_max_s, timeout_s=args.timeout_s, mission_args=tuple(mission_args),
-                            dask_address=args.dask, retry_failed=args.retry_failed,
-                            retry_invalid=args.retry_invalid)
-    previous = signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM stops as Ctrl-C does
-    try:
-        result = run_campaign(config)
-    except CampaignError as err:
-        print(f"sitl-harness campaign: {err}", file=sys.stderr)
-        return 2
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-    print(format_summary(result.summary))
-    print(f"wrote {', '.join(str(f) for f in result.files)}")
-    if invalid := sum(s.invalid for s in result.summary):
-        print(f"{invalid} invalid run(s), counted apart (results.csv's reason says why); --retry-invalid redoes them",
-              file=sys.stderr)
-    if result.interrupted:
-        print(f"interrupted: {result.ran} run(s) recorded this time; the same command resumes", file=sys.stderr)
-        return 130
-    return 1 if any(r.status != "ok" for r in result.rows) else 0
-
-
-def add_campaign_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Add the ``campaign`` command to ``sitl-harness``'s subcommands.
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        From ``ArgumentParser.add_subparsers``.
-
-    Returns
-    -------
-    argparse.ArgumentParser
-        The ``campaign`` parser.
-    """
-    c = subparsers.add_parser(
-        "campaign", help="run a grid of seeded missions concurrently; write results.csv, summaries, box plots",
-        description="Run scenario x uavs x strategy x reward x target x runs missions (`sitl-harness run`), "
-                    "resumable; options after -- go to every mission. Exit status: 0 every run ok, 1 some run "
-                    "failed, timed out or is invalid, 2 bad options, 130 interrupted (the same command resumes).")
-    c.add_argument("--scenario", required=True, help="scenario file(s), comma-separated")
-    c.add_argument("--uavs", default="3", help="team sizes, comma-separated (default 3)")
-    c.add_argument("--strategy", default="informed", help=f"comma-separated, of {', '.join(STRATEGIES)}")
-    c.add_argument("--reward", default="B", help="reward options, comma-separated, of A, B (default B)")
-    c.add_argument("--target", default="P1", help="targets, comma-separated; each scenario flies those it has")
-    c.add_argument("--runs", type=COUNT, default=40, help="runs per configuration (default 40)")
-    c.add_argument("--seed", type=SEED, default=0, help="base seed: run k flies seed + k in every configuration")
-    c.add_argument("--workers", type=COUNT, default=2, help="missions at once on this machine (default 2)")
-    c.add_argument("--dask", default=None, metavar="ADDRESS",
-                   help="run on this Dask scheduler, e.g. tcp://HOST:8786 (needs the dask extra)")
-    c.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
-    c.add_argument("--t-max-s", type=T_MAX_S, default=600.0, help="mission time limit t_max, s (default 600)")
-    c.add_argument("--timeout-s", type=POSITIVE, default=None,
-                   help="kill a mission after this wall time, s (default 2 t_max + 120)")
-    c.add_argument("--retry-failed", action="store_true", help="redo runs recorded as failed or timeout")
-    c.add_argument("--retry-invalid", action="store_true",
-                   help="redo runs recorded as invalid (a companion out of the lockstep, a step past its wait, ...)")
-    c.add_argument("--out", required=True, help="campaign folder; the same folder resumes a campaign")
-    c.add_argument("mission_args", nargs=argparse.REMAINDER, help="-- then options for every `sitl-harness run`")
-    c.set_defaults(func=_campaign_command)
-    return c
