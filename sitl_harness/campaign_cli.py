@@ -1,6 +1,7 @@
-"""The command lines of grids of missions: ``sitl-harness campaign``, and the options it shares with ``experiment``.
+"""The command lines of grids of missions: ``sitl-harness campaign`` and ``sitl-harness experiment``.
 
-The campaign itself (grid, workers, results, summary) is :mod:`sitl_harness.campaign`.
+The campaign itself (grid, workers, results, summary) is :mod:`sitl_harness.campaign`, the experiment's sections
+:mod:`sitl_harness.experiment` and its report :mod:`sitl_harness.experiment_report`.
 """
 
 from __future__ import annotations
@@ -13,9 +14,22 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from sitl_harness.campaign import STRATEGIES, CampaignConfig, CampaignError, Grid, format_summary, run_campaign
-from sitl_harness.options import COUNT, POSITIVE, SEED, T_MAX_S
+from sitl_harness.experiment import (
+    DEFAULT_BLACKOUT_S,
+    DEFAULT_LOSSES,
+    DEFAULT_SCENARIOS,
+    DEFAULT_TEAM_SIZES,
+    SECTION_GROUPS,
+    SECTIONS,
+    ExperimentConfig,
+    collect,
+    expand_sections,
+    run_experiment,
+)
+from sitl_harness.options import COUNT, POSITIVE, SEED, T_MAX_S, TEAM_SIZE, comma_separated, real, time_window
 
-__all__ = ["add_campaign_parser", "add_execution_arguments", "execution_config", "sigterm_interrupts"]
+__all__ = ["add_campaign_parser", "add_execution_arguments", "add_experiment_parser", "command_line",
+           "execution_config", "sigterm_interrupts"]
 
 #: the mission options that the campaign sets itself, so they may not be passed after ``--``
 _OWNED_OPTIONS = ("--scenario", "--uavs", "--target", "--strategy", "--reward", "--seed", "--out", "--clock",
@@ -145,3 +159,105 @@ def add_campaign_parser(subparsers: argparse._SubParsersAction) -> argparse.Argu
     c.add_argument("mission_args", nargs=argparse.REMAINDER, help="-- then options for every `sitl-harness run`")
     c.set_defaults(func=_campaign_command)
     return c
+
+
+def _experiment_config(args: argparse.Namespace) -> ExperimentConfig:
+    """The experiment of the command line (:class:`CampaignError` for a bad section name)."""
+    return ExperimentConfig(
+        sections=expand_sections(args.sections), out=Path(args.out),
+        execution=execution_config(args, Grid(scenarios=(), runs=args.runs, base_seed=args.seed)),
+        team_sizes=args.uavs, losses=tuple(p / 100.0 for p in args.loss), blackout_s=args.blackout,
+        scenarios=Path(args.scenarios), bootstrap_seed=args.bootstrap_seed)
+
+
+def command_line(config: ExperimentConfig) -> str:
+    """The experiment's command with every option that changes its figures spelt out (the report quotes it).
+
+    Parameters
+    ----------
+    config : ExperimentConfig
+
+    Returns
+    -------
+    str
+        ``sitl-harness experiment <sections> --runs N ...`` (how the missions were spread, ``--workers`` or
+        ``--dask``, is left out: it changes no figure).
+    """
+    e, g = config.execution, config.execution.grid
+    words = ["sitl-harness experiment", *config.sections, "--runs", str(g.runs), "--seed", str(g.base_seed),
+             "--t-max-s", f"{e.t_max_s:g}", "--clock", e.clock]
+    if "teams" in config.sections:
+        words += ["--uavs", ",".join(map(str, config.team_sizes))]
+    if "loss" in config.sections:
+        words += ["--loss", ",".join(f"{100 * p:g}" for p in config.losses)]
+    if "blackout" in config.sections:
+        words += ["--blackout", ":".join(f"{t:g}" for t in config.blackout_s)]
+    return " ".join([*words, "--bootstrap-seed", str(config.bootstrap_seed), "--out", str(config.out)])
+
+
+def _experiment_command(args: argparse.Namespace) -> int:
+    from sitl_harness.experiment_report import ReportContext, write_report
+
+    name = "sitl-harness experiment"
+    out = Path(args.out)
+    if args.report_only and not (out / "campaigns").is_dir():
+        print(f"{name}: --report-only: {out} holds no experiment (no campaigns/ folder)", file=sys.stderr)
+        return 2
+    interrupted = False
+    try:
+        config = _experiment_config(args)
+        with sigterm_interrupts():
+            if not args.report_only:
+                interrupted = run_experiment(config).interrupted
+        results = collect(config)
+    except CampaignError as err:
+        print(f"{name}: {err}", file=sys.stderr)
+        return 2
+    files = write_report(results, config, ReportContext.here(command_line(config)))
+    print(f"wrote {', '.join(str(f) for f in files)}")
+    rows = [r for _, parts in results for p in parts for r in p.rows]
+    if invalid := sum(1 for r in rows if r.status == "invalid"):
+        print(f"{invalid} invalid run(s), counted apart (results.csv's reason says why); --retry-invalid redoes them",
+              file=sys.stderr)
+    if interrupted:
+        print(f"interrupted: the same command resumes ({len(rows)} run(s) recorded)", file=sys.stderr)
+        return 130
+    return 1 if any(r.status != "ok" for r in rows) else 0
+
+
+def add_experiment_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add the ``experiment`` command to ``sitl-harness``'s subcommands.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        From ``ArgumentParser.add_subparsers``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The ``experiment`` parser.
+    """
+    groups = "; ".join(f"{g} = {' '.join(s)}" for g, s in SECTION_GROUPS.items())
+    e = subparsers.add_parser(
+        "experiment", help="the paper's Experiments One and Two (and beyond): campaigns, then DIR/report.md",
+        description="Run the sections' campaigns (resumable: the same command continues), then write DIR/report.md "
+                    "with the paper's figures beside ours and the box plots. Sections: one (Experiment One), two "
+                    f"(Experiment Two), teams (--uavs), loss (--loss), blackout (--blackout); {groups}. Exit status: "
+                    "0 every run ok, 1 some run failed, timed out or is invalid, 2 bad options, 130 interrupted.")
+    e.add_argument("sections", nargs="+", choices=(*SECTIONS, *SECTION_GROUPS), metavar="SECTION",
+                   help=f"one or more of {', '.join((*SECTIONS, *SECTION_GROUPS))}")
+    add_execution_arguments(e)
+    e.add_argument("--uavs", type=comma_separated(TEAM_SIZE), default=DEFAULT_TEAM_SIZES,
+                   help="teams: the team sizes, comma-separated (default 1,2,3,4,5,6)")
+    e.add_argument("--loss", type=comma_separated(real()), default=tuple(100 * p for p in DEFAULT_LOSSES),
+                   help="loss: percentages of mesh datagrams lost per link, comma-separated (default 0,10,30,50)")
+    e.add_argument("--blackout", type=time_window, default=DEFAULT_BLACKOUT_S, metavar="START:END",
+                   help="blackout: every link down from START to END s of simulated time (default 10:190)")
+    e.add_argument("--scenarios", default=str(DEFAULT_SCENARIOS),
+                   help="folder of scenario_one.toml and scenario_two.toml (default the project's scenarios/)")
+    e.add_argument("--bootstrap-seed", type=SEED, default=0, help="seeds the report's bootstrap intervals")
+    e.add_argument("--report-only", action="store_true",
+                   help="run nothing: write the report of the runs DIR holds")
+    e.set_defaults(func=_experiment_command)
+    return e

@@ -263,9 +263,10 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("scenario")
     m.add_argument("--png", required=True, type=image_file, help="the image to write (.png, .jpg ...)")
     m.set_defaults(func=_map)
-    from sitl_harness.campaign_cli import add_campaign_parser
+    from sitl_harness.campaign_cli import add_campaign_parser, add_experiment_parser
 
     add_campaign_parser(sub)
+    add_experiment_parser(sub)
     return p
 
 

@@ -13,6 +13,7 @@ import argparse
 import math
 from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 __all__ = [
     "COUNT",
@@ -24,9 +25,11 @@ __all__ = [
     "SEED",
     "TEAM_SIZE",
     "T_MAX_S",
+    "comma_separated",
     "image_file",
     "integer",
     "real",
+    "time_window",
 ]
 
 #: Highest UDP / TCP port.
@@ -83,6 +86,36 @@ def integer(*, ge: int | None = None, le: int | None = None) -> Callable[[str], 
         return value
 
     return parse
+
+
+_T = TypeVar("_T")
+
+
+def comma_separated(parse: Callable[[str], _T]) -> Callable[[str], tuple[_T, ...]]:
+    """A comma-separated list of one or more values, each parsed by ``parse`` (an option type of this module).
+
+    Returns
+    -------
+    callable(str) -> tuple
+        The ``type=`` of an option; it raises :class:`argparse.ArgumentTypeError` naming the first bad value.
+    """
+
+    def parse_list(text: str) -> tuple[_T, ...]:
+        items = [item.strip() for item in text.split(",")]
+        if not text.strip() or "" in items:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated values, e.g. 1,2,3")
+        return tuple(parse(item) for item in items)
+
+    return parse_list
+
+
+def time_window(text: str) -> tuple[float, float]:
+    """``START:END``, s: two finite numbers (their order is the command's to check)."""
+    start, sep, end = text.partition(":")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected START:END in seconds, e.g. 10:190")
+    parse = real()
+    return parse(start), parse(end)
 
 
 #: A quantity > 0 (a rate, a speed, a time-out, a range).

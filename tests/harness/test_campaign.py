@@ -6,17 +6,22 @@ hangs as told); the last one runs a real tiny campaign of `sitl-harness run` mis
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import os
 import pickle
+import signal
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
+import distributed
 import pytest
 
 from sitl_harness import campaign
@@ -36,66 +41,7 @@ from sitl_harness.campaign import (
     summarise,
 )
 from tests.conftest import ROOT, SCENARIO_ONE, SCENARIO_TWO
-
-# The fake `sitl-harness run`: takes the mission's options, and before them its own: --crash-seed, --hang-seed,
-# --silent-seed (exit 0 without summary.json), --collide-seed (three collision events: uav0 with a wall, uav1 and
-# uav2 with each other), --invalid-seed (a summary with valid false and exit 3, as `run` does for an invalid
-# mission; --invalid-no-report: exit 1 instead, a companion without a report), --sleep-s, --journal (a file where
-# it appends start/end times).
-FAKE_MISSION = r"""
-import argparse, json, os, subprocess, sys, time
-p = argparse.ArgumentParser()
-for name in ("--crash-seed", "--hang-seed", "--silent-seed", "--collide-seed", "--invalid-seed"):
-    p.add_argument(name, type=int, default=-1)
-p.add_argument("--invalid-no-report", action="store_true")
-p.add_argument("--sleep-s", type=float, default=0.0)
-p.add_argument("--journal", default=None)
-for name in ("--scenario", "--strategy", "--reward", "--target", "--out", "--clock"):
-    p.add_argument(name)
-p.add_argument("--uavs", type=int)
-p.add_argument("--seed", type=int)
-p.add_argument("--t-max-s", type=float)
-a = p.parse_args()
-start = time.time()
-print("fake mission", a.strategy, a.reward, a.target, "seed", a.seed, flush=True)
-if a.seed in (a.crash_seed, a.hang_seed):  # leave a child behind that ignores SIGTERM
-    child = subprocess.Popen([sys.executable, "-c", "import signal, time; signal.signal(signal.SIGTERM, "
-                              "signal.SIG_IGN); time.sleep(120)"])
-    with open(os.path.join(a.out, "child.pid"), "w") as f:
-        f.write(str(child.pid))
-if a.seed == a.crash_seed:
-    print("boom: the harness fell over", flush=True)
-    sys.exit(3)
-if a.seed == a.hang_seed:
-    time.sleep(120)
-time.sleep(a.sleep_s)
-if a.seed != a.silent_seed:
-    t = 10.0 * (a.seed + 1) + (5.0 if a.strategy == "informed" else 0.0)
-    found = a.seed % 4 != 3
-    hits = [(0, "hall wall"), (1, "uav2"), (2, "uav1")] if a.seed == a.collide_seed else []
-    details = [{"uav": u, "t_s": 5.0, "phase": "search", "object": o} for u, o in hits]
-    summary = {"found": found, "found_by": a.seed % a.uavs if found else None, "time_to_find_s": t if found else None,
-               "target_error_m": 0.25 if found else None, "coverage_fraction": 0.5, "collisions": len(hits),
-               "collision_details": details,
-               "messages_sent": 100, "messages_lost": 7, "localisation_rmse_m": [0.1, 0.3, None],
-               "wall_time_s": a.sleep_s, "seed": a.seed, "config": {"t_max_s": a.t_max_s, "clock": a.clock},
-               "valid": a.seed != a.invalid_seed, "invalid_reasons": []}
-    if a.seed == a.invalid_seed:
-        summary["invalid_reasons"] = ["uav1 dropped from the lockstep at t=3.2 s (back at t=41.0 s)",
-                                      "uav0: step ending at t=12.00 s ran past its telemetry wait (5 s)"]
-    with open(os.path.join(a.out, "summary.json"), "w") as f:
-        json.dump(summary, f)
-if a.journal:
-    with open(a.journal, "a") as f:
-        f.write(f"{a.seed} {a.strategy} {a.reward} {start} {time.time()}\n")
-if a.seed == a.invalid_seed:
-    sys.exit(1 if a.invalid_no_report else 3)
-"""
-
-
-def fake(*options: str) -> tuple[str, ...]:
-    """The fake mission command with its own options."""
-    return (sys.executable, "-c", FAKE_MISSION, *options)
+from tests.harness.fake_mission import fake
 
 
 def config(tmp_path: Path, command: tuple[str, ...], **grid: object) -> CampaignConfig:
@@ -488,15 +434,66 @@ def test_missing_dask_is_a_clear_error(tmp_path: Path, monkeypatch: pytest.Monke
         run_campaign(cfg, progress=io.StringIO())
 
 
-def test_campaign_on_a_dask_cluster(tmp_path: Path) -> None:
-    distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, host="127.0.0.1", dashboard_address=None,
-                                  processes=True) as cluster:
-        cfg = CampaignConfig(**{**config(tmp_path, fake("--silent-seed", "1"), runs=3).__dict__,
-                                "dask_address": cluster.scheduler_address})
+@contextmanager
+def dask_cluster(folder: Path, workers: int = 2) -> Iterator[tuple[str, list[int]]]:
+    """A real Dask cluster on loopback: a `dask scheduler` and `workers` `dask worker` processes of one thread each.
+
+    The scheduler takes a free port (``--port 0``) and writes its address to a scheduler file; the context waits
+    until every worker has joined, yields the address and the workers' pids, and kills every process it started
+    (each in its own process group) on leaving, whatever happened.
+    """
+    folder.mkdir(parents=True)
+    scheduler_file = folder / "scheduler.json"
+    procs: list[subprocess.Popen[bytes]] = []
+
+    def start(name: str, *args: str) -> None:
+        with (folder / f"{name}.log").open("w") as log:
+            procs.append(subprocess.Popen([sys.executable, "-m", "dask", *args], stdin=subprocess.DEVNULL, stdout=log,
+                                          stderr=subprocess.STDOUT, cwd=ROOT, start_new_session=True))
+
+    def logs() -> str:
+        return "\n".join(p.read_text(errors="replace")[-2000:] for p in sorted(folder.glob("*.log")))
+
+    try:
+        start("scheduler", "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+              "--scheduler-file", str(scheduler_file))
+        deadline = time.monotonic() + 60.0
+        while not scheduler_file.exists():
+            assert time.monotonic() < deadline and procs[0].poll() is None, f"no scheduler:\n{logs()}"
+            time.sleep(0.1)
+        time.sleep(0.1)  # the file is written in one go, but let its writer close it
+        address = json.loads(scheduler_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:"), address
+        for i in range(workers):
+            start(f"worker{i}", "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-nanny",
+                  "--no-dashboard", "--name", f"worker{i}", "--local-directory", str(folder / f"worker{i}"))
+        with distributed.Client(address, timeout=30) as client:
+            client.wait_for_workers(workers, timeout=60)
+        yield address, [p.pid for p in procs[1:]]
+    finally:
+        for proc in reversed(procs):
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGTERM)
+        for proc in procs:
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+
+
+@pytest.mark.integration
+def test_campaign_on_a_dask_cluster_of_a_scheduler_and_two_workers(tmp_path: Path) -> None:
+    with dask_cluster(tmp_path / "dask") as (address, workers):
+        cfg = CampaignConfig(**{**config(tmp_path, fake("--silent-seed", "1", "--sleep-s", "1"), runs=4).__dict__,
+                                "dask_address": address})
         result = run_campaign(cfg, progress=io.StringIO())
-    assert [r.status for r in sorted(result.rows, key=lambda r: r.seed)] == ["ok", "failed", "ok"]
+    assert [r.status for r in sorted(result.rows, key=lambda r: r.seed)] == ["ok", "failed", "ok", "ok"]
     assert (cfg.out / "boxplot_s1-P1-u3.png").exists()
+    # each mission is a child of the worker that ran it: both workers ran some
+    parents = {int((Path(s.out_dir) / "mission.log").read_text().split(" parent ")[1].split()[0]) for s in plan(cfg)}
+    assert parents == set(workers)
+    assert not any(alive(pid) for pid in workers)  # the cluster is gone with its context
 
 
 @pytest.mark.parametrize(("extra", "message"), [
