@@ -889,6 +889,8 @@ class CampaignConfig:
         Redo runs recorded as invalid.
     command : tuple of str or None
         Mission command before its options (see :attr:`MissionSpec.command`).
+    plots : bool
+        Draw the box plots at the end (an experiment draws its own).
     """
 
     grid: Grid
@@ -902,6 +904,7 @@ class CampaignConfig:
     retry_failed: bool = False
     command: tuple[str, ...] | None = None
     retry_invalid: bool = False
+    plots: bool = True
 
     @property
     def warms_up_once(self) -> bool:
@@ -1045,7 +1048,8 @@ def run_campaign(config: CampaignConfig, progress: IO[str] | None = None) -> Cam
         bar.close()
     rows = sorted(results.rows().values(), key=lambda r: (r.configuration.sort_key(), r.run_id))
     summary = summarise(rows)
-    files = [*write_summary(summary, config.out), *plot_boxplots(rows, config.out, config.t_max_s)]
+    files = [*write_summary(summary, config.out),
+             *(plot_boxplots(rows, config.out, config.t_max_s) if config.plots else ())]
     return CampaignResult(rows, new, summary, len(specs) - len(todo), interrupted, files)
 
 

@@ -23,6 +23,7 @@ from sitl_harness.experiment import (
     SECTIONS,
     ExperimentConfig,
     collect,
+    distinct_rows,
     expand_sections,
     run_experiment,
 )
@@ -215,7 +216,7 @@ def _experiment_command(args: argparse.Namespace) -> int:
         return 2
     files = write_report(results, config, ReportContext.here(command_line(config)))
     print(f"wrote {', '.join(str(f) for f in files)}")
-    rows = [r for _, parts in results for p in parts for r in p.rows]
+    rows = distinct_rows(results)
     if invalid := sum(1 for r in rows if r.status == "invalid"):
         print(f"{invalid} invalid run(s), counted apart (results.csv's reason says why); --retry-invalid redoes them",
               file=sys.stderr)

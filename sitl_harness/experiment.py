@@ -70,6 +70,7 @@ __all__ = [
     "blackout_condition",
     "campaign_config",
     "collect",
+    "distinct_rows",
     "expand_sections",
     "loss_condition",
     "run_experiment",
@@ -253,9 +254,10 @@ def sections(config: ExperimentConfig) -> list[Section]:
 
 
 def campaign_config(config: ExperimentConfig, part: Part) -> CampaignConfig:
-    """The campaign that flies a part: the experiment's execution, the part's grid, its condition's folder."""
+    """The campaign that flies a part: the experiment's execution, the part's grid, its condition's folder, and
+    no box plots of its own (the report draws the experiment's)."""
     return dataclasses.replace(config.execution, grid=part.grid, out=config.out / "campaigns" / part.condition.name,
-                               mission_args=part.condition.mission_args)
+                               mission_args=part.condition.mission_args, plots=False)
 
 
 def _parts(config: ExperimentConfig) -> list[Part]:
@@ -349,3 +351,12 @@ def collect(config: ExperimentConfig) -> list[tuple[Section, list[PartResults]]]
             results.append(PartResults(part, tuple(dict.fromkeys(s.config for s in specs)), rows))
         out.append((section, results))
     return out
+
+
+def distinct_rows(results: Sequence[tuple[Section, Sequence[PartResults]]]) -> list[ResultRow]:
+    """Every recorded run of :func:`collect`'s results once, though sections share it (by campaign and run id)."""
+    rows: dict[tuple[str, str], ResultRow] = {}
+    for _, parts in results:
+        for p in parts:
+            rows.update(((p.part.condition.name, r.run_id), r) for r in p.rows)
+    return list(rows.values())

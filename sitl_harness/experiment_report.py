@@ -29,7 +29,7 @@ import numpy as np
 
 from sitl_harness.boxplot import Box, Panel, draw_panels
 from sitl_harness.campaign import STRATEGIES, STRATEGY_COLOURS, Configuration, ResultRow, SummaryRow, summarise
-from sitl_harness.experiment import ExperimentConfig, PartResults, Section
+from sitl_harness.experiment import ExperimentConfig, PartResults, Section, distinct_rows
 from sitl_harness.stats import (
     BOOTSTRAP_RESAMPLES,
     CONFIDENCE,
@@ -410,7 +410,7 @@ def render_report(results: Sequence[tuple[Section, Sequence[PartResults]]], conf
         Markdown.
     """
     g, e = config.execution.grid, config.execution
-    rows = [r for _, parts in results for p in parts for r in p.rows]
+    rows = distinct_rows(results)
     status = {s: sum(1 for r in rows if r.status == s) for s in ("ok", "invalid", "failed", "timeout")}
     out = [
         "# The paper's experiments, regenerated",
