@@ -296,7 +296,8 @@ def _section_two(section: Section, parts: Sequence[PartResults], config: Experim
         lines.append([target, *cells])
     head = ["target", *(f"{s}: {who}" for s in STRATEGIES for who in ("ours", "paper")),
             "informed at least the paper's"]
-    times = _configurations([([c.scenario, c.target, c.strategy], part.runs(c)) for c in part.configurations],
+    ordered = sorted(part.configurations, key=lambda c: (c.scenario, c.target, STRATEGIES.index(c.strategy)))
+    times = _configurations([([c.scenario, c.target, c.strategy], part.runs(c)) for c in ordered],
                             ["scenario", "target", "strategy"], seed)
     return "\n\n".join([
         f"**Success rate** (the paper's Table II beside ours; {_CI}: Wilson, the paper's from its {PAPER.runs} runs):",
