@@ -40,6 +40,7 @@ from collections import Counter
 from pathlib import Path
 
 from sitl_harness.campaign import CampaignConfig, CampaignResult, Grid, format_summary, run_campaign
+from sitl_harness.experiment_report import PAPER
 
 ROOT = Path(__file__).resolve().parents[1]
 GOAL_RUNS = 40
@@ -48,8 +49,8 @@ GOAL_RSS_MB = 300.0
 #: --safety: runs per target of scenario two, and their base seed (used by no test or other benchmark).
 SAFETY_RUNS_S2 = 20
 SAFETY_SEED_S2 = 5000
-#: The paper's success rates of the informed strategy (reward B, 3 UAVs), %.
-PAPER_INFORMED = {"P1": 100.0, "P3": 82.5, "P4": 87.5}
+#: The paper's success rates of the informed strategy (reward B, 3 UAVs), % (its Table II, in PAPER).
+PAPER_INFORMED = {t: 100.0 * PAPER.success_rate[t, "informed"] for t in ("P1", "P3", "P4")}
 #: Safety goals: UAVs lost per UAV flight, at most (scenario one: none; scenario two: 1 in 120).
 GOAL_LOST = {"s1": (0, 1), "s2": (1, 120)}
 

@@ -317,12 +317,13 @@ def _section_teams(section: Section, parts: Sequence[PartResults], config: Exper
               _reduction_cell(_reduction(_runs(part, uavs=small, target=target),
                                          _runs(part, uavs=large, target=target), seed))]
              for target in ("P1", "P2") for small, large in itertools.pairwise(sizes)]
+    gains = ["**Each UAV added** (how much shorter the median time to find is than that of one team size less):",
+             _table(["target", "UAVs", "median before, s", "median after, s", f"shorter [{_CI}]"], lines)]
     return "\n\n".join([
         "The paper conjectures that more than 3 UAVs gain little time and risk more collisions (Sec. V); here are "
         "the times, the collisions and the UAVs lost per team size.",
         table,
-        "**Each UAV added** (how much shorter the median time to find is than that of one team size less):",
-        _table(["target", "UAVs", "median before, s", "median after, s", f"shorter [{_CI}]"], lines),
+        *(gains if lines else []),
     ])
 
 
@@ -420,7 +421,7 @@ def render_report(results: Sequence[tuple[Section, Sequence[PartResults]]], conf
         f"- commit: {context.commit}",
         f"- machine: {context.machine}",
         f"- written: {context.written}",
-        f"- {g.runs} runs per configuration, run k with seed {g.base_seed} + k in every configuration; "
+        f"- runs per configuration: {g.runs}, run k with seed {g.base_seed} + k in every configuration; "
         f"t_max = {e.t_max_s:g} s, clock {e.clock}",
         f"- runs recorded: {status['ok']} completed, {status['invalid']} invalid, {status['failed']} failed, "
         f"{status['timeout']} timed out",

@@ -24,9 +24,12 @@ from sitl_harness.experiment import (
     run_experiment,
     sections,
 )
+from sitl_harness.experiment_report import ReportContext, write_report
 from tests.conftest import ROOT
 from tests.harness.fake_mission import fake
 from tests.harness.test_campaign import CtrlCAfterFirstRun, journal
+
+CONTEXT = ReportContext("sitl-harness experiment ...", "abc123", "test machine", "today")
 
 
 def experiment(tmp_path: Path, names: tuple[str, ...], runs: int = 1, command: tuple[str, ...] | None = None,
@@ -123,6 +126,10 @@ def test_each_network_condition_is_a_campaign_with_its_options(tmp_path: Path) -
     assert "extra --net-blackout 5:50" in logs["blackout5-50"] and "--net-blackout" not in logs["nominal"]
     assert (cfg.out / "campaigns" / "nominal" / "summary.md").exists()
     assert not list((cfg.out / "campaigns").rglob("boxplot_*.png"))  # the report draws the experiment's figures
+    files = write_report(collect(cfg), cfg, CONTEXT)
+    assert [f.name for f in files] == ["report.md", "fig_blackout.png"]
+    text = files[0].read_text()
+    assert "| no blackout | P1 | 1 | 0 | 0 | 1 / 1 |" in text and "| blackout 5-50 s | P4 | 1 | 0 | 0 | 1 / 1 |" in text
     # another window is another campaign; the one recorded is kept
     assert run_experiment(experiment(tmp_path, ("blackout",), blackout_s=(5.0, 60.0)), progress=io.StringIO()).ran == 4
     assert sorted(p.name for p in (cfg.out / "campaigns").iterdir()) == ["blackout5-50", "blackout5-60", "nominal"]
@@ -136,7 +143,11 @@ def test_an_interrupted_experiment_stops_and_resumes(tmp_path: Path, monkeypatch
     assert not (cfg.out / "campaigns" / "loss50").exists()  # the parts after the interrupted one did not start
     resumed = run_experiment(cfg, progress=io.StringIO())
     assert not resumed.interrupted and resumed.ran == 7 + 2 + 4  # one's other 7; loss 0's s2 targets; loss 50
-    assert sum(len(p.rows) for _, parts in collect(cfg) for p in parts) == 8 + 4 + 4
+    results = collect(cfg)
+    assert sum(len(p.rows) for _, parts in results for p in parts) == 8 + 4 + 4
+    text = write_report(results, cfg, CONTEXT)[0].read_text()
+    assert "| 0 % loss | P3 | 1 |" in text and "| 50 % loss | P2 | 1 |" in text
+    assert "- runs recorded: 14 completed" in text  # 8 + 2 + 4 distinct runs
 
 
 @pytest.mark.parametrize(("argv", "message"), [
