@@ -41,8 +41,8 @@ arguments) are kept in ``DIR/campaign.json`` and a restart with different ones i
 At the end (and after an interruption) the campaign writes ``DIR/summary.csv`` and ``DIR/summary.md`` (per
 configuration: runs, failures, invalid runs, success rate, median and IQR of the time to find among the runs that found
 the target, missions with a collision, UAVs lost / UAV flights) and
-``DIR/boxplot_<scenario>-<target>-u<uavs>.png``, and prints the table. Each run's own folder also holds the
-mission's ``trajectories.png``.
+``DIR/boxplot_<scenario>-<target>-u<uavs>.png`` (:attr:`CampaignConfig.plots`), and prints the table. Each run's
+own folder also holds the mission's ``trajectories.png``. The command line is :mod:`sitl_harness.campaign_cli`.
 """
 
 from __future__ import annotations
