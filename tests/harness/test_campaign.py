@@ -1,7 +1,8 @@
 """`sitl-harness campaign`: grid, seeds, workers, failures, resume, summary and plots.
 
-Most tests inject a fake mission command (a small Python script that writes a summary.json, crashes or
-hangs as told); the last one runs a real tiny campaign of `sitl-harness run` missions.
+Most tests inject a fake mission command (tests/harness/fake_mission.py: a small Python script that writes a
+summary.json, crashes or hangs as told); the Dask test runs them on a real local cluster (a scheduler and two
+worker processes), and the last one runs a real tiny campaign of `sitl-harness run` missions.
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ import sys
 import threading
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import distributed
@@ -434,7 +434,7 @@ def test_missing_dask_is_a_clear_error(tmp_path: Path, monkeypatch: pytest.Monke
         run_campaign(cfg, progress=io.StringIO())
 
 
-@contextmanager
+@contextlib.contextmanager
 def dask_cluster(folder: Path, workers: int = 2) -> Iterator[tuple[str, list[int]]]:
     """A real Dask cluster on loopback: a `dask scheduler` and `workers` `dask worker` processes of one thread each.
 
