@@ -29,15 +29,19 @@ from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkDir
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, VelocityNedYaw
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 
-__all__ = ["LOCKSTEP_COMMIT", "AttitudeSample", "LinkError", "MavsdkLink", "OdometrySample", "RangerSample"]
+from companion.protocol import LOCKSTEP_COMMIT_CMD, MavResult
 
-LOCKSTEP_COMMIT = 31010
-_ACCEPTED, _UNSUPPORTED = 0, 3
+__all__ = ["AttitudeSample", "LinkError", "LinkLost", "MavsdkLink", "OdometrySample", "RangerSample"]
+
 log = logging.getLogger("companion.link")
 
 
 class LinkError(RuntimeError):
     """The autopilot could not be reached or refused what the mission needs."""
+
+
+class LinkLost(LinkError):
+    """The autopilot stopped answering: no heartbeat, or no final ACK of a lockstep step."""
 
 
 @dataclass(frozen=True)
@@ -121,7 +125,7 @@ class MavsdkLink:
             system = None
         if system is None:
             await self.__aexit__(None, None, None)
-            raise LinkError(f"no autopilot heartbeat on {self.url} within {self.connect_timeout_s:g} s")
+            raise LinkLost(f"no autopilot heartbeat on {self.url} within {self.connect_timeout_s:g} s")
         self.telemetry = TelemetryAsync(system)
         self.action = ActionAsync(system)
         self.offboard = OffboardAsync(system)
@@ -257,21 +261,21 @@ class MavsdkLink:
 
         Returns False when the autopilot does not support lockstep (a real PX4, or the harness in realtime).
         """
-        fields = {"target_system": self.autopilot_sysid, "target_component": 1, "command": LOCKSTEP_COMMIT,
+        fields = {"target_system": self.autopilot_sysid, "target_component": 1, "command": LOCKSTEP_COMMIT_CMD,
                   "confirmation": 0, "param1": float(duration_s), "param2": float(seq), "param3": 0.0,
                   "param4": 0.0, "param5": 0.0, "param6": 0.0, "param7": 0.0}
         msg = MavlinkMessage("COMMAND_LONG", self.sysid, self.compid, self.autopilot_sysid, 1, json.dumps(fields))
         try:
             ack = await self.direct.send_command(msg)
         except MavlinkDirectError as err:
-            raise LinkError(f"no final ACK for lockstep step {seq}: {err}") from err
+            raise LinkLost(f"no final ACK for lockstep step {seq}: {err}") from err
         try:
             result = int(json.loads(ack.fields_json)["result"])
         except (ValueError, KeyError, TypeError) as err:
-            raise LinkError(f"no final ACK for lockstep step {seq}") from err
-        if result == _UNSUPPORTED:
+            raise LinkLost(f"no final ACK for lockstep step {seq}") from err
+        if result == MavResult.UNSUPPORTED:
             return False
-        if result != _ACCEPTED:
+        if result != MavResult.ACCEPTED:
             raise LinkError(f"lockstep step {seq} answered with MAV_RESULT {result}")
         return True
 

@@ -50,13 +50,14 @@ from companion.config import CompanionConfig
 from companion.flightlog import FAULT_COMPILED_IN_FLIGHT, FAULT_LOCKSTEP_WAIT, FlightLog, prune_logs
 from companion.frames import wrap_pi, yaw_enu_to_ned, yaw_ned_to_enu
 from companion.jit import CompileWatch
-from companion.link import LinkError, MavsdkLink, OdometrySample, RangerSample
+from companion.link import LinkError, LinkLost, MavsdkLink, OdometrySample, RangerSample
 from companion.localisation import RANGER_INDEX_BY_ORIENTATION, EkfConfig, Localiser, RangerEkf, ranger_index
 from companion.mesh_link import MeshLink, load_key
 from companion.planner.avoidance import AVOIDANCE_ACTIONS, ClosingSpeeds, avoidance_action, peer_avoidance_action
 from companion.planner.lawnmower import lawnmower_path
 from companion.planner.search import AbtPolicy, divided_zone
 from companion.policy import LawnmowerPolicy, Policy
+from companion.protocol import ATTITUDE_HZ, ODOMETRY_HZ, RANGER_HZ
 from companion.reference import ReferenceLimiter
 from companion.service import ServiceNotifier
 from companion.vision import (
@@ -292,7 +293,7 @@ class Mission:
                 self.result.outcome = fault.outcome
             except (LinkError, TimeoutError, OSError) as err:
                 self._fault("link", str(err))
-                self.result.outcome = "link lost" if "ACK" in str(err) or "heartbeat" in str(err) else "failed"
+                self.result.outcome = "link lost" if isinstance(err, LinkLost) else "failed"
             except Exception as err:  # a MAVSDK action/offboard error we did not expect: a fault, not a crash
                 self._fault("autopilot", f"{type(err).__name__}: {err}")
                 self.result.outcome = "failed"
@@ -670,17 +671,19 @@ class Mission:
 
         MAVSDK hands each stream and the step's ACK to Python through separate subscriptions, so the ACK
         can overtake the last samples of any stream; fusing a step only once every stream's last sample is
-        there keeps a seed's mission the same. The harness sends odometry and attitude at 30 Hz and the
-        rangers at 10 Hz of simulated time. A wall-time limit (:data:`LOCKSTEP_WAIT_S`) guards against a
-        harness that stopped sending; running past it is a fault (the step may then differ between runs). What
-        arrived is checked once more at the limit, so a process stopped while it waited is not a fault by itself.
+        there keeps a seed's mission the same. The harness sends odometry and attitude at
+        :data:`~companion.protocol.ODOMETRY_HZ` and :data:`~companion.protocol.ATTITUDE_HZ` and the rangers at
+        :data:`~companion.protocol.RANGER_HZ` of simulated time. A wall-time limit (:data:`LOCKSTEP_WAIT_S`)
+        guards against a harness that stopped sending; running past it is a fault (the step may then differ between
+        runs). What arrived is checked once more at the limit, so a process stopped while it waited is not a fault by
+        itself.
         """
         q = self.link.q
         deadline = time.monotonic() + LOCKSTEP_WAIT_S
         while True:
-            odom_in = bool(q.odometry) and q.odometry[-1].t_s > t_s - 1.0 / 30.0 - 0.005  # 30 Hz: the last one
-            att_in = bool(q.attitude) and q.attitude[-1].t_s > t_s - 1.0 / 30.0 - 0.005
-            rangers_in = len(q.rangers) >= 6 and q.rangers[-6].t_s == q.rangers[-1].t_s > t_s - 0.1 - 0.005  # 10 Hz
+            odom_in = bool(q.odometry) and q.odometry[-1].t_s > t_s - 1.0 / ODOMETRY_HZ - 0.005  # the last one
+            att_in = bool(q.attitude) and q.attitude[-1].t_s > t_s - 1.0 / ATTITUDE_HZ - 0.005
+            rangers_in = len(q.rangers) >= 6 and q.rangers[-6].t_s == q.rangers[-1].t_s > t_s - 1.0 / RANGER_HZ - 0.005
             if odom_in and att_in and rangers_in:
                 return
             if time.monotonic() >= deadline:

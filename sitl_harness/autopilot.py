@@ -18,7 +18,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from sitl_harness.flightstack import FORCE_DISARM_MAGIC, MavResult, SetpointTarget
+from companion.protocol import ATTITUDE_HZ, LOCKSTEP_COMMIT_CMD, ODOMETRY_HZ, RANGER_HZ, MavResult
+from sitl_harness.flightstack import FORCE_DISARM_MAGIC, SetpointTarget
 from sitl_harness.mavlink_io import MavLink, mav
 from sitl_harness.params import PARAM_INT32, ParamTable
 from sitl_harness.physics.model import euler_to_quat
@@ -27,9 +28,8 @@ from sitl_harness.sensors import RANGERS
 if TYPE_CHECKING:
     from sitl_harness.sim import Vehicle
 
-__all__ = ["LOCKSTEP_COMMIT_CMD", "Autopilot", "StreamRates"]
+__all__ = ["Autopilot", "StreamRates"]
 
-LOCKSTEP_COMMIT_CMD = 31010  # MAV_CMD_USER_1
 _NAN = float("nan")
 _NAN21 = [_NAN] * 21
 
@@ -50,12 +50,12 @@ _QUAD, _PX4, _CUSTOM, _ARMED = 2, 12, 1, 128
 class StreamRates:
     """Default stream periods, seconds (0 disables). SET_MESSAGE_INTERVAL changes them per vehicle."""
 
-    local_position_s: float = 1 / 30
-    odometry_s: float = 1 / 30
-    attitude_s: float = 1 / 30
-    attitude_quaternion_s: float = 1 / 30
+    local_position_s: float = 1 / ODOMETRY_HZ
+    odometry_s: float = 1 / ODOMETRY_HZ
+    attitude_s: float = 1 / ATTITUDE_HZ
+    attitude_quaternion_s: float = 1 / ATTITUDE_HZ
     extended_sys_state_s: float = 1 / 5
-    distance_sensor_s: float = 1 / 10
+    distance_sensor_s: float = 1 / RANGER_HZ
     home_position_s: float = 2.0
 
 

@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass
 from enum import IntEnum
 
+from companion.protocol import MavResult
 from sitl_harness.frames import wrap_pi
 from sitl_harness.params import ParamTable
 
@@ -38,17 +39,6 @@ __all__ = [
 
 FORCE_DISARM_MAGIC = 21196.0
 OFFBOARD_ALIVE_WALL_S = 0.5
-
-
-class MavResult(IntEnum):
-    """MAV_RESULT values used in COMMAND_ACK."""
-
-    ACCEPTED = 0
-    TEMPORARILY_REJECTED = 1
-    DENIED = 2
-    UNSUPPORTED = 3
-    FAILED = 4
-    IN_PROGRESS = 5
 
 
 class LandedState(IntEnum):

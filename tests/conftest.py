@@ -1,4 +1,5 @@
-"""Shared test helpers: free loopback ports and a real `sitl-harness serve` process."""
+"""Shared test helpers: the shipped scenarios and their maps, free loopback ports and a real `sitl-harness serve`
+process."""
 
 from __future__ import annotations
 
@@ -13,11 +14,32 @@ from pathlib import Path
 
 import pytest
 
+from companion.world import KnownMap, Scenario, load_scenario
 from sitl_harness.ports import free_tcp_base, free_udp_base  # noqa: F401  (re-exported for the tests)
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO_ONE = ROOT / "scenarios" / "scenario_one.toml"
 SCENARIO_TWO = ROOT / "scenarios" / "scenario_two.toml"
+
+
+@pytest.fixture(scope="session")
+def scenario_one() -> Scenario:
+    return load_scenario(SCENARIO_ONE)
+
+
+@pytest.fixture(scope="session")
+def scenario_two() -> Scenario:
+    return load_scenario(SCENARIO_TWO)
+
+
+@pytest.fixture(scope="session")
+def map_one(scenario_one: Scenario) -> KnownMap:
+    return KnownMap(scenario_one)
+
+
+@pytest.fixture(scope="session")
+def map_two(scenario_two: Scenario) -> KnownMap:
+    return KnownMap(scenario_two)
 
 
 class HarnessProcess:

@@ -13,7 +13,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil
 
-COMMIT = 31010
+from companion.protocol import LOCKSTEP_COMMIT_CMD, MavResult
 
 
 class RawCompanion:
@@ -63,9 +63,10 @@ class RawCompanion:
         """Commit one lockstep step and wait until the harness has simulated it."""
         self.seq += 1
         seq = self.seq
-        self.conn.mav.command_long_send(self.sysid, 1, COMMIT, 0, duration_s, seq, 0, 0, 0, 0, 0)
+        self.conn.mav.command_long_send(self.sysid, 1, LOCKSTEP_COMMIT_CMD, 0, duration_s, seq, 0, 0, 0, 0, 0)
         ack = self.recv("COMMAND_ACK", timeout_s,
-                        lambda m: m.command == COMMIT and m.result_param2 == seq and m.result == 0)
+                        lambda m: m.command == LOCKSTEP_COMMIT_CMD and m.result_param2 == seq
+                        and m.result == MavResult.ACCEPTED)
         assert ack is not None, f"step {seq} not completed"
 
     def heartbeat(self) -> None:

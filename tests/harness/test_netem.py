@@ -15,12 +15,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from companion.protocol import LOCKSTEP_COMMIT_CMD
 from companion.world import KnownMap, ScenarioError, load_scenario
 from companion.world.scenario import NetworkSpec, NetworkSpecError, Partition
 from sitl_harness.netem import Delivery, NetworkModel, add_net_arguments, net_config_from_args, obstacles_crossed
 from sitl_harness.truthlog import read_network_stats
 from tests.conftest import ROOT, SCENARIO_ONE, free_udp_base, harness_process
-from tests.harness.mav_client import COMMIT, RawCompanion
+from tests.harness.mav_client import RawCompanion
 
 DATAGRAM = b"m" * 63  # a scenario-one mesh message's size
 
@@ -311,9 +312,9 @@ def _step_all(comps: list[RawCompanion], duration_s: float) -> None:
     """Commit one step on every companion, then wait until the harness has simulated it for each."""
     for c in comps:
         c.seq += 1
-        c.conn.mav.command_long_send(c.sysid, 1, COMMIT, 0, duration_s, c.seq, 0, 0, 0, 0, 0)
+        c.conn.mav.command_long_send(c.sysid, 1, LOCKSTEP_COMMIT_CMD, 0, duration_s, c.seq, 0, 0, 0, 0, 0)
     for c in comps:
-        ack = c.recv("COMMAND_ACK", 20.0, lambda m, c=c: m.command == COMMIT and m.result_param2 == c.seq
+        ack = c.recv("COMMAND_ACK", 20.0, lambda m, c=c: m.command == LOCKSTEP_COMMIT_CMD and m.result_param2 == c.seq
                      and m.result == 0)
         assert ack is not None, f"uav{c.sysid - 1}: step {c.seq} not completed"
 

@@ -6,19 +6,13 @@ import dataclasses
 
 import pytest
 
-from companion.world import ExplorationGrid, KnownMap, Scenario, load_scenario
+from companion.world import ExplorationGrid, KnownMap, Scenario
 from sitl_harness.camera import CameraModel, CameraRenderer
-from tests.conftest import SCENARIO_ONE
 
 
 def raised(scenario: Scenario, ceiling_m: float = 6.0) -> Scenario:
     """The scenario with its ceiling raised (pillars keep their height)."""
     return dataclasses.replace(scenario, hall=dataclasses.replace(scenario.hall, ceiling_m=ceiling_m))
-
-
-@pytest.fixture(scope="session")
-def scenario_one() -> Scenario:
-    return load_scenario(SCENARIO_ONE)
 
 
 @pytest.fixture(scope="session")

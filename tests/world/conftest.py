@@ -1,34 +1,6 @@
-"""Shared fixtures of the world-model tests."""
+"""Helpers of the world-model tests (the scenarios and their maps are fixtures of tests/conftest.py)."""
 
 from __future__ import annotations
-
-from pathlib import Path
-
-import pytest
-
-from companion.world import KnownMap, Scenario, load_scenario
-
-SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
-
-
-@pytest.fixture(scope="session")
-def scenario_one() -> Scenario:
-    return load_scenario(SCENARIOS / "scenario_one.toml")
-
-
-@pytest.fixture(scope="session")
-def scenario_two() -> Scenario:
-    return load_scenario(SCENARIOS / "scenario_two.toml")
-
-
-@pytest.fixture(scope="session")
-def map_one(scenario_one: Scenario) -> KnownMap:
-    return KnownMap(scenario_one)
-
-
-@pytest.fixture(scope="session")
-def map_two(scenario_two: Scenario) -> KnownMap:
-    return KnownMap(scenario_two)
 
 
 def to_toml(doc: dict, prefix: str = "") -> str:
