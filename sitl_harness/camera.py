@@ -173,6 +173,71 @@ def _clip_near(poly_c: np.ndarray, near_m: float) -> np.ndarray:
     return np.array(out).reshape(-1, 3)
 
 
+def _box_faces(box_min: np.ndarray, box_max: np.ndarray, box_shade: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every box's six faces as :meth:`CameraRenderer._draw_box` builds them, shape (B, 6, 4, 3), and their shades
+    (B, 6): faces -x, +x, -y, +y, bottom (z min), top (z max), so face 2 a (the camera below the box's min along
+    axis a) or 2 a + 1 (above its max) is the face of axis a it sees."""
+    n = box_min.shape[0]
+    x0, y0, z0 = box_min[:, 0], box_min[:, 1], box_min[:, 2]
+    x1, y1, z1 = box_max[:, 0], box_max[:, 1], box_max[:, 2]
+
+    def quad(*corners: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
+        return np.stack([np.stack(p, axis=-1) for p in corners], axis=1)  # (B, 4, 3)
+
+    faces = np.stack([
+        quad((x0, y0, z0), (x0, y1, z0), (x0, y1, z1), (x0, y0, z1)),
+        quad((x1, y0, z0), (x1, y1, z0), (x1, y1, z1), (x1, y0, z1)),
+        quad((x0, y0, z0), (x1, y0, z0), (x1, y0, z1), (x0, y0, z1)),
+        quad((x0, y1, z0), (x1, y1, z0), (x1, y1, z1), (x0, y1, z1)),
+        quad((x0, y0, z0), (x1, y0, z0), (x1, y1, z0), (x0, y1, z0)),
+        quad((x0, y0, z1), (x1, y0, z1), (x1, y1, z1), (x0, y1, z1)),
+    ], axis=1).reshape(n, 6, 4, 3)
+    top, side_x, side_y, bottom = (box_shade[:, i] for i in range(4))
+    shade = np.stack([side_x, side_x, side_y, side_y, bottom, top], axis=1).reshape(n, 6)
+    return faces, shade
+
+
+#: :func:`_may_reach_image`'s safety margins: a vertex this close to the near plane (m), a face this close to the
+#: image (px), is left to the exact test. Rounding differs between the batched and the per-face arithmetic by far
+#: less (ulps: at most ~1e-2 px at the near plane).
+_CULL_NEAR_TOL_M = 1e-7
+_CULL_MARGIN_PX = 2.0
+
+
+def _may_reach_image(polys_w: np.ndarray, c: np.ndarray, r_wc: np.ndarray, k: np.ndarray, w: int, h: int) -> np.ndarray:
+    """Which world quads (F, 4, 3) :meth:`CameraRenderer._fill_face` might draw, shape (F,) bool; False only
+    where it certainly draws nothing.
+
+    The same computation as ``_fill_face`` for all faces at once: the near-plane clip's vertices are the quad's
+    vertices in front of the plane and the crossings of the edges that cross it (Sutherland-Hodgman), and a face is
+    drawn unless its clipped polygon is empty or its projection lies wholly beyond one edge of the image. The test
+    here is conservative by :data:`_CULL_NEAR_TOL_M` and :data:`_CULL_MARGIN_PX`, so the faces it keeps are
+    decided by ``_fill_face`` itself and the image is the same as drawing every face.
+    """
+    if polys_w.shape[0] == 0:
+        return np.zeros(0, dtype=bool)
+    pc = np.einsum("fkj,ji->fki", polys_w - c, r_wc)
+    z = pc[..., 2]
+    undecided = (np.abs(z - NEAR_M) <= _CULL_NEAR_TOL_M).any(axis=1)
+    front = z >= NEAR_M
+    a, b = pc, np.roll(pc, -1, axis=1)
+    cross = front != np.roll(front, -1, axis=1)
+    dz = np.where(cross, b[..., 2] - a[..., 2], 1.0)
+    s = np.where(cross, (NEAR_M - a[..., 2]) / dz, 0.0)
+    pts = np.concatenate([pc, a + s[..., None] * (b - a)], axis=1)  # (F, 8, 3)
+    use = np.concatenate([front, cross], axis=1)
+    zp = np.where(use, np.maximum(pts[..., 2], NEAR_M), 1.0)
+    u = k[0, 0] * pts[..., 0] / zp + k[0, 2]
+    v = k[1, 1] * pts[..., 1] / zp + k[1, 2]
+    m = _CULL_MARGIN_PX
+    beyond = (
+        np.where(use, u, -np.inf).max(axis=1) < -m
+    ) | (np.where(use, u, np.inf).min(axis=1) > w + m) | (
+        np.where(use, v, -np.inf).max(axis=1) < -m
+    ) | (np.where(use, v, np.inf).min(axis=1) > h + m)
+    return undecided | (use.any(axis=1) & ~beyond)
+
+
 class CameraRenderer:
     """Renders a UAV's downward camera from the true pose.
 
@@ -189,6 +254,10 @@ class CameraRenderer:
         Seeds this camera's noise (default: ``seed``); give each UAV its own.
     texel_m : float
         Floor texture resolution, metres per texel.
+    cull : bool
+        Reject the faces that cannot reach the image in one vectorised pass before drawing the rest one by one
+        (the default). False draws every box face by face, the reference the culled path is tested against: both
+        give the same pixels.
     """
 
     def __init__(
@@ -199,6 +268,7 @@ class CameraRenderer:
         seed: int = 0,
         texel_m: float = 0.005,
         noise_seed: int | None = None,
+        cull: bool = True,
     ) -> None:
         self.scenario = scenario
         self.known_map = known_map
@@ -215,7 +285,11 @@ class CameraRenderer:
         sigma = float(self.camera.noise_sigma)
         if sigma > 0:
             bank = self._rng.normal(0.0, sigma, size=(_NOISE_BANK, h + _NOISE_PAD, w + _NOISE_PAD))
-            self._noise: np.ndarray | None = np.clip(np.rint(bank), -127, 127).astype(np.int8)
+            noise = np.clip(np.rint(bank), -127, 127).astype(np.int16)
+            # the bank split by sign, so that adding it is two saturating uint8 operations (clip(img + n, 0, 255)
+            # = img (+) max(n, 0) (-) max(-n, 0), one of the two being 0 at every pixel)
+            self._noise: tuple[np.ndarray, np.ndarray] | None = (
+                np.maximum(noise, 0).astype(np.uint8), np.maximum(-noise, 0).astype(np.uint8))
         else:
             self._noise = None
         # solids: the obstacle boxes, then the hall shell (walls and ceiling, seen from inside)
@@ -229,6 +303,8 @@ class CameraRenderer:
         for lo, hi in zip(self._box_min, self._box_max, strict=True):
             corners.append([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
         self._box_corners = np.array(corners, dtype=float).reshape(-1, 8, 3)
+        self.cull = bool(cull)
+        self._box_faces, self._box_face_shade = _box_faces(self._box_min, self._box_max, self._box_shade)
         x0, x1, y0, y1, zc = hall.x_min_m, hall.x_max_m, hall.y_min_m, hall.y_max_m, hall.ceiling_m
         self._shell = [
             (np.array([[x0, y0, 0], [x0, y1, 0], [x0, y1, zc], [x0, y0, zc]], float), 150.0),
@@ -237,6 +313,8 @@ class CameraRenderer:
             (np.array([[x0, y1, 0], [x1, y1, 0], [x1, y1, zc], [x0, y1, zc]], float), 170.0),
             (np.array([[x0, y0, zc], [x1, y0, zc], [x1, y1, zc], [x0, y1, zc]], float), 200.0),
         ]
+        self._shell_faces = np.array([poly for poly, _ in self._shell]).reshape(-1, 4, 3)
+        self._shell_shade = np.array([shade for _, shade in self._shell], dtype=float)
         self._targets = list(scenario.targets.values())
 
     # ------------------------------------------------------------------ public
@@ -378,28 +456,48 @@ class CameraRenderer:
 
     def _draw_solids(self, img: np.ndarray, c: np.ndarray, r_wc: np.ndarray) -> None:
         w, h = self.camera.width_px, self.camera.height_px
-        for poly, shade in self._shell:
-            self._fill_face(img, poly, shade, c, r_wc)
+        if not self.cull:
+            for poly, shade in self._shell:
+                self._fill_face(img, poly, shade, c, r_wc)
+        order = self._box_order(c, r_wc, w, h)
+        if not self.cull:
+            for b in order:
+                self._draw_box(img, b, c, r_wc)
+            return
+        # the faces _draw_box would draw, in its order (shell first, then per box: x side, y side, top or bottom)
+        b = np.asarray(order, dtype=np.intp)
+        lo, hi = self._box_min[b], self._box_max[b]
+        pick = np.full((b.size, 3), -1, dtype=np.intp)
+        for axis in range(3):
+            pick[:, axis] = np.where(c[axis] < lo[:, axis], 2 * axis, np.where(c[axis] > hi[:, axis], 2 * axis + 1, -1))
+        rows, cols = np.nonzero(pick >= 0)
+        fb, ff = b[rows], pick[rows, cols]
+        polys = np.concatenate([self._shell_faces, self._box_faces[fb, ff]])
+        shades = np.concatenate([self._shell_shade, self._box_face_shade[fb, ff]])
+        for i in np.flatnonzero(_may_reach_image(polys, c, r_wc, self.K, w, h)):
+            self._fill_face(img, polys[i], shades[i], c, r_wc)
+
+    def _box_order(self, c: np.ndarray, r_wc: np.ndarray, w: int, h: int) -> np.ndarray:
+        """The boxes to draw, farthest first; with :attr:`cull`, only those with a corner in front of the camera
+        and not all beyond one edge of the image (unculled: every box)."""
         if self._box_corners.shape[0] == 0:
-            return
-        uv, depth = project_points(self._box_corners.reshape(-1, 3), c, r_wc, self.intrinsics)
-        uv = uv.reshape(-1, 8, 2)
-        depth = depth.reshape(-1, 8)
-        front = depth > NEAR_M
-        all_front = front.all(axis=1)
-        off = (
-            (uv[..., 0] < 0).all(axis=1) | (uv[..., 0] > w).all(axis=1)
-            | (uv[..., 1] < 0).all(axis=1) | (uv[..., 1] > h).all(axis=1)
-        )
-        keep = front.any(axis=1) & ~(all_front & off)
-        idx = np.flatnonzero(keep)
-        if idx.size == 0:
-            return
+            return np.zeros(0, dtype=np.intp)
+        if self.cull:
+            uv, depth = project_points(self._box_corners.reshape(-1, 3), c, r_wc, self.intrinsics)
+            uv = uv.reshape(-1, 8, 2)
+            depth = depth.reshape(-1, 8)
+            front = depth > NEAR_M
+            all_front = front.all(axis=1)
+            off = (
+                (uv[..., 0] < 0).all(axis=1) | (uv[..., 0] > w).all(axis=1)
+                | (uv[..., 1] < 0).all(axis=1) | (uv[..., 1] > h).all(axis=1)
+            )
+            idx = np.flatnonzero(front.any(axis=1) & ~(all_front & off))
+        else:
+            idx = np.arange(self._box_corners.shape[0])
         lo, hi = self._box_min[idx], self._box_max[idx]
         gap = np.maximum(np.maximum(lo[:, :2] - c[:2], 0.0), c[:2] - hi[:, :2])
-        order = idx[np.argsort(-np.hypot(gap[:, 0], gap[:, 1]), kind="stable")]
-        for b in order:
-            self._draw_box(img, b, c, r_wc)
+        return idx[np.argsort(-np.hypot(gap[:, 0], gap[:, 1]), kind="stable")]
 
     def _draw_box(self, img: np.ndarray, b: int, c: np.ndarray, r_wc: np.ndarray) -> None:
         (x0, y0, z0), (x1, y1, z1) = self._box_min[b], self._box_max[b]
@@ -443,8 +541,9 @@ class CameraRenderer:
         if self._noise is not None:
             k = int(rng.integers(_NOISE_BANK))
             oy, ox = (int(v) for v in rng.integers(0, _NOISE_PAD, size=2))
-            noise = self._noise[k, oy : oy + cam.height_px, ox : ox + cam.width_px]
-            img = np.clip(img.astype(np.int16) + noise, 0, 255).astype(np.uint8)
+            window = (k, slice(oy, oy + cam.height_px), slice(ox, ox + cam.width_px))
+            up, down = self._noise
+            img = cv2.subtract(cv2.add(img, up[window]), down[window])
         return img
 
 
