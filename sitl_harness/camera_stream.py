@@ -31,6 +31,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import socket
+from collections.abc import Collection
 from dataclasses import dataclass
 from types import TracebackType
 
@@ -118,11 +119,17 @@ class CameraStreamServer:
         """Connected clients."""
         return len(self._clients)
 
-    def poll(self) -> None:
-        """Accept pending clients, flush pending frames, reap closed clients. Never blocks."""
+    def poll(self, ready: Collection[int] | None = None) -> None:
+        """Accept pending clients, flush pending frames, reap closed clients. Never blocks.
+
+        ``ready``: the descriptors a ``select`` on :meth:`fds` just found readable. Then only those are read (the
+        listener accepted from, a client's input drained): the others have nothing to read, and trying costs a
+        failing system call each. Pending frames are flushed either way. None: try every socket.
+        """
         if self._closed:
             return
-        while True:
+        listening = ready is None or self._listener.fileno() in ready
+        while listening:
             try:
                 sock, addr = self._listener.accept()
             except (BlockingIOError, InterruptedError):
@@ -138,7 +145,7 @@ class CameraStreamServer:
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, _SNDBUF)
             self._clients.append(_Client(sock, addr))
         for c in list(self._clients):
-            if not self._drain_input(c):
+            if (ready is None or c.sock.fileno() in ready) and not self._drain_input(c):
                 self._remove(c)
                 continue
             if c.pending is not None and not self._flush(c):

@@ -368,8 +368,9 @@ class Harness:
             ready, _, _ = select.select(fds, [], [], max(0.0, timeout_s))
         except InterruptedError:
             return
+        readable = set(ready)
         for cam in self.cameras:
-            cam.poll()
+            cam.poll(readable)
         wall = time.monotonic()
         for fd in ready:
             if self.relay is not None and self.relay.owns(fd):
