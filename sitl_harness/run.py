@@ -231,6 +231,26 @@ def with_free_ports(cfg: HarnessConfig) -> HarnessConfig:
                    mesh_base_port=cfg.mesh_base_port or free_udp_base(n, cfg.host))
 
 
+#: Thread-pool sizes a companion's numba kernels and OpenCV take from the environment (the ones not set already).
+THREAD_ENV = ("NUMBA_NUM_THREADS", "OPENCV_FOR_THREADS_NUM")
+
+
+def companion_env(n_companions: int, cores: int | None = None) -> dict[str, str]:
+    """The environment of a mission's companions: this one, with numba's and OpenCV's thread pools sized to a fair
+    share of the machine's cores (``cores // n_companions``, at least 1) unless the variables are set already.
+
+    Several companions compute at once (in lockstep all of them, between two harness steps): a pool as large as the
+    machine in each of them only adds threads fighting for the same cores (measured on 2 cores and 3 UAVs: the
+    parallel ray casts cost 60 % more CPU time). The results do not depend on it: the parallel kernels write
+    disjoint outputs, OpenCV's parallel loops likewise.
+    """
+    share = max(1, (cores or os.cpu_count() or 1) // max(1, n_companions))
+    env = dict(os.environ)
+    for name in THREAD_ENV:
+        env.setdefault(name, str(share))
+    return env
+
+
 @contextlib.contextmanager
 def _companions(configs: list[Path], out: Path, outcomes: list[UavOutcome], echo: bool,
                 on_exit: Callable[[int], None]) -> Iterator[list[threading.Thread]]:
@@ -255,10 +275,11 @@ def _companions(configs: list[Path], out: Path, outcomes: list[UavOutcome], echo
         outcomes[i].exit_code = p.wait()
         on_exit(i)
 
+    env = companion_env(len(configs))
     try:
         for cfg in configs:
             procs.append(subprocess.Popen([sys.executable, "-m", "companion.cli", "run", "--config", str(cfg)],
-                                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
+                                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env))
         threads = [threading.Thread(target=follow, args=(i,), daemon=True) for i in range(len(procs))]
         for t in threads:
             t.start()
