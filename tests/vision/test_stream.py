@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import select
 import socket
 import struct
 import time
@@ -177,3 +178,20 @@ def test_slow_client_never_blocks_the_server() -> None:
                 break
         assert dec.malformed == 0 and got == sorted(got) and len(got) == srv.sent
         assert len(got) + srv.drops == 60
+
+
+def test_poll_with_a_ready_set_reads_only_the_ready_sockets() -> None:
+    with CameraStreamServer("127.0.0.1", 0) as srv, socket.create_connection(("127.0.0.1", srv.port)) as client:
+        srv.poll(set())  # select found nothing readable: the waiting client is not accepted yet
+        assert srv.n_clients == 0
+        ready, _, _ = select.select(srv.fds(), [], [], 2.0)
+        srv.poll(set(ready))
+        assert srv.n_clients == 1
+        client.close()
+        srv.poll(set())  # its close is not read until select reports it
+        assert srv.n_clients == 1
+        deadline = time.monotonic() + 2.0
+        while srv.n_clients and time.monotonic() < deadline:
+            ready, _, _ = select.select(srv.fds(), [], [], 0.1)
+            srv.poll(set(ready))
+        assert srv.n_clients == 0
