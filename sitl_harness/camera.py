@@ -34,7 +34,9 @@ What is drawn, back to front
    anti-aliased, 1/16 px vertices). A box top therefore hides the floor (and the tag) under it,
    and a wall's side hides the floor behind it. The ordering is exact whenever the boxes' footprints
    do not interleave along a viewing direction, which holds for the shipped scenarios' layouts
-   except at rare grazing views.
+   except at rare grazing views. Most faces are behind the camera or beyond the image: one vectorised,
+   conservative pass (:func:`_may_reach_image`) drops those first, and the rest are clipped and drawn one
+   by one, so the frame is the one drawing every face gives (``CameraRenderer(cull=False)``, tested).
 
 Imaging: exposure gain (saturating), Gaussian blur (``blur_sigma_px``) and additive Gaussian noise
 (``noise_sigma``, from a seeded bank of pre-drawn noise images at random offsets: a fresh draw per
