@@ -240,9 +240,10 @@ def companion_env(n_companions: int, cores: int | None = None) -> dict[str, str]
     share of the machine's cores (``cores // n_companions``, at least 1) unless the variables are set already.
 
     Several companions compute at once (in lockstep all of them, between two harness steps): a pool as large as the
-    machine in each of them only adds threads fighting for the same cores (measured on 2 cores and 3 UAVs: the
-    parallel ray casts cost 60 % more CPU time). The results do not depend on it: the parallel kernels write
-    disjoint outputs, OpenCV's parallel loops likewise.
+    machine in each of them only adds threads fighting for the same cores (measured on a busy 2-core machine: a
+    batch of 20,000 rays costs 27-29 ms of CPU on 2 threads, 17-19 ms on 1). The results do not depend on it: the
+    parallel kernels write disjoint outputs, OpenCV's parallel loops likewise (a 120 s mission's summary is the
+    same either way).
     """
     share = max(1, (cores or os.cpu_count() or 1) // max(1, n_companions))
     env = dict(os.environ)
