@@ -1,41 +1,5 @@
-"""The companion's flight log: one MCAP file per mission, Foxglove well-known schemas plus named JSON.
-
-Log time is the mission clock (simulated time in lockstep), in nanoseconds; every method takes it as
-``t_s`` and stamps the message's own ``timestamp`` with the same value. With ``p = "/" + uav_name``
-(e.g. ``/uav0``) and the body frame ``b = uav_name + "/base_link"``, the channels are:
-
-==============================  =========================  ====================================================
-topic                           schema                     content
-==============================  =========================  ====================================================
-``p/pose``                      foxglove.PoseInFrame       estimated pose in ``world`` (ENU)
-``p/odometry``                  foxglove.Odometry          the same pose with its covariance (6x6 row-major:
-                                                           x, y, z, roll, pitch, yaw; the EKF's x, y, yaw block)
-``/tf``                         foxglove.FrameTransform    ``world`` -> ``b``
-``p/ranger/<name>``             foxglove.LaserScan         one single-beam scan per ranger (forward, back, left,
-                                                           right, up, down), posed along the beam in ``b``
-``p/camera/jpeg``               foxglove.CompressedImage   downward camera, JPEG, throttled to ``camera_jpeg_hz``
-``p/explored``                  foxglove.Grid              exploration grid, one uint8 per cell (1 = explored)
-``p/detections``                foxglove.SceneUpdate       detected tags: a sphere (2-sigma in x, y) and a label
-``p/log``                       foxglove.Log               log lines (and Python logging via :meth:`handler`)
-``p/ekf``                       uav_search.EkfState        JSON: t_s, x_m, y_m, z_m, yaw_rad, covariance, innovations
-``p/actions``                   uav_search.Action          JSON: t_s, step, action, source, reason
-``p/faults``                    uav_search.Fault           JSON: t_s, kind, detail (flushed at once)
-``p/planner``                   uav_search.PlannerStep     JSON: t_s and a free-form dict
-``p/phase``                     uav_search.Phase           JSON: t_s, phase (one of :data:`PHASES`), at each change
-==============================  =========================  ====================================================
-
-Metadata records: ``config`` (the configuration flattened to ``"section.key": str``), ``mission`` (seed,
-version, uav name, wall-clock start); the configuration is also attached as ``config.json``.
-
-Crash safety: a background thread finishes the open chunk and flushes the file every ``flush_s`` of wall
-time (default 1 s) when something was logged, so a killed process loses at most the last second. Such a
-file has no summary and ends in an unfinished chunk: read it with :func:`read_flight_log` (tolerant stream
-reader) or rewrite it into a complete file with :func:`recover_flight_log`.
-
-Write errors (disk full, I/O error, a file that cannot be created) never raise into the mission loop:
-they are counted in :attr:`FlightLog.faults` (keys ``open``, ``write``, ``encode``) and reported once
-through :mod:`logging`; the log then drops what it is given (counted in :attr:`FlightLog.dropped`).
-"""
+"""Writing a flight log: :class:`FlightLog` (one MCAP file per mission, crash-safe, never raising into the
+mission loop) and :class:`FlightLogHandler` (Python logging into it)."""
 
 from __future__ import annotations
 
@@ -45,7 +9,6 @@ import datetime as _dt
 import json
 import logging
 import math
-import os
 import threading
 import time
 import weakref
@@ -90,111 +53,23 @@ from foxglove.messages import (
     Vector3,
 )
 
-__all__ = [
-    "ACTION_SCHEMA",
-    "EKF_SCHEMA",
-    "FAULT_COMPILED_IN_FLIGHT",
-    "FAULT_LOCKSTEP_WAIT",
-    "FAULT_SCHEMA",
-    "MESH_SCHEMA",
-    "PHASES",
-    "PHASE_SCHEMA",
-    "PLANNER_SCHEMA",
-    "RANGER_ORIENTATIONS",
-    "FlightLog",
-    "FlightLogContents",
-    "FlightLogHandler",
-    "LoggedMessage",
-    "prune_logs",
-    "read_flight_log",
-    "recover_flight_log",
-]
+from companion.flightlog.schema import (
+    ACTION_SCHEMA,
+    ACTION_SOURCES,
+    EKF_SCHEMA,
+    FAULT_SCHEMA,
+    MESH_SCHEMA,
+    PHASE_SCHEMA,
+    PHASES,
+    PLANNER_SCHEMA,
+    RANGER_ORDER,
+    RANGER_ORIENTATIONS,
+)
 
-_log = logging.getLogger(__name__)
+__all__ = ["FlightLog", "FlightLogHandler"]
 
-#: Ranger names and their beam direction in the body frame (FLU: x forward, y left, z up) as (yaw, pitch), rad.
-RANGER_ORIENTATIONS: dict[str, tuple[float, float]] = {
-    "forward": (0.0, 0.0),
-    "back": (math.pi, 0.0),
-    "left": (math.pi / 2, 0.0),
-    "right": (-math.pi / 2, 0.0),
-    "up": (0.0, -math.pi / 2),
-    "down": (0.0, math.pi / 2),
-}
-_RANGER_ORDER = ("forward", "back", "left", "right", "up", "down")
+_log = logging.getLogger("companion.flightlog")
 
-_COV3 = {"type": "array", "items": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3},
-         "minItems": 3, "maxItems": 3}
-
-#: JSON schema of ``p/ekf``.
-EKF_SCHEMA: dict[str, Any] = {
-    "title": "uav_search.EkfState",
-    "description": "EKF state after an update: pose in world ENU, covariance of (x, y, yaw), ranger innovations",
-    "type": "object",
-    "properties": {
-        "t_s": {"type": "number", "description": "mission time, s"},
-        "x_m": {"type": "number"}, "y_m": {"type": "number"}, "z_m": {"type": "number"},
-        "yaw_rad": {"type": "number", "description": "ENU yaw (0 = +x), rad"},
-        "covariance": {**_COV3, "description": "3x3 covariance of (x_m, y_m, yaw_rad)"},
-        "innovations": {"type": "array", "items": {"type": "object"}, "description": "one entry per ranger reading"},
-    },
-    "required": ["t_s", "x_m", "y_m", "z_m", "yaw_rad", "covariance"],
-}
-#: JSON schema of ``p/actions``.
-ACTION_SCHEMA: dict[str, Any] = {
-    "title": "uav_search.Action",
-    "description": "The action executed at a decision step and who chose it",
-    "type": "object",
-    "properties": {
-        "t_s": {"type": "number"},
-        "step": {"type": "integer"},
-        "action": {"type": "string"},
-        "source": {"type": "string", "enum": ["planner", "reflex", "policy"]},
-        "reason": {"type": "string"},
-    },
-    "required": ["t_s", "step", "action", "source"],
-}
-#: JSON schema of ``p/faults``.
-FAULT_SCHEMA: dict[str, Any] = {
-    "title": "uav_search.Fault",
-    "description": "A fault seen by the companion (link loss, offboard rejected, sensor timeout, ...)",
-    "type": "object",
-    "properties": {"t_s": {"type": "number"}, "kind": {"type": "string"}, "detail": {"type": "string"}},
-    "required": ["t_s", "kind"],
-}
-#: Fault kind of a lockstep step that went on without its telemetry or camera frame after waiting for them.
-FAULT_LOCKSTEP_WAIT = "lockstep wait"
-#: Fault kind of a numba compilation once the mission's clock runs (it stalled a step).
-FAULT_COMPILED_IN_FLIGHT = "compiled in flight"
-#: JSON schema of ``p/planner``.
-PLANNER_SCHEMA: dict[str, Any] = {
-    "title": "uav_search.PlannerStep",
-    "description": "One planner step: free-form statistics (episodes, values, belief summary)",
-    "type": "object",
-    "properties": {"t_s": {"type": "number"}},
-    "required": ["t_s"],
-}
-#: The phases of a flight, in order (``p/phase``): from arming to the end of the take-off climb, the hover that
-#: initialises localisation, the search, the hold until the team acknowledged a detection, and the landing
-#: (the move to the spot, the floor check and the descent).
-PHASES = ("take-off", "init hover", "search", "ack hold", "landing")
-#: JSON schema of ``p/phase``.
-PHASE_SCHEMA: dict[str, Any] = {
-    "title": "uav_search.Phase",
-    "description": "The flight phase the mission entered",
-    "type": "object",
-    "properties": {"t_s": {"type": "number"}, "phase": {"type": "string", "enum": list(PHASES)}},
-    "required": ["t_s", "phase"],
-}
-MESH_SCHEMA: dict[str, Any] = {
-    "title": "uav_search.MeshStatus",
-    "description": "Observation sharing: counters, peer table, cells applied from peers, team detection",
-    "type": "object",
-    "properties": {"t_s": {"type": "number"}, "counters": {"type": "object"}, "peers": {"type": "object"},
-                   "applied_cells": {"type": "integer"}, "team_detection": {"type": ["array", "null"]}},
-    "required": ["t_s"],
-}
-_ACTION_SOURCES = ("planner", "reflex", "policy")
 _LEVELS = {logging.DEBUG: LogLevel.Debug, logging.INFO: LogLevel.Info, logging.WARNING: LogLevel.Warning,
            logging.ERROR: LogLevel.Error, logging.CRITICAL: LogLevel.Fatal}
 
@@ -545,7 +420,7 @@ class FlightLog:
         self,
         t_s: float,
         ranges_m: Sequence[float] | Mapping[str, float],
-        orientations: Sequence[str] = _RANGER_ORDER,
+        orientations: Sequence[str] = RANGER_ORDER,
     ) -> None:
         """Log ranger readings, one single-beam LaserScan per ranger in the body frame.
 
@@ -726,8 +601,8 @@ class FlightLog:
 
     def action(self, t_s: float, step: int, action: str, source: str, reason: str = "") -> None:
         """Log the action executed at a step; ``source`` is ``"planner"``, ``"reflex"`` or ``"policy"``."""
-        if source not in _ACTION_SOURCES:
-            self._fault("encode", ValueError(f"action source {source!r} not in {_ACTION_SOURCES}"))
+        if source not in ACTION_SOURCES:
+            self._fault("encode", ValueError(f"action source {source!r} not in {ACTION_SOURCES}"))
         self._json("actions", self._actions, t_s,
                    {"step": int(step), "action": str(action), "source": str(source), "reason": str(reason)})
 
@@ -844,164 +719,3 @@ class FlightLogHandler(logging.Handler):
         finally:
             self._busy.on = False
 
-
-# ---------------------------------------------------------------------------------------------------------
-# reading back
-
-
-@dataclasses.dataclass(frozen=True)
-class LoggedMessage:
-    """One message read back: topic, schema name, log time (ns) and the decoded message.
-
-    ``message`` is a dict for JSON channels and a protobuf message for Foxglove schemas.
-    """
-
-    topic: str
-    schema: str
-    log_time_ns: int
-    message: Any
-
-
-@dataclasses.dataclass
-class FlightLogContents:
-    """What :func:`read_flight_log` found: messages in file order, metadata by name, and whether the file ended
-    early (a crash: no summary, an unfinished last chunk)."""
-
-    messages: list[LoggedMessage]
-    metadata: dict[str, dict[str, str]]
-    attachments: dict[str, bytes]
-    truncated: bool
-
-    def topic(self, topic: str) -> list[LoggedMessage]:
-        """The messages on one topic."""
-        return [m for m in self.messages if m.topic == topic]
-
-
-def read_flight_log(path: str | Path) -> FlightLogContents:
-    """Read a flight log, also one left by a crashed process (stream reading up to the first broken record).
-
-    Parameters
-    ----------
-    path : str or Path
-
-    Returns
-    -------
-    FlightLogContents
-    """
-    from mcap.records import Attachment, Channel, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
-    from mcap_protobuf.decoder import DecoderFactory
-
-    schemas: dict[int, Any] = {}
-    channels: dict[int, Any] = {}
-    decoders: dict[int, Callable[[bytes], Any]] = {}
-    factory = DecoderFactory()
-    out = FlightLogContents([], {}, {}, truncated=False)
-    with Path(path).open("rb") as f:
-        try:
-            for rec in StreamReader(f, skip_magic=False, emit_chunks=False).records:
-                if isinstance(rec, Schema):
-                    schemas[rec.id] = rec
-                elif isinstance(rec, Channel):
-                    channels[rec.id] = rec
-                elif isinstance(rec, Metadata):
-                    out.metadata[rec.name] = dict(rec.metadata)
-                elif isinstance(rec, Attachment):
-                    out.attachments[rec.name] = bytes(rec.data)
-                elif isinstance(rec, Message):
-                    ch = channels[rec.channel_id]
-                    sc = schemas.get(ch.schema_id)
-                    if ch.message_encoding == "json":
-                        msg = json.loads(rec.data)
-                    else:
-                        if ch.schema_id not in decoders:
-                            decoders[ch.schema_id] = factory.decoder_for(ch.message_encoding, sc)
-                        msg = decoders[ch.schema_id](rec.data)
-                    out.messages.append(LoggedMessage(ch.topic, sc.name if sc else "", rec.log_time, msg))
-        except Exception:  # a crashed file ends in an unfinished chunk or a cut record
-            out.truncated = True
-    return out
-
-
-def recover_flight_log(src: str | Path, dst: str | Path) -> int:
-    """Rewrite a (possibly crashed) flight log into a complete, indexed MCAP file.
-
-    Parameters
-    ----------
-    src, dst : str or Path
-        The damaged file and the file to write.
-
-    Returns
-    -------
-    int
-        Number of messages recovered.
-    """
-    from mcap.records import Channel, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
-    from mcap.writer import Writer
-
-    n = 0
-    with Path(src).open("rb") as f, Path(dst).open("wb") as g:
-        w = Writer(g)
-        w.start(profile="", library="uav_search.flightlog.recover")
-        schema_map: dict[int, int] = {}
-        channel_map: dict[int, int] = {}
-        pending: dict[int, Any] = {}
-        try:
-            for rec in StreamReader(f, emit_chunks=False).records:
-                if isinstance(rec, Schema):
-                    schema_map[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
-                elif isinstance(rec, Channel):
-                    pending[rec.id] = rec
-                    channel_map[rec.id] = w.register_channel(rec.topic, rec.message_encoding,
-                                                             schema_map.get(rec.schema_id, 0), dict(rec.metadata))
-                elif isinstance(rec, Metadata):
-                    w.add_metadata(rec.name, dict(rec.metadata))
-                elif isinstance(rec, Message):
-                    w.add_message(channel_map[rec.channel_id], rec.log_time, rec.data, rec.publish_time, rec.sequence)
-                    n += 1
-        except Exception:  # stop at the damage
-            pass
-        w.finish()
-    return n
-
-
-def prune_logs(directory: str | Path, keep_n: int, keep_gb: float, pattern: str = "*.mcap") -> list[Path]:
-    """Delete the oldest flight logs so that at most ``keep_n`` files and ``keep_gb`` GB remain.
-
-    Parameters
-    ----------
-    directory : str or Path
-    keep_n : int
-        Files kept, at most.
-    keep_gb : float
-        Total size kept, at most, GB (1e9 bytes).
-    pattern : str
-        Glob of the files considered.
-
-    Returns
-    -------
-    list of Path
-        The deleted files (errors deleting a file are logged and skipped).
-    """
-    files = []
-    for p in Path(directory).glob(pattern):
-        try:
-            st = p.stat()
-        except OSError:
-            continue
-        files.append((st.st_mtime, st.st_size, p))
-    files.sort(reverse=True)  # newest first
-    kept_n, kept_bytes, deleted = 0, 0, []
-    limit = keep_gb * 1e9
-    for _, size, p in files:
-        if kept_n < keep_n and kept_bytes + size <= limit:
-            kept_n += 1
-            kept_bytes += size
-            continue
-        try:
-            os.remove(p)
-            deleted.append(p)
-        except OSError as e:
-            _log.warning("cannot delete old flight log %s: %s", p, e)
-    return deleted
