@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from companion.errors import FileKeyError
+from companion.strategy import STRATEGIES
 
 if TYPE_CHECKING:  # pragma: no cover
     from companion.world.scenario import Scenario, StartPose
@@ -298,7 +299,7 @@ class PlannerConfig:
                        choices=("lawnmower", "abt"))
     reward_option: str = _opt("A", "reward table of the paper, option A or B", choices=("A", "B"))
     strategy: str = _opt("independent", "team strategy: independent, divided (split the hall) or informed (shared)",
-                         choices=("independent", "divided", "informed"))
+                         choices=STRATEGIES)
     episodes_per_step: int = _opt(2000, "ABT episodes per decision step (the budget in lockstep)", ge=1,
                                   le=10_000_000)
     time_budget_s: float = _opt(None, "ABT wall-time budget per decision step in realtime (< mission.t_f_s), s",

@@ -60,6 +60,7 @@ from companion.policy import LawnmowerPolicy, Policy
 from companion.protocol import ATTITUDE_HZ, ODOMETRY_HZ, RANGER_HZ
 from companion.reference import ReferenceLimiter
 from companion.service import ServiceNotifier
+from companion.strategy import Strategy
 from companion.vision import (
     CameraIntrinsics,
     SimCameraSource,
@@ -239,7 +240,7 @@ class Mission:
         pl, m, cam = self.cfg.planner, self.cfg.mission, self.cfg.camera
         if pl.policy == "abt":
             zone = divided_zone(self.grid, self.cfg.uav.index, self.cfg.mesh.team_size) \
-                if pl.strategy == "divided" else None
+                if pl.strategy == Strategy.DIVIDED else None
             return AbtPolicy(self.known_map, self.grid, self.speeds, reward_option=pl.reward_option,
                              episodes_per_step=episodes_per_step or pl.episodes_per_step,
                              time_budget_s=None if self.lockstep or episodes_per_step else pl.time_budget_s,
@@ -867,7 +868,7 @@ class Mission:
         if self.mesh is None:
             return
         self.mesh.poll()
-        informed = self.cfg.planner.strategy == "informed"
+        informed = self.cfg.planner.strategy == Strategy.INFORMED
         for cells in self.mesh.take_confirmed().values():
             if informed:
                 new = set(cells) - self.team_cells - self.explored

@@ -67,6 +67,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from companion.strategy import STRATEGIES
+
 __all__ = [
     "STRATEGIES",
     "STRATEGY_COLOURS",
@@ -91,7 +93,6 @@ __all__ = [
     "write_summary",
 ]
 
-STRATEGIES = ("independent", "divided", "informed")
 #: The strategies' colours in every box plot.
 STRATEGY_COLOURS = dict(zip(STRATEGIES, ("tab:orange", "tab:blue", "tab:green"), strict=True))
 REWARDS = ("A", "B")

@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn
 
+from companion.strategy import STRATEGIES, Strategy
 from sitl_harness.options import (
     MAX_PORT,
     NON_NEGATIVE,
@@ -209,7 +210,7 @@ def _world_options(s: argparse.ArgumentParser, clock: str, ports: int | None = N
 def _run_options(r: argparse.ArgumentParser) -> None:
     """The options of `run` (and of every mission of a campaign)."""
     _world_options(r, clock="lockstep", ports=0)
-    r.add_argument("--strategy", choices=("independent", "divided", "informed"), default="informed")
+    r.add_argument("--strategy", choices=STRATEGIES, default=Strategy.INFORMED.value)
     r.add_argument("--reward", choices=("A", "B"), default="B", help="the paper's reward option")
     r.add_argument("--t-max-s", type=T_MAX_S, default=600.0, help="mission time limit t_max, s (at least 1)")
     r.add_argument("--policy", choices=("lawnmower", "abt"), default="abt", help="the companions' planner.policy")

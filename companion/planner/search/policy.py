@@ -36,13 +36,13 @@ import numpy as np
 from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, Pose, apply_action
 from companion.planner.abt import ABTSolver
 from companion.planner.abt import core as abt_core
+from companion.strategy import STRATEGIES, Strategy
 from companion.world import ExplorationGrid, KnownMap, LevelClearance
 
 from .model import SearchModel
 
 __all__ = ["STRATEGIES", "AbtPolicy"]
 
-STRATEGIES = ("independent", "divided", "informed")
 #: Tree capacity (nodes) of a decision on a wall-time budget: about one node per episode, and 0.8 s made 50-100 k
 #: episodes here (0.5 s, the default budget, about 60 % of that; more on a faster core). Unused capacity is address
 #: space, not memory; a tree that outgrows the solver's default (65,536) is copied once into arrays twice as large,
@@ -133,13 +133,13 @@ class AbtPolicy:
     ) -> None:
         if strategy not in STRATEGIES:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
-        if strategy == "divided" and zone_m is None:
+        if strategy == Strategy.DIVIDED and zone_m is None:
             raise ValueError("strategy 'divided' needs zone_m")
         self.strategy = strategy
         self.model = SearchModel(known_map, grid, speeds, reward_option=reward_option, discount=discount,
                                  min_altitude_m=min_altitude_m, max_altitude_m=max_altitude_m,
                                  search_altitude_m=search_altitude_m, hfov_deg=hfov_deg, aspect=aspect,
-                                 zone_m=zone_m if strategy == "divided" else None, level_clearance=clearance,
+                                 zone_m=zone_m if strategy == Strategy.DIVIDED else None, level_clearance=clearance,
                                  **model_kwargs)
         self.grid = grid
         self.speeds = speeds or ActionSpeeds()
