@@ -47,7 +47,13 @@ import numpy as np
 
 from companion.actions import Action, ActionSpeeds, Pose, action_reference, apply_action
 from companion.config import CompanionConfig
-from companion.flightlog import FAULT_COMPILED_IN_FLIGHT, FAULT_LOCKSTEP_WAIT, FlightLog, prune_logs
+from companion.flightlog import (
+    FAULT_AUTOPILOT,
+    FAULT_COMPILED_IN_FLIGHT,
+    FAULT_LOCKSTEP_WAIT,
+    FlightLog,
+    prune_logs,
+)
 from companion.frames import wrap_pi, yaw_enu_to_ned, yaw_ned_to_enu
 from companion.jit import CompileWatch
 from companion.link import LinkError, LinkLost, MavsdkLink, OdometrySample, RangerSample
@@ -296,7 +302,7 @@ class Mission:
                 self._fault("link", str(err))
                 self.result.outcome = "link lost" if isinstance(err, LinkLost) else "failed"
             except Exception as err:  # a MAVSDK action/offboard error we did not expect: a fault, not a crash
-                self._fault("autopilot", f"{type(err).__name__}: {err}")
+                self._fault(FAULT_AUTOPILOT, f"{type(err).__name__}: {err}")
                 self.result.outcome = "failed"
             finally:
                 if camera is not None:

@@ -39,7 +39,7 @@ from typing import IO, Any, NamedTuple
 
 import numpy as np
 
-from companion.flightlog import FAULT_COMPILED_IN_FLIGHT, FAULT_LOCKSTEP_WAIT
+from companion.flightlog import FAULT_AUTOPILOT, FAULT_COMPILED_IN_FLIGHT, FAULT_LOCKSTEP_WAIT
 from companion.mesh_link import MeshDecodeError, decode, mission_tag
 from companion.world import ExplorationGrid
 from sitl_harness.ports import free_tcp_base, free_udp_base
@@ -436,7 +436,10 @@ def invalid_reasons(harness: Harness, tracks: Sequence[FlightTrack | None]) -> l
     back later was away while the clock ran: a drop it never came back from is its end, or its failure, which
     its outcome says), no step ran past its telemetry or camera wait (the companion's
     :data:`~companion.flightlog.FAULT_LOCKSTEP_WAIT` faults) and nothing was compiled once the clock ran (the
-    companions' :data:`~companion.flightlog.FAULT_COMPILED_IN_FLIGHT` faults, and the harness's own). Each
+    companions' :data:`~companion.flightlog.FAULT_COMPILED_IN_FLIGHT` faults, and the harness's own), and, in
+    lockstep, no autopilot command failed unexpectedly (:data:`~companion.flightlog.FAULT_AUTOPILOT`: MAVSDK
+    retries a command on wall time, so a harness starved of CPU for a few seconds fails it; seen at a load of 16
+    on 2 cores: a take-off altitude set five times without an answer, and every UAV "failed" at t = 1 s). Each
     companion's faults of one kind are one reason: the first, with how many there were.
 
     Parameters
@@ -459,11 +462,13 @@ def invalid_reasons(harness: Harness, tracks: Sequence[FlightTrack | None]) -> l
             when = f"at t={dropped * dt:.1f} s" if dropped is not None else "before its first commit"
             reasons.append(f"uav{uav} dropped from the lockstep {when} (back at t={tick * dt:.1f} s)")
     for uav, track in enumerate(tracks):
-        for kind in (FAULT_LOCKSTEP_WAIT, FAULT_COMPILED_IN_FLIGHT):
+        kinds = (FAULT_LOCKSTEP_WAIT, FAULT_COMPILED_IN_FLIGHT) + ((FAULT_AUTOPILOT,) if lockstep is not None else ())
+        for kind in kinds:
             details = [d for _, k, d in track.faults if k == kind] if track is not None else []
             if details:
                 more = f" ({len(details)} such steps)" if kind == FAULT_LOCKSTEP_WAIT else f" ({len(details)} times)"
-                reasons.append(f"uav{uav}: {details[0]}" + (more if len(details) > 1 else ""))
+                what = f"an autopilot command failed: {details[0]}" if kind == FAULT_AUTOPILOT else details[0]
+                reasons.append(f"uav{uav}: {what}" + (more if len(details) > 1 else ""))
     for name, t_s, duration_s in harness.compiled_in_flight:
         reasons.append(f"harness: {name} compiled at t={t_s:.1f} s, after the clock started ({duration_s:.1f} s)")
     return reasons

@@ -48,6 +48,7 @@ from companion.flightlog.retention import prune_logs
 from companion.flightlog.schema import (
     ACTION_SCHEMA,
     EKF_SCHEMA,
+    FAULT_AUTOPILOT,
     FAULT_COMPILED_IN_FLIGHT,
     FAULT_LOCKSTEP_WAIT,
     FAULT_SCHEMA,
@@ -62,6 +63,7 @@ from companion.flightlog.writer import FlightLog, FlightLogHandler
 __all__ = [
     "ACTION_SCHEMA",
     "EKF_SCHEMA",
+    "FAULT_AUTOPILOT",
     "FAULT_COMPILED_IN_FLIGHT",
     "FAULT_LOCKSTEP_WAIT",
     "FAULT_SCHEMA",

@@ -11,6 +11,7 @@ from companion.localisation.rangers import RANGER_GEOMETRY
 __all__ = [
     "ACTION_SCHEMA",
     "EKF_SCHEMA",
+    "FAULT_AUTOPILOT",
     "FAULT_COMPILED_IN_FLIGHT",
     "FAULT_LOCKSTEP_WAIT",
     "FAULT_SCHEMA",
@@ -76,6 +77,9 @@ FAULT_SCHEMA: dict[str, Any] = {
 FAULT_LOCKSTEP_WAIT = "lockstep wait"
 #: Fault kind of a numba compilation once the mission's clock runs (it stalled a step).
 FAULT_COMPILED_IN_FLIGHT = "compiled in flight"
+#: Fault kind of an autopilot command that failed in a way the mission does not expect (MAVSDK's errors: e.g. a
+#: parameter it set again and again within its wall-time retries without an answer).
+FAULT_AUTOPILOT = "autopilot"
 #: JSON schema of ``p/planner``.
 PLANNER_SCHEMA: dict[str, Any] = {
     "title": "uav_search.PlannerStep",
