@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, NoReturn
 
 from companion.strategy import STRATEGIES, Strategy
 from sitl_harness.options import (
+    LIVE_PORT,
     MAX_PORT,
     NON_NEGATIVE,
     PORT,
@@ -27,6 +28,7 @@ from sitl_harness.options import (
 from sitl_harness.sensors import OdometryNoise
 
 if TYPE_CHECKING:
+    from sitl_harness.live import LiveOptions, LiveServer
     from sitl_harness.server import HarnessConfig
 
 __all__ = ["OptionError", "build_parser", "check_run_options", "main"]
@@ -83,13 +85,30 @@ def _checked_config(args: argparse.Namespace) -> HarnessConfig | int:
         return 2
 
 
+def _live(args: argparse.Namespace) -> LiveOptions | None:
+    """``--live [PORT]`` / ``--live-host`` -> the live view's options (None: no live view)."""
+    from sitl_harness.live import LiveOptions, is_loopback
+
+    if args.live is None:
+        return None
+    if not is_loopback(args.live_host):
+        print(f"sitl-harness: warning: --live-host {args.live_host} is not a loopback address: anyone who reaches "
+              "it sees the mission", file=sys.stderr)
+    return LiveOptions(host=args.live_host, port=args.live)
+
+
 def _serve(args: argparse.Namespace) -> int:
+    import contextlib
+
+    from sitl_harness.live import LiveMission
     from sitl_harness.server import Harness
 
     config = _checked_config(args)
     if isinstance(config, int):
         return config
-    with Harness(config) as harness:
+    live = _live(args)
+    with Harness(config) as harness, (LiveMission(harness, live, [Path(d) for d in args.live_logs]) if live
+                                      else contextlib.nullcontext()) as view:
         signal.signal(signal.SIGINT, lambda *_: harness.stop())
         signal.signal(signal.SIGTERM, lambda *_: harness.stop())
         print(f"sitl-harness: scenario {harness.scenario.name}, {args.uavs} UAV(s), clock {args.clock}, "
@@ -107,6 +126,8 @@ def _serve(args: argparse.Namespace) -> int:
                   f"(mesh.peers = [\"{config.host}:{relay}\"], mesh.port = {mesh})")
         if harness.log is not None:
             print(f"  truth log {harness.log.path}")
+        if view is not None:
+            print(f"  live view {view.server.url} (Foxglove WebSocket)")
         print("ready", flush=True)
         harness.run(until_sim_s=args.duration_s if args.duration_s else float("inf"))
     print("sitl-harness: stopped, log closed", flush=True)
@@ -122,7 +143,7 @@ def _run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("logs") / f"run-{time.strftime('%Y%m%d-%H%M%S')}-seed{args.seed}"
     spec = MissionSpec(strategy=args.strategy, reward=args.reward, policy=args.policy, t_max_s=args.t_max_s)
     try:
-        summary = run_mission(config, spec, out, warm=not args.skip_warm_up)
+        summary = run_mission(config, spec, out, warm=not args.skip_warm_up, live=_live(args))
     except (ValueError, OSError) as err:
         print(f"sitl-harness: {err}", file=sys.stderr)
         return 2
@@ -134,6 +155,36 @@ def _run(args: argparse.Namespace) -> int:
     if not summary["valid"]:
         return 3
     return 0 if all(o["outcome"] != "no report" for o in summary["uavs"]) else 1  # a crash is an outcome
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from sitl_harness.live import replay
+
+    options = _live(args)
+    assert options is not None
+
+    def ready(server: LiveServer) -> None:
+        print(f"replay of {args.dir} at {args.speed:g}x: open {server.url} in Foxglove (WebSocket); playing when a "
+              "client subscribes", flush=True)
+
+    try:
+        played = replay(Path(args.dir), options, args.speed, wait_s=args.wait_s or None, on_ready=ready)
+    except (OSError, ValueError) as err:
+        print(f"sitl-harness: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    print("replay: done" if played else f"replay: no client within {args.wait_s:g} s", flush=True)
+    return 0 if played else 1
+
+
+def _live_options(p: argparse.ArgumentParser, always: bool = False) -> None:
+    """``--live [PORT]`` and ``--live-host`` (``always``: the command always serves, --live only picks the port)."""
+    p.add_argument("--live", type=PORT_OR_ZERO, nargs="?", const=LIVE_PORT, default=LIVE_PORT if always else None,
+                   metavar="PORT", help=f"serve the live 3-D view to Foxglove on this TCP port (default {LIVE_PORT}; "
+                   "0: a free port, printed)")
+    p.add_argument("--live-host", default="127.0.0.1",
+                   help="address of the live view (default loopback; another is served with a warning)")
 
 
 def _parse_params(pairs: list[str]) -> dict[str, float]:
@@ -258,8 +309,20 @@ def build_parser() -> argparse.ArgumentParser:
     _world_options(s, clock="realtime")
     s.add_argument("--duration-s", type=NON_NEGATIVE, default=0.0, help="stop after this simulated time (0: never)")
     s.add_argument("--log-dir", default=None, help="write the ground-truth MCAP here")
+    _live_options(s)
+    s.add_argument("--live-logs", action="append", default=[], metavar="DIR",
+                   help="with --live: a folder of a companion's flight logs (its log.dir) to show too (repeatable)")
     s.set_defaults(func=_serve)
-    _run_options(sub.add_parser("run", help="fly one mission: the harness plus one companion process per UAV"))
+    r = sub.add_parser("run", help="fly one mission: the harness plus one companion process per UAV")
+    _run_options(r)
+    _live_options(r)
+    rp = sub.add_parser("replay", help="stream a finished run's logs (DIR/*.mcap) into the live view")
+    rp.add_argument("dir", help="the run's folder (its --out)")
+    _live_options(rp, always=True)
+    rp.add_argument("--speed", type=POSITIVE, default=1.0, help="simulated seconds per wall second (default 1)")
+    rp.add_argument("--wait-s", type=NON_NEGATIVE, default=0.0,
+                    help="give up when no client subscribed this long, wall s (0: wait forever)")
+    rp.set_defaults(func=_replay)
     m = sub.add_parser("map", help="render a scenario's top view to PNG")
     m.add_argument("scenario")
     m.add_argument("--png", required=True, type=image_file, help="the image to write (.png, .jpg ...)")

@@ -221,6 +221,8 @@ class NetworkModel:
     ----------
     tap : callable or None
         ``tap(sender, data, t_s)`` sees every datagram offered, in the order it is routed (deterministic).
+    delivery_tap : callable or None
+        ``delivery_tap(delivery)`` sees every :class:`Delivery` as :meth:`pop_due` takes it, in due order.
 
     Raises
     ------
@@ -247,6 +249,7 @@ class NetworkModel:
         self._received = [0] * n_uavs
         self._bytes_received = [0] * n_uavs
         self.tap: Callable[[int, bytes, float], None] | None = None
+        self.delivery_tap: Callable[[Delivery], None] | None = None
 
     # ------------------------------------------------------------------ input
     def offer(self, sender: int, data: bytes, t_s: float) -> None:
@@ -352,6 +355,8 @@ class NetworkModel:
             else:
                 c.in_flight -= 1
             out.append(d)
+            if self.delivery_tap is not None:
+                self.delivery_tap(d)
         return out
 
     def stats(self) -> dict[str, Any]:

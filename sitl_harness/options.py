@@ -17,6 +17,7 @@ from typing import TypeVar
 
 __all__ = [
     "COUNT",
+    "LIVE_PORT",
     "MAX_PORT",
     "NON_NEGATIVE",
     "PORT",
@@ -132,6 +133,8 @@ TEAM_SIZE = integer(ge=1, le=255)
 COUNT = integer(ge=1)
 #: A port that must be given.
 PORT = integer(ge=1, le=MAX_PORT)
+#: The live view's default TCP port (Foxglove's).
+LIVE_PORT = 8765
 #: A port, or 0 for none (or a free one, as the option says).
 PORT_OR_ZERO = integer(ge=0, le=MAX_PORT)
 

@@ -42,6 +42,7 @@ import numpy as np
 from companion.flightlog import FAULT_AUTOPILOT, FAULT_COMPILED_IN_FLIGHT, FAULT_LOCKSTEP_WAIT
 from companion.mesh_link import MeshDecodeError, decode, mission_tag
 from companion.world import ExplorationGrid
+from sitl_harness.live import LiveMission, LiveOptions
 from sitl_harness.ports import free_tcp_base, free_udp_base
 from sitl_harness.report import FlightTrack, MissionLogs, collision_details, is_collision, plot_trajectories
 from sitl_harness.server import Harness, HarnessConfig
@@ -313,7 +314,7 @@ def _stop_on_signals(harness: Harness) -> Iterator[None]:
 
 
 def run_mission(cfg: HarnessConfig, spec: MissionSpec, out: Path, echo: bool = True,
-                warm: bool = True) -> dict[str, Any]:
+                warm: bool = True, live: LiveOptions | None = None) -> dict[str, Any]:
     """Fly one mission with ``cfg.n_uavs`` companion processes; write and return the summary.
 
     Parameters
@@ -328,6 +329,9 @@ def run_mission(cfg: HarnessConfig, spec: MissionSpec, out: Path, echo: bool = T
     warm : bool
         Build the compiled code first (:func:`warm_up`, with its progress line); a campaign does it once for all
         its missions.
+    live : LiveOptions, optional
+        Serve the live view (:class:`sitl_harness.live.LiveMission`, the companions' flight logs included) and
+        print its address.
 
     Returns
     -------
@@ -352,7 +356,9 @@ def run_mission(cfg: HarnessConfig, spec: MissionSpec, out: Path, echo: bool = T
         warm_up(cfg, spec, out)
     cfg = with_free_ports(replace(cfg, log_dir=out))
     outcomes = [UavOutcome(i) for i in range(cfg.n_uavs)]
-    with Harness(cfg) as harness:
+    with Harness(cfg) as harness, _live_view(harness, live, out) as view:
+        if view is not None:
+            print(f"live view: {view.server.url} (Foxglove WebSocket; layout docs/foxglove_layout.json)", flush=True)
         referee = Referee(key, ExplorationGrid(harness.scenario), mission_tag(mission_id))
         harness.set_mesh_tap(referee.on_datagram)
         configs = [_companion_config(cfg, spec, i, out, key_file, mission_id) for i in range(cfg.n_uavs)]
@@ -369,6 +375,14 @@ def run_mission(cfg: HarnessConfig, spec: MissionSpec, out: Path, echo: bool = T
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     _write_trajectories(out / "trajectories.png", harness, referee, summary, logs)
     return summary
+
+
+def _live_view(harness: Harness, live: LiveOptions | None, out: Path) -> contextlib.AbstractContextManager[
+        LiveMission | None]:
+    """The mission's live view, or nothing."""
+    if live is None:
+        return contextlib.nullcontext()
+    return LiveMission(harness, live, [out / f"uav{i}" for i in range(harness.config.n_uavs)])
 
 
 def _write_trajectories(path: Path, harness: Harness, referee: Referee, summary: dict[str, Any],

@@ -5,7 +5,9 @@ SYS_STATUS, lockstep time-outs), then advance simulated time: in ``realtime`` to
 in ``lockstep`` as far as every companion has committed. Inputs from a companion whose committed step
 is still being simulated wait for the end of that step, so a seed gives the same mission bit for bit.
 With a mesh relay (``relay_base_port``), every tick reads the relay sockets before it simulates and sends
-the mesh datagrams due after it, before the step ACKs (``sitl_harness.netem``).
+the mesh datagrams due after it, before the step ACKs (``sitl_harness.netem``). A :class:`HarnessObserver`
+(the live view, ``sitl_harness.live``) is shown the loop once per iteration, after the ACKs went out, and every
+event and mesh delivery; it must not change the simulation.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
+from typing import Protocol
 
 import numpy as np
 
@@ -32,11 +35,11 @@ from sitl_harness.camera import CameraModel, CameraRenderer
 from sitl_harness.camera_stream import CameraStreamServer
 from sitl_harness.clock import Lockstep
 from sitl_harness.mavlink_io import MavLink, mav
-from sitl_harness.netem import MeshRelay, NetworkModel
+from sitl_harness.netem import Delivery, MeshRelay, NetworkModel
 from sitl_harness.sim import SimConfig, Simulation
 from sitl_harness.truthlog import TruthLog
 
-__all__ = ["Harness", "HarnessConfig"]
+__all__ = ["Harness", "HarnessConfig", "HarnessObserver"]
 
 _IMMEDIATE = {"HEARTBEAT", "PING"}
 #: Lockstep: a companion whose heartbeats (MAVSDK sends them at 1 Hz of wall time) stopped this long ago has ended;
@@ -113,6 +116,19 @@ class HarnessConfig:
             raise ValueError(f"n_uavs must be >= 1, not {self.n_uavs}")
 
 
+class HarnessObserver(Protocol):
+    """Watches the harness loop (:meth:`Harness.set_observer`); called from the loop's thread."""
+
+    def tick(self, harness: Harness) -> None:
+        """Once per loop iteration, after what was due was sent (in lockstep: the step ACKs)."""
+
+    def event(self, uav: int, t_s: float, text: str) -> None:
+        """A vehicle event (collision, mode change, failsafe, lockstep drop) at simulated time ``t_s``."""
+
+    def delivered(self, delivery: Delivery) -> None:
+        """A mesh datagram the relay delivers."""
+
+
 class Harness:
     """The running harness (a context manager: sockets and the log are closed on exit).
 
@@ -134,6 +150,7 @@ class Harness:
     def __init__(self, config: HarnessConfig, scenario: Scenario | None = None,
                  known_map: KnownMap | None = None) -> None:
         self.config = config
+        self._observer: HarnessObserver | None = None
         self.scenario = scenario or load_scenario(config.scenario)
         if config.target is not None and config.target not in self.scenario.targets:
             raise ValueError(f"target {config.target!r} is not one of the scenario's {sorted(self.scenario.targets)}")
@@ -168,6 +185,7 @@ class Harness:
             except OSError:
                 self.close()
                 raise
+            model.delivery_tap = self._on_delivery
         self._renderers: list[CameraRenderer | None] = []
         if config.camera_base_port:
             try:
@@ -220,6 +238,10 @@ class Harness:
             raise ValueError("no mesh relay: set relay_base_port")
         self.relay.model.tap = tap
 
+    def set_observer(self, observer: HarnessObserver | None) -> None:
+        """Show the loop, its events and its mesh deliveries to ``observer`` (None: stop)."""
+        self._observer = observer
+
     def stop(self) -> None:
         """Ask the loop to return (thread-safe; signal handlers call it)."""
         self._stop.set()
@@ -254,6 +276,8 @@ class Harness:
             if wall - wall0 >= until_wall_s or self.sim.t_s >= until_sim_s - 1e-9:
                 return
             self._wall_duties(wall)
+            if self._observer is not None:
+                self._observer.tick(self)
             if self.lockstep is None or self.lockstep.limit() == math.inf:
                 target = sim0 + (wall - wall0) * self.config.speed
                 ahead = target - self.sim.t_s
@@ -449,6 +473,14 @@ class Harness:
     def _on_event(self, uav: int, t_s: float, text: str) -> None:
         if self.log is not None:
             self.log.event(uav, t_s, text)
+        if self._observer is not None:
+            self._observer.event(uav, t_s, text)
+
+    def _on_delivery(self, d: Delivery) -> None:
+        if self.log is not None:
+            self.log.delivery(d.t_s, d.sender, d.receiver, len(d.data), d.copy)
+        if self._observer is not None:
+            self._observer.delivered(d)
 
     # ------------------------------------------------------------------ context manager
     def close(self) -> None:

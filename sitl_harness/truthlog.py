@@ -2,10 +2,12 @@
 
 Channels (log time = simulated time):
 
-* ``/map`` (foxglove.SceneUpdate, once): the scenario's obstacles as cubes.
+* ``/map`` (foxglove.SceneUpdate, once): the scenario's obstacles as cubes (:func:`sitl_harness.scene.map_update`).
 * ``/truth/uav{i}/pose`` (foxglove.PoseInFrame, frame ``world`` ENU): true pose at the pose rate.
 * ``/truth/uav{i}/setpoint`` (JSON): each new offboard setpoint, local NED as received.
 * ``/events`` (JSON): collisions, mode changes, failsafes, lockstep drops, with the UAV index.
+* ``/mesh/deliveries`` (JSON, with a mesh relay): each datagram the relay delivered (time, sender, receiver, bytes),
+  so that a replay draws the mesh as the live view did (``sitl_harness.live``).
 * ``/network`` (JSON, with a mesh relay): the relay's counters (``sitl_harness.netem``), once at the end.
 """
 
@@ -19,35 +21,31 @@ from types import TracebackType
 
 import foxglove
 from foxglove.channels import PoseInFrameChannel, SceneUpdateChannel
-from foxglove.messages import (
-    Color,
-    CubePrimitive,
-    Pose,
-    PoseInFrame,
-    Quaternion,
-    SceneEntity,
-    SceneUpdate,
-    Timestamp,
-    Vector3,
-)
+from foxglove.messages import Pose, PoseInFrame, Quaternion, Vector3
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
+from companion.world.scenario import Box
 from sitl_harness.physics.model import euler_to_quat
+from sitl_harness.scene import map_update, stamp
 
-__all__ = ["TruthLog", "read_network_stats", "read_truth"]
+__all__ = ["DELIVERY_SCHEMA", "EVENT_SCHEMA", "TruthLog", "read_network_stats", "read_truth"]
 
-_EVENT_SCHEMA = {
+EVENT_SCHEMA = {
     "type": "object",
     "properties": {"t_s": {"type": "number"}, "uav": {"type": "integer"}, "event": {"type": "string"}},
 }
 _SETPOINT_SCHEMA = {"type": "object"}
 _NETWORK_SCHEMA = {"type": "object"}
-
-
-def _stamp(t_s: float) -> Timestamp:
-    sec = int(t_s)
-    return Timestamp(sec=sec, nsec=int((t_s - sec) * 1e9))
+#: JSON schema of ``/mesh/deliveries``.
+DELIVERY_SCHEMA = {
+    "title": "uav_search.MeshDelivery",
+    "description": "A mesh datagram the relay delivered: simulated time, sender, receiver, size, duplicate copy",
+    "type": "object",
+    "properties": {"t_s": {"type": "number"}, "sender": {"type": "integer"}, "receiver": {"type": "integer"},
+                   "bytes": {"type": "integer"}, "copy": {"type": "boolean"}},
+    "required": ["t_s", "sender", "receiver"],
+}
 
 
 class TruthLog:
@@ -70,27 +68,16 @@ class TruthLog:
             foxglove.Channel(f"/truth/uav{i}/setpoint", schema=_SETPOINT_SCHEMA, context=self._ctx)
             for i in range(n_uavs)
         ]
-        self._events = foxglove.Channel("/events", schema=_EVENT_SCHEMA, context=self._ctx)
+        self._events = foxglove.Channel("/events", schema=EVENT_SCHEMA, context=self._ctx)
         self._map = SceneUpdateChannel("/map", context=self._ctx)
         self._network: foxglove.Channel | None = None
+        self._deliveries: foxglove.Channel | None = None
         self._last_flush_wall = time.monotonic()
         self.closed = False
 
-    def map(self, boxes: list[object]) -> None:
-        """Log the static map once: each box has ``name``, ``min_m`` and ``max_m`` (ENU)."""
-        cubes = []
-        for box in boxes:
-            lo, hi = box.min_m, box.max_m
-            centre = Vector3(x=(lo[0] + hi[0]) / 2, y=(lo[1] + hi[1]) / 2, z=(lo[2] + hi[2]) / 2)
-            cubes.append(
-                CubePrimitive(
-                    pose=Pose(position=centre, orientation=Quaternion(x=0, y=0, z=0, w=1)),
-                    size=Vector3(x=hi[0] - lo[0], y=hi[1] - lo[1], z=hi[2] - lo[2]),
-                    color=Color(r=0.6, g=0.6, b=0.65, a=0.8),
-                )
-            )
-        entity = SceneEntity(timestamp=_stamp(0.0), frame_id="world", id="map", cubes=cubes)
-        self._map.log(SceneUpdate(entities=[entity]), log_time=0)
+    def map(self, boxes: list[Box]) -> None:
+        """Log the static map once (the scenario's boxes, ENU)."""
+        self._map.log(map_update(boxes), log_time=0)
 
     def pose(self, uav: int, t_s: float, pos_enu_m: tuple[float, float, float], yaw_enu_rad: float,
              roll_rad: float = 0.0, pitch_rad: float = 0.0) -> None:
@@ -98,7 +85,7 @@ class TruthLog:
         w, x, y, z = euler_to_quat(roll_rad, pitch_rad, yaw_enu_rad)
         q = Quaternion(w=w, x=x, y=y, z=z)
         msg = PoseInFrame(
-            timestamp=_stamp(t_s), frame_id="world",
+            timestamp=stamp(t_s), frame_id="world",
             pose=Pose(position=Vector3(x=pos_enu_m[0], y=pos_enu_m[1], z=pos_enu_m[2]), orientation=q),
         )
         self._pose[uav].log(msg, log_time=int(t_s * 1e9))
@@ -112,6 +99,13 @@ class TruthLog:
         """Log an event and flush, so it survives a crash."""
         self._events.log({"t_s": t_s, "uav": uav, "event": text}, log_time=int(t_s * 1e9))
         self._writer.flush()
+
+    def delivery(self, t_s: float, sender: int, receiver: int, n_bytes: int, copy: bool) -> None:
+        """Log one mesh datagram the relay delivered at ``t_s``."""
+        if self._deliveries is None:
+            self._deliveries = foxglove.Channel("/mesh/deliveries", schema=DELIVERY_SCHEMA, context=self._ctx)
+        self._deliveries.log({"t_s": t_s, "sender": sender, "receiver": receiver, "bytes": n_bytes, "copy": copy},
+                             log_time=int(t_s * 1e9))
 
     def network(self, t_s: float, stats: dict[str, object]) -> None:
         """Log the mesh relay's counters (``{"t_s": t_s, **stats}``) and flush."""
