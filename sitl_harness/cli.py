@@ -158,8 +158,16 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from sitl_harness.live import replay
+    from sitl_harness.live import render_scene, replay
 
+    if args.mcap:
+        try:
+            path = render_scene(Path(args.dir))
+        except (OSError, ValueError) as err:
+            print(f"sitl-harness: {err}", file=sys.stderr)
+            return 2
+        print(f"wrote {path}: open it with the run's other MCAP files in Foxglove for the live view's picture")
+        return 0
     options = _live(args)
     assert options is not None
 
@@ -322,6 +330,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--speed", type=POSITIVE, default=1.0, help="simulated seconds per wall second (default 1)")
     rp.add_argument("--wait-s", type=NON_NEGATIVE, default=0.0,
                     help="give up when no client subscribed this long, wall s (0: wait forever)")
+    rp.add_argument("--mcap", action="store_true",
+                    help="instead of serving, write the view's own topics (/live/*) to DIR/scene.mcap")
     rp.set_defaults(func=_replay)
     m = sub.add_parser("map", help="render a scenario's top view to PNG")
     m.add_argument("scenario")

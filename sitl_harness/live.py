@@ -50,7 +50,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, Protocol
 
 import foxglove
 import numpy as np
@@ -75,6 +75,7 @@ from sitl_harness.truthlog import EVENT_SCHEMA
 __all__ = [
     "LIVE_PORT",
     "POSE_HZ",
+    "SCENE_FILE",
     "SCENE_HZ",
     "TAIL_PERIOD_S",
     "LiveMission",
@@ -83,7 +84,12 @@ __all__ = [
     "LiveView",
     "LogRecord",
     "McapTail",
+    "SceneFile",
+    "ViewSink",
+    "is_loopback",
+    "render_scene",
     "replay",
+    "run_files",
 ]
 
 _log = logging.getLogger(__name__)
@@ -97,6 +103,8 @@ TAIL_PERIOD_S = 0.25
 #: A client connecting late is sent the logs' messages of only the last this many simulated seconds (the scene
 #: still learns from all of them).
 BACKLOG_S = 2.0
+#: ``replay DIR --mcap`` writes the view's own topics here, in ``DIR`` (:func:`render_scene`).
+SCENE_FILE = "scene.mcap"
 
 _MAGIC_BYTES = 8
 _HEADER_BYTES = 9  # opcode u8 + length u64
@@ -290,19 +298,64 @@ def _ns(t_s: float) -> int:
     return max(0, round(t_s * 1e9))
 
 
-class LiveView:
-    """The team's view on a :class:`LiveServer`: flight-log messages forwarded, the scene drawn and published.
+class ViewSink(Protocol):
+    """Where a :class:`LiveView` publishes: a :class:`LiveServer`, or a :class:`SceneFile`."""
+
+    @property
+    def context(self) -> foxglove.Context:
+        """Channels created in it reach the sink."""
+
+    def take_new_subscriber(self) -> bool:
+        """Whether a subscription started since the last call (latched state is then re-sent)."""
+
+    def broadcast_time(self, t_s: float) -> None:
+        """The simulated time advanced to ``t_s``."""
+
+
+class SceneFile:
+    """The view's own topics (``/live/*``, ``/targets``) written to an MCAP file (a context manager: closed on exit).
 
     Parameters
     ----------
-    server : LiveServer
+    path : Path
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.context = foxglove.Context()
+        self._writer = foxglove.open_mcap(str(path), context=self.context, allow_overwrite=True)
+
+    def take_new_subscriber(self) -> bool:
+        """A file has no subscribers coming: False."""
+        return False
+
+    def broadcast_time(self, t_s: float) -> None:
+        """Nothing: the file's time is its messages' log time."""
+
+    def close(self) -> None:
+        """Finish the file."""
+        self._writer.close()
+
+    def __enter__(self) -> SceneFile:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+
+class LiveView:
+    """The team's view on a :class:`ViewSink`: flight-log messages forwarded, the scene drawn and published.
+
+    Parameters
+    ----------
+    server : ViewSink
     scenario : Scenario
     n_uavs : int
     intrinsics : CameraIntrinsics
         The downward camera's (the footprint).
     """
 
-    def __init__(self, server: LiveServer, scenario: Scenario, n_uavs: int, intrinsics: CameraIntrinsics) -> None:
+    def __init__(self, server: ViewSink, scenario: Scenario, n_uavs: int, intrinsics: CameraIntrinsics) -> None:
         self.server = server
         self.scene = TeamScene(scenario, n_uavs, intrinsics)
         ctx = server.context
@@ -516,8 +569,39 @@ class LiveMission:
 
 
 def run_files(directory: Path) -> list[Path]:
-    """A run's MCAP files: the truth log in ``directory`` and the flight logs one folder down."""
-    return sorted(directory.glob("*.mcap")) + sorted(directory.glob("*/*.mcap"))
+    """A run's MCAP files: the truth log in ``directory`` and the flight logs one folder down (not the scene)."""
+    return [f for f in sorted(directory.glob("*.mcap")) + sorted(directory.glob("*/*.mcap")) if f.name != SCENE_FILE]
+
+
+def _read_run(directory: Path) -> tuple[Scenario, int, list[LogRecord]]:
+    """A run's scenario, team size (from its ``uav0.toml``) and every logged message in log-time order."""
+    from companion.config import load_config
+
+    config = load_config(directory / "uav0.toml")
+    files = run_files(directory)
+    if not files:
+        raise FileNotFoundError(f"{directory}: no MCAP file")
+    records = sorted((r for f in files for r in McapTail(f).poll()), key=lambda r: r.log_time_ns)
+    return config.load_scenario(), config.mesh.team_size, records
+
+
+def render_scene(directory: Path) -> Path:
+    """Write the view's own topics of a finished run to ``directory / SCENE_FILE`` (as fast as it goes).
+
+    Opened with the run's other MCAP files, Foxglove then shows what the live view showed.
+
+    Raises
+    ------
+    FileNotFoundError
+        Without ``uav0.toml`` or any MCAP file in ``directory``.
+    """
+    from sitl_harness.camera import CameraModel
+
+    scenario, n_uavs, records = _read_run(directory)
+    path = directory / SCENE_FILE
+    with SceneFile(path) as sink:
+        _play(LiveView(sink, scenario, n_uavs, CameraModel().intrinsics), records, speed=math.inf, forward=False)
+    return path
 
 
 def replay(directory: Path, options: LiveOptions, speed: float = 1.0, wait_s: float | None = None,
@@ -525,7 +609,7 @@ def replay(directory: Path, options: LiveOptions, speed: float = 1.0, wait_s: fl
     """Stream a finished run's logs into the live view at ``speed`` simulated seconds per wall second.
 
     The scenario and team size come from the run's ``uav0.toml`` (what ``run`` wrote for UAV 0), the camera is
-    the harness's default. Playing starts when a client subscribes and ends with the last message.
+    the harness's default (its footprint). Playing starts when a client subscribes and ends with the last message.
 
     Parameters
     ----------
@@ -548,17 +632,11 @@ def replay(directory: Path, options: LiveOptions, speed: float = 1.0, wait_s: fl
     FileNotFoundError
         Without ``uav0.toml`` or any MCAP file in ``directory``.
     """
-    from companion.config import load_config
     from sitl_harness.camera import CameraModel
 
-    config = load_config(directory / "uav0.toml")
-    scenario = config.load_scenario()
-    files = run_files(directory)
-    if not files:
-        raise FileNotFoundError(f"{directory}: no MCAP file")
-    records = sorted((r for f in files for r in McapTail(f).poll()), key=lambda r: r.log_time_ns)
+    scenario, n_uavs, records = _read_run(directory)
     with LiveServer(options, name=f"uav-search replay {directory.name}") as server:
-        view = LiveView(server, scenario, config.mesh.team_size, CameraModel().intrinsics)
+        view = LiveView(server, scenario, n_uavs, CameraModel().intrinsics)
         if on_ready is not None:
             on_ready(server)
         if not server.wait_watched(wait_s):
@@ -567,8 +645,9 @@ def replay(directory: Path, options: LiveOptions, speed: float = 1.0, wait_s: fl
     return True
 
 
-def _play(view: LiveView, records: Iterable[LogRecord], speed: float) -> None:
-    """Feed ``records`` (in log-time order) to ``view``, publishing the scene every 1 / SCENE_HZ simulated s."""
+def _play(view: LiveView, records: Iterable[LogRecord], speed: float, forward: bool = True) -> None:
+    """Feed ``records`` (in log-time order) to ``view`` (forwarding them: ``forward``), publishing the scene every
+    1 / SCENE_HZ simulated s, at ``speed`` simulated s per wall s (``math.inf``: at once)."""
     it = iter(records)
     pending = next(it, None)
     if pending is None:
@@ -579,7 +658,7 @@ def _play(view: LiveView, records: Iterable[LogRecord], speed: float) -> None:
         t_s += 1.0 / SCENE_HZ
         limit = _ns(t_s)
         while pending is not None and pending.log_time_ns <= limit:
-            view.ingest(pending)
+            view.ingest(pending, forward)
             pending = next(it, None)
         view.publish(t_s)
         delay = wall0 + (t_s - t0) / speed - time.monotonic()

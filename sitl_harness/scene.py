@@ -59,6 +59,7 @@ __all__ = [
     "stamp",
     "targets_update",
     "uav_color",
+    "uav_hex",
 ]
 
 #: The fixed frame of every entity.
@@ -94,6 +95,11 @@ def uav_color(uav: int, alpha: float = 1.0) -> Color:
     """UAV ``uav``'s colour (the same in every entity and the layout's plots)."""
     r, g, b = _UAV_RGB[uav % len(_UAV_RGB)]
     return Color(r=r, g=g, b=b, a=alpha)
+
+
+def uav_hex(uav: int) -> str:
+    """UAV ``uav``'s colour as ``#rrggbb`` (the layout's plots)."""
+    return "#" + "".join(f"{round(255 * c):02x}" for c in _UAV_RGB[uav % len(_UAV_RGB)])
 
 
 def _rgba(rgba: tuple[float, float, float, float]) -> Color:

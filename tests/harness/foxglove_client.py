@@ -60,7 +60,7 @@ class FoxgloveClient:
         while True:
             try:
                 self.ws: ClientConnection = connect(url, subprotocols=SUBPROTOCOLS, proxy=None, open_timeout=5,
-                                                    max_size=None)
+                                                    max_size=None, legacy=True)
                 break
             except OSError:
                 if time.monotonic() > deadline:

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from companion.flightlog import read_flight_log
 from companion.world import load_scenario
 from tests.conftest import SCENARIO_ONE, free_tcp_base
 from tests.harness.foxglove_client import FoxgloveClient
@@ -73,3 +74,10 @@ def test_a_client_watches_every_uav_live_and_the_mission_is_the_one_flown_unwatc
         assert client.decode(f"/live/uav{i}/error"), i
     assert any(e.lines for u in client.decode("/live/mesh") for e in u.entities)
     assert {ch["topic"] for ch in replayed.channels.values()} >= set(topics)  # the same view (and the setpoints)
+
+    # the view's own topics written beside the logs, so that DIR/*.mcap opened together show it too
+    done = subprocess.run([*cmd[:4], "--mcap"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
+    scene = read_flight_log(tmp_path / "live" / "scene.mcap")
+    assert {m.topic for m in scene.messages} >= {"/live/team", "/live/mesh", "/live/explored", "/targets"}
+    assert not {m.topic for m in scene.messages} & {"/map", "/uav0/ekf"}  # not a copy of the logs
