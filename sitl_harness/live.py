@@ -66,7 +66,7 @@ from companion.vision.geometry import CameraIntrinsics
 from companion.world import Scenario
 from sitl_harness.netem import Delivery
 from sitl_harness.options import LIVE_PORT
-from sitl_harness.physics.model import euler_to_quat
+from sitl_harness.physics.model import euler_to_quat, quat_to_euler
 from sitl_harness.report import is_collision
 from sitl_harness.scene import Estimate, TeamScene, TruePose, map_update, stamp, targets_update
 from sitl_harness.server import Harness
@@ -348,17 +348,17 @@ class LiveView:
 
     Parameters
     ----------
-    server : ViewSink
+    sink : ViewSink
     scenario : Scenario
     n_uavs : int
     intrinsics : CameraIntrinsics
         The downward camera's (the footprint).
     """
 
-    def __init__(self, server: ViewSink, scenario: Scenario, n_uavs: int, intrinsics: CameraIntrinsics) -> None:
-        self.server = server
+    def __init__(self, sink: ViewSink, scenario: Scenario, n_uavs: int, intrinsics: CameraIntrinsics) -> None:
+        self.sink = sink
         self.scene = TeamScene(scenario, n_uavs, intrinsics)
-        ctx = server.context
+        ctx = sink.context
         self._team = SceneUpdateChannel("/live/team", context=ctx)
         self._mesh = SceneUpdateChannel("/live/mesh", context=ctx)
         self._explored = SceneUpdateChannel("/live/explored", context=ctx)
@@ -385,11 +385,7 @@ class LiveView:
             if rec.schema is not None and rec.schema.name in _LATCHED_SCHEMAS:
                 self._latched[rec.topic] = (channel, lambda data=rec.data: data)
         m = _UAV_TOPIC.match(rec.topic)
-        uav = int(m[1]) if m else None
-        if uav is not None and uav >= self.scene.n_uavs:
-            return
-        t_s = rec.log_time_ns * 1e-9
-        if uav is None:
+        if m is None:
             if rec.topic == "/events":
                 event = _json(rec.data)
                 if is_collision(event):
@@ -398,12 +394,15 @@ class LiveView:
                 d = _json(rec.data)
                 self.scene.delivery(float(d["t_s"]), int(d["sender"]), int(d["receiver"]))
             return
-        kind = rec.topic[m.end():] if m else ""
+        uav, kind = int(m[1]), rec.topic[m.end():]
+        if uav >= self.scene.n_uavs:
+            return
         if rec.topic.startswith("/truth/") and kind == "pose":
             p = self._decode(rec).pose
             q = p.orientation
-            yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
-            self.scene.truth(uav, TruePose(t_s, p.position.x, p.position.y, p.position.z, yaw))
+            roll, pitch, yaw = quat_to_euler(q.w, q.x, q.y, q.z)
+            self.scene.truth(uav, TruePose(rec.log_time_ns * 1e-9, p.position.x, p.position.y, p.position.z, yaw,
+                                           roll, pitch))
         elif kind == "ekf":
             est = Estimate.from_ekf(_json(rec.data))
             if est is not None:
@@ -424,7 +423,7 @@ class LiveView:
             s = rec.schema
             schema = foxglove.Schema(name=s.name, encoding=s.encoding, data=bytes(s.data)) if s is not None else None
             channel = foxglove.Channel(rec.topic, schema=schema, message_encoding=rec.message_encoding,
-                                       context=self.server.context)
+                                       context=self.sink.context)
             self._raw[rec.topic] = channel
         return channel
 
@@ -441,7 +440,7 @@ class LiveView:
     def publish(self, t_s: float) -> None:
         """The scene at simulated time ``t_s``, the clock, and the latched state if someone new subscribed."""
         ns = _ns(t_s)
-        if self.server.take_new_subscriber():
+        if self.sink.take_new_subscriber():
             for channel, message in self._latched.values():
                 channel.log(message(), log_time=ns)
             if self._explored.has_sinks():
@@ -452,7 +451,7 @@ class LiveView:
             self._mesh.log(self.scene.mesh_update(t_s), log_time=ns)
         if self.scene.explored_changed and self._explored.has_sinks():
             self._explored.log(self.scene.explored_update(t_s), log_time=ns)
-        self.server.broadcast_time(t_s)
+        self.sink.broadcast_time(t_s)
 
 
 def _json(data: bytes) -> dict[str, Any]:

@@ -76,7 +76,7 @@ def test_a_client_watches_every_uav_live_and_the_mission_is_the_one_flown_unwatc
     assert {ch["topic"] for ch in replayed.channels.values()} >= set(topics)  # the same view (and the setpoints)
 
     # the view's own topics written beside the logs, so that DIR/*.mcap opened together show it too
-    done = subprocess.run([*cmd[:4], "--mcap"], capture_output=True, text=True, timeout=120)
+    done = subprocess.run([*cmd[:5], "--mcap"], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stdout + done.stderr
     scene = read_flight_log(tmp_path / "live" / "scene.mcap")
     assert {m.topic for m in scene.messages} >= {"/live/team", "/live/mesh", "/live/explored", "/targets"}
