@@ -86,14 +86,12 @@ def _checked_config(args: argparse.Namespace) -> HarnessConfig | int:
 
 
 def _live(args: argparse.Namespace) -> LiveOptions | None:
-    """``--live [PORT]`` / ``--live-host`` -> the live view's options (None: no live view)."""
-    from sitl_harness.live import LiveOptions, is_loopback
+    """``--live [PORT]`` / ``--live-host`` -> the live view's options (None: no live view; a host that is not
+    loopback is warned about when the server starts)."""
+    from sitl_harness.live import LiveOptions
 
     if args.live is None:
         return None
-    if not is_loopback(args.live_host):
-        print(f"sitl-harness: warning: --live-host {args.live_host} is not a loopback address: anyone who reaches "
-              "it sees the mission", file=sys.stderr)
     return LiveOptions(host=args.live_host, port=args.live)
 
 

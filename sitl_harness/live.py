@@ -32,8 +32,9 @@ Cost
 ----
 Nothing is read, built or encoded while no client subscribes (:attr:`LiveServer.watched`); a message is built
 only for a channel someone subscribed to. With a client, the work runs in the harness loop after the step
-ACKs went out, while the companions compute their next step: truth at :data:`POSE_HZ`, the scene at
-:data:`SCENE_HZ` (simulated time), the logs every :data:`TAIL_PERIOD_S` of wall time.
+ACKs went out: truth at :data:`POSE_HZ`, the scene at :data:`SCENE_HZ` (simulated time), and the logs every
+:data:`TAIL_PERIOD_S` of wall time, in lockstep only while the harness waits for the companions' next step
+(the heaviest part, off the path of the simulation).
 """
 
 from __future__ import annotations
@@ -157,7 +158,8 @@ class LogRecord:
 
 
 class McapTail:
-    """The messages an MCAP file gained since the last :meth:`poll`; the file may still be written.
+    """The messages an MCAP file gained since the last :meth:`poll`; the file may still be written (a context
+    manager: the file is closed on exit).
 
     Only whole records are read (a record is an opcode byte, a little-endian u64 length and its content); a
     record cut by the writer waits for the next poll. Chunks are unpacked by the ``mcap`` stream reader.
@@ -165,11 +167,17 @@ class McapTail:
     Parameters
     ----------
     path : Path
+
+    Raises
+    ------
+    OSError
+        When the file cannot be opened.
     """
 
     def __init__(self, path: Path) -> None:
         self.path = path
         self.finished = False  # the footer was read
+        self._file = path.open("rb")
         self._offset = 0
         self._schemas: dict[int, Schema] = {}
         self._channels: dict[int, Channel] = {}
@@ -178,9 +186,8 @@ class McapTail:
         """The new messages, in file order."""
         if self.finished:
             return []
-        with self.path.open("rb") as f:
-            f.seek(self._offset)
-            data = f.read()
+        self._file.seek(self._offset)
+        data = self._file.read()
         start = _MAGIC_BYTES if self._offset == 0 else 0
         end = start
         while end + _HEADER_BYTES <= len(data):
@@ -208,6 +215,17 @@ class McapTail:
             pass
         return out
 
+    def close(self) -> None:
+        """Close the file."""
+        self._file.close()
+
+    def __enter__(self) -> McapTail:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
 
 class LiveServer:
     """A Foxglove WebSocket server with its own logging context (a context manager: stopped on exit).
@@ -226,8 +244,8 @@ class LiveServer:
 
     def __init__(self, options: LiveOptions, name: str = "uav-search") -> None:
         if not is_loopback(options.host):
-            _log.warning("live view on %s: not a loopback address, anyone who reaches it sees the mission",
-                         options.host)
+            _log.warning("warning: the live view listens on %s, not a loopback address: anyone who reaches it sees "
+                         "the mission", options.host)
         self.host = options.host
         self.context = foxglove.Context()
         self._lock = threading.Lock()
@@ -493,7 +511,7 @@ class LiveMission:
             self.server.close()
             raise
         self._log_dirs = list(log_dirs)
-        self._tails: dict[Path, McapTail] = {}
+        self._tails: list[McapTail] = []
         self._since_wall = time.time() - 1.0
         self._next_pose_s = self._next_scene_s = -math.inf
         self._next_tail_wall = 0.0
@@ -519,25 +537,30 @@ class LiveMission:
                                                       orientation=Quaternion(w=w, x=qx, y=qy, z=qz))),
                                 log_time=_ns(t_s))
         wall = time.monotonic()
-        if wall >= self._next_tail_wall:
-            self._next_tail_wall = wall + TAIL_PERIOD_S
+        if wall >= self._next_tail_wall and not (harness.lockstep is not None
+                                                 and sim.ticks < harness.lockstep.limit() < math.inf):
+            self._next_tail_wall = wall + TAIL_PERIOD_S  # lockstep: read while the companions compute their step
             self._read_logs(t_s)
         if t_s >= self._next_scene_s:
             self._next_scene_s = t_s + 1.0 / SCENE_HZ
             self.view.publish(t_s)
 
     def _read_logs(self, t_s: float) -> None:
-        for folder in self._log_dirs:
+        for folder in list(self._log_dirs):  # a companion writes one flight log per mission
             for path in folder.glob("*.mcap"):
-                if path not in self._tails:
-                    try:
-                        if path.stat().st_mtime < self._since_wall:
-                            continue  # an earlier mission's
-                    except OSError:
-                        continue
-                    self._tails[path] = McapTail(path)
+                try:
+                    if path.stat().st_mtime < self._since_wall:
+                        continue  # an earlier mission's
+                except OSError:
+                    continue
+                try:
+                    self._tails.append(McapTail(path))
+                except OSError:
+                    continue
+                self._log_dirs.remove(folder)
+                break
         backlog_ns = _ns(t_s - BACKLOG_S)
-        for tail in self._tails.values():
+        for tail in self._tails:
             for rec in tail.poll():
                 self.view.ingest(rec, forward=rec.log_time_ns >= backlog_ns)
 
@@ -555,8 +578,10 @@ class LiveMission:
             self.view.scene.delivery(delivery.t_s, delivery.sender, delivery.receiver)
 
     def close(self) -> None:
-        """Detach from the harness and stop the server."""
+        """Detach from the harness, close the logs and stop the server."""
         self.harness.set_observer(None)
+        for tail in self._tails:
+            tail.close()
         self.server.close()
 
     def __enter__(self) -> LiveMission:
@@ -580,7 +605,11 @@ def _read_run(directory: Path) -> tuple[Scenario, int, list[LogRecord]]:
     files = run_files(directory)
     if not files:
         raise FileNotFoundError(f"{directory}: no MCAP file")
-    records = sorted((r for f in files for r in McapTail(f).poll()), key=lambda r: r.log_time_ns)
+    records: list[LogRecord] = []
+    for f in files:
+        with McapTail(f) as tail:
+            records += tail.poll()
+    records.sort(key=lambda r: r.log_time_ns)
     return config.load_scenario(), config.mesh.team_size, records
 
 

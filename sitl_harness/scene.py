@@ -20,6 +20,7 @@ its own time, its error line to the truth of that instant (:meth:`TeamScene.trut
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
@@ -54,6 +55,7 @@ __all__ = [
     "Estimate",
     "TeamScene",
     "TruePose",
+    "corner_rays",
     "footprint_corners",
     "map_update",
     "stamp",
@@ -150,9 +152,23 @@ def targets_update(targets: Mapping[str, Target]) -> SceneUpdate:
                                              texts=texts)])
 
 
+def corner_rays(intrinsics: CameraIntrinsics) -> np.ndarray:
+    """The rays through the image's outer corners (top-left, top-right, bottom-right, bottom-left) in the camera
+    frame, shape (4, 3), z = 1."""
+    w, h = intrinsics.width_px - 0.5, intrinsics.height_px - 0.5
+    return pixel_rays_world(np.array([(-0.5, -0.5), (w, -0.5), (w, h), (-0.5, h)]), np.eye(3), intrinsics)
+
+
 def footprint_corners(x_m: float, y_m: float, z_m: float, roll_rad: float, pitch_rad: float, yaw_rad: float,
-                      intrinsics: CameraIntrinsics) -> np.ndarray | None:
+                      rays_cam: np.ndarray) -> np.ndarray | None:
     """Where the downward camera's image corners meet the floor, world ENU.
+
+    Parameters
+    ----------
+    x_m, y_m, z_m, roll_rad, pitch_rad, yaw_rad : float
+        The camera's (the CG's) pose.
+    rays_cam : ndarray, shape (4, 3)
+        :func:`corner_rays` of the camera.
 
     Returns
     -------
@@ -162,9 +178,7 @@ def footprint_corners(x_m: float, y_m: float, z_m: float, roll_rad: float, pitch
     """
     if z_m <= 0.0:
         return None
-    w, h = intrinsics.width_px - 0.5, intrinsics.height_px - 0.5
-    uv = np.array([(-0.5, -0.5), (w, -0.5), (w, h), (-0.5, h)])
-    d = pixel_rays_world(uv, camera_rotation(roll_rad, pitch_rad, yaw_rad), intrinsics)
+    d = rays_cam @ camera_rotation(roll_rad, pitch_rad, yaw_rad).T
     if np.any(d[:, 2] >= -1e-6):
         return None
     lam = -z_m / d[:, 2]
@@ -205,6 +219,7 @@ class Estimate:
         rows = tuple(tuple(float(c) if c is not None else math.nan for c in row) for row in cov)  # type: ignore[union-attr]
         return cls(*(float(v) for v in values), covariance=rows)  # type: ignore[arg-type]
 
+    @functools.cached_property
     def ellipse_2sigma(self) -> tuple[float, float, float]:
         """(semi-axis a, semi-axis b, angle of a from +x) of the 2-sigma ellipse of (x, y), m, m, rad.
 
@@ -241,7 +256,7 @@ class TeamScene:
     def __init__(self, scenario: Scenario, n_uavs: int, intrinsics: CameraIntrinsics) -> None:
         self.scenario = scenario
         self.n_uavs = n_uavs
-        self.intrinsics = intrinsics
+        self._rays = corner_rays(intrinsics)
         self.grid = ExplorationGrid(scenario)
         self._uavs = [_Uav() for _ in range(n_uavs)]
         self._mesh: deque[tuple[float, int, int]] = deque()
@@ -336,7 +351,7 @@ class TeamScene:
                                  shaft_diameter=0.04, head_length=0.12, head_diameter=0.1, color=color)]
         texts = [_text(p.x_m, p.y_m, p.z_m + 0.35, f"uav{i}", color)]
         lines, spheres = [], []
-        corners = footprint_corners(p.x_m, p.y_m, p.z_m, p.roll_rad, p.pitch_rad, p.yaw_rad, self.intrinsics)
+        corners = footprint_corners(p.x_m, p.y_m, p.z_m, p.roll_rad, p.pitch_rad, p.yaw_rad, self._rays)
         if corners is not None:
             lines.append(_line([(x, y, 0.02) for x, y in corners], uav_color(i, 0.8), LinePrimitiveLineType.LineLoop))
         if u.reflex is not None and 0.0 <= t_s - u.reflex[0] <= REFLEX_SHOW_S:
@@ -358,7 +373,7 @@ class TeamScene:
         arrows = [ArrowPrimitive(pose=_pose(est.x_m, est.y_m, est.z_m, est.yaw_rad), shaft_length=0.3,
                                  shaft_diameter=0.03, head_length=0.12, head_diameter=0.09, color=color)]
         spheres, lines = [], []
-        a, b, angle = est.ellipse_2sigma()
+        a, b, angle = est.ellipse_2sigma
         if math.isfinite(a):
             spheres.append(SpherePrimitive(pose=_pose(est.x_m, est.y_m, est.z_m, angle),
                                            size=Vector3(x=max(2 * a, 0.02), y=max(2 * b, 0.02), z=0.02),

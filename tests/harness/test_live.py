@@ -31,15 +31,19 @@ def test_a_growing_file_is_read_whole_records_at_a_time_each_message_once(tmp_pa
     _write(whole, 40)
     data = whole.read_bytes()
     growing = tmp_path / "growing.mcap"
-    tail = McapTail(growing)
+    growing.write_bytes(b"")
     seen: list[int] = []
-    for cut in (5, 200, len(data) // 2, len(data) // 2 + 7, len(data) - 3, len(data)):  # cuts inside records too
-        growing.write_bytes(data[:cut])
-        for rec in tail.poll():
-            assert (rec.topic, rec.message_encoding, rec.log_time_ns) == ("/n", "json", len(seen) * 1_000_000)
-            seen.append(json.loads(rec.data)["i"])
-    assert seen == list(range(40))
-    assert tail.finished and tail.poll() == []
+    with McapTail(growing) as tail, growing.open("ab") as writer:
+        written = 0
+        for cut in (5, 200, len(data) // 2, len(data) // 2 + 7, len(data) - 3, len(data)):  # cuts inside records
+            writer.write(data[written:cut])
+            writer.flush()
+            written = cut
+            for rec in tail.poll():
+                assert (rec.topic, rec.message_encoding, rec.log_time_ns) == ("/n", "json", len(seen) * 1_000_000)
+                seen.append(json.loads(rec.data)["i"])
+        assert seen == list(range(40))
+        assert tail.finished and tail.poll() == []
 
 
 def test_only_loopback_addresses_are_loopback() -> None:

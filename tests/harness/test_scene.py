@@ -15,6 +15,7 @@ from sitl_harness.scene import (
     Estimate,
     TeamScene,
     TruePose,
+    corner_rays,
     footprint_corners,
     map_update,
     targets_update,
@@ -24,6 +25,7 @@ from tests.conftest import SCENARIO_ONE
 from tests.harness.foxglove_client import decode_message as decoded
 
 CAMERA = CameraIntrinsics.from_hfov(640, 480, 70.0)
+RAYS = corner_rays(CAMERA)
 
 
 @pytest.fixture(scope="module")
@@ -59,30 +61,30 @@ def test_each_target_is_a_tag_sized_square_on_the_floor_with_its_name(scenario) 
 
 def test_a_level_camera_sees_a_rectangle_centred_below_it_of_its_field_of_view() -> None:
     h = 1.5
-    corners = footprint_corners(1.0, 2.0, h, 0.0, 0.0, 0.0, CAMERA)
+    corners = footprint_corners(1.0, 2.0, h, 0.0, 0.0, 0.0, RAYS)
     assert corners.mean(axis=0) == pytest.approx((1.0, 2.0))
     # facing +x, the image's width runs across the heading (along y), its height along it
     across = corners[:, 1].max() - corners[:, 1].min()
     along = corners[:, 0].max() - corners[:, 0].min()
     assert across == pytest.approx(2 * h * math.tan(math.radians(35.0)))
     assert along == pytest.approx(2 * h * (CAMERA.height_px / 2) / CAMERA.fy_px)
-    turned = footprint_corners(1.0, 2.0, h, 0.0, 0.0, math.pi / 2, CAMERA)
+    turned = footprint_corners(1.0, 2.0, h, 0.0, 0.0, math.pi / 2, RAYS)
     assert np.ptp(turned[:, 0]) == pytest.approx(across)  # facing +y: across is along x
-    assert footprint_corners(1.0, 2.0, 0.0, 0.0, 0.0, 0.0, CAMERA) is None  # on the floor
+    assert footprint_corners(1.0, 2.0, 0.0, 0.0, 0.0, 0.0, RAYS) is None  # on the floor
 
 
 def test_the_two_sigma_ellipse_follows_the_covariance_eigenvectors() -> None:
     est = Estimate(0.0, 0.0, 0.0, 1.0, 0.0, ((0.04, 0.0, 0.0), (0.0, 0.01, 0.0), (0.0, 0.0, 0.001)))
-    a, b, angle = est.ellipse_2sigma()
+    a, b, angle = est.ellipse_2sigma
     assert (a, b) == pytest.approx((0.4, 0.2)) and math.sin(angle) == pytest.approx(0.0, abs=1e-9)
     c, s = math.cos(math.pi / 4), math.sin(math.pi / 4)
     rot = np.array([[c, -s], [s, c]])
     p = rot @ np.diag([0.09, 0.01]) @ rot.T
     est = Estimate(0.0, 0.0, 0.0, 1.0, 0.0, ((p[0, 0], p[0, 1], 0.0), (p[1, 0], p[1, 1], 0.0), (0.0, 0.0, 0.0)))
-    a, b, angle = est.ellipse_2sigma()
+    a, b, angle = est.ellipse_2sigma
     assert (a, b) == pytest.approx((0.6, 0.2)) and math.tan(angle) == pytest.approx(1.0)
     lost = Estimate(0.0, 0.0, 0.0, 1.0, 0.0, ((math.nan,) * 3,) * 3)
-    assert math.isnan(lost.ellipse_2sigma()[0])
+    assert math.isnan(lost.ellipse_2sigma[0])
 
 
 def test_an_ekf_record_with_a_null_is_no_estimate() -> None:
