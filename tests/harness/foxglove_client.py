@@ -3,12 +3,17 @@
 It speaks the protocol of foxglove/ws-protocol's ``docs/spec.md`` (JSON ``serverInfo``, ``advertise``,
 ``subscribe``; binary message data: opcode 0x01, u32 subscription id, u64 log time, payload; time: 0x02, u64),
 under the subprotocol ``foxglove.sdk.v1``, the name foxglove-sdk's server accepts for ``foxglove.websocket.v1``.
+
+foxglove-sdk 0.30.3's server sometimes answers a subscription sent right after a channel's advertisement with
+the status "Unknown channel ID: N" (a race in the server: the channel is known a moment later); the client then
+subscribes to it again, once.
 """
 
 from __future__ import annotations
 
 import base64
 import json
+import re
 import struct
 import time
 from dataclasses import dataclass, field
@@ -20,6 +25,7 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
 
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
+_UNKNOWN = re.compile(r"Unknown channel ID: (\d+)")
 _FACTORY = DecoderFactory()
 
 
@@ -56,6 +62,7 @@ class FoxgloveClient:
         self.want = want
         self.seen = Received()
         self._subscriptions: dict[int, int] = {}  # subscription id -> channel id
+        self._retried: set[int] = set()
         deadline = time.monotonic() + connect_timeout_s
         while True:
             try:
@@ -72,13 +79,12 @@ class FoxgloveClient:
         deadline = time.monotonic() + until_s
         while time.monotonic() < deadline and not done(self.seen):
             try:
-                frame = self.ws.recv(timeout=min(1.0, max(0.01, deadline - time.monotonic())))
+                self._handle(self.ws.recv(timeout=min(1.0, max(0.01, deadline - time.monotonic()))))
             except TimeoutError:
                 continue
-            except ConnectionClosed:
+            except ConnectionClosed:  # also a subscription sent as the server closed
                 self.seen.closed = True
                 break
-            self._handle(frame)
         return self.seen
 
     def _handle(self, frame: str | bytes) -> None:
@@ -94,15 +100,22 @@ class FoxgloveClient:
         if msg["op"] == "serverInfo":
             self.seen.server_info = msg
         elif msg["op"] == "advertise":
-            subscriptions = []
             for ch in msg["channels"]:
                 self.seen.channels[ch["id"]] = ch
-                if self.want(ch["topic"]):
-                    sub_id = len(self._subscriptions) + 1
-                    self._subscriptions[sub_id] = ch["id"]
-                    subscriptions.append({"id": sub_id, "channelId": ch["id"]})
-            if subscriptions:
-                self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subscriptions}))
+            self._subscribe([ch["id"] for ch in msg["channels"] if self.want(ch["topic"])])
+        elif msg["op"] == "status" and (m := _UNKNOWN.search(msg["message"])) and int(m[1]) not in self._retried:
+            self._retried.add(int(m[1]))
+            time.sleep(0.05)
+            self._subscribe([int(m[1])])
+
+    def _subscribe(self, channel_ids: list[int]) -> None:
+        subscriptions = []
+        for channel_id in channel_ids:
+            sub_id = len(self._subscriptions) + 1
+            self._subscriptions[sub_id] = channel_id
+            subscriptions.append({"id": sub_id, "channelId": channel_id})
+        if subscriptions:
+            self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subscriptions}))
 
     def channel(self, topic: str) -> dict[str, Any]:
         """The advertisement of ``topic``."""
