@@ -56,7 +56,6 @@ from typing import Any, Protocol
 import foxglove
 import numpy as np
 from foxglove.channels import PoseInFrameChannel, SceneUpdateChannel
-from foxglove.messages import Pose, PoseInFrame, Quaternion, Vector3
 from foxglove.websocket import Capability, ChannelView, Client
 from mcap.exceptions import EndOfFile
 from mcap.records import Channel, Footer, Message, Schema
@@ -67,11 +66,11 @@ from companion.vision.geometry import CameraIntrinsics
 from companion.world import Scenario
 from sitl_harness.netem import Delivery
 from sitl_harness.options import LIVE_PORT
-from sitl_harness.physics.model import euler_to_quat, quat_to_euler
+from sitl_harness.physics.model import quat_to_euler
 from sitl_harness.report import is_collision
-from sitl_harness.scene import Estimate, TeamScene, TruePose, map_update, stamp, targets_update
+from sitl_harness.scene import Estimate, TeamScene, TruePose, map_update, targets_update
 from sitl_harness.server import Harness
-from sitl_harness.truthlog import EVENT_SCHEMA
+from sitl_harness.truthlog import EVENT_SCHEMA, pose_message
 
 __all__ = [
     "LIVE_PORT",
@@ -418,9 +417,9 @@ class LiveView:
         if rec.topic.startswith("/truth/") and kind == "pose":
             p = self._decode(rec).pose
             q = p.orientation
-            roll, pitch, yaw = quat_to_euler(q.w, q.x, q.y, q.z)
+            roll, pitch_flu, yaw = quat_to_euler(q.w, q.x, q.y, q.z)
             self.scene.truth(uav, TruePose(rec.log_time_ns * 1e-9, p.position.x, p.position.y, p.position.z, yaw,
-                                           roll, pitch))
+                                           roll, -pitch_flu))
         elif kind == "ekf":
             est = Estimate.from_ekf(_json(rec.data))
             if est is not None:
@@ -526,16 +525,12 @@ class LiveMission:
         if t_s >= self._next_pose_s:
             self._next_pose_s = t_s + 1.0 / POSE_HZ
             for v in sim.vehicles:
-                (x, y, z), yaw = sim.truth_enu(v.index)
-                roll, pitch = v.state.euler_rad[0], -v.state.euler_rad[1]  # ENU: the truth log's convention
-                self.view.scene.truth(v.index, TruePose(t_s, x, y, z, yaw, roll, pitch))
+                pos, yaw = sim.truth_enu(v.index)
+                roll, pitch = v.state.euler_rad[0], v.state.euler_rad[1]
+                self.view.scene.truth(v.index, TruePose(t_s, *pos, yaw, roll, pitch))
                 channel = self._poses[v.index]
                 if channel.has_sinks():
-                    w, qx, qy, qz = euler_to_quat(roll, pitch, yaw)
-                    channel.log(PoseInFrame(timestamp=stamp(t_s), frame_id="world",
-                                            pose=Pose(position=Vector3(x=x, y=y, z=z),
-                                                      orientation=Quaternion(w=w, x=qx, y=qy, z=qz))),
-                                log_time=_ns(t_s))
+                    channel.log(pose_message(t_s, pos, yaw, roll, -pitch), log_time=_ns(t_s))
         wall = time.monotonic()
         if wall >= self._next_tail_wall and not (harness.lockstep is not None
                                                  and sim.ticks < harness.lockstep.limit() < math.inf):

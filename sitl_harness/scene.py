@@ -187,7 +187,8 @@ def footprint_corners(x_m: float, y_m: float, z_m: float, roll_rad: float, pitch
 
 @dataclass(frozen=True)
 class TruePose:
-    """A UAV's true pose at simulated time ``t_s`` (world ENU, ZYX attitude with ENU yaw)."""
+    """A UAV's true pose at simulated time ``t_s``: world ENU position, ENU yaw, and roll and pitch as
+    :class:`companion.vision.geometry.Pose` takes them (FRD / NED Euler)."""
 
     t_s: float
     x_m: float

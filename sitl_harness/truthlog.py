@@ -29,7 +29,7 @@ from companion.world.scenario import Box
 from sitl_harness.physics.model import euler_to_quat
 from sitl_harness.scene import map_update, stamp
 
-__all__ = ["DELIVERY_SCHEMA", "EVENT_SCHEMA", "TruthLog", "read_network_stats", "read_truth"]
+__all__ = ["DELIVERY_SCHEMA", "EVENT_SCHEMA", "TruthLog", "pose_message", "read_network_stats", "read_truth"]
 
 EVENT_SCHEMA = {
     "type": "object",
@@ -46,6 +46,16 @@ DELIVERY_SCHEMA = {
                    "bytes": {"type": "integer"}, "copy": {"type": "boolean"}},
     "required": ["t_s", "sender", "receiver"],
 }
+
+
+def pose_message(t_s: float, pos_enu_m: tuple[float, float, float], yaw_enu_rad: float, roll_rad: float = 0.0,
+                 pitch_rad: float = 0.0) -> PoseInFrame:
+    """A true pose as ``/truth/uav{i}/pose`` carries it: ENU position, ZYX attitude with ENU yaw (the pitch of the
+    ENU body frame, FLU: the NED pitch negated), in ``world``."""
+    w, x, y, z = euler_to_quat(roll_rad, pitch_rad, yaw_enu_rad)
+    return PoseInFrame(timestamp=stamp(t_s), frame_id="world",
+                       pose=Pose(position=Vector3(x=pos_enu_m[0], y=pos_enu_m[1], z=pos_enu_m[2]),
+                                 orientation=Quaternion(w=w, x=x, y=y, z=z)))
 
 
 class TruthLog:
@@ -81,14 +91,8 @@ class TruthLog:
 
     def pose(self, uav: int, t_s: float, pos_enu_m: tuple[float, float, float], yaw_enu_rad: float,
              roll_rad: float = 0.0, pitch_rad: float = 0.0) -> None:
-        """Log one true pose (ENU position, ZYX attitude with ENU yaw)."""
-        w, x, y, z = euler_to_quat(roll_rad, pitch_rad, yaw_enu_rad)
-        q = Quaternion(w=w, x=x, y=y, z=z)
-        msg = PoseInFrame(
-            timestamp=stamp(t_s), frame_id="world",
-            pose=Pose(position=Vector3(x=pos_enu_m[0], y=pos_enu_m[1], z=pos_enu_m[2]), orientation=q),
-        )
-        self._pose[uav].log(msg, log_time=int(t_s * 1e9))
+        """Log one true pose (:func:`pose_message`)."""
+        self._pose[uav].log(pose_message(t_s, pos_enu_m, yaw_enu_rad, roll_rad, pitch_rad), log_time=int(t_s * 1e9))
         self._maybe_flush()
 
     def setpoint(self, uav: int, t_s: float, fields: dict[str, object]) -> None:
