@@ -27,7 +27,6 @@ from typing import Protocol
 import numpy as np
 
 from companion.jit import CompileWatch
-from companion.protocol import MavResult
 from companion.world import KnownMap, Scenario, load_scenario
 from companion.world.scenario import NetworkSpec
 from sitl_harness.autopilot import Autopilot
@@ -330,10 +329,10 @@ class Harness:
     def _render_camera(self, uav: int) -> None:
         """Render and publish a UAV's downward camera from its true pose, if someone watches it.
 
-        Realtime: every 1 / camera_hz. Lockstep: at the end of each committed step (at most camera_hz), right
-        after the step's ACK, so the companion always gets the frame of the instant it resumes at (it waits for
-        it) and none is dropped for a busy client. The frame's noise is seeded by its tick, so frames do not
-        depend on when a client connected.
+        Realtime: every 1 / camera_hz. Lockstep: at the end of each committed step (at most camera_hz), before
+        the step's ACK, so the companion always gets the frame of the instant it resumes at and none is
+        dropped for a busy client. The frame's noise is seeded by its tick, so frames do not depend on when
+        a client connected.
         """
         sim, cam = self.sim, self.cameras[uav]
         if not cam.has_clients:
@@ -355,23 +354,14 @@ class Harness:
         self._last_frame_tick[uav] = sim.ticks
 
     def _complete_steps(self) -> None:
-        """ACK every step that ends now, with the telemetry queued before it, then render those UAVs' frames.
-
-        Each companion fuses its step's telemetry while the harness renders (it waits for the step's frame only
-        when it looks), so the two halves of a step overlap instead of taking turns. Nothing moves between the
-        ACKs and the rendering: the frames are those of the instant the steps end, as before.
-        """
         assert self.lockstep is not None
-        done = self.lockstep.completed(self.sim.ticks)
-        for step in done:
-            self._drain_queue(step.uav)
-            ap = self.autopilots[step.uav]
+        for done in self.lockstep.completed(self.sim.ticks):
+            self._drain_queue(done.uav)
+            if self.cameras and self.sim.ticks - self._last_frame_tick[done.uav] >= self._camera_every:
+                self._render_camera(done.uav)
+            ap = self.autopilots[done.uav]
             ap.sim_tick(self.sim.t_s)
-            ap.ack_step(*self._commit_src[step.uav], step.seq, MavResult.ACCEPTED)
-            ap.link.flush()
-        for step in done:
-            if self.cameras and self.sim.ticks - self._last_frame_tick[step.uav] >= self._camera_every:
-                self._render_camera(step.uav)
+            ap.ack_step(*self._commit_src[done.uav], done.seq, 0)
 
     def _wall_duties(self, wall: float) -> None:
         for ap in self.autopilots:
