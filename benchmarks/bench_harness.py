@@ -21,6 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from companion.protocol import LOCKSTEP_COMMIT_CMD
 from sitl_harness.physics import QuadParams, make_physics
 from sitl_harness.server import Harness, HarnessConfig
 from sitl_harness.sim import SimConfig
@@ -87,9 +88,9 @@ def _companions(base_port: int, n: int, sim_s: float, ready: mp.Event) -> None:
 
     def step(seq: int) -> None:
         for i, c in enumerate(conns):
-            c.mav.command_long_send(i + 1, 1, 31010, 0, 1.0, seq, 0, 0, 0, 0, 0)
+            c.mav.command_long_send(i + 1, 1, LOCKSTEP_COMMIT_CMD, 0, 1.0, seq, 0, 0, 0, 0, 0)
         for i in range(n):
-            wait_ack(i, 31010, seq)
+            wait_ack(i, LOCKSTEP_COMMIT_CMD, seq)
 
     for i in range(n):
         command(i, 400, 1)

@@ -27,6 +27,7 @@ from typing import Protocol
 import numpy as np
 
 from companion.jit import CompileWatch
+from companion.protocol import LOCKSTEP_COMMIT_CMD
 from companion.world import KnownMap, Scenario, load_scenario
 from companion.world.scenario import NetworkSpec
 from sitl_harness.autopilot import Autopilot
@@ -414,7 +415,7 @@ class Harness:
 
     def _inbound(self, uav: int, msg: mav.MAVLink_message, wall: float, from_gcs: bool) -> None:
         kind = msg.get_type()
-        is_commit = kind == "COMMAND_LONG" and msg.command == 31010
+        is_commit = kind == "COMMAND_LONG" and msg.command == LOCKSTEP_COMMIT_CMD
         if is_commit:
             self._commit_src[uav] = (msg.get_srcSystem(), msg.get_srcComponent())
         queued = (

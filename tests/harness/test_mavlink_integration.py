@@ -15,6 +15,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
+from companion.protocol import LOCKSTEP_COMMIT_CMD
 from sitl_harness import demo as mc
 from sitl_harness.truthlog import read_truth
 from tests.conftest import free_udp_base, harness_process
@@ -166,8 +167,8 @@ def test_lockstep_waits_for_a_companion_until_it_is_ready(tmp_path: Path) -> Non
     with harness_process(tmp_path, *args, uavs=2) as hp, RawCompanion(hp.base_port, 1) as c:
         c.heartbeat()
         c.seq += 1
-        c.conn.mav.command_long_send(1, 1, 31010, 0, 1.0, c.seq, 0, 0, 0, 0, 0)
-        done = lambda m: m.command == 31010 and m.result_param2 == c.seq and m.result == 0  # noqa: E731
+        c.conn.mav.command_long_send(1, 1, LOCKSTEP_COMMIT_CMD, 0, 1.0, c.seq, 0, 0, 0, 0, 0)
+        done = lambda m: m.command == LOCKSTEP_COMMIT_CMD and m.result_param2 == c.seq and m.result == 0  # noqa: E731
         assert c.recv("COMMAND_ACK", 3.0, done) is None  # uav1 not heard: the clock waits, past the join time-out
         with RawCompanion(hp.base_port + 1, 2) as late:
             late.heartbeat()  # ready; it never commits: 1 s later it is dropped and uav0's step completes
