@@ -62,6 +62,7 @@ from mcap.records import Channel, Footer, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
 
+from companion.flightlog import log_time_ns
 from companion.vision.geometry import CameraIntrinsics
 from companion.world import Scenario
 from sitl_harness.netem import Delivery
@@ -311,10 +312,6 @@ class LiveServer:
         self.close()
 
 
-def _ns(t_s: float) -> int:
-    return max(0, round(t_s * 1e9))
-
-
 class ViewSink(Protocol):
     """Where a :class:`LiveView` publishes: a :class:`LiveServer`, or a :class:`SceneFile`."""
 
@@ -456,7 +453,7 @@ class LiveView:
     # ------------------------------------------------------------------ output
     def publish(self, t_s: float) -> None:
         """The scene at simulated time ``t_s``, the clock, and the latched state if someone new subscribed."""
-        ns = _ns(t_s)
+        ns = log_time_ns(t_s)
         if self.sink.take_new_subscriber():
             for channel, message in self._latched.values():
                 channel.log(message(), log_time=ns)
@@ -530,7 +527,7 @@ class LiveMission:
                 self.view.scene.truth(v.index, TruePose(t_s, *pos, yaw, roll, pitch))
                 channel = self._poses[v.index]
                 if channel.has_sinks():
-                    channel.log(pose_message(t_s, pos, yaw, roll, -pitch), log_time=_ns(t_s))
+                    channel.log(pose_message(t_s, pos, yaw, roll, -pitch), log_time=log_time_ns(t_s))
         wall = time.monotonic()
         if wall >= self._next_tail_wall and not (harness.lockstep is not None
                                                  and sim.ticks < harness.lockstep.limit() < math.inf):
@@ -554,7 +551,7 @@ class LiveMission:
                     continue
                 self._log_dirs.remove(folder)
                 break
-        backlog_ns = _ns(t_s - BACKLOG_S)
+        backlog_ns = log_time_ns(t_s - BACKLOG_S)
         for tail in self._tails:
             for rec in tail.poll():
                 self.view.ingest(rec, forward=rec.log_time_ns >= backlog_ns)
@@ -565,7 +562,7 @@ class LiveMission:
             (x, y, z), yaw = self.harness.sim.truth_enu(uav)
             self.view.scene.collision(uav, t_s, text, TruePose(t_s, x, y, z, yaw))
         if self._events.has_sinks():
-            self._events.log({"t_s": t_s, "uav": uav, "event": text}, log_time=_ns(t_s))
+            self._events.log({"t_s": t_s, "uav": uav, "event": text}, log_time=log_time_ns(t_s))
 
     def delivered(self, delivery: Delivery) -> None:
         """A mesh delivery: a line of the scene (only while watched)."""
@@ -679,7 +676,7 @@ def _play(view: LiveView, records: Iterable[LogRecord], speed: float, forward: b
     wall0 = time.monotonic()
     while pending is not None:
         t_s += 1.0 / SCENE_HZ
-        limit = _ns(t_s)
+        limit = log_time_ns(t_s)
         while pending is not None and pending.log_time_ns <= limit:
             view.ingest(pending, forward)
             pending = next(it, None)

@@ -40,10 +40,10 @@ from foxglove.messages import (
     SceneUpdate,
     SpherePrimitive,
     TextPrimitive,
-    Timestamp,
     Vector3,
 )
 
+from companion.flightlog import quaternion, stamp
 from companion.vision.geometry import CameraIntrinsics, camera_rotation, pixel_rays_world
 from companion.world import ExplorationGrid, Scenario
 from companion.world.scenario import Box, Target
@@ -58,7 +58,6 @@ __all__ = [
     "corner_rays",
     "footprint_corners",
     "map_update",
-    "stamp",
     "targets_update",
     "uav_color",
     "uav_hex",
@@ -87,12 +86,6 @@ _RED = Color(r=0.9, g=0.1, b=0.1, a=0.9)
 _IDENTITY = Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
 
 
-def stamp(t_s: float) -> Timestamp:
-    """A Foxglove timestamp of ``t_s`` seconds."""
-    ns = max(0, round(t_s * 1e9))
-    return Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
-
-
 def uav_color(uav: int, alpha: float = 1.0) -> Color:
     """UAV ``uav``'s colour (the same in every entity and the layout's plots)."""
     r, g, b = _UAV_RGB[uav % len(_UAV_RGB)]
@@ -108,12 +101,8 @@ def _rgba(rgba: tuple[float, float, float, float]) -> Color:
     return Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
 
 
-def _yaw_quat(yaw_rad: float) -> Quaternion:
-    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw_rad / 2), w=math.cos(yaw_rad / 2))
-
-
 def _pose(x: float, y: float, z: float, yaw_rad: float = 0.0) -> Pose:
-    return Pose(position=Vector3(x=x, y=y, z=z), orientation=_yaw_quat(yaw_rad))
+    return Pose(position=Vector3(x=x, y=y, z=z), orientation=quaternion(yaw_rad))
 
 
 def _cube(lo: Sequence[float], hi: Sequence[float], color: Color) -> CubePrimitive:

@@ -25,9 +25,10 @@ from foxglove.messages import Pose, PoseInFrame, Quaternion, Vector3
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
+from companion.flightlog import stamp
 from companion.world.scenario import Box
 from sitl_harness.physics.model import euler_to_quat
-from sitl_harness.scene import map_update, stamp
+from sitl_harness.scene import map_update
 
 __all__ = ["DELIVERY_SCHEMA", "EVENT_SCHEMA", "TruthLog", "pose_message", "read_network_stats", "read_truth"]
 

@@ -58,7 +58,7 @@ from companion.flightlog.schema import (
     PLANNER_SCHEMA,
     RANGER_ORIENTATIONS,
 )
-from companion.flightlog.writer import FlightLog, FlightLogHandler
+from companion.flightlog.writer import FlightLog, FlightLogHandler, log_time_ns, quaternion, stamp
 
 __all__ = [
     "ACTION_SCHEMA",
@@ -76,7 +76,10 @@ __all__ = [
     "FlightLogContents",
     "FlightLogHandler",
     "LoggedMessage",
+    "log_time_ns",
     "prune_logs",
+    "quaternion",
     "read_flight_log",
     "recover_flight_log",
+    "stamp",
 ]

@@ -66,7 +66,7 @@ from companion.flightlog.schema import (
     RANGER_ORIENTATIONS,
 )
 
-__all__ = ["FlightLog", "FlightLogHandler"]
+__all__ = ["FlightLog", "FlightLogHandler", "log_time_ns", "quaternion", "stamp"]
 
 _log = logging.getLogger("companion.flightlog")
 
@@ -104,16 +104,19 @@ def _install_filter() -> None:
 # helpers
 
 
-def _ns(t_s: float) -> int:
+def log_time_ns(t_s: float) -> int:
+    """Log time of ``t_s`` seconds (the mission clock): nanoseconds, never negative."""
     return max(0, round(float(t_s) * 1e9))
 
 
-def _stamp(t_s: float) -> Timestamp:
-    ns = _ns(t_s)
+def stamp(t_s: float) -> Timestamp:
+    """A Foxglove timestamp of ``t_s`` seconds, the same instant as :func:`log_time_ns`."""
+    ns = log_time_ns(t_s)
     return Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
 
 
-def _quat(yaw_rad: float, pitch_rad: float = 0.0, roll_rad: float = 0.0) -> Quaternion:
+def quaternion(yaw_rad: float, pitch_rad: float = 0.0, roll_rad: float = 0.0) -> Quaternion:
+    """The rotation of ZYX Euler angles (yaw about z, then pitch, then roll), radians, as a Foxglove quaternion."""
     cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
     cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
     cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
@@ -396,9 +399,9 @@ class FlightLog:
                 return Vector3(x=float(x_m), y=float(y_m), z=float(z_m))
 
             def pose() -> Pose:
-                return Pose(position=position(), orientation=_quat(float(yaw_rad)))
+                return Pose(position=position(), orientation=quaternion(float(yaw_rad)))
 
-            ns, st = _ns(t_s), _stamp(t_s)
+            ns, st = log_time_ns(t_s), stamp(t_s)
             pc = np.zeros((6, 6))
             idx = (0, 1, 5)
             for a in range(3):
@@ -409,7 +412,7 @@ class FlightLog:
                                     pose_covariance=pc.ravel().tolist(), velocity_covariance=[0.0] * 36),
                            log_time=ns)
             self._tf.log(FrameTransform(timestamp=st, parent_frame_id="world", child_frame_id=self.body_frame,
-                                        translation=position(), rotation=_quat(float(yaw_rad))), log_time=ns)
+                                        translation=position(), rotation=quaternion(float(yaw_rad))), log_time=ns)
             self.counts[self.topics["odometry"]] += 1
             self.counts[self.topics["tf"]] += 1
             return 1
@@ -439,12 +442,12 @@ class FlightLog:
 
         def log() -> int:
             items = ranges_m.items() if isinstance(ranges_m, Mapping) else zip(orientations, ranges_m, strict=True)
-            ns, st = _ns(t_s), _stamp(t_s)
+            ns, st = log_time_ns(t_s), stamp(t_s)
             for name, r in items:
                 if r is None or not math.isfinite(float(r)):
                     continue
                 yaw, pitch = RANGER_ORIENTATIONS[name]
-                pose = Pose(position=Vector3(x=0.0, y=0.0, z=0.0), orientation=_quat(yaw, pitch))
+                pose = Pose(position=Vector3(x=0.0, y=0.0, z=0.0), orientation=quaternion(yaw, pitch))
                 msg = LaserScan(timestamp=st, frame_id=self.body_frame, pose=pose, start_angle=0.0, end_angle=0.0,
                                 ranges=[float(r)], intensities=[])
                 self._rangers[name].log(msg, log_time=ns)
@@ -486,8 +489,8 @@ class FlightLog:
                 if not ok:
                     raise ValueError("cv2.imencode failed")
                 data = buf.tobytes()
-            self._camera.log(CompressedImage(timestamp=_stamp(t_s), frame_id=self.camera_frame, data=data,
-                                             format="jpeg"), log_time=_ns(t_s))
+            self._camera.log(CompressedImage(timestamp=stamp(t_s), frame_id=self.camera_frame, data=data,
+                                             format="jpeg"), log_time=log_time_ns(t_s))
 
         if self._guard("camera", log):
             self._last_jpeg_t_s = float(t_s)
@@ -526,12 +529,13 @@ class FlightLog:
             ids = np.fromiter((int(i) for i in explored_ids), dtype=np.int64)
             ids = ids[(ids >= 0) & (ids < cells.size)]
             cells[ids] = 1
-            pose = Pose(position=Vector3(x=float(origin_xy[0]), y=float(origin_xy[1]), z=0.0), orientation=_quat(0.0))
+            origin = Vector3(x=float(origin_xy[0]), y=float(origin_xy[1]), z=0.0)
+            pose = Pose(position=origin, orientation=quaternion(0.0))
             field = PackedElementField(name="explored", offset=0, type=PackedElementFieldNumericType.Uint8)
-            msg = Grid(timestamp=_stamp(t_s), frame_id="world", pose=pose, column_count=n_cols,
+            msg = Grid(timestamp=stamp(t_s), frame_id="world", pose=pose, column_count=n_cols,
                        cell_size=Vector2(x=float(cell_size_m), y=float(cell_size_m)), row_stride=n_cols, cell_stride=1,
                        fields=[field], data=cells.tobytes())
-            self._explored.log(msg, log_time=_ns(t_s))
+            self._explored.log(msg, log_time=log_time_ns(t_s))
 
         self._guard("explored", log)
 
@@ -570,15 +574,15 @@ class FlightLog:
             x, y, z = float(x_m), float(y_m), float(z_m)
             text = label if label is not None else f"tag {int(tag_id)} ({self.uav_name})"
             entity = SceneEntity(
-                timestamp=_stamp(t_s), frame_id="world", id=f"tag{int(tag_id)}",
-                spheres=[SpherePrimitive(pose=Pose(position=Vector3(x=x, y=y, z=z), orientation=_quat(0.0)),
+                timestamp=stamp(t_s), frame_id="world", id=f"tag{int(tag_id)}",
+                spheres=[SpherePrimitive(pose=Pose(position=Vector3(x=x, y=y, z=z), orientation=quaternion(0.0)),
                                          size=Vector3(x=sx, y=sy, z=0.05),
                                          color=Color(r=1.0, g=0.2, b=0.1, a=0.7))],
-                texts=[TextPrimitive(pose=Pose(position=Vector3(x=x, y=y, z=z + 0.4), orientation=_quat(0.0)),
+                texts=[TextPrimitive(pose=Pose(position=Vector3(x=x, y=y, z=z + 0.4), orientation=quaternion(0.0)),
                                      billboard=True, font_size=14.0, scale_invariant=True,
                                      color=Color(r=1.0, g=1.0, b=1.0, a=1.0), text=text)],
             )
-            self._detections.log(SceneUpdate(entities=[entity]), log_time=_ns(t_s))
+            self._detections.log(SceneUpdate(entities=[entity]), log_time=log_time_ns(t_s))
 
         self._guard("detections", log)
 
@@ -588,7 +592,7 @@ class FlightLog:
 
         def log() -> None:
             data = json.dumps(_jsonable({**payload, "t_s": float(t_s)}), allow_nan=False)
-            channel.log(data.encode(), log_time=_ns(t_s))
+            channel.log(data.encode(), log_time=log_time_ns(t_s))
 
         return self._guard(key, log)
 
@@ -649,8 +653,8 @@ class FlightLog:
             lv = lv if isinstance(lv, int) else logging.INFO
             fl = _LEVELS.get(lv) or next((v for k, v in sorted(_LEVELS.items(), reverse=True) if lv >= k),
                                          LogLevel.Unknown)
-            self._logch.log(Log(timestamp=_stamp(t_s), level=fl, message=str(message), name=name or self.uav_name,
-                                file=file, line=int(line)), log_time=_ns(t_s))
+            self._logch.log(Log(timestamp=stamp(t_s), level=fl, message=str(message), name=name or self.uav_name,
+                                file=file, line=int(line)), log_time=log_time_ns(t_s))
 
         self._guard("log", log)
 
