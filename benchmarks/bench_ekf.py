@@ -89,6 +89,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.localisation import EkfConfig, RangerEkf, wrap_pi
+from companion.localisation.mcl import MclConfig, ParticleLocaliser
 from companion.planner.avoidance import avoidance_action
 from companion.planner.lawnmower import _dedupe, _Grid, _runs, lawnmower_path
 from companion.world import KnownMap, LevelClearance, Scenario, load_scenario
@@ -192,6 +193,8 @@ class FlightConfig:
     init_yaw_sigma_deg: float = 3.0
     localised_sigma_m: float = 0.2
     ekf: EkfConfig = field(default_factory=EkfConfig)
+    localiser: str = "ekf"
+    particles: int = 1000
 
 
 @dataclass
@@ -444,8 +447,14 @@ def fly(cfg: FlightConfig, known_map: KnownMap | None = None, scenario: Scenario
     v = sim.vehicles[0]
     start = scenario.starts_for(1)[0]
     # the companion knows only the scenario's start: the harness spawned the vehicle N(0, 0.5 m) off it
-    ekf = RangerEkf(known_map, (start.x_m, start.y_m), start.yaw_rad, start.z_m,
-                    replace(cfg.ekf, initial_sigma_m=cfg.init_sigma_m, initial_yaw_sigma_deg=cfg.init_yaw_sigma_deg))
+    if cfg.localiser == "mcl":
+        ekf = ParticleLocaliser(known_map, (start.x_m, start.y_m), start.yaw_rad, start.z_m,
+                                MclConfig(particles=cfg.particles, initial_sigma_m=cfg.init_sigma_m,
+                                          initial_yaw_sigma_deg=cfg.init_yaw_sigma_deg, seed=cfg.seed))
+    else:
+        ekf = RangerEkf(known_map, (start.x_m, start.y_m), start.yaw_rad, start.z_m,
+                        replace(cfg.ekf, initial_sigma_m=cfg.init_sigma_m,
+                                initial_yaw_sigma_deg=cfg.init_yaw_sigma_deg))
     plan = _route(cfg, known_map, (start.x_m, start.y_m))
     carrot = _Carrot(plan)
     heading = start.yaw_rad

@@ -58,6 +58,7 @@ from companion.frames import wrap_pi, yaw_enu_to_ned, yaw_ned_to_enu
 from companion.jit import CompileWatch
 from companion.link import LinkError, LinkLost, MavsdkLink, OdometrySample, RangerSample
 from companion.localisation import RANGER_INDEX_BY_ORIENTATION, EkfConfig, Localiser, RangerEkf, ranger_index
+from companion.localisation.mcl import MclConfig, ParticleLocaliser
 from companion.mesh_link import MeshLink, load_key
 from companion.planner.avoidance import AVOIDANCE_ACTIONS, ClosingSpeeds, avoidance_action, peer_avoidance_action
 from companion.planner.lawnmower import lawnmower_path
@@ -1054,8 +1055,15 @@ def _innovation(i: object) -> dict[str, object]:
                 else None) for k in keys if hasattr(i, k)}
 
 
-def _default_localiser(cfg: CompanionConfig, known_map: KnownMap, start: StartPose) -> RangerEkf:
+def _default_localiser(cfg: CompanionConfig, known_map: KnownMap, start: StartPose) -> Localiser:
     loc = cfg.localisation
+    if loc.method == "mcl":
+        return ParticleLocaliser(known_map, (start.x_m, start.y_m), start.yaw_rad,
+                                 config=MclConfig(particles=loc.particles, initial_sigma_m=loc.initial_sigma_m,
+                                                  initial_yaw_sigma_deg=loc.initial_yaw_sigma_deg,
+                                                  drift_sigma_m_per_sqrt_s=loc.odom_drift_sigma_m,
+                                                  drift_yaw_sigma_deg_per_sqrt_s=loc.odom_drift_yaw_sigma_deg,
+                                                  max_range_m=loc.ranger_max_m, seed=cfg.mission.seed))
     return RangerEkf(known_map, (start.x_m, start.y_m), start.yaw_rad,
                      config=EkfConfig(initial_sigma_m=loc.initial_sigma_m,
                                       initial_yaw_sigma_deg=loc.initial_yaw_sigma_deg,

@@ -139,7 +139,8 @@ def _run(args: argparse.Namespace) -> int:
     if isinstance(config, int):
         return config
     out = Path(args.out) if args.out else Path("logs") / f"run-{time.strftime('%Y%m%d-%H%M%S')}-seed{args.seed}"
-    spec = MissionSpec(strategy=args.strategy, reward=args.reward, policy=args.policy, t_max_s=args.t_max_s)
+    spec = MissionSpec(strategy=args.strategy, reward=args.reward, policy=args.policy, t_max_s=args.t_max_s,
+                       localiser=args.localiser)
     try:
         summary = run_mission(config, spec, out, warm=not args.skip_warm_up, live=_live(args))
     except (ValueError, OSError) as err:
@@ -271,6 +272,7 @@ def _run_options(r: argparse.ArgumentParser) -> None:
     r.add_argument("--reward", choices=("A", "B"), default="B", help="the paper's reward option")
     r.add_argument("--t-max-s", type=T_MAX_S, default=600.0, help="mission time limit t_max, s (at least 1)")
     r.add_argument("--policy", choices=("lawnmower", "abt"), default="abt", help="the companions' planner.policy")
+    r.add_argument("--localiser", choices=("ekf", "mcl"), default="ekf", help="the companions' localisation.method")
     r.add_argument("--out", default=None, help="folder for summary.json and the logs (default logs/run-<time>-seed<N>)")
     r.add_argument("--skip-warm-up", action="store_true",
                    help="do not build the compiled code first (a campaign builds it once for all its missions)")

@@ -70,12 +70,15 @@ class MissionSpec:
     policy : {'abt', 'lawnmower'}
     t_max_s : float
         Mission time limit, s of simulated time.
+    localiser : {'ekf', 'mcl'}
+        The companions' ``localisation.method``.
     """
 
     strategy: str = "informed"
     reward: str = "B"
     policy: str = "abt"
     t_max_s: float = 600.0
+    localiser: str = "ekf"
 
 
 @dataclass
@@ -162,6 +165,8 @@ port = {cfg.mesh_base_port + uav}
 peers = ["{cfg.host}:{cfg.relay_base_port + uav}"]
 key_file = "{key_file.resolve()}"
 mission_id = "{mission_id}"
+[localisation]
+method = "{spec.localiser}"
 [log]
 dir = "{out / f'uav{uav}'}"
 """
@@ -447,8 +452,9 @@ def invalid_reasons(harness: Harness, tracks: Sequence[FlightTrack | None]) -> l
     """Why a mission is not a valid measurement; empty when it is.
 
     Valid: every companion stayed in the lockstep from its first commit to its end (a companion dropped and
-    back later was away while the clock ran: a drop it never came back from is its end, or its failure, which
-    its outcome says), no step ran past its telemetry or camera wait (the companion's
+    back later was away while the clock ran; one dropped while its process still ran, its heartbeats unheard or
+    its step overdue, never came back: seen at a load of 17 on 2 cores, every companion "link lost" at t = 1 s),
+    no step ran past its telemetry or camera wait (the companion's
     :data:`~companion.flightlog.FAULT_LOCKSTEP_WAIT` faults) and nothing was compiled once the clock ran (the
     companions' :data:`~companion.flightlog.FAULT_COMPILED_IN_FLIGHT` faults, and the harness's own), and, in
     lockstep, no autopilot command failed unexpectedly (:data:`~companion.flightlog.FAULT_AUTOPILOT`: MAVSDK
@@ -475,6 +481,10 @@ def invalid_reasons(harness: Harness, tracks: Sequence[FlightTrack | None]) -> l
             dropped = max((t for u, t in lockstep.drops if u == uav and t <= tick), default=None)
             when = f"at t={dropped * dt:.1f} s" if dropped is not None else "before its first commit"
             reasons.append(f"uav{uav} dropped from the lockstep {when} (back at t={tick * dt:.1f} s)")
+        back = {uav for uav, _ in lockstep.rejoins}
+        for uav, t_s, why in harness.lockstep_drops:
+            if why != "ended" and uav not in back:
+                reasons.append(f"uav{uav} dropped from the lockstep at t={t_s:.1f} s while its process ran ({why})")
     for uav, track in enumerate(tracks):
         kinds = (FAULT_LOCKSTEP_WAIT, FAULT_COMPILED_IN_FLIGHT) + ((FAULT_AUTOPILOT,) if lockstep is not None else ())
         for kind in kinds:

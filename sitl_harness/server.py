@@ -206,6 +206,8 @@ class Harness:
         self.overruns = 0
         self.compiled_in_flight: list[tuple[str, float, float]] = []
         self._ended = [False] * config.n_uavs  # its companion's process has ended (companion_ended)
+        #: (uav, t_s, why) of every drop from the lockstep: why is "ended", "gone (no heartbeat)" or "silent"
+        self.lockstep_drops: list[tuple[int, float, str]] = []
 
     # ------------------------------------------------------------------ public
     def camera_ports(self) -> list[int]:
@@ -381,6 +383,7 @@ class Harness:
             ready = [h or ended for h, ended in zip(heard, self._ended, strict=True)]
             for uav in self.lockstep.check_timeouts(self.sim.ticks, wall, gone, ready):
                 why = "ended" if self._ended[uav] else "gone (no heartbeat)" if gone[uav] else "silent"
+                self.lockstep_drops.append((uav, self.sim.t_s, why))
                 self.sim.event(uav, f"lockstep: companion {why}, uav{uav} dropped from the lockstep")
                 self.autopilots[uav].statustext("lockstep: dropped, failsafe applies", severity=4)
                 self._drain_queue(uav)

@@ -8,9 +8,20 @@ from companion.flightlog import FAULT_AUTOPILOT, FAULT_LOCKSTEP_WAIT
 from sitl_harness.run import invalid_reasons
 
 
-def _harness(lockstep: bool) -> SimpleNamespace:
+def _harness(lockstep: bool, drops: list[tuple[int, float, str]] | None = None) -> SimpleNamespace:
     clock = SimpleNamespace(rejoins=[], drops=[]) if lockstep else None
-    return SimpleNamespace(lockstep=clock, sim=SimpleNamespace(dt_s=1 / 120), compiled_in_flight=[])
+    return SimpleNamespace(lockstep=clock, sim=SimpleNamespace(dt_s=1 / 120), compiled_in_flight=[],
+                           lockstep_drops=drops or [])
+
+
+def test_a_companion_dropped_while_its_process_ran_makes_the_mission_invalid() -> None:
+    """Seen at a load of 17 on 2 cores: no heartbeat of any companion reached the harness for 3 s at t = 1 s, all
+    three were dropped and ended "link lost"; a companion whose process ended (a crash into a wall ends its
+    mission) is dropped as "ended", which is its outcome, not a fault of the run."""
+    drops = [(0, 1.0, "gone (no heartbeat)"), (1, 40.0, "ended"), (2, 7.5, "silent")]
+    assert invalid_reasons(_harness(lockstep=True, drops=drops), [None, None, None]) == [
+        "uav0 dropped from the lockstep at t=1.0 s while its process ran (gone (no heartbeat))",
+        "uav2 dropped from the lockstep at t=7.5 s while its process ran (silent)"]
 
 
 def test_an_autopilot_command_that_failed_on_wall_time_makes_a_lockstep_mission_invalid() -> None:
