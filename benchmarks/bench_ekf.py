@@ -83,7 +83,7 @@ import math
 import multiprocessing as mp
 import os
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -681,15 +681,14 @@ def _run_one(cfg: FlightConfig) -> FlightResult:
     return fly(cfg)
 
 
-def _overrides(cls: type, items: list[str]) -> dict[str, object]:
-    """Parse FIELD=VALUE overrides of a dataclass, the value converted to the field's default's type."""
-    defaults = cls()
+def _overrides(name: str, defaults: dict[str, object], items: list[str]) -> dict[str, object]:
+    """Parse FIELD=VALUE overrides of the fields ``defaults`` names, the value converted to the default's type."""
     out: dict[str, object] = {}
     for item in items:
         key, _, text = item.partition("=")
-        if not hasattr(defaults, key):
-            raise SystemExit(f"{cls.__name__} has no field {key!r}")
-        cur = getattr(defaults, key)
+        if key not in defaults:
+            raise SystemExit(f"{name} has no field {key!r}")
+        cur = defaults[key]
         if isinstance(cur, bool):
             out[key] = text.lower() in ("1", "true", "yes", "on")
         elif isinstance(cur, (int, float, str)):
@@ -699,6 +698,13 @@ def _overrides(cls: type, items: list[str]) -> dict[str, object]:
         else:
             raise SystemExit(f"cannot override {key!r} from the command line")
     return out
+
+
+def _ekf_config(range_sigma_m: float, items: list[str]) -> EkfConfig:
+    """The filter's configuration from ``--range-sigma-m`` and the ``--ekf FIELD=VALUE`` overrides, the fields by
+    their flat names (the relocaliser's as ``reloc``, ``reloc_*`` and ``lockout_*``: EkfConfig.from_flat)."""
+    return EkfConfig.from_flat(**{"range_sigma_m": range_sigma_m,
+                                  **_overrides("EkfConfig", EkfConfig().flat(), items)})
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -718,14 +724,16 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override any FlightConfig field (repeatable), e.g. --set reflex=False")
     ap.add_argument("--ekf", action="append", default=[], metavar="FIELD=VALUE",
-                    help="override any EkfConfig field (repeatable), e.g. --ekf iterations=1")
+                    help="override any EkfConfig field (repeatable; the relocaliser's by their flat names "
+                         "reloc, reloc_* and lockout_*), e.g. --ekf reloc_window=5")
     args = ap.parse_args(argv)
     seeds, duration = (3, 60.0) if args.quick else (args.seeds, args.duration_s)
     names = ("one", "two") if args.scenario == "both" else (args.scenario,)
-    ekf_cfg = replace(EkfConfig(range_sigma_m=args.range_sigma_m), **_overrides(EkfConfig, args.ekf))
+    ekf_cfg = _ekf_config(args.range_sigma_m, args.ekf)
     base = replace(FlightConfig(duration_s=duration, heading_deg=args.heading_deg, yaw_mode=args.yaw_mode,
                                 altitude_m=args.altitude_m, init_sigma_m=args.init_sigma_m, ekf=ekf_cfg),
-                   **_overrides(FlightConfig, args.set))
+                   **_overrides("FlightConfig", {f.name: getattr(FlightConfig(), f.name) for f in fields(FlightConfig)},
+                                args.set))
     cfgs = [replace(base, scenario=n, seed=s) for n in names for s in range(seeds)]
     w0 = time.perf_counter()
     if base.relocalise:  # before the workers fork, so that they share the anchor maps

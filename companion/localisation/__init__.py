@@ -1,29 +1,28 @@
 """Localisation: an EKF fusing the autopilot's drifting odometry with six rangers against the known map.
 
-:class:`RangerEkf` implements the :class:`Localiser` protocol the mission loop uses; the ranger
-geometry (DISTANCE_SENSOR ids and orientations, body directions) is data in
-:mod:`companion.localisation.rangers`.
+:class:`RangerEkf` (:mod:`~companion.localisation.ekf`) implements the :class:`Localiser` protocol the mission
+loop uses (:mod:`~companion.localisation.types`); its scan-window relocaliser and lock-out recovery are
+:mod:`~companion.localisation.relocaliser`; the ranger geometry (DISTANCE_SENSOR ids and orientations, body
+directions, world beams) is :mod:`~companion.localisation.rangers`. How it works and what it measures:
+docs/LOCALISATION.md.
 """
 
-from companion.localisation.ekf import (
-    EkfConfig,
-    Localiser,
-    RangerEkf,
-    RangerInnovation,
-    RangerStatus,
-    RangerUpdate,
-    beam_dirs_enu,
-    wrap_pi,
-)
+from companion.frames import wrap_pi
+from companion.localisation.ekf import EkfConfig, RangerEkf
 from companion.localisation.rangers import (
+    HORIZONTAL_RANGERS,
     RANGER_DIRS_FRD,
     RANGER_GEOMETRY,
     RANGER_INDEX_BY_ORIENTATION,
     RangerGeometry,
+    beam_dirs_enu,
     ranger_index,
 )
+from companion.localisation.relocaliser import Relocaliser, RelocaliserConfig
+from companion.localisation.types import Localiser, RangerInnovation, RangerStatus, RangerUpdate
 
 __all__ = [
+    "HORIZONTAL_RANGERS",
     "RANGER_DIRS_FRD",
     "RANGER_GEOMETRY",
     "RANGER_INDEX_BY_ORIENTATION",
@@ -34,6 +33,8 @@ __all__ = [
     "RangerInnovation",
     "RangerStatus",
     "RangerUpdate",
+    "Relocaliser",
+    "RelocaliserConfig",
     "beam_dirs_enu",
     "ranger_index",
     "wrap_pi",

@@ -52,31 +52,10 @@ and sigma_b = 0.2 m/s for a rate redrawn every second)::
 with the exact integrated-OU process noise of :func:`_markov_blocks` (correlated position / rate
 noise: over 0.1 s the position variance grows by about sigma_b^2 dt^2, not s^2 dt). The rangers see
 the rates through the cross-covariance. On the ground b = 0 with its N(0, sigma_b^2) prior. A
-relocalisation (below) replaces the pose and its covariance but keeps the rates and their variance (their
-correlation with the replaced pose is dropped): the odometry's drift rate does not change because the
-pose estimate jumped. A white floor ``drift_white_frac`` = 0.3 of the diffusion is added on x, y, yaw
+relocalisation (the relocaliser, after the update) replaces the pose and its covariance but keeps the rates
+and their variance (their correlation with the replaced pose is dropped): the odometry's drift rate does not
+change because the pose estimate jumped. A white floor ``drift_white_frac`` = 0.3 of the diffusion is added on x, y, yaw
 (the exponential correlation is only an approximation of the autopilot's drift).
-
-Measured (benchmarks.bench_ekf, 20 seeds x 300 s, scenario one / two; position RMSE, yaw RMSE, in
-2-sigma, runs above 1 m, max error): random walk (tau = 0) 0.135 / 0.186 m, 3.12 / 4.42 deg, 98.5 / 96.9 %,
-4 / 10 runs, 1.59 / 2.20 m; tau = 0.5 s without the white floor 0.134 / 0.276 m, 2.99 / 4.00 deg,
-95.8 / 92.7 %, 6 / 5 runs, 2.22 / 7.11 m (over-confident between rate changes: a door's edge fed
-the rates, 10 deg/s of yaw rate, and scenario two ran away by 7 m); tau = 0.5 s with the floor 0.3 (default)
-0.139 / 0.169 m, 3.05 / 3.37 deg, 97.7 / 96.2 %, 4 / 7 runs, 2.05 / 1.48 m. tau = 0.5 s (no floor) with
-the soft max-range update widened to ``max_range_sigma_m`` = 1 m: 0.208 / 0.171 m, 3.74 / 3.37 deg,
-94.7 / 92.7 %, 3 / 10 runs, 5.15 / 1.55 m (worse). A reset of the rates whenever one leaves +-3 sigma_b
-changed nothing measurable (the 7 m run had 2 sigma_b). With the default model, each measured worse: floor
-0.5 0.247 / 0.523 m, 3.03 / 10.66 deg, 1 / 7 runs, 4.88 / 9.39 m (one run lost its yaw by 74 deg);
-``range_sigma_m`` = 0.02 m 0.216 / 0.171 m, 4.12 / 3.34 deg, 6 / 6 runs, 5.63 / 2.26 m; the relocaliser's
-window chained with the estimated rates (set k at age tau_k moved by b tau_k) 0.290 / 0.318 m, 3.41 / 8.12
-deg, 6 / 6 runs, 6.67 / 10.22 m (a wrong rate now corrupts the window as well); ``reloc_span_yaw_deg`` up
-to 40 deg 0.156 / 0.167 m, 3.46 / 3.18 deg, 6 / 6 runs, 3.06 / 1.43 m. An earlier session (40 seeds x 300 s, an
-older filter and benchmark, the rates reset at every relocalisation): random walk 0.32 / 0.77 m,
-95.6 / 91.4 %; tau = 0.5 s 0.38 / 0.69 m, 92.3 / 88.3 %; tau = 0.25 s 0.53 / 0.67 m. ``_OdometryEKF``
-holds x, P and runs ``predict`` and ``update`` with the equations and the arithmetic of filterpy's
-``ExtendedKalmanFilter``, which this filter used until its ``kalman`` package was found to load ``scipy.stats``:
-45 MB of resident memory in every companion for two methods (the replacement gave bit-identical results, and a
-test checks it against the information form of the update).
 
 Update (rangers against the map)
 --------------------------------
@@ -125,26 +104,8 @@ Rules for each reading (the ``status`` of its :class:`RangerInnovation`):
   large estimate error): the linearised model has no slope there, so the reading is skipped.
 * ``altitude``: the down ranger sets z (below); ``not_used``: the up ranger (logged only).
 
-Relocaliser and lock-out recovery
----------------------------------
-Root cause of the divergences measured before it: after a stretch of open space (no structure within
-the 4 m range) the estimate is tenths of a metre and several degrees off; the stencil straddles edges
-(``edge``), the gate rejects the true readings or a pillar reading is associated with the wrong face,
-and the filter locks onto a wrong pose. Two remedies (:meth:`RangerEkf.relocalise`):
-
-* while the position sigma exceeds ``reloc_sigma_m`` (or yaw ``reloc_yaw_sigma_deg``), or after a set
-  with ``reloc_bad_readings`` rejected readings, a bounded coarse-to-fine grid search of (x, y, yaw)
-  scores the last ``reloc_window`` ranger sets (chained by odometry) against the map with a robust
-  truncated-quadratic score plus the prior, the odometry yaw's drift rate over the window profiled out
-  in the fine stage; a unique, clearly better hypothesis replaces the estimate;
-* lock-out: ``lockout_sets`` consecutive sets with rejected readings multiply P by ``lockout_inflate``.
-
-The relocaliser replaces the estimate often (about 0.7 times per second of flight in the benchmark);
-most jumps help, a few percent are wrong. Guards against the wrong ones: a large jump (beyond
-``reloc_confirm_mahal`` under P) must be found again by the next search (a look-alike rarely persists),
-and the scan score's residual scale ``reloc_robust_m`` is 0.1 m, not the rangers' 1 cm, so that the
-prior keeps a say (the chained window is itself uncertain by 0.1-0.3 m: 0.2 m/sqrt(s) and 5 deg/sqrt(s)
-of odometry drift over its 1 s).
+After the update the :class:`~companion.localisation.relocaliser.Relocaliser` (scan-window grid search and
+lock-out recovery, ``EkfConfig.reloc``) may replace the pose and its covariance; see its module for why and how.
 
 Altitude
 --------
@@ -156,46 +117,32 @@ not place under the UAV, e.g. at a table's edge) is held off until it persists f
 puts it inside furniture, or z_prior is above the ceiling), h_down means nothing and z restarts from the
 column's highest surface s (floor or furniture top, cast down from just under the ceiling; the floor inside a
 pillar): z = s + r_down cos(roll) cos(pitch). Without that, h_down = 0 made z climb by r_down every reading.
+
+The figures measured with this filter and with the variants tried (drift models, noise floors, relocaliser
+options), each with the command that measures it, are in docs/LOCALISATION.md.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Literal, Protocol, runtime_checkable
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from companion.localisation.rangers import RANGER_DIRS_FRD, RANGER_GEOMETRY
+from companion.frames import wrap_pi
+from companion.localisation.rangers import HORIZONTAL_RANGERS, RANGER_GEOMETRY, beam_dirs_enu
+from companion.localisation.relocaliser import FLAT_KEYS, OdometrySample, Relocaliser, RelocaliserConfig
+from companion.localisation.types import RangerInnovation, RangerUpdate
 
-__all__ = [
-    "EkfConfig",
-    "Localiser",
-    "RangerEkf",
-    "RangerInnovation",
-    "RangerStatus",
-    "RangerUpdate",
-    "beam_dirs_enu",
-    "wrap_pi",
-]
+__all__ = ["EkfConfig", "RangerEkf"]
 
-RangerStatus = Literal[
-    "used", "gated", "edge", "grazing", "max_no_info", "max_soft", "unmodelled", "altitude", "not_used"
-]
-
-_HORIZONTAL = np.array([g.horizontal for g in RANGER_GEOMETRY])
-_H_IDX = np.flatnonzero(_HORIZONTAL)
+_H_IDX = HORIZONTAL_RANGERS
 _UP = next(i for i, g in enumerate(RANGER_GEOMETRY) if g.name == "up")
 _DOWN = next(i for i, g in enumerate(RANGER_GEOMETRY) if g.name == "down")
 _N_STENCIL = 7  # nominal, +-x, +-y, +-yaw
 _GAMMA = math.sqrt(3.0)  # central-difference step in standard deviations (optimal for Gaussians)
 _Q_SCALE = math.sqrt(_GAMMA**2 - 1.0) / (2.0 * _GAMMA**2)
-
-
-def wrap_pi(angle_rad: float) -> float:
-    """Wrap an angle to [-pi, pi), radians."""
-    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)
@@ -214,7 +161,7 @@ class EkfConfig:
         stationary standard deviation is :math:`s_p / \sqrt{2\tau}` (m/s), so that the diffusion
         stays :math:`s_p^2`; 0.5 s (default) matches a rate redrawn every second (0.2 m/s). 0 is
         the white random walk :math:`Q = s_p^2\,dt` with the rate states unused (measured worse in
-        closed loop, see the module docstring).
+        closed loop, docs/LOCALISATION.md).
     drift_white_frac : float
         White-noise floor on x, y, yaw as a fraction of the diffusion (model mismatch of the
         Gauss-Markov approximation), :math:`Q_{white} = f\,s_p^2\,dt`.
@@ -245,52 +192,10 @@ class EkfConfig:
         Largest accepted altitude change from one down reading to the next, m.
     alt_jump_persist : int
         A larger change is accepted once it persists for this many consecutive readings.
-    reloc : bool
-        Enable the scan-window relocaliser (see :meth:`RangerEkf.relocalise`).
-    reloc_window : int
-        Ranger sets in the relocaliser's window (the latest one included), chained by odometry.
-    reloc_sigma_m, reloc_yaw_sigma_deg : float
-        The relocaliser runs while the largest x, y standard deviation or the yaw standard deviation
-        exceeds these, or after a set with ``reloc_bad_readings`` gated / unexplained readings.
-    reloc_every : int
-        Run it at most every this many ranger sets.
-    reloc_bad_readings : int
-        Gated, edge or unmodelled horizontal readings in one set that also trigger a search.
-    reloc_span_sigma : float
-        Half-width of the search box in standard deviations of P (clipped to ``reloc_span_m`` /
-        ``reloc_span_yaw_deg``).
-    reloc_span_m, reloc_span_yaw_deg : tuple of float, length 2
-        Smallest and largest half-width of the search box, m / deg.
-    reloc_robust_m, reloc_cap_m : float
-        Residual scale and truncation of the robust (truncated quadratic) scan score, m. The scale is
-        0.1 m, not the rangers' noise: the window's residuals are dominated by the odometry chaining and
-        are correlated between beams, so a 5 cm scale made the window overrule the prior -- runaway
-        chains of 15-20 deg relocalisations (measured, 40 seeds x 300 s: max error 5.7 m in scenario
-        one, 10.7 m in two with 0.05 m; 2.8 / 3.7 m with 0.1 m).
-    reloc_margin : float
-        The best hypothesis replaces the estimate only if its score is lower than the estimate's by
-        this much (units of chi-square).
-    reloc_cov_scale : float
-        Factor on the relocalised covariance (the window's odometry chaining drifts too).
-    reloc_chain_frac : float
-        Residual variance of set k of the window grows by this fraction of the odometry's drift over its
-        age tau_k, :math:`s^2 + f\,\tau_k (s_p^2 + r^2 s_\psi^2)` (r the reading). Default 0: measured
-        (10 seeds x 150 s) far worse at 1 -- the down-weighted window no longer re-localises decisively.
-    reloc_rate_steps, reloc_rate_sigmas : int, float
-        The fine search profiles out the odometry yaw's drift rate over the window: ``reloc_rate_steps``
-        rates evenly over +-``reloc_rate_sigmas`` :math:`s_\psi` (per second), each with its prior
-        (b / s_psi)^2; 1 (default) = no rate (the window chained by the raw odometry yaw). Measured with
-        3 steps (20 seeds x 300 s): no clear gain within the seed-to-seed spread and 1.5-2x the search cost.
-    reloc_confirm_mahal, reloc_confirm_s, reloc_confirm_tol : float, float, tuple of float
-        Two-search confirmation of large jumps (see :meth:`RangerEkf._confirmed`): a jump longer than
-        ``reloc_confirm_mahal`` (Mahalanobis, under P) is only taken when the next search within
-        ``reloc_confirm_s`` seconds finds it again, to within two fine steps or ``reloc_confirm_tol``
-        (m, deg). Measured (10 seeds x 150 s, both scenarios): jumps longer than 0.3 m that made the error
-        worse by more than 0.2 m fell from 71 to 28 (those making it better: from 188 to 150).
-    lockout_sets, lockout_inflate, lockout_max_sigma_m : int, float, float
-        Lock-out recovery: after ``lockout_sets`` consecutive sets with ``reloc_bad_readings`` rejected
-        readings, P (x, y, yaw) is multiplied by ``lockout_inflate`` (while the position standard
-        deviation is below ``lockout_max_sigma_m``), which widens the gate and the relocaliser's box.
+    reloc : RelocaliserConfig
+        The scan-window relocaliser and the lock-out recovery (:mod:`companion.localisation.relocaliser`).
+        The flat names of its fields (``reloc``, ``reloc_window``, ``lockout_sets``, ...), as this
+        configuration had them before the relocaliser got its own, are read by :meth:`from_flat`.
     """
 
     drift_sigma_m_per_sqrt_s: float = 0.2
@@ -312,158 +217,27 @@ class EkfConfig:
     second_order: bool = True
     alt_jump_m: float = 0.3
     alt_jump_persist: int = 5
-    reloc: bool = True
-    reloc_window: int = 10
-    reloc_sigma_m: float = 0.2
-    reloc_yaw_sigma_deg: float = 6.0
-    reloc_every: int = 2
-    reloc_bad_readings: int = 2
-    reloc_span_sigma: float = 3.0
-    reloc_span_m: tuple[float, float] = (0.1, 1.2)
-    reloc_span_yaw_deg: tuple[float, float] = (3.0, 25.0)
-    reloc_robust_m: float = 0.1
-    reloc_cap_m: float = 0.25
-    reloc_margin: float = 9.0
-    reloc_cov_scale: float = 1.0
-    reloc_chain_frac: float = 0.0
-    reloc_rate_steps: int = 1
-    reloc_confirm_mahal: float = 2.0
-    reloc_confirm_s: float = 0.5
-    reloc_confirm_tol: tuple[float, float] = (0.1, 2.0)
-    reloc_rate_sigmas: float = 1.0
-    lockout_sets: int = 3
-    lockout_inflate: float = 4.0
-    lockout_max_sigma_m: float = 1.0
+    reloc: RelocaliserConfig = field(default_factory=RelocaliserConfig)
 
+    @classmethod
+    def from_flat(cls, **values: object) -> EkfConfig:
+        """An EkfConfig from flat field names: the filter's own, and the relocaliser's as ``reloc`` (enabled),
+        ``reloc_<field>`` and ``lockout_<field>`` (:data:`~companion.localisation.relocaliser.FLAT_KEYS`).
 
-@dataclass(frozen=True, slots=True)
-class RangerInnovation:
-    """One ranger reading in one update, for the flight log.
+        Raises
+        ------
+        TypeError
+            For a name that is neither.
+        """
+        reloc = {FLAT_KEYS[k]: v for k, v in values.items() if k in FLAT_KEYS}
+        own = {k: v for k, v in values.items() if k not in FLAT_KEYS}
+        return cls(**own, reloc=RelocaliserConfig(**reloc))  # type: ignore[arg-type]
 
-    Attributes
-    ----------
-    name : str
-        Ranger name (see :data:`~companion.localisation.rangers.RANGER_GEOMETRY`).
-    measured_m, predicted_m : float
-        Reading and map prediction at the prior estimate, m.
-    innovation_m : float
-        measured - predicted (for ``max_soft``: max_range - predicted), m.
-    s_m2 : float
-        Innovation variance H P H^T + R, m^2 (nan where no Jacobian was formed).
-    mahalanobis2 : float
-        innovation^2 / S (nan where not formed).
-    status : RangerStatus
-        What the filter did with the reading (see the module docstring).
-    """
-
-    name: str
-    measured_m: float
-    predicted_m: float
-    innovation_m: float
-    s_m2: float
-    mahalanobis2: float
-    status: RangerStatus
-
-    @property
-    def gated(self) -> bool:
-        """True when the Mahalanobis gate rejected the reading."""
-        return self.status == "gated"
-
-    @property
-    def used(self) -> bool:
-        """True when the reading changed the x, y, yaw estimate."""
-        return self.status in ("used", "max_soft")
-
-
-@dataclass(frozen=True, slots=True)
-class RangerUpdate:
-    """The outcome of one :meth:`RangerEkf.update_rangers` call, for the flight log.
-
-    Attributes
-    ----------
-    t_s : float
-        Time of the readings, s.
-    innovations : tuple of RangerInnovation, length 6
-        In the order of the ranger table.
-    state : ndarray, shape (3,)
-        Posterior (x_m, y_m, yaw_rad), ENU.
-    z_m : float
-        Altitude after the update, m.
-    covariance : ndarray, shape (3, 3)
-        Posterior covariance of (x, y, yaw), m^2 / m rad / rad^2.
-    relocalised : bool
-        True when the scan-window relocaliser replaced the estimate in this update.
-    """
-
-    t_s: float
-    innovations: tuple[RangerInnovation, ...]
-    state: np.ndarray
-    z_m: float
-    covariance: np.ndarray
-    relocalised: bool = False
-
-    @property
-    def pose(self) -> tuple[float, float, float, float]:
-        """Posterior (x_m, y_m, z_m, yaw_rad), world ENU."""
-        return float(self.state[0]), float(self.state[1]), self.z_m, float(self.state[2])
-
-
-@runtime_checkable
-class Localiser(Protocol):
-    """What the mission loop needs from a localiser (world frame ENU, metres, radians)."""
-
-    def predict_odometry(self, t_s: float, odom_n_m: float, odom_e_m: float, odom_yaw_rad: float,
-                         in_air: bool, odom_d_m: float | None = None) -> None:
-        """Feed one odometry sample (LOCAL_POSITION_NED x, y[, z] and ATTITUDE yaw, local NED)."""
-        ...
-
-    def update_rangers(self, t_s: float, ranges_m: np.ndarray, roll_rad: float, pitch_rad: float) -> RangerUpdate:
-        """Fuse the six ranger readings (shape (6,), order of the ranger table) taken at ``t_s``."""
-        ...
-
-    @property
-    def pose(self) -> tuple[float, float, float, float]:
-        """(x_m, y_m, z_m, yaw_rad) in the world frame."""
-        ...
-
-    @property
-    def covariance(self) -> np.ndarray:
-        """Covariance of (x, y, yaw), shape (3, 3)."""
-        ...
-
-
-def beam_dirs_enu(roll_rad: float, pitch_rad: float, yaw_enu_rad: np.ndarray | float) -> np.ndarray:
-    r"""World (ENU) beam directions of the six rangers for one attitude and one or more yaws.
-
-    The body FRD direction d is rotated by :math:`R_y(\theta) R_x(\phi)` (ZYX Euler, as PX4) into
-    a yaw-free NED frame, then by the NED yaw :math:`\psi_{ned} = \pi/2 - \psi` and converted to
-    ENU, which with :math:`c = \cos\psi, s = \sin\psi` (ENU yaw) reads::
-
-        x_enu = c d1_x + s d1_y,   y_enu = s d1_x - c d1_y,   z_enu = -d1_z
-
-    Parameters
-    ----------
-    roll_rad, pitch_rad : float
-        Body attitude (ATTITUDE.roll, ATTITUDE.pitch), radians.
-    yaw_enu_rad : float or array_like, shape (K,)
-        World yaw(s), ENU, radians.
-
-    Returns
-    -------
-    ndarray, shape (K, 6, 3)
-        Unit directions, ENU, in the order of the ranger table.
-    """
-    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
-    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
-    m = np.array([[cp, sp * sr, sp * cr], [0.0, cr, -sr], [-sp, cp * sr, cp * cr]])
-    d1 = RANGER_DIRS_FRD @ m.T  # (6, 3), yaw-free NED
-    yaw = np.atleast_1d(np.asarray(yaw_enu_rad, dtype=float))
-    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    out = np.empty((yaw.size, 6, 3))
-    out[:, :, 0] = c * d1[None, :, 0] + s * d1[None, :, 1]
-    out[:, :, 1] = s * d1[None, :, 0] - c * d1[None, :, 1]
-    out[:, :, 2] = -d1[None, :, 2]
-    return out
+    def flat(self) -> dict[str, object]:
+        """Every field by its flat name (the inverse of :meth:`from_flat`)."""
+        out: dict[str, object] = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "reloc"}
+        out.update((k, getattr(self.reloc, name)) for k, name in FLAT_KEYS.items())
+        return out
 
 
 class _OdometryEKF:
@@ -473,6 +247,10 @@ class _OdometryEKF:
     set before each :meth:`predict`. ``u`` = (f_m, r_m, dpsi_ned_rad, g_xy_s, g_yaw_s, phi_xy, phi_yaw):
     body-frame increment, odometry yaw increment, and the Gauss-Markov transition of the drift rates (see
     :func:`_markov_blocks`).
+
+    ``predict`` and ``update`` are the equations and the arithmetic of filterpy's ``ExtendedKalmanFilter``,
+    written here because filterpy's ``kalman`` package loads ``scipy.stats``: 45 MB of resident memory in every
+    companion for two methods.
     """
 
     def __init__(self) -> None:
@@ -559,7 +337,8 @@ def _markov_blocks(dt_s: float, diff2: float, tau_s: float) -> tuple[float, floa
 class RangerEkf:
     """EKF on (x, y, yaw) fusing odometry increments with ranger hits against the known map.
 
-    Implements :class:`Localiser`. See the module docstring for the equations and rules.
+    Implements :class:`~companion.localisation.types.Localiser`. See the module docstring for the equations and
+    rules; the relocaliser (:attr:`relocaliser`) runs after every ranger update when ``config.reloc.enabled``.
 
     Parameters
     ----------
@@ -580,6 +359,8 @@ class RangerEkf:
         The latest ranger update (innovations and covariance), for the flight log.
     n_range_updates : int
         Horizontal ranger readings linearised so far (each with its 7-ray stencil).
+    relocaliser : Relocaliser
+        The scan-window relocaliser and lock-out recovery of this filter (its window, triggers and counts).
     """
 
     def __init__(self, known_map: object, start_xy_m: Sequence[float], start_yaw_rad: float,
@@ -590,8 +371,9 @@ class RangerEkf:
         self._ekf = _OdometryEKF()
         self.last_update: RangerUpdate | None = None
         self.n_range_updates = 0
-        self.n_relocalised = 0
-        self.n_reloc_searches = 0
+        cfg = self.config
+        self.relocaliser = Relocaliser(cfg.reloc, self._raycast, cfg.max_range_m, cfg.drift_sigma_m_per_sqrt_s,
+                                       cfg.drift_yaw_sigma_deg_per_sqrt_s)
         self.reset(start_xy_m, start_yaw_rad, start_z_m)
 
     # ---------------------------------------------------------------------------------- state
@@ -619,11 +401,8 @@ class RangerEkf:
         self._z_m = float(z_m)
         self._z_init = False
         self._alt_jumps = 0
-        self._odom: tuple[float, float, float, float, float | None] | None = None
-        self._window: list[tuple[float, float, float, float, float, float, np.ndarray]] = []
-        self._sets_since_reloc = 0
-        self._bad_run = 0
-        self._candidate: tuple[np.ndarray, tuple[float, float, float, float, float | None]] | None = None
+        self._odom: OdometrySample | None = None
+        self.relocaliser.reset()
 
     @property
     def pose(self) -> tuple[float, float, float, float]:
@@ -832,251 +611,27 @@ class RangerEkf:
         innovations[_UP] = RangerInnovation("up", float(z[_UP]), up_pred, float(z[_UP]) - up_pred,
                                             math.nan, math.nan, "not_used")
         innovations[_DOWN] = self._altitude(float(z[_DOWN]), float(rays[1]), roll_rad, pitch_rad)
-        relocalised = self._maybe_relocalise(z, roll_rad, pitch_rad, innovations) if cfg.reloc else False
+        relocalised = self.relocaliser.after_update(ekf.x, ekf.P, self._odom, self._z_m, z, roll_rad, pitch_rad,
+                                                    innovations) if cfg.reloc.enabled else False
         rec = RangerUpdate(float(t_s), tuple(innovations), ekf.x[:3, 0].copy(), self._z_m,  # type: ignore[arg-type]
                            ekf.P[:3, :3].copy(), relocalised)
         self.last_update = rec
         return rec
 
-    # ---------------------------------------------------------------------------------- relocaliser
-    def _maybe_relocalise(self, z: np.ndarray, roll_rad: float, pitch_rad: float,
-                          innovations: Sequence[RangerInnovation | None]) -> bool:
-        """Push the set into the scan window and run :meth:`relocalise` when the trigger holds."""
-        cfg = self.config
-        o = self._odom
-        t, n, e, yo = (0.0, 0.0, 0.0, 0.0) if o is None else (o[0], o[1], o[2], o[3])
-        self._window.append((t, n, e, yo, float(roll_rad), float(pitch_rad), z[_H_IDX].astype(float)))
-        del self._window[:-cfg.reloc_window]
-        self._sets_since_reloc += 1
-        bad = sum(1 for i in _H_IDX if innovations[i] is not None
-                  and innovations[i].status in ("gated", "edge", "unmodelled"))  # type: ignore[union-attr]
-        lost = bad >= cfg.reloc_bad_readings
-        # lock-out: the gate keeps rejecting what the map explains at another pose -> widen P
-        self._bad_run = self._bad_run + 1 if lost else 0
-        p = self._ekf.P[:3, :3]
-        if self._bad_run >= cfg.lockout_sets and p[0, 0] + p[1, 1] < 2.0 * cfg.lockout_max_sigma_m**2:
-            self._ekf.P[:3, :3] *= cfg.lockout_inflate
-            self._bad_run = 0
-        p = self._ekf.P[:3, :3]
-        sd_pos = math.sqrt(float(np.linalg.eigvalsh(p[:2, :2])[-1]))
-        if not (lost or sd_pos > cfg.reloc_sigma_m or p[2, 2] > math.radians(cfg.reloc_yaw_sigma_deg) ** 2):
-            return False
-        if self._sets_since_reloc < cfg.reloc_every or len(self._window) < min(2, cfg.reloc_window):
-            return False
-        self._sets_since_reloc = 0
-        return self.relocalise(wide=lost)
-
     def relocalise(self, wide: bool = False) -> bool:
-        r"""Bounded grid search of the pose against the scan window; replace the estimate if clearly better.
+        """Run the relocaliser's search now (:meth:`Relocaliser.relocalise`); True when the estimate was replaced."""
+        return self.relocaliser.relocalise(self._ekf.x, self._ekf.P, self._odom, self._z_m, wide=wide)
 
-        The window holds the latest ``reloc_window`` ranger sets with the odometry sample at each; the
-        set k's pose under a hypothesis :math:`h = (x, y, \psi)` for *now* is chained by the odometry's
-        body-frame increment from set k to now (f_k, r_k, :math:`\Delta\psi_{o,k}`, as in the predict)::
+    @property
+    def n_relocalised(self) -> int:
+        """Estimates the relocaliser replaced so far."""
+        return self.relocaliser.n_relocalised
 
-            psi_k = psi + dpsi_o,k,   p_k = (x, y) + R(psi) (f_k, -r_k)
+    @property
+    def n_reloc_searches(self) -> int:
+        """Relocaliser searches run so far."""
+        return self.relocaliser.n_searches
 
-        Every horizontal beam of every set is ray cast from every hypothesis (one batch) and scored with a
-        truncated quadratic (robust to a peer or clutter in a beam), plus the prior::
-
-            e     = z - h(p_k, psi_k)               (max-range reading vs a predicted wall: max - h;
-                                                     a return where nothing is predicted: the cap c)
-            J(h)  = sum min(e^2 / v_k, c^2 / s^2)  +  (h - x)^T P^-1 (h - x),   v_k = s^2 (+ chain drift, see
-                                                                      ``reloc_chain_frac``)
-
-        The search is coarse to fine: a 5 x 5 x 5 grid over +-``reloc_span_sigma`` standard deviations
-        (clipped to ``reloc_span_m`` / ``reloc_span_yaw_deg``; ``wide``: 7 x 7 x 7 and at least 0.4 m /
-        8 deg, for a filter locked out by its own gate), then a 3 x 3 x 3 grid of half the step around the
-        best. The best must be unique (every coarse hypothesis more than 1.5 steps from it scores worse by
-        ``reloc_margin``: no jump to a look-alike place), and if :math:`J(x) - J(h^*) >` ``reloc_margin``
-        the estimate becomes :math:`h^*` and P the spread
-        of the fine grid's weights :math:`w \propto \exp(-J / 2)` plus the fine step squared per axis
-        (the drift-rate states are kept, their cross-covariance with the pose zeroed).
-
-        Drift rate in the window: the odometry yaw drifts at a rate b (NED, rad/s; the harness holds it
-        for a second, 5 deg/s standard deviation), so the chained yaw of a set of age tau_k is off by
-        b tau_k -- about 4 deg for the oldest set at 1 sigma, 0.3 m at 4 m. The fine stage scores every
-        fine hypothesis with ``reloc_rate_steps`` rates and keeps the best (profile over the nuisance b)::
-
-            psi_k = psi - dpsi_o,k - b tau_k,   J'(h) = min_b [ J(h; b) + (b / s_psi)^2 ]
-
-        and the estimate's own score is profiled alike, so that the extra freedom does not favour a jump.
-
-        Parameters
-        ----------
-        wide : bool
-            Search at least +-0.4 m and +-8 deg.
-
-        Returns
-        -------
-        bool
-            True when the estimate was replaced.
-        """
-        cfg = self.config
-        ekf = self._ekf
-        if not self._window:
-            return False
-        self.n_reloc_searches += 1
-        x0 = ekf.x[:3, 0].copy()
-        p = ekf.P[:3, :3].copy()
-        p_inv = np.linalg.inv(p + np.diag([1e-6, 1e-6, 1e-8]))
-        sd = np.sqrt(np.diag(p))
-        lo_m, hi_m = cfg.reloc_span_m
-        lo_y, hi_y = (math.radians(a) for a in cfg.reloc_span_yaw_deg)
-        if wide:
-            lo_m, lo_y = max(lo_m, 0.4), max(lo_y, math.radians(8.0))
-        span = np.array([np.clip(cfg.reloc_span_sigma * sd[0], lo_m, hi_m),
-                         np.clip(cfg.reloc_span_sigma * sd[1], lo_m, hi_m),
-                         np.clip(cfg.reloc_span_sigma * sd[2], lo_y, hi_y)])
-        n_c = 7 if wide else 5
-        g = np.linspace(-1.0, 1.0, n_c)
-        offs = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3) * span
-        cost = self._scan_cost(x0 + offs, x0, p_inv)
-        c0 = float(cost[len(offs) // 2])  # the centre of the odd grid: the estimate itself
-        kb = int(np.argmin(cost))
-        best = offs[kb]
-        coarse_step = 2.0 * span / (n_c - 1)
-        # unique: every coarse hypothesis more than 1.5 steps away from the best scores clearly worse
-        far = np.max(np.abs(offs - best) / coarse_step, axis=1) > 1.5
-        if far.any() and float(cost[far].min()) - float(cost[kb]) <= cfg.reloc_margin:
-            return False
-        step = coarse_step / 2.0
-        g3 = np.linspace(-1.0, 1.0, 3)
-        fine = best + np.stack(np.meshgrid(g3, g3, g3, indexing="ij"), axis=-1).reshape(-1, 3) * step
-        rates = self._rate_grid()
-        if rates.size > 1:
-            # the window's yaw-drift rate as a fourth, nuisance dimension (profiled out): fine x rates
-            nf = len(fine)
-            cost_f = self._scan_cost(np.repeat(x0 + fine, rates.size, axis=0), x0, p_inv,
-                                     np.tile(rates, nf)).reshape(nf, rates.size).min(axis=1)
-            c0 = min(c0, float(self._scan_cost(np.repeat(x0[None, :], rates.size, axis=0), x0, p_inv,
-                                               rates).min()))
-        else:
-            cost_f = self._scan_cost(x0 + fine, x0, p_inv)
-        k = int(np.argmin(cost_f))
-        if c0 - float(cost_f[k]) <= cfg.reloc_margin:
-            return False
-        if not self._confirmed(x0 + fine[k], fine[k], p_inv, step):
-            return False
-        w = np.exp(-0.5 * (cost_f - cost_f[k]))
-        w /= w.sum()
-        mean = w @ fine
-        d = fine - mean
-        cov = cfg.reloc_cov_scale * ((d * w[:, None]).T @ d + np.diag(step**2))
-        ekf.x[:3, 0] = x0 + fine[k]
-        ekf.x[2, 0] = wrap_pi(float(ekf.x[2, 0]))
-        ekf.P[:3, :3] = cov
-        ekf.P[:3, 3:] = 0.0  # the rates are kept, their correlation with the replaced pose is not
-        ekf.P[3:, :3] = 0.0
-        self.n_relocalised += 1
-        return True
-
-    def _confirmed(self, new: np.ndarray, jump: np.ndarray, p_inv: np.ndarray, step: np.ndarray) -> bool:
-        r"""Two-search confirmation of a large jump (a look-alike or a window chain error rarely persists).
-
-        A jump with Mahalanobis length :math:`\sqrt{\delta^T P^{-1} \delta}` up to ``reloc_confirm_mahal``
-        is taken at once. A longer one is held as a candidate (pose and odometry sample); it is taken
-        when the next search, within ``reloc_confirm_s``, finds its best within two fine steps (at least
-        ``reloc_confirm_tol``) of the candidate carried forward by the odometry increment since then
-        (the predict's motion model)::
-
-            psi_c' = psi_c - dpsi_o,   p_c' = p_c + R(psi_c - dpsi_o / 2) (f, -r)
-
-        Parameters
-        ----------
-        new : ndarray, shape (3,)
-            The search's best pose (x_m, y_m, yaw_rad).
-        jump : ndarray, shape (3,)
-            new - estimate.
-        p_inv : ndarray, shape (3, 3)
-            Inverse prior covariance.
-        step : ndarray, shape (3,)
-            Fine grid step (m, m, rad).
-
-        Returns
-        -------
-        bool
-            True when the jump may be taken now.
-        """
-        cfg = self.config
-        o = self._odom
-        if float(jump @ p_inv @ jump) <= cfg.reloc_confirm_mahal**2 or o is None:
-            self._candidate = None
-            return True
-        cand, self._candidate = self._candidate, (new.copy(), o)
-        if cand is None or o[0] - cand[1][0] > cfg.reloc_confirm_s:
-            return False
-        (cx, cy, cpsi), (_, n0, e0, y0, _) = cand[0], cand[1]
-        dn, de = o[1] - n0, o[2] - e0
-        dpsi = wrap_pi(o[3] - y0)
-        ym = y0 + 0.5 * dpsi
-        f, r = math.cos(ym) * dn + math.sin(ym) * de, -math.sin(ym) * dn + math.cos(ym) * de
-        pm = cpsi - 0.5 * dpsi
-        carried = np.array([cx + f * math.cos(pm) + r * math.sin(pm), cy + f * math.sin(pm) - r * math.cos(pm),
-                            cpsi - dpsi])
-        d = new - carried
-        d[2] = wrap_pi(float(d[2]))
-        tol_m, tol_yaw = cfg.reloc_confirm_tol
-        if (math.hypot(d[0], d[1]) <= max(2.0 * float(max(step[0], step[1])), tol_m)
-                and abs(d[2]) <= max(2.0 * float(step[2]), math.radians(tol_yaw))):
-            self._candidate = None
-            return True
-        return False
-
-    def _rate_grid(self) -> np.ndarray:
-        """Yaw-drift rates tried in the fine search, rad/s (NED, the odometry yaw's error rate), shape (R,)."""
-        cfg = self.config
-        n = cfg.reloc_rate_steps
-        if n <= 1:
-            return np.zeros(1)
-        return np.linspace(-1.0, 1.0, n) * cfg.reloc_rate_sigmas * math.radians(cfg.drift_yaw_sigma_deg_per_sqrt_s)
-
-    def _scan_cost(self, hyps: np.ndarray, x0: np.ndarray, p_inv: np.ndarray,
-                   rates: np.ndarray | None = None) -> np.ndarray:
-        """Robust scan score J(h) of :meth:`relocalise` for hypotheses (H, 3); returns (H,).
-
-        ``rates`` (H,), rad/s: the odometry yaw's drift rate b over the window per hypothesis (set k at age
-        tau_k then has psi_k = psi - dpsi_o,k - b tau_k), with its prior (b / sigma_b)^2 added.
-        """
-        cfg = self.config
-        win = self._window
-        t_now, n_now, e_now, yo_now = win[-1][0], win[-1][1], win[-1][2], win[-1][3]
-        c, s = math.cos(yo_now), math.sin(yo_now)
-        nh, nw, nb = len(hyps), len(win), _H_IDX.size
-        origins = np.empty((nh, nw, nb, 3))
-        dirs = np.empty((nh, nw, nb, 3))
-        ch, sh = np.cos(hyps[:, 2]), np.sin(hyps[:, 2])
-        for k, (t_k, n, e, yo, roll, pitch, _) in enumerate(win):
-            dn, de = n - n_now, e - e_now
-            f, r = c * dn + s * de, -s * dn + c * de  # odometry body frame of *now*
-            dpsi = wrap_pi(yo - yo_now)  # NED, clockwise
-            origins[:, k, :, 0] = (hyps[:, 0] + f * ch + r * sh)[:, None]
-            origins[:, k, :, 1] = (hyps[:, 1] + f * sh - r * ch)[:, None]
-            yaw_k = hyps[:, 2] - dpsi if rates is None else hyps[:, 2] - dpsi - rates * (t_now - t_k)
-            dirs[:, k] = beam_dirs_enu(roll, pitch, yaw_k)[:, _H_IDX]
-        origins[..., 2] = self._z_m
-        max_r = cfg.max_range_m
-        pred = self._raycast(origins.reshape(-1, 3), dirs.reshape(-1, 3), max_r).reshape(nh, nw, nb)
-        meas = np.stack([w[6] for w in win])[None, :, :]
-        m_max = meas >= max_r - 1e-6
-        p_max = pred >= max_r - 1e-6
-        cap = cfg.reloc_cap_m
-        err = np.where(m_max, max_r - pred, meas - pred)
-        err = np.where(m_max & p_max, 0.0, np.where(~m_max & p_max, cap, err))
-        err = np.where(np.isfinite(meas), err, 0.0)
-        # residual variance of set k: the ranger scale plus the odometry chain's drift over its age tau_k
-        age = np.array([max(t_now - w[0], 0.0) for w in win])[None, :, None]
-        lever = np.where(np.isfinite(meas), np.minimum(meas, max_r), 0.0)
-        sp2 = cfg.drift_sigma_m_per_sqrt_s**2
-        syaw2 = math.radians(cfg.drift_yaw_sigma_deg_per_sqrt_s) ** 2
-        var = cfg.reloc_robust_m**2 + cfg.reloc_chain_frac * age * (sp2 + lever * lever * syaw2)
-        kappa2 = (cap / cfg.reloc_robust_m) ** 2
-        scan = np.minimum(err * err / var, kappa2).sum(axis=(1, 2))
-        d = hyps - x0
-        d[:, 2] = (d[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
-        prior = np.einsum("ni,ij,nj->n", d, p_inv, d)
-        if rates is not None:
-            prior = prior + (rates / math.radians(cfg.drift_yaw_sigma_deg_per_sqrt_s)) ** 2
-        return scan + prior
 
     def _stencil_sqrt(self, p: np.ndarray) -> np.ndarray:
         """Lower Cholesky factor of P, floored at the minimum steps (so the stencil never collapses)."""

@@ -1,24 +1,28 @@
-"""Geometry of the six single-beam laser rangers, as data.
+"""Geometry of the six single-beam laser rangers: the table, as data, and the beams in the world frame.
 
 The table matches what the autopilot reports in DISTANCE_SENSOR: one message per ranger with its
 own ``id`` and its ``orientation`` (MAV_SENSOR_ORIENTATION: 0 forward, 4 back (yaw 180), 6 left
 (yaw 270), 2 right (yaw 90), 24 up (pitch 90), 25 down (pitch 270)). The beam direction is a unit
 vector in the body FRD frame (x forward, y right, z down). The companion keeps its own table (it
 never imports the simulator); the order of :data:`RANGER_GEOMETRY` is the order of the ``(6,)``
-range arrays handed to :meth:`companion.localisation.RangerEkf.update_rangers`.
+range arrays handed to :meth:`companion.localisation.RangerEkf.update_rangers`. :func:`beam_dirs_enu`
+turns the body directions into world (ENU) beams for an attitude and a yaw.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 __all__ = [
+    "HORIZONTAL_RANGERS",
     "RANGER_DIRS_FRD",
     "RANGER_GEOMETRY",
     "RANGER_INDEX_BY_ORIENTATION",
     "RangerGeometry",
+    "beam_dirs_enu",
     "ranger_index",
 ]
 
@@ -64,6 +68,10 @@ RANGER_DIRS_FRD.setflags(write=False)
 #: MAV_SENSOR_ORIENTATION -> index into the (6,) range array.
 RANGER_INDEX_BY_ORIENTATION: dict[int, int] = {g.orientation: i for i, g in enumerate(RANGER_GEOMETRY)}
 
+#: Indices of the four horizontal rangers in :data:`RANGER_GEOMETRY`, shape (4,).
+HORIZONTAL_RANGERS: np.ndarray = np.flatnonzero([g.horizontal for g in RANGER_GEOMETRY])
+HORIZONTAL_RANGERS.setflags(write=False)
+
 
 def ranger_index(name: str) -> int:
     """Index of the ranger called ``name`` in :data:`RANGER_GEOMETRY`."""
@@ -71,3 +79,37 @@ def ranger_index(name: str) -> int:
         if g.name == name:
             return i
     raise KeyError(f"no ranger named {name!r}")
+
+
+def beam_dirs_enu(roll_rad: float, pitch_rad: float, yaw_enu_rad: np.ndarray | float) -> np.ndarray:
+    r"""World (ENU) beam directions of the six rangers for one attitude and one or more yaws.
+
+    The body FRD direction d is rotated by :math:`R_y(\theta) R_x(\phi)` (ZYX Euler, as PX4) into
+    a yaw-free NED frame, then by the NED yaw :math:`\psi_{ned} = \pi/2 - \psi` and converted to
+    ENU, which with :math:`c = \cos\psi, s = \sin\psi` (ENU yaw) reads::
+
+        x_enu = c d1_x + s d1_y,   y_enu = s d1_x - c d1_y,   z_enu = -d1_z
+
+    Parameters
+    ----------
+    roll_rad, pitch_rad : float
+        Body attitude (ATTITUDE.roll, ATTITUDE.pitch), radians.
+    yaw_enu_rad : float or array_like, shape (K,)
+        World yaw(s), ENU, radians.
+
+    Returns
+    -------
+    ndarray, shape (K, 6, 3)
+        Unit directions, ENU, in the order of the ranger table.
+    """
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    m = np.array([[cp, sp * sr, sp * cr], [0.0, cr, -sr], [-sp, cp * sr, cp * cr]])
+    d1 = RANGER_DIRS_FRD @ m.T  # (6, 3), yaw-free NED
+    yaw = np.atleast_1d(np.asarray(yaw_enu_rad, dtype=float))
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    out = np.empty((yaw.size, 6, 3))
+    out[:, :, 0] = c * d1[None, :, 0] + s * d1[None, :, 1]
+    out[:, :, 1] = s * d1[None, :, 0] - c * d1[None, :, 1]
+    out[:, :, 2] = -d1[None, :, 2]
+    return out

@@ -10,28 +10,12 @@ import pytest
 from companion.localisation import (
     RANGER_GEOMETRY,
     RANGER_INDEX_BY_ORIENTATION,
-    EkfConfig,
     Localiser,
-    RangerEkf,
     beam_dirs_enu,
     ranger_index,
-    wrap_pi,
 )
 from companion.world import KnownMap
-
-MAX_R = 4.0
-
-
-def truth_ranges(km: KnownMap, x: float, y: float, z: float, yaw: float, roll: float = 0.0,
-                 pitch: float = 0.0) -> np.ndarray:
-    """Noise-free six ranges at a true pose (what the harness's rangers read, without peers)."""
-    dirs = beam_dirs_enu(roll, pitch, yaw)[0]
-    return km.raycast_batch(np.repeat([[x, y, z]], 6, axis=0), dirs, MAX_R)
-
-
-def make_ekf(km: KnownMap, xy: tuple[float, float], yaw: float, z: float = 1.3, **cfg: float) -> RangerEkf:
-    ekf = RangerEkf(km, xy, yaw, z, EkfConfig(**cfg))
-    return ekf
+from tests.localisation.conftest import MAX_R, make_ekf, truth_ranges
 
 
 def test_ranger_table_matches_mavlink_orientations() -> None:
@@ -236,123 +220,6 @@ def test_drift_rate_state_observed_through_rangers(map_one: KnownMap) -> None:
     x, y, _, _ = ekf.pose
     assert math.hypot(x - tx, y - ty) < 0.02
     assert ekf.covariance.shape == (3, 3) and ekf.full_covariance.shape == (6, 6)
-
-
-def _hover(ekf: RangerEkf, km: KnownMap, truth: tuple[float, float, float, float], seconds: float,
-           rng: np.random.Generator | None, spin_deg_s: float = 30.0, yaw_drift_rad_s: float = 0.0) -> int:
-    """Hover spinning at a true position (as the benchmark flies): odometry at 30 Hz (exact increments but for
-    a NED yaw drifting at ``yaw_drift_rad_s``), rangers at 10 Hz (noisy with ``rng``, exact without); returns the
-    number of relocalisations."""
-    tx, ty, tz, yaw0 = truth
-    n = 0
-    for k in range(round(seconds * 30)):
-        t = k / 30.0
-        tyaw = yaw0 + math.radians(spin_deg_s) * t
-        ekf.predict_odometry(t, 0.0, 0.0, math.pi / 2 - tyaw + yaw_drift_rad_s * t, True)
-        if k % 3 == 0:
-            ranges = truth_ranges(km, tx, ty, tz, tyaw)
-            if rng is not None:
-                ranges[:4] = np.where(ranges[:4] < MAX_R, ranges[:4] + rng.normal(0.0, 0.01, 4), MAX_R)
-            n += ekf.update_rangers(t, ranges, 0.0, 0.0).relocalised
-    return n
-
-
-def test_lockout_recovery_from_a_wrong_confident_start(map_one: KnownMap) -> None:
-    # near the south-west corner, oblique to both walls; the filter starts 0.78 m and 6 deg off with a
-    # wrongly small covariance (sigma 5 cm, 1 deg): the gate rejects the true readings (lock-out) until
-    # the covariance is widened and the scan-window search re-localises
-    truth = (-4.6, -1.4, 1.3, math.radians(30.0))
-    ekf = make_ekf(map_one, (truth[0] + 0.55, truth[1] + 0.55), truth[3] + math.radians(6.0),
-                   initial_sigma_m=0.05, initial_yaw_sigma_deg=1.0)
-    ekf._z_init = True
-    _hover(ekf, map_one, truth, 10.0, np.random.default_rng(3))
-    x, y, _, yaw = ekf.pose
-    assert math.hypot(x - truth[0], y - truth[1]) < 0.1
-    assert abs(math.degrees(wrap_pi(yaw - truth[3] - math.radians(30.0) * (299 / 30.0)))) < 3.0
-    e = np.array([x - truth[0], y - truth[1]])
-    assert e @ np.linalg.solve(ekf.covariance[:2, :2], e) < 9.0  # and the covariance covers the error
-
-
-def test_relocaliser_refuses_an_ambiguous_jump(map_one: KnownMap) -> None:
-    # in the open (only max-range readings): nothing to match, the search must never move the estimate
-    truth = (0.0, 3.8, 1.3, math.radians(90.0))
-    ekf = make_ekf(map_one, (0.3, 3.8), truth[3], initial_sigma_m=0.5)
-    ekf._z_init = True
-    ekf._window = []
-    for k in range(12):
-        ranges = np.full(6, MAX_R)
-        ranges[5] = 1.3
-        ekf.update_rangers(0.1 * k, ranges, 0.0, 0.0)
-    assert not ekf.relocalise(wide=True)
-
-
-def test_relocaliser_window_profiles_the_odometry_yaw_drift_rate(map_one: KnownMap) -> None:
-    # hovering and spinning near the south-west corner while the odometry yaw drifts at a constant 6 deg/s
-    # (NED): the window chained by that odometry fits the truth only with the drift rate as a nuisance
-    truth = (-4.6, -1.4, 1.3, math.radians(30.0))
-    b = math.radians(6.0)
-    ekf = make_ekf(map_one, truth[:2], truth[3], initial_sigma_m=0.05, initial_yaw_sigma_deg=1.0, reloc=True,
-                   reloc_sigma_m=10.0, reloc_yaw_sigma_deg=90.0, reloc_bad_readings=99,  # no trigger: window only
-                   reloc_rate_steps=3)
-    ekf._z_init = True
-    _hover(ekf, map_one, truth, 31 / 30, None, yaw_drift_rad_s=b)  # 31 odometry samples, 11 ranger sets
-    assert len(ekf._window) == ekf.config.reloc_window
-    x_true = np.array([[truth[0], truth[1], wrap_pi(truth[3] + math.radians(30.0))]])
-    p_inv = np.eye(3)
-    c_true, c_zero, c_wrong = (float(ekf._scan_cost(x_true, x_true[0], p_inv, np.array([r]))[0])
-                               for r in (b, 0.0, -b))
-    assert c_true < c_zero < c_wrong
-    assert c_true - float((b / math.radians(ekf.config.drift_yaw_sigma_deg_per_sqrt_s)) ** 2) < 1.0
-    np.testing.assert_allclose(ekf._rate_grid(), np.radians([-5.0, 0.0, 5.0]))
-    one = make_ekf(map_one, truth[:2], truth[3])  # default: no rate dimension
-    np.testing.assert_array_equal(one._rate_grid(), [0.0])
-
-
-def test_large_relocalisation_jump_needs_a_second_search(map_one: KnownMap) -> None:
-    ekf = make_ekf(map_one, (0.0, 0.0), 0.0, initial_sigma_m=0.1, initial_yaw_sigma_deg=2.0)
-    ekf.predict_odometry(0.0, 0.0, 0.0, math.pi / 2, True)
-    p_inv = np.linalg.inv(ekf.covariance)
-    step = np.array([0.05, 0.05, math.radians(1.0)])
-    small = np.array([0.1, 0.0, 0.0])  # 1 sigma: taken at once
-    assert ekf._confirmed(small, small, p_inv, step)
-    big = np.array([0.5, 0.0, math.radians(8.0)])  # 5 sigma: held as a candidate
-    assert not ekf._confirmed(big, big, p_inv, step)
-    other = np.array([-0.5, 0.3, 0.0])  # the next search disagrees: the new one becomes the candidate
-    assert not ekf._confirmed(other, other, p_inv, step)
-    # the vehicle flies 0.3 m north (odometry north = world +y here); the same place found again: taken
-    ekf.predict_odometry(0.1, 0.3, 0.0, math.pi / 2, True)
-    again = other + np.array([0.0, 0.3, 0.0])
-    assert ekf._confirmed(again, again, p_inv, step)
-    assert ekf._candidate is None
-    # a candidate too old expires
-    assert not ekf._confirmed(big, big, p_inv, step)
-    ekf.predict_odometry(1.0, 0.3, 0.0, math.pi / 2, True)
-    assert not ekf._confirmed(big, big, p_inv, step)
-
-
-def test_relocalisation_keeps_the_drift_rate_estimate(map_one: KnownMap) -> None:
-    # the scan window is filled while hovering, spinning, near the south-west corner; the estimate is then put
-    # 0.3 m off with a drift-rate estimate in the state: the search jumps back to the truth and replaces the
-    # pose and its covariance, but the odometry's drift rate does not change because the pose estimate jumped
-    truth = (-4.6, -1.4, 1.3, math.radians(30.0))
-    ekf = make_ekf(map_one, truth[:2], truth[3], initial_sigma_m=0.05, initial_yaw_sigma_deg=1.0, drift_tau_s=0.5,
-                   reloc_sigma_m=10.0, reloc_yaw_sigma_deg=90.0, reloc_bad_readings=99,  # no trigger: window only
-                   reloc_confirm_mahal=10.0)
-    ekf._z_init = True
-    _hover(ekf, map_one, truth, 31 / 30, None)
-    rates = np.array([0.08, -0.05, math.radians(2.0)])
-    ekf._ekf.x[:2, 0] += (0.3, -0.2)
-    ekf._ekf.x[3:, 0] = rates
-    ekf._ekf.P[:3, :3] = np.diag([0.15**2, 0.15**2, math.radians(2.0) ** 2])
-    ekf._ekf.P[:3, 3:] = ekf._ekf.P[3:, :3] = 0.001
-    p_rates = ekf.full_covariance[3:, 3:]
-    assert ekf.relocalise()
-    x, y, _, _ = ekf.pose
-    assert math.hypot(x - truth[0], y - truth[1]) < 0.1
-    np.testing.assert_allclose(ekf.drift_rate, rates)
-    np.testing.assert_allclose(ekf.full_covariance[3:, 3:], p_rates)
-    np.testing.assert_array_equal(ekf.full_covariance[:3, 3:], 0.0)
-
 
 
 def test_filter_core_predict_and_joseph_update_are_the_kalman_equations() -> None:
