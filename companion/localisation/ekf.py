@@ -54,8 +54,8 @@ noise: over 0.1 s the position variance grows by about sigma_b^2 dt^2, not s^2 d
 the rates through the cross-covariance. On the ground b = 0 with its N(0, sigma_b^2) prior. A
 relocalisation (the relocaliser, after the update) replaces the pose and its covariance but keeps the rates
 and their variance (their correlation with the replaced pose is dropped): the odometry's drift rate does not
-change because the pose estimate jumped. A white floor ``drift_white_frac`` = 0.3 of the diffusion is added on x, y, yaw
-(the exponential correlation is only an approximation of the autopilot's drift).
+change because the pose estimate jumped. A white floor ``drift_white_frac`` = 0.3 of the diffusion is added
+on x, y, yaw (the exponential correlation is only an approximation of the autopilot's drift).
 
 Update (rangers against the map)
 --------------------------------
