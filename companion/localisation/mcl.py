@@ -41,8 +41,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.localisation.ekf import RangerInnovation, RangerUpdate, beam_dirs_enu, wrap_pi
-from companion.localisation.rangers import RANGER_GEOMETRY
+from companion.frames import wrap_pi
+from companion.localisation.rangers import RANGER_GEOMETRY, beam_dirs_enu
+from companion.localisation.types import RangerInnovation, RangerUpdate
 
 __all__ = ["MclConfig", "ParticleLocaliser"]
 
