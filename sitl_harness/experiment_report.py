@@ -28,7 +28,14 @@ from pathlib import Path
 import numpy as np
 
 from sitl_harness.boxplot import Box, Panel, draw_panels
-from sitl_harness.campaign import STRATEGIES, STRATEGY_COLOURS, Configuration, ResultRow, SummaryRow, summarise
+from sitl_harness.campaign import (
+    STRATEGIES,
+    STRATEGY_COLOURS,
+    Configuration,
+    ResultRow,
+    SummaryRow,
+    summarise_rows,
+)
 from sitl_harness.experiment import ExperimentConfig, PartResults, Section, distinct_rows
 from sitl_harness.stats import (
     BOOTSTRAP_RESAMPLES,
@@ -165,7 +172,7 @@ def figures(rows: Sequence[ResultRow], seed: int) -> Figures:
     """
     if not rows:
         return Figures(None, (), None, None)
-    (summary,) = summarise(rows)
+    (summary,) = summarise_rows(rows)
     times = Box.from_rows("", "", rows).times
     completed = summary.runs - summary.failed - summary.invalid
     return Figures(summary, times, wilson_interval(summary.found, completed) if completed else None,

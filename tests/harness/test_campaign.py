@@ -24,7 +24,6 @@ from pathlib import Path
 import distributed
 import pytest
 
-from sitl_harness import campaign
 from sitl_harness.campaign import (
     CampaignConfig,
     CampaignError,
@@ -33,13 +32,15 @@ from sitl_harness.campaign import (
     MissionInterrupted,
     ResultRow,
     ResultsFile,
+    execute_run,
+    execution,
     format_summary,
     plan,
     run_campaign,
-    run_mission,
     scenario_label,
-    summarise,
+    summarise_rows,
 )
+from sitl_harness.campaign import results as campaign_results
 from tests.conftest import ROOT, SCENARIO_ONE, SCENARIO_TWO
 from tests.harness.fake_mission import fake
 
@@ -154,8 +155,8 @@ def test_an_out_that_is_not_a_campaign_folder_is_refused(tmp_path: Path) -> None
 
 def test_worker_call_is_picklable_for_dask(tmp_path: Path) -> None:
     spec = plan(config(tmp_path, fake()))[0]
-    fn, back = pickle.loads(pickle.dumps((run_mission, spec)))
-    assert fn is run_mission and back == spec
+    fn, back = pickle.loads(pickle.dumps((execute_run, spec)))
+    assert fn is execute_run and back == spec
 
 
 def test_two_workers_write_results_summary_and_plots(tmp_path: Path) -> None:
@@ -194,7 +195,7 @@ def test_two_workers_write_results_summary_and_plots(tmp_path: Path) -> None:
 
 def test_crash_hang_and_silent_missions_are_recorded_while_the_others_complete(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(campaign, "_KILL_GRACE_S", 0.5)
+    monkeypatch.setattr(execution, "_KILL_GRACE_S", 0.5)
     cfg = config(tmp_path, fake("--crash-seed", "1", "--hang-seed", "2", "--silent-seed", "3"), runs=5)
     cfg = CampaignConfig(**{**cfg.__dict__, "timeout_s": 2.0})
     progress = io.StringIO()
@@ -216,20 +217,20 @@ def test_crash_hang_and_silent_missions_are_recorded_while_the_others_complete(
 
 
 def test_stop_kills_a_running_mission(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(campaign, "_KILL_GRACE_S", 0.5)
+    monkeypatch.setattr(execution, "_KILL_GRACE_S", 0.5)
     spec = plan(config(tmp_path, fake("--hang-seed", "0")))[0]
     stop = threading.Event()
     threading.Timer(1.0, stop.set).start()
     t0 = time.monotonic()
     with pytest.raises(MissionInterrupted):
-        run_mission(spec, stop)
+        execute_run(spec, stop)
     assert time.monotonic() - t0 < 5
     assert not alive(int((Path(spec.out_dir) / "child.pid").read_text()))
 
 
 def test_resume_skips_recorded_runs_and_retries_failed_only_when_asked(tmp_path: Path,
                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(campaign, "_KILL_GRACE_S", 0.5)
+    monkeypatch.setattr(execution, "_KILL_GRACE_S", 0.5)
     log = tmp_path / "journal.txt"
     cfg = config(tmp_path, fake("--crash-seed", "1", "--journal", str(log)), strategies=("divided", "informed"),
                  runs=2)
@@ -313,7 +314,7 @@ class CtrlCAfterFirstRun(io.StringIO):
 
 def test_an_interrupted_campaign_kills_its_missions_and_resumes(tmp_path: Path,
                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(campaign, "_KILL_GRACE_S", 0.5)
+    monkeypatch.setattr(execution, "_KILL_GRACE_S", 0.5)
     cfg = config(tmp_path, fake("--hang-seed", "1"), runs=3)
     t0 = time.monotonic()
     result = run_campaign(cfg, progress=CtrlCAfterFirstRun())
@@ -349,7 +350,7 @@ def test_summary_statistics_on_known_values() -> None:
              _row("hang", status="timeout", found=None), _row("stalled", status="invalid", t=1.0)]
     rows += [_row("i0", found=False, strategy="independent"), _row("i1", status="failed", found=None,
                                                                    strategy="independent")]
-    summary = summarise(rows)
+    summary = summarise_rows(rows)
     assert [s.config.strategy for s in summary] == ["independent", "informed"]  # the paper's order
     independent, informed = summary
     assert (informed.runs, informed.failed, informed.invalid, informed.found) == (9, 2, 1, 5)
@@ -357,9 +358,9 @@ def test_summary_statistics_on_known_values() -> None:
     assert (informed.q1_s, informed.median_s, informed.q3_s, informed.iqr_s) == (20.0, 30.0, 40.0, 20.0)
     assert (independent.found, independent.success_rate, independent.median_s, independent.iqr_s) == (0, 0.0, None,
                                                                                                        None)
-    even = summarise([_row(f"e{t}", t=t) for t in (1.0, 2.0, 3.0, 4.0)])[0]
+    even = summarise_rows([_row(f"e{t}", t=t) for t in (1.0, 2.0, 3.0, 4.0)])[0]
     assert (even.q1_s, even.median_s, even.q3_s) == (1.75, 2.5, 3.25)  # linear interpolation
-    assert summarise([_row("x", status="failed", found=None)])[0].success_rate is None
+    assert summarise_rows([_row("x", status="failed", found=None)])[0].success_rate is None
     table = format_summary(summary)
     lines = table.splitlines()
     assert len(lines) == 4 and lines[1].startswith("|--")
@@ -401,7 +402,7 @@ def test_uavs_lost_counts_distinct_uavs() -> None:
     rows = [_row("a", t=1.0), _row("b", t=2.0), _row("c", status="failed", found=None)]
     rows[0].collisions, rows[0].uavs_lost = 4, 1  # one UAV, several events: one UAV lost
     rows[1].collisions, rows[1].uavs_lost = 0, 0
-    s = summarise(rows)[0]
+    s = summarise_rows(rows)[0]
     assert (s.collided, s.uavs_lost, s.uav_flights) == (1, 1, 6)
 
 
@@ -409,7 +410,7 @@ def test_an_older_results_csv_is_upgraded_and_resumed(tmp_path: Path) -> None:
     """A results.csv without the uavs_lost column: its runs are kept (uavs_lost unknown), new rows line up."""
     cfg = config(tmp_path, fake("--collide-seed", "1"), runs=2)
     cfg.out.mkdir(parents=True)
-    old_columns = [c for c in campaign._COLUMNS if c != "uavs_lost"]
+    old_columns = [c for c in campaign_results._COLUMNS if c != "uavs_lost"]
     old = ResultRow("s1-u3-informed-B-P1-r00", "s1", 3, "informed", "B", "P1", 0, "ok", found=True,
                     time_to_find_s=12.0, collisions=2).to_csv()
     with (cfg.out / "results.csv").open("w", newline="") as f:
@@ -421,7 +422,7 @@ def test_an_older_results_csv_is_upgraded_and_resumed(tmp_path: Path) -> None:
     with (cfg.out / "results.csv").open(newline="") as f:
         reader = csv.DictReader(f)
         records = list(reader)
-    assert reader.fieldnames == campaign._COLUMNS and None not in records[0] and None not in records[1]
+    assert reader.fieldnames == campaign_results._COLUMNS and None not in records[0] and None not in records[1]
     assert [(r["seed"], r["uavs_lost"]) for r in records] == [("0", ""), ("1", "3")]
     s = result.summary[0]
     assert (s.collided, s.uavs_lost, s.uav_flights) == (2, 3, 3)  # the old run collided; its losses unknown

@@ -112,7 +112,7 @@ BAD_INPUTS = [
 @pytest.fixture
 def nothing_starts(monkeypatch: pytest.MonkeyPatch) -> None:
     """A harness, a mission or a campaign's mission that starts fails the test at once (instead of running)."""
-    import sitl_harness.campaign
+    import sitl_harness.campaign.execution
     import sitl_harness.run
     import sitl_harness.server
 
@@ -121,7 +121,7 @@ def nothing_starts(monkeypatch: pytest.MonkeyPatch) -> None:
 
     monkeypatch.setattr(sitl_harness.server, "Harness", started)
     monkeypatch.setattr(sitl_harness.run, "run_mission", started)
-    monkeypatch.setattr(sitl_harness.campaign, "run_mission", started)
+    monkeypatch.setattr(sitl_harness.campaign.execution, "execute_run", started)
 
 
 @pytest.mark.parametrize(("argv", "message"), [c[1:] for c in BAD_INPUTS], ids=[c[0] for c in BAD_INPUTS])

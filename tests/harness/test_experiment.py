@@ -10,8 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from sitl_harness import campaign
-from sitl_harness.campaign import CampaignConfig, CampaignError, Configuration, Grid, plan
+from sitl_harness.campaign import CampaignConfig, CampaignError, Configuration, Grid, execution, plan
 from sitl_harness.campaign_cli import command_line
 from sitl_harness.cli import main
 from sitl_harness.experiment import (
@@ -136,7 +135,7 @@ def test_each_network_condition_is_a_campaign_with_its_options(tmp_path: Path) -
 
 
 def test_an_interrupted_experiment_stops_and_resumes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(campaign, "_KILL_GRACE_S", 0.5)
+    monkeypatch.setattr(execution, "_KILL_GRACE_S", 0.5)
     cfg = experiment(tmp_path, ("one", "loss"), losses=(0.0, 0.5))
     result = run_experiment(cfg, progress=CtrlCAfterFirstRun())
     assert result.interrupted and result.ran == 1

@@ -1,0 +1,211 @@
+"""A campaign's record: ``DIR/results.csv``, one row per run, and ``DIR/campaign.json``, its mission options.
+
+``results.csv`` gets one :class:`ResultRow` per run as it finishes (flushed), so an interrupted campaign
+restarted with the same ``--out`` skips every run id already recorded; a failed or timed-out run is done
+again only with ``--retry-failed``, an invalid one only with ``--retry-invalid``.
+
+The mission options (clock, ``t_max``, base seed, extra mission arguments) are kept in ``DIR/campaign.json``
+and a restart with different ones is refused (:func:`check_resume`), so one ``results.csv`` never mixes
+incomparable runs.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import threading
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from sitl_harness.campaign.grid import CampaignConfig, CampaignError, Configuration
+
+__all__ = ["ResultRow", "ResultsFile", "check_resume"]
+
+@dataclass
+class ResultRow:
+    """One row of ``results.csv``: one run, whatever its outcome.
+
+    ``status`` is ``ok`` (the mission ran; found or not), ``invalid`` (it ran, but its summary says it is not
+    a valid measurement), ``failed`` (non-zero exit, no readable summary, or a worker error) or ``timeout``;
+    ``reason`` says why for the last three (an invalid run's reasons joined by ``; ``). The mission's figures
+    are None unless ``status`` is ``ok`` or ``invalid`` (an invalid run's are kept to look at, never counted);
+    ``localisation_rmse_m`` is the mean over the UAVs of each one's RMSE. ``wall_time_s`` is the wall time
+    of the mission process, start-up included. ``uavs_lost`` is the number of distinct UAVs with a collision
+    (from the summary's ``collision_details``; None when the summary has none, as a mission of an older
+    version). New columns go last, so an older results.csv's
+    columns are a prefix of these (see :class:`ResultsFile`).
+    """
+
+    run_id: str
+    scenario: str
+    uavs: int
+    strategy: str
+    reward: str
+    target: str
+    seed: int
+    status: str
+    reason: str = ""
+    found: bool | None = None
+    found_by: int | None = None
+    time_to_find_s: float | None = None
+    target_error_m: float | None = None
+    coverage_fraction: float | None = None
+    collisions: int | None = None
+    messages_sent: int | None = None
+    messages_lost: int | None = None
+    localisation_rmse_m: float | None = None
+    wall_time_s: float | None = None
+    uavs_lost: int | None = None
+
+    @property
+    def configuration(self) -> Configuration:
+        """The configuration of this run."""
+        return Configuration(self.scenario, self.uavs, self.strategy, self.reward, self.target)
+
+    def to_csv(self) -> dict[str, str]:
+        """The row as CSV fields (None -> empty, booleans -> true/false)."""
+        out = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if value is None:
+                out[f.name] = ""
+            elif isinstance(value, bool):
+                out[f.name] = "true" if value else "false"
+            else:
+                out[f.name] = str(value)
+        return out
+
+    @classmethod
+    def from_csv(cls, record: dict[str, str]) -> ResultRow:
+        """Parse a row written by :meth:`to_csv`.
+
+        Raises
+        ------
+        ValueError
+            When a field is missing or does not parse.
+        """
+        kwargs: dict[str, Any] = {}
+        for f in fields(cls):
+            text = record.get(f.name)
+            if text is None:
+                raise ValueError(f"results.csv: no column {f.name!r}")
+            kind = str(f.type)
+            if text == "" and "None" in kind:
+                kwargs[f.name] = None
+            elif kind.startswith("bool"):
+                if text not in ("true", "false"):
+                    raise ValueError(f"results.csv: {f.name} = {text!r} is not true/false")
+                kwargs[f.name] = text == "true"
+            elif kind.startswith("int"):
+                kwargs[f.name] = int(text)
+            elif kind.startswith("float"):
+                kwargs[f.name] = float(text)
+            else:
+                kwargs[f.name] = text
+        return cls(**kwargs)
+
+
+_COLUMNS = [f.name for f in fields(ResultRow)]
+
+
+class ResultsFile:
+    """``results.csv``: read the rows recorded so far, append rows one at a time (flushed).
+
+    A last line cut short by a crash of the campaign itself is dropped (and cut from the file) before
+    anything is appended, so a resumed campaign redoes that run.
+
+    A results.csv of an older version, whose columns are a prefix of today's (columns are only ever added
+    at the end, e.g. ``uavs_lost``), is upgraded in place when opened: rewritten with today's header and
+    the missing columns empty, so its runs are kept (read as unknown there, not redone) and new rows line
+    up with the header. Any other set of columns is refused with :class:`CampaignError` by :meth:`rows`.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._lock = threading.Lock()
+        self._repair()
+
+    def _repair(self) -> None:
+        if not self.path.exists():
+            return
+        data = self.path.read_bytes()
+        if data and not data.endswith(b"\n"):
+            with self.path.open("r+b") as f:
+                f.truncate(data.rfind(b"\n") + 1)
+        self._upgrade()
+
+    def _upgrade(self) -> None:
+        """Rewrite an older version's file (its columns a proper prefix of today's) with today's columns."""
+        with self.path.open(newline="") as f:
+            reader = csv.DictReader(f)
+            old = reader.fieldnames
+            if not old or len(old) >= len(_COLUMNS) or list(old) != _COLUMNS[:len(old)]:
+                return  # today's file, empty, or not a results.csv at all (rows() refuses the last)
+            records = list(reader)
+        tmp = self.path.with_name(self.path.name + ".upgrade")
+        with tmp.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=_COLUMNS, restval="")
+            writer.writeheader()
+            writer.writerows(records)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.path)
+
+    def rows(self) -> dict[str, ResultRow]:
+        """The recorded rows by run id; for a run recorded twice (``--retry-failed``), the later row.
+
+        Raises
+        ------
+        CampaignError
+            When the file is not a results.csv of this version.
+        """
+        if not self.path.exists() or self.path.stat().st_size == 0:
+            return {}
+        with self.path.open(newline="") as f:
+            reader = csv.DictReader(f)
+            if reader.fieldnames != _COLUMNS:
+                raise CampaignError(f"{self.path}: its columns are not those of a campaign's results.csv")
+            try:
+                return {row.run_id: row for row in map(ResultRow.from_csv, reader)}
+            except ValueError as err:
+                raise CampaignError(f"{self.path}: {err}") from err
+
+    def append(self, row: ResultRow) -> None:
+        """Append one row and flush it to disk."""
+        with self._lock:
+            new = not self.path.exists() or self.path.stat().st_size == 0
+            with self.path.open("a", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=_COLUMNS)
+                if new:
+                    writer.writeheader()
+                writer.writerow(row.to_csv())
+                f.flush()
+                os.fsync(f.fileno())
+
+
+def check_resume(config: CampaignConfig) -> None:
+    """Record the campaign's mission options in ``campaign.json``, or check them against those recorded.
+
+    Raises
+    ------
+    CampaignError
+        When ``campaign.json`` is not a campaign's record, or records other mission options.
+    """
+    path = config.out / "campaign.json"
+    options = config.mission_options()
+    if path.exists():
+        try:
+            recorded = json.loads(path.read_text())
+        except (OSError, ValueError) as err:  # ValueError: not JSON, or not UTF-8
+            raise CampaignError(f"{path}: not a campaign's record ({err}): use another --out") from err
+        if not isinstance(recorded, dict):
+            raise CampaignError(f"{path}: not a campaign's record (a JSON {type(recorded).__name__}, not an "
+                                f"object): use another --out")
+        if diff := [k for k in options if recorded.get(k) != options[k]]:
+            k = diff[0]
+            raise CampaignError(f"{config.out} holds a campaign run with {k} = {recorded.get(k)!r}, not "
+                                f"{options[k]!r}: use another --out, or the same mission options")
+    else:
+        path.write_text(json.dumps(options, indent=2) + "\n")
