@@ -48,17 +48,19 @@ def _harness_config(args: argparse.Namespace) -> HarnessConfig:
     from companion.world import load_scenario
     from sitl_harness.camera import CameraModel
     from sitl_harness.netem import net_config_from_args
+    from sitl_harness.netspec import scenario_network
     from sitl_harness.server import HarnessConfig
     from sitl_harness.sim import SimConfig
 
     scenario = load_scenario(Path(args.scenario))
+    scenario_net = scenario_network(scenario)
     scenario.starts_for(args.uavs)
     for option in ("base_port", "camera_base_port", "relay_base_port", "mesh_base_port"):
         if (base := getattr(args, option)) and base + args.uavs - 1 > MAX_PORT:
             raise ValueError(f"--{option.replace('_', '-')} {base}: UAV {args.uavs - 1} would need port "
                              f"{base + args.uavs - 1} (ports end at {MAX_PORT})")
     params = _parse_params(args.param)
-    net = net_config_from_args(args, scenario, n_uavs=args.uavs)
+    net = net_config_from_args(args, scenario_net, n_uavs=args.uavs)
     if args.target is not None and args.target not in scenario.targets:
         raise ValueError(f"--target {args.target}: the scenario's targets are {sorted(scenario.targets)}")
     noise = OdometryNoise(args.odom_init_sigma_m, args.odom_drift_sigma_m, args.odom_drift_yaw_sigma_deg)
@@ -212,9 +214,11 @@ def _parse_params(pairs: list[str]) -> dict[str, float]:
 
 def _map(args: argparse.Namespace) -> int:
     from companion.world import ExplorationGrid, KnownMap, ScenarioError, load_scenario, render_top_view
+    from sitl_harness.netspec import scenario_network
 
     try:
         scenario = load_scenario(Path(args.scenario))
+        scenario_network(scenario)  # the harness refuses a bad [network] table whatever the command
     except ScenarioError as err:
         print(f"sitl-harness: {err}", file=sys.stderr)
         return 2

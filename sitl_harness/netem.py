@@ -59,7 +59,8 @@ simulation.
 Command line
 ------------
 :func:`add_net_arguments` adds the ``--net-*`` options, :func:`net_config_from_args` applies them over the
-scenario's ``[network]`` table (a list option replaces the scenario's list).
+scenario's ``[network]`` table (:func:`sitl_harness.netspec.scenario_network`; a list option replaces the
+scenario's list).
 """
 
 from __future__ import annotations
@@ -77,8 +78,8 @@ from typing import Any
 
 import numpy as np
 
-from companion.world import KnownMap, Scenario
-from companion.world.scenario import NetworkSpec, NetworkSpecError, Partition
+from companion.world import KnownMap
+from sitl_harness.netspec import NetworkSpec, NetworkSpecError, Partition
 from sitl_harness.options import PORT, PORT_OR_ZERO
 
 __all__ = [
@@ -538,7 +539,7 @@ def add_net_arguments(parser: argparse.ArgumentParser, free_ports: bool = False)
                    help="links between groups down, e.g. 30:40:0,1/2 (repeatable); a UAV in no group is cut off")
 
 
-def net_config_from_args(args: argparse.Namespace, scenario: Scenario, n_uavs: int | None = None
+def net_config_from_args(args: argparse.Namespace, base: NetworkSpec | None, n_uavs: int | None = None
                          ) -> NetworkSpec | None:
     """The scenario's ``[network]`` with the options given on the command line applied over it.
 
@@ -546,7 +547,8 @@ def net_config_from_args(args: argparse.Namespace, scenario: Scenario, n_uavs: i
     ----------
     args : argparse.Namespace
         Parsed by a parser with :func:`add_net_arguments`.
-    scenario : Scenario
+    base : NetworkSpec or None
+        The scenario's ``[network]`` table (:func:`sitl_harness.netspec.scenario_network`); None: it has none.
     n_uavs : int, optional
         The team size: a ``--net-partition`` naming a UAV beyond it is an error (the scenario's own
         partitions may name more UAVs than a small team has).
@@ -573,8 +575,8 @@ def net_config_from_args(args: argparse.Namespace, scenario: Scenario, n_uavs: i
                 raise ValueError(f"--net-partition {part.t_start_s:g}:{part.t_end_s:g}:{groups}: the team has no "
                                  f"UAV {beyond[0]} (--uavs {n_uavs}: UAVs 0 .. {n_uavs - 1})")
     if not given:
-        return scenario.network
+        return base
     try:
-        return dataclasses.replace(scenario.network or NetworkSpec(), **given)
+        return dataclasses.replace(base or NetworkSpec(), **given)
     except NetworkSpecError as err:
         raise ValueError(f"{_option(err.key)} {err.value!r}: {err.problem}") from None

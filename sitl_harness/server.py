@@ -29,13 +29,13 @@ import numpy as np
 from companion.jit import CompileWatch
 from companion.protocol import LOCKSTEP_COMMIT_CMD
 from companion.world import KnownMap, Scenario, load_scenario
-from companion.world.scenario import NetworkSpec
 from sitl_harness.autopilot import Autopilot
 from sitl_harness.camera import CameraModel, CameraRenderer
 from sitl_harness.camera_stream import CameraStreamServer
 from sitl_harness.clock import Lockstep
 from sitl_harness.mavlink_io import MavLink, mav
 from sitl_harness.netem import Delivery, MeshRelay, NetworkModel
+from sitl_harness.netspec import NetworkSpec, scenario_network
 from sitl_harness.sim import SimConfig, Simulation
 from sitl_harness.truthlog import TruthLog
 
@@ -152,6 +152,7 @@ class Harness:
         self.config = config
         self._observer: HarnessObserver | None = None
         self.scenario = scenario or load_scenario(config.scenario)
+        scenario_net = scenario_network(self.scenario)  # a bad [network] table is refused before anything opens
         if config.target is not None and config.target not in self.scenario.targets:
             raise ValueError(f"target {config.target!r} is not one of the scenario's {sorted(self.scenario.targets)}")
         self.log: TruthLog | None = None
@@ -178,7 +179,7 @@ class Harness:
         self.cameras: list[CameraStreamServer] = []
         self.relay: MeshRelay | None = None
         if config.relay_base_port:
-            spec = config.net or self.scenario.network or NetworkSpec()
+            spec = config.net or scenario_net or NetworkSpec()
             model = NetworkModel(spec, config.n_uavs, config.seed, self._truth_positions, self.sim.known_map)
             try:
                 self.relay = MeshRelay(model, config.relay_base_port, config.mesh_base_port, config.host)

@@ -254,6 +254,7 @@ def plan(config: CampaignConfig) -> list[CampaignRun]:
     """
     from companion.world import ScenarioError, load_scenario
     from sitl_harness.cli import check_run_options
+    from sitl_harness.netspec import scenario_network
 
     g = config.grid
     if g.runs < 1:
@@ -273,10 +274,11 @@ def plan(config: CampaignConfig) -> list[CampaignRun]:
     scenarios: list[tuple[str, Path, list[str]]] = []
     for path in g.scenarios:
         try:
-            available = load_scenario(path).targets
+            scenario = load_scenario(path)
+            scenario_network(scenario)  # its [network] table, refused here as the rest of the file
         except ScenarioError as err:
             raise CampaignError(str(err)) from err
-        scenarios.append((scenario_label(path), path.resolve(), [t for t in g.targets if t in available]))
+        scenarios.append((scenario_label(path), path.resolve(), [t for t in g.targets if t in scenario.targets]))
     labels = [s[0] for s in scenarios]
     if len(set(labels)) != len(labels):
         raise CampaignError(f"--scenario: two scenario files have the same short name ({', '.join(labels)})")

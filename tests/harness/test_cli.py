@@ -101,6 +101,15 @@ BAD_INPUTS = [
      "sitl-harness campaign: mission s1-u3-informed-B-P1-r00: --net-loss 2.0: must be a probability within 0 .. 1"),
     ("campaign -- speed 0", ("campaign", "--scenario", S1, "--out", "{tmp}/out", "--", "--speed", "0"),
      "sitl-harness campaign: mission s1-u3-informed-B-P1-r00: argument --speed: '0': must be > 0"),
+    # the companion keeps a scenario's [network] table as it is; every harness command reads it, and refuses it first
+    ("serve bad network table", ("serve", "--scenario", "{tmp}/badnet.toml", "--uavs", "9"),
+     "sitl-harness: {tmp}/badnet.toml: network.loss = 1.5: must be a probability within 0 .. 1"),
+    ("run bad network table", ("run", "--scenario", "{tmp}/badnet.toml", "--out", "{tmp}/out"),
+     "sitl-harness: {tmp}/badnet.toml: network.loss = 1.5: must be a probability within 0 .. 1"),
+    ("campaign bad network table", ("campaign", "--scenario", "{tmp}/badnet.toml", "--out", "{tmp}/out"),
+     "sitl-harness campaign: {tmp}/badnet.toml: network.loss = 1.5: must be a probability within 0 .. 1"),
+    ("map bad network table", ("map", "{tmp}/badnet.toml", "--png", "{tmp}/out.png"),
+     "sitl-harness: {tmp}/badnet.toml: network.loss = 1.5: must be a probability within 0 .. 1"),
     ("campaign out a file", ("campaign", "--scenario", S1, "--out", "{tmp}/afile"),
      "sitl-harness campaign: --out {tmp}/afile: a file, not a folder"),
     ("campaign out with an empty campaign.json", ("campaign", "--scenario", S1, "--out", "{tmp}/empty"),
@@ -134,6 +143,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.Capture
     (tmp_path / "empty").mkdir()
     (tmp_path / "empty" / "campaign.json").write_text("")
     (tmp_path / "tiny.toml").write_text(SCENARIO_ONE.read_text().replace("voxel_m = 0.05", "voxel_m = 0.0001"))
+    (tmp_path / "badnet.toml").write_text(SCENARIO_ONE.read_text() + "\n[network]\nloss = 1.5\n")
     before = sorted(tmp_path.rglob("*"))
     try:
         code = main([a.format(tmp=tmp_path) for a in argv])

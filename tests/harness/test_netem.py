@@ -17,8 +17,8 @@ import pytest
 
 from companion.protocol import LOCKSTEP_COMMIT_CMD
 from companion.world import KnownMap, ScenarioError, load_scenario
-from companion.world.scenario import NetworkSpec, NetworkSpecError, Partition
 from sitl_harness.netem import Delivery, NetworkModel, add_net_arguments, net_config_from_args, obstacles_crossed
+from sitl_harness.netspec import NetworkSpec, NetworkSpecError, Partition, scenario_network
 from sitl_harness.truthlog import read_network_stats
 from tests.conftest import ROOT, SCENARIO_ONE, free_udp_base, harness_process
 from tests.harness.mav_client import RawCompanion
@@ -239,10 +239,10 @@ t_start_s = 30
 t_end_s = 40
 groups = [[0, 1], [2]]
 """)
-    net = load_scenario(path).network
+    net = scenario_network(load_scenario(path))
     assert net == NetworkSpec(loss=0.2, latency_ms=40.0, queue_limit=8, blackouts=((10.0, 12.5),),
                               partitions=(Partition(30.0, 40.0, ((0, 1), (2,))),))
-    assert load_scenario(SCENARIO_ONE).network is None
+    assert load_scenario(SCENARIO_ONE).network_table is None and scenario_network(load_scenario(SCENARIO_ONE)) is None
 
 
 @pytest.mark.parametrize(("table", "key"), [
@@ -259,26 +259,27 @@ groups = [[0, 1], [2]]
 ])
 def test_bad_network_table_names_file_and_key(tmp_path: Path, table: str, key: str) -> None:
     path = _scenario_with(tmp_path, "[network]\n" + table + "\n")
+    scenario = load_scenario(path)  # the companion keeps the table as it is; the harness reads it
     with pytest.raises(ScenarioError) as info:
-        load_scenario(path)
+        scenario_network(scenario)
     assert info.value.key == key and str(info.value).startswith(f"{path}: {key} = ")
 
 
 def test_command_line_overrides_the_scenario(tmp_path: Path) -> None:
     parser = argparse.ArgumentParser()
     add_net_arguments(parser)
-    scenario = load_scenario(_scenario_with(tmp_path, "[network]\nloss = 0.2\nlatency_ms = 40\n"))
+    base = scenario_network(load_scenario(_scenario_with(tmp_path, "[network]\nloss = 0.2\nlatency_ms = 40\n")))
     args = parser.parse_args(["--net-loss", "0.3", "--net-latency-ms", "100", "--net-blackout", "1:2",
                               "--net-blackout", "5:6.5", "--net-partition", "3:4:0,1/2", "--relay-base-port", "16000"])
-    net = net_config_from_args(args, scenario)
+    net = net_config_from_args(args, base)
     assert net == NetworkSpec(loss=0.3, latency_ms=100.0, blackouts=((1.0, 2.0), (5.0, 6.5)),
                               partitions=(Partition(3.0, 4.0, ((0, 1), (2,))),))
     assert (args.relay_base_port, args.mesh_base_port) == (16000, 15000)
-    assert net_config_from_args(parser.parse_args([]), scenario) == scenario.network
+    assert net_config_from_args(parser.parse_args([]), base) == base
     with pytest.raises(ValueError, match=r"--net-loss 1\.2"):
-        net_config_from_args(parser.parse_args(["--net-loss", "1.2"]), scenario)
+        net_config_from_args(parser.parse_args(["--net-loss", "1.2"]), base)
     with pytest.raises(ValueError, match="--net-blackout"):
-        net_config_from_args(parser.parse_args(["--net-blackout", "4:3"]), scenario)
+        net_config_from_args(parser.parse_args(["--net-blackout", "4:3"]), base)
     with pytest.raises(SystemExit):
         parser.parse_args(["--net-partition", "3:4"])
     with pytest.raises(NetworkSpecError, match="reorder"):
