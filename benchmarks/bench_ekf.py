@@ -5,6 +5,7 @@ Run::
     .venv/bin/python -m benchmarks.bench_ekf                       # 20 seeds x 300 s, both scenarios
     .venv/bin/python -m benchmarks.bench_ekf --quick               # 3 seeds x 60 s
     .venv/bin/python -m benchmarks.bench_ekf --seeds 5 --duration-s 120 --scenario one --workers 2
+    .venv/bin/python -m benchmarks.bench_ekf --set localiser=mcl --first-seed 20   # particles, held-out seeds
 
 Each flight (one UAV, JSBSim physics, the paper's noise: the harness spawns the vehicle N(0, 0.5 m) per
 axis off the scenario's start while its autopilot boots at local (0, 0, 0); odometry random walk
@@ -719,6 +720,7 @@ def _ekf_config(range_sigma_m: float, items: list[str]) -> EkfConfig:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--first-seed", type=int, default=0, help="fly seeds first-seed .. first-seed + seeds - 1")
     ap.add_argument("--duration-s", type=float, default=300.0)
     ap.add_argument("--scenario", choices=("one", "two", "both"), default="both")
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
@@ -743,7 +745,8 @@ def main(argv: list[str] | None = None) -> None:
                                 altitude_m=args.altitude_m, init_sigma_m=args.init_sigma_m, ekf=ekf_cfg),
                    **_overrides("FlightConfig", {f.name: getattr(FlightConfig(), f.name) for f in fields(FlightConfig)},
                                 args.set))
-    cfgs = [replace(base, scenario=n, seed=s) for n in names for s in range(seeds)]
+    cfgs = [replace(base, scenario=n, seed=s) for n in names
+            for s in range(args.first_seed, args.first_seed + seeds)]
     w0 = time.perf_counter()
     if base.relocalise:  # before the workers fork, so that they share the anchor maps
         for n in names:
