@@ -109,14 +109,8 @@ lock-out recovery, ``EkfConfig.reloc``) may replace the pose and its covariance;
 
 Altitude
 --------
-z = z_prior + (r_down - h_down(x)) cos(roll) cos(pitch), where h_down is the range ray cast down
-from the prior estimate: over the floor this is z = r_down cos(roll) cos(pitch), over furniture
-the map's surface height is added. A jump larger than ``alt_jump_m`` (a surface the estimate does
-not place under the UAV, e.g. at a table's edge) is held off until it persists for
-``alt_jump_persist`` readings. When the prior point (x, y, z_prior) is not free in the map (a wrong x, y
-puts it inside furniture, or z_prior is above the ceiling), h_down means nothing and z restarts from the
-column's highest surface s (floor or furniture top, cast down from just under the ceiling; the floor inside a
-pillar): z = s + r_down cos(roll) cos(pitch). Without that, h_down = 0 made z climb by r_down every reading.
+z comes from the down ranger over the map's surface under the estimate
+(:class:`~companion.localisation.altitude.DownRangerAltitude`, ``alt_jump_m`` / ``alt_jump_persist``).
 
 The figures measured with this filter and with the variants tried (drift models, noise floors, relocaliser
 options), each with the command that measures it, are in docs/LOCALISATION.md.
@@ -131,6 +125,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from companion.frames import wrap_pi
+from companion.localisation.altitude import DownRangerAltitude
 from companion.localisation.rangers import HORIZONTAL_RANGERS, RANGER_GEOMETRY, beam_dirs_enu
 from companion.localisation.relocaliser import FLAT_KEYS, OdometrySample, Relocaliser, RelocaliserConfig
 from companion.localisation.types import RangerInnovation, RangerUpdate
@@ -398,9 +393,8 @@ class RangerEkf:
         self._ekf.x = np.array([[float(xy_m[0])], [float(xy_m[1])], [wrap_pi(float(yaw_rad))], [0.0], [0.0], [0.0]])
         self._ekf.P = np.diag([s * s, s * s, sy * sy, 0.0, 0.0, 0.0])
         self._reset_drift()
-        self._z_m = float(z_m)
-        self._z_init = False
-        self._alt_jumps = 0
+        self.altitude = DownRangerAltitude(self.known_map, cfg.max_range_m, cfg.alt_jump_m, cfg.alt_jump_persist,
+                                           z_m)
         self._odom: OdometrySample | None = None
         self.relocaliser.reset()
 
@@ -408,7 +402,7 @@ class RangerEkf:
     def pose(self) -> tuple[float, float, float, float]:
         """(x_m, y_m, z_m, yaw_rad), world ENU."""
         x = self._ekf.x
-        return float(x[0, 0]), float(x[1, 0]), self._z_m, float(x[2, 0])
+        return float(x[0, 0]), float(x[1, 0]), self.altitude.z_m, float(x[2, 0])
 
     @property
     def state(self) -> np.ndarray:
@@ -489,7 +483,7 @@ class RangerEkf:
         ekf.F, ekf.Q, g_xy, g_yaw, phi_xy, phi_yaw = self._process_model(dt, dx, dy, in_air)
         ekf.predict(np.array([f, r, dpsi, g_xy, g_yaw, phi_xy, phi_yaw]))  # x = f(x, u);  P = F P F^T + Q
         if odom_d_m is not None and d0 is not None:
-            self._z_m -= float(odom_d_m) - d0
+            self.altitude.z_m -= float(odom_d_m) - d0
 
     def _process_model(self, dt: float, dx: float, dy: float, in_air: bool
                        ) -> tuple[np.ndarray, np.ndarray, float, float, float, float]:
@@ -610,17 +604,19 @@ class RangerEkf:
         up_pred = float(rays[0])
         innovations[_UP] = RangerInnovation("up", float(z[_UP]), up_pred, float(z[_UP]) - up_pred,
                                             math.nan, math.nan, "not_used")
-        innovations[_DOWN] = self._altitude(float(z[_DOWN]), float(rays[1]), roll_rad, pitch_rad)
-        relocalised = self.relocaliser.after_update(ekf.x, ekf.P, self._odom, self._z_m, z, roll_rad, pitch_rad,
+        innovations[_DOWN] = self.altitude.update(float(ekf.x[0, 0]), float(ekf.x[1, 0]), float(z[_DOWN]),
+                                                  float(rays[1]), roll_rad, pitch_rad)
+        z_m = self.altitude.z_m
+        relocalised = self.relocaliser.after_update(ekf.x, ekf.P, self._odom, z_m, z, roll_rad, pitch_rad,
                                                     innovations) if cfg.reloc.enabled else False
-        rec = RangerUpdate(float(t_s), tuple(innovations), ekf.x[:3, 0].copy(), self._z_m,  # type: ignore[arg-type]
+        rec = RangerUpdate(float(t_s), tuple(innovations), ekf.x[:3, 0].copy(), z_m,  # type: ignore[arg-type]
                            ekf.P[:3, :3].copy(), relocalised)
         self.last_update = rec
         return rec
 
     def relocalise(self, wide: bool = False) -> bool:
         """Run the relocaliser's search now (:meth:`Relocaliser.relocalise`); True when the estimate was replaced."""
-        return self.relocaliser.relocalise(self._ekf.x, self._ekf.P, self._odom, self._z_m, wide=wide)
+        return self.relocaliser.relocalise(self._ekf.x, self._ekf.P, self._odom, self.altitude.z_m, wide=wide)
 
     @property
     def n_relocalised(self) -> int:
@@ -677,10 +673,10 @@ class RangerEkf:
         o = origins[:n_st].reshape(k, nh, _N_STENCIL, 3)
         o[..., 0] = pts[:, None, :, 0]
         o[..., 1] = pts[:, None, :, 1]
-        o[..., 2] = self._z_m
+        o[..., 2] = self.altitude.z_m
         directions[:n_st] = dirs.transpose(0, 2, 1, 3).reshape(-1, 3)
         if n_extra:
-            origins[n_st:] = (poses[0, 0], poses[0, 1], self._z_m)
+            origins[n_st:] = (poses[0, 0], poses[0, 1], self.altitude.z_m)
             directions[n_st:] = extra
         rays = self._raycast(origins, directions, self.config.max_range_m)
         return rays[:n_st].reshape(k, nh, _N_STENCIL), rays[n_st:]
@@ -737,31 +733,6 @@ class RangerEkf:
             out[c] = p[0, 0] + p[1, 1] + yaw_lever_m**2 * p[2, 2]
         return out
 
-    def _altitude(self, meas: float, pred: float, roll_rad: float, pitch_rad: float) -> RangerInnovation:
-        """z = z_prior + (r_down - h_down) cos(roll) cos(pitch), with the jump rule."""
-        cfg = self.config
-        if not math.isfinite(meas) or meas >= cfg.max_range_m - 1e-6:
-            return RangerInnovation("down", meas, pred, math.nan, math.nan, math.nan, "not_used")
-        vertical = math.cos(roll_rad) * math.cos(pitch_rad)
-        x, y = float(self._ekf.x[0, 0]), float(self._ekf.x[1, 0])
-        km = self.known_map
-        if not (math.isfinite(pred) and pred > 0.0) or not km.point_free(x, y, self._z_m):
-            # the prior altitude is inside something (a box, above the ceiling): the ray cast from there measures
-            # nothing, and z = z_prior + r_down would run away; restart from the highest surface of the column
-            probe_m = km.upper_m[2] - 0.5 * km.voxel_m
-            surface_m = 0.0
-            if km.point_free(x, y, probe_m):
-                surface_m = max(0.0, probe_m - km.raycast((x, y, probe_m), (0.0, 0.0, -1.0), probe_m + 1.0))
-            self._z_m, self._alt_jumps, self._z_init = surface_m + meas * vertical, 0, True
-            return RangerInnovation("down", meas, pred, math.nan, 0.0, 0.0, "altitude")
-        dz = (meas - pred) * vertical
-        if self._z_init and abs(dz) > cfg.alt_jump_m and self._alt_jumps + 1 < cfg.alt_jump_persist:
-            self._alt_jumps += 1
-            return RangerInnovation("down", meas, pred, meas - pred, 0.0, math.inf, "gated")
-        self._alt_jumps = 0
-        self._z_init = True
-        self._z_m += dz
-        return RangerInnovation("down", meas, pred, meas - pred, 0.0, 0.0, "altitude")
 
 
 def _divided_differences(r: np.ndarray, sqrt_p_inv: np.ndarray) -> tuple[np.ndarray, float]:

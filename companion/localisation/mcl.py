@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.frames import wrap_pi
+from companion.localisation.altitude import DownRangerAltitude
 from companion.localisation.rangers import RANGER_GEOMETRY, beam_dirs_enu
 from companion.localisation.types import RangerInnovation, RangerUpdate
 
@@ -71,46 +72,9 @@ class MclConfig:
     resample_frac: float = 0.5
     jitter_m: float = 0.01
     jitter_yaw_deg: float = 0.2
-    alt_jump_m: float = 0.15
-    alt_jump_persist: int = 3
+    alt_jump_m: float = 0.3
+    alt_jump_persist: int = 5
     seed: int = 0
-
-
-class DownRangerAltitude:
-    """The altitude from the down ranger over the map's surface under the estimate (the EKF's rule).
-
-    ``z = z_prior + (r_down - h_down) cos(roll) cos(pitch)``; a jump above ``jump_m`` waits ``persist`` readings
-    (a table's edge the estimate does not place under the UAV); a prior inside something restarts from the
-    column's highest surface.
-    """
-
-    def __init__(self, known_map: object, max_range_m: float, jump_m: float, persist: int, z_m: float = 0.0) -> None:
-        self.known_map = known_map
-        self.max_range_m = max_range_m
-        self.jump_m, self.persist = jump_m, persist
-        self.z_m, self._jumps, self._init = float(z_m), 0, False
-
-    def update(self, x_m: float, y_m: float, meas: float, pred: float, roll_rad: float, pitch_rad: float
-               ) -> RangerInnovation:
-        """Fuse one down reading ``meas`` with the map's prediction ``pred`` from (x_m, y_m, z_m)."""
-        if not math.isfinite(meas) or meas >= self.max_range_m - 1e-6:
-            return RangerInnovation("down", meas, pred, math.nan, math.nan, math.nan, "not_used")
-        vertical = math.cos(roll_rad) * math.cos(pitch_rad)
-        km = self.known_map
-        if not (math.isfinite(pred) and pred > 0.0) or not km.point_free(x_m, y_m, self.z_m):
-            probe_m = km.upper_m[2] - 0.5 * km.voxel_m
-            surface_m = 0.0
-            if km.point_free(x_m, y_m, probe_m):
-                surface_m = max(0.0, probe_m - km.raycast((x_m, y_m, probe_m), (0.0, 0.0, -1.0), probe_m + 1.0))
-            self.z_m, self._jumps, self._init = surface_m + meas * vertical, 0, True
-            return RangerInnovation("down", meas, pred, math.nan, 0.0, 0.0, "altitude")
-        dz = (meas - pred) * vertical
-        if self._init and abs(dz) > self.jump_m and self._jumps + 1 < self.persist:
-            self._jumps += 1
-            return RangerInnovation("down", meas, pred, meas - pred, 0.0, math.inf, "gated")
-        self._jumps, self._init = 0, True
-        self.z_m += dz
-        return RangerInnovation("down", meas, pred, meas - pred, 0.0, 0.0, "altitude")
 
 
 class ParticleLocaliser:

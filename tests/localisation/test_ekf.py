@@ -39,7 +39,7 @@ def test_update_near_wall_pulls_towards_truth_and_shrinks_along_normal_only(map_
     assert ranges[ranger_index("back")] == pytest.approx(1.0, abs=1e-6)
     assert ranges[ranger_index("forward")] == MAX_R
     ekf = make_ekf(map_one, (tx + 0.2, ty + 0.3), tyaw, initial_yaw_sigma_deg=0.5)
-    ekf._z_init = True  # altitude known
+    ekf.altitude.initialised = True  # altitude known
     p0 = ekf.covariance
     rec = ekf.update_rangers(0.0, ranges, 0.0, 0.0)
     x, y, _, _ = ekf.pose
@@ -54,7 +54,7 @@ def test_update_near_wall_pulls_towards_truth_and_shrinks_along_normal_only(map_
 def test_gating_rejects_a_peer_in_the_beam(map_one: KnownMap) -> None:
     tx, ty, tz, tyaw = 0.0, -1.5, 1.3, math.pi / 2
     ekf = make_ekf(map_one, (tx, ty), tyaw, initial_yaw_sigma_deg=0.5)
-    ekf._z_init = True
+    ekf.altitude.initialised = True
     for k in range(5):  # converge first
         ekf.update_rangers(0.1 * k, truth_ranges(map_one, tx, ty, tz, tyaw), 0.0, 0.0)
     ranges = truth_ranges(map_one, tx, ty, tz, tyaw)
@@ -70,7 +70,7 @@ def test_max_range_rules(map_one: KnownMap) -> None:
     # hall centre, facing north: forward beam sees nothing within 4 m in truth and in the map
     tx, ty, tz, tyaw = 0.0, -1.5, 1.3, math.pi / 2
     ekf = make_ekf(map_one, (tx, ty), tyaw, initial_yaw_sigma_deg=0.5)
-    ekf._z_init = True
+    ekf.altitude.initialised = True
     rec = ekf.update_rangers(0.0, truth_ranges(map_one, tx, ty, tz, tyaw), 0.0, 0.0)
     assert rec.innovations[ranger_index("forward")].status == "max_no_info"
     # the map predicts the south wall 1.0 m behind, the ranger reads max range: a one-sided soft update
@@ -83,7 +83,7 @@ def test_max_range_rules(map_one: KnownMap) -> None:
     np.testing.assert_allclose(ekf.state[:2], before[:2], atol=1e-9)
     # a prediction just short of max range and a max-range reading: soft update outwards
     ekf2 = make_ekf(map_one, (tx, -2.5 + 3.9), tyaw, initial_sigma_m=0.3, initial_yaw_sigma_deg=0.5)
-    ekf2._z_init = True
+    ekf2.altitude.initialised = True
     ranges = np.full(6, MAX_R)
     ranges[5] = 1.3
     rec = ekf2.update_rangers(0.0, ranges, 0.0, 0.0)
@@ -136,7 +136,7 @@ def test_yaw_observable_with_two_walls(map_one: KnownMap) -> None:
     assert np.sum(ranges[:4] < MAX_R) >= 2
     ekf = make_ekf(map_one, (tx + 0.1, ty - 0.1), tyaw + math.radians(4.0), initial_sigma_m=0.2,
                    initial_yaw_sigma_deg=5.0)
-    ekf._z_init = True
+    ekf.altitude.initialised = True
     for k in range(10):
         ekf.update_rangers(0.1 * k, ranges, 0.0, 0.0)
     x, y, _, yaw = ekf.pose
@@ -208,7 +208,7 @@ def test_drift_rate_state_observed_through_rangers(map_one: KnownMap) -> None:
     tx, ty, tz, tyaw = -4.5, -1.2, 1.3, math.radians(135.0)
     ekf = make_ekf(map_one, (tx, ty), tyaw, initial_sigma_m=0.05, initial_yaw_sigma_deg=1.0, drift_tau_s=0.5,
                    drift_white_frac=0.0)
-    ekf._z_init = True
+    ekf.altitude.initialised = True
     ranges = truth_ranges(map_one, tx, ty, tz, tyaw)
     yaw_ned = math.pi / 2 - tyaw
     for k in range(31):

@@ -49,7 +49,7 @@ def test_lockout_recovery_from_a_wrong_confident_start(map_one: KnownMap) -> Non
     truth = (-4.6, -1.4, 1.3, math.radians(30.0))
     ekf = make_ekf(map_one, (truth[0] + 0.55, truth[1] + 0.55), truth[3] + math.radians(6.0),
                    initial_sigma_m=0.05, initial_yaw_sigma_deg=1.0)
-    ekf._z_init = True
+    ekf.altitude.initialised = True
     hover(ekf, map_one, truth, 10.0, np.random.default_rng(3))
     x, y, _, yaw = ekf.pose
     assert math.hypot(x - truth[0], y - truth[1]) < 0.1
@@ -62,7 +62,7 @@ def test_relocaliser_refuses_an_ambiguous_jump(map_one: KnownMap) -> None:
     # in the open (only max-range readings): nothing to match, the search must never move the estimate
     truth = (0.0, 3.8, 1.3, math.radians(90.0))
     ekf = make_ekf(map_one, (0.3, 3.8), truth[3], initial_sigma_m=0.5)
-    ekf._z_init = True
+    ekf.altitude.initialised = True
     ekf.relocaliser._window = []
     for k in range(12):
         ranges = np.full(6, MAX_R)
@@ -79,7 +79,7 @@ def test_relocaliser_window_profiles_the_odometry_yaw_drift_rate(map_one: KnownM
     ekf = make_ekf(map_one, truth[:2], truth[3], initial_sigma_m=0.05, initial_yaw_sigma_deg=1.0, reloc=True,
                    reloc_sigma_m=10.0, reloc_yaw_sigma_deg=90.0, reloc_bad_readings=99,  # no trigger: window only
                    reloc_rate_steps=3)
-    ekf._z_init = True
+    ekf.altitude.initialised = True
     hover(ekf, map_one, truth, 31 / 30, None, yaw_drift_rad_s=b)  # 31 odometry samples, 11 ranger sets
     assert len(ekf.relocaliser._window) == ekf.config.reloc.window
     x_true = np.array([[truth[0], truth[1], wrap_pi(truth[3] + math.radians(30.0))]])
@@ -124,7 +124,7 @@ def test_relocalisation_keeps_the_drift_rate_estimate(map_one: KnownMap) -> None
     ekf = make_ekf(map_one, truth[:2], truth[3], initial_sigma_m=0.05, initial_yaw_sigma_deg=1.0, drift_tau_s=0.5,
                    reloc_sigma_m=10.0, reloc_yaw_sigma_deg=90.0, reloc_bad_readings=99,  # no trigger: window only
                    reloc_confirm_mahal=10.0)
-    ekf._z_init = True
+    ekf.altitude.initialised = True
     hover(ekf, map_one, truth, 31 / 30, None)
     rates = np.array([0.08, -0.05, math.radians(2.0)])
     ekf._ekf.x[:2, 0] += (0.3, -0.2)
