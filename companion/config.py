@@ -20,12 +20,13 @@ Defaults that depend on other keys (``uav.sysid = uav.index + 1``, ``camera.port
 ``mesh.port = 15000 + uav.index``, ``scenario.start_index = uav.index``, ``planner.time_budget_s =
 0.5 * mission.t_f_s``) are filled in when the configuration is built, so
 a loaded configuration holds concrete values only, except ``mission.target_tag_ids`` (``None``: the
-scenario's targets, see :meth:`CompanionConfig.resolved_target_tag_ids`) and the optional start
+scenario's targets, see :func:`companion.assembly.target_tag_ids`) and the optional start
 overrides. Relative paths of ``scenario.path`` and ``mesh.key_file`` are resolved against the config
 file's folder; ``log.dir`` is taken as given (relative to the working directory).
 
 :func:`config_reference_markdown` renders the reference of every key (type, default, unit and range).
-This module does not import the world model; :meth:`CompanionConfig.load_scenario` does, lazily.
+This module parses and checks only: it does not import the world model. The scenario, map and start pose it names
+are loaded by :mod:`companion.assembly`.
 """
 
 from __future__ import annotations
@@ -40,13 +41,10 @@ import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from companion.errors import FileKeyError
 from companion.strategy import STRATEGIES
-
-if TYPE_CHECKING:  # pragma: no cover
-    from companion.world.scenario import Scenario, StartPose
 
 __all__ = [
     "AutopilotConfig",
@@ -450,41 +448,6 @@ class CompanionConfig:
             raw.setdefault(section, {})[name] = value
         base = Path(self._base_dir) if hasattr(self, "_base_dir") else Path.cwd()
         return _build(raw, source="<overrides>", base_dir=base)
-
-    def load_scenario(self) -> Scenario:
-        """Load ``scenario.path`` (imports the world model).
-
-        Raises
-        ------
-        ConfigError
-            When the file does not exist (the scenario's own errors are :class:`ScenarioError`).
-        """
-        from companion.world.scenario import load_scenario
-
-        if self.scenario.path.is_dir():
-            raise ConfigError(self.source, "scenario.path", str(self.scenario.path), "a folder, not a scenario file")
-        if not self.scenario.path.is_file():
-            raise ConfigError(self.source, "scenario.path", str(self.scenario.path), "no such file")
-        return load_scenario(self.scenario.path)
-
-    def start_pose(self, scenario: Scenario) -> StartPose:
-        """The configured start pose: ``starts_for(mesh.team_size)[start_index]`` with the overrides applied."""
-        from companion.world.scenario import StartPose
-
-        base = scenario.starts_for(self.mesh.team_size)[self.scenario.start_index]
-        sc = self.scenario
-        return StartPose(
-            x_m=base.x_m if sc.start_x_m is None else sc.start_x_m,
-            y_m=base.y_m if sc.start_y_m is None else sc.start_y_m,
-            z_m=base.z_m,
-            yaw_rad=base.yaw_rad if sc.start_yaw_deg is None else math.radians(sc.start_yaw_deg),
-        )
-
-    def resolved_target_tag_ids(self, scenario: Scenario) -> tuple[int, ...]:
-        """``mission.target_tag_ids``, or the scenario's target tag ids when not configured."""
-        if self.mission.target_tag_ids is not None:
-            return self.mission.target_tag_ids
-        return tuple(sorted({t.tag_id for t in scenario.targets.values()}))
 
 
 def _plain(v: Any) -> Any:

@@ -6,7 +6,7 @@
   when it has simulated it (a real PX4 answers :attr:`MavResult.UNSUPPORTED`: no lockstep).
 * :class:`MavResult`: the MAV_RESULT values of COMMAND_ACK (MAVLink common.xml).
 * The stream rates the harness sends by default, in Hz of simulated time: the companion's lockstep telemetry
-  wait knows from them which sample ends a step (:meth:`companion.mission.Mission._telemetry_until`).
+  wait knows from them which sample ends a step (:meth:`companion.clock.MissionClock.telemetry_until`).
 """
 
 from __future__ import annotations

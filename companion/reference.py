@@ -12,7 +12,7 @@ companion flies everything in that frame:
   *odometry* pose when the action starts, so the estimate only decides *which* action (the plan), never
   where the airframe is now;
 * a hover holds the odometry point where it began, moved only by the small corrections of a converged estimate
-  (the odometry's drift flown out, at most v_x; :meth:`companion.mission.Mission._track_estimate`): a
+  (the odometry's drift flown out, at most v_x; :meth:`companion.tracking.PlanTracker.follow`): a
   correction larger than 0.3 m in a step, or one of an estimate still converging, moves the next plan only;
 * a move to a world point (the landing spot) maps the point into the odometry frame through the estimate
   once per manoeuvre, and :class:`ReferenceLimiter` makes the reference travel there at the paper's speeds:

@@ -64,7 +64,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from companion.flightlog import log_time_ns
 from companion.vision.geometry import CameraIntrinsics
-from companion.world import Scenario
+from companion.world import Scenario, load_scenario
 from sitl_harness.netem import Delivery
 from sitl_harness.options import LIVE_PORT
 from sitl_harness.physics.model import quat_to_euler
@@ -602,7 +602,7 @@ def _read_run(directory: Path) -> tuple[Scenario, int, list[LogRecord]]:
         with McapTail(f) as tail:
             records += tail.poll()
     records.sort(key=lambda r: r.log_time_ns)
-    return config.load_scenario(), config.mesh.team_size, records
+    return load_scenario(config.scenario.path), config.mesh.team_size, records
 
 
 def render_scene(directory: Path) -> Path:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.assembly import load_scenario, target_tag_ids
 from companion.config import CompanionConfig, ConfigError, load_config
 from companion.vision import Camera, CameraIntrinsics, SimCameraSource, TagDetector, VideoCaptureSource
 
@@ -42,7 +43,7 @@ def check(config_path: Path, seconds: float, tag_ids: list[int] | None, expect_t
     if cfg.camera.source == "none":
         print("FAIL: camera.source = none: the companion flies without a camera")
         return False
-    ids = tag_ids if tag_ids else cfg.resolved_target_tag_ids(cfg.load_scenario())
+    ids = tag_ids if tag_ids else target_tag_ids(cfg, load_scenario(cfg))
     detector = TagDetector(ids)
     print(f"target tags (36h11 ids): {', '.join(map(str, ids))}")
     problems: list[str] = []

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.assembly import load_scenario
 from companion.config import ConfigError, load_config
 from companion.mesh_link import MeshLink
 from companion.mesh_link.codec import MeshKeyError, ShareMessage, encoded_size
@@ -73,7 +74,7 @@ def check(config_path: Path, bind: str, seconds: float, rate_hz: float, expect: 
         print("FAIL: mesh.key_file is not set: the mesh needs the team key")
         return False
     expect = len(mesh.peers) if expect is None else expect
-    grid = ExplorationGrid(cfg.load_scenario())
+    grid = ExplorationGrid(load_scenario(cfg))
     try:
         link = MeshLink.from_config(cfg, grid_cells=grid.n_cells, clock=wall_clock_s, host=bind,
                                     relay_detection=False)

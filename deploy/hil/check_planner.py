@@ -30,7 +30,7 @@ def check(config_path: Path, decisions: int, episodes: bool, min_episodes: int) 
     """The whole check; True when it passed."""
     cfg = load_config(config_path)
     mission = Mission(cfg)
-    mission.lockstep = episodes  # the ABT budget: episodes per step in lockstep, wall time in realtime
+    mission.clock.lockstep = episodes  # the ABT budget: episodes per step in lockstep, wall time in realtime
     t = time.perf_counter()
     policy = mission.make_policy()
     built_s = time.perf_counter() - t
@@ -41,7 +41,7 @@ def check(config_path: Path, decisions: int, episodes: bool, min_episodes: int) 
               f"built in {built_s:.2f} s")
     else:
         print(f"planner: {pl.policy}; built in {built_s:.2f} s")
-    s = mission.start
+    s = mission.world.start
     pose = Pose(s.x_m, s.y_m, cfg.mission.search_altitude_m, s.yaw_rad)
     times_s, planned = [], []
     for _ in range(decisions + 1):

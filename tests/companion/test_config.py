@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from companion.assembly import load_scenario, start_pose, target_tag_ids
 from companion.config import (
     _SECTIONS,
     CompanionConfig,
@@ -37,11 +38,11 @@ def test_sim_examples_load(i: int) -> None:
     assert cfg.camera.source == "sim" and cfg.camera.port == 5600 + i
     assert cfg.scenario.path == SCENARIO_ONE.resolve()
     assert cfg.scenario.start_index == i
-    scenario = cfg.load_scenario()
-    start = cfg.start_pose(scenario)
+    scenario = load_scenario(cfg)
+    start = start_pose(cfg, scenario)
     assert (start.x_m, start.y_m, start.z_m) == pytest.approx([(-3.5, -1.0, 0.2), (0.0, -1.0, 0.2),
                                                                 (3.5, -1.0, 0.2)][i])
-    assert cfg.resolved_target_tag_ids(scenario) == (1, 2)
+    assert target_tag_ids(cfg, scenario) == (1, 2)
 
 
 def test_board_example_loads() -> None:
@@ -84,7 +85,7 @@ def test_relative_scenario_path_and_overrides(tmp_path: Path) -> None:
     text = '[scenario]\npath = "../map.toml"\nstart_x_m = 1.25\nstart_yaw_deg = 0.0\n[uav]\nindex = 1\n'
     cfg = load_config(write(sub, text))
     assert cfg.scenario.path == (tmp_path / "map.toml").resolve()
-    start = cfg.start_pose(cfg.load_scenario())
+    start = start_pose(cfg, load_scenario(cfg))
     assert (start.x_m, start.y_m, start.yaw_rad) == pytest.approx((1.25, -1.0, 0.0))
 
 
@@ -166,7 +167,7 @@ def test_unparsable_and_missing_files(tmp_path: Path) -> None:
         load_config(tmp_path / "nope.toml")
     cfg = load_config(write(tmp_path, '[scenario]\npath = "missing.toml"\n'))
     with pytest.raises(ConfigError, match=r"scenario\.path"):
-        cfg.load_scenario()
+        load_scenario(cfg)
 
 
 @pytest.mark.parametrize(("content", "problem"), [
@@ -258,4 +259,4 @@ def test_config_does_not_import_the_harness() -> None:
 
 def test_start_yaw_override_degrees(tmp_path: Path) -> None:
     cfg = load_config(write(tmp_path, f'[scenario]\npath = "{SCENARIO_ONE}"\nstart_yaw_deg = 45.0\n'))
-    assert cfg.start_pose(cfg.load_scenario()).yaw_rad == pytest.approx(math.pi / 4)
+    assert start_pose(cfg, load_scenario(cfg)).yaw_rad == pytest.approx(math.pi / 4)

@@ -1,0 +1,137 @@
+"""The avoidance reflex: the avoidance action the raw rangers, then the peers' shared positions, call for.
+
+It never reads the estimate for the rangers, and the mission checks it at ``setpoint_hz`` in every phase from
+take-off to touchdown; an avoidance takes priority over the planner (docs/DESIGN.md, Actions).
+
+Rangers: the closing speed along each beam is the larger of the range rate and the commanded reference's speed
+towards it (the companion knows what it commands; a range rate misses a fast approach it takes for a beam's
+jump). The down ranger fires only on something above the floor (:data:`~companion.sensing.FLOOR_TOLERANCE_M`):
+the floor is meant to be near at take-off and landing, furniture under a descent is not.
+
+Peers: two UAVs closer than ``mesh.peer_safety_m`` resolve it by one rule both apply
+(:func:`~companion.planner.avoidance.peer_avoidance_action`): they part vertically, the higher index up and the
+lower down (a move that would meet the map becomes a hover). A lost peer is avoided at its last position (its
+autopilot's failsafe holds it there, then lands), horizontally.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from companion.actions import Action, ActionSpeeds, Pose, apply_action
+from companion.config import CompanionConfig
+from companion.mesh_link import PeerInfo
+from companion.planner.avoidance import AVOIDANCE_ACTIONS, avoidance_action, peer_avoidance_action
+from companion.sensing import DOWN, FLOOR_TOLERANCE_M, Telemetry
+from companion.world import LevelClearance
+
+__all__ = ["PEER_MOVE_MAX_M", "PEER_MOVE_RADIUS_M", "PUSH_MAX_M_S", "Avoidance", "Reflex", "push_m_s"]
+#: A peer's avoidance move is flown only when its straight path, with the braking after it, keeps this clearance
+#: from the map plus twice the estimate's largest position sigma (at most PEER_MOVE_MAX_M); otherwise the UAV
+#: hovers and leaves the way out to the peer, which avoids it too (seen: two Forward away from a peer under a door's
+#: lintel, at 1.2 m/s when the ranger reflex fired), m.
+PEER_MOVE_RADIUS_M = 0.2
+PEER_MOVE_MAX_M = 0.6
+#: A ranger reflex backs off faster by at most this (the paper's v_y): a false closing speed must not become a dash,
+#: m/s.
+PUSH_MAX_M_S = 0.4
+
+
+class Avoidance(NamedTuple):
+    """An avoidance action the reflex calls for, why, whether a peer (not a ranger) called for it, and the speed at
+    which the ranger that fired saw its obstacle close (m/s; 0 for a peer)."""
+
+    action: Action
+    reason: str
+    from_peer: bool
+    closing_m_s: float = 0.0
+
+
+class Reflex:
+    """The reflex of one UAV.
+
+    Parameters
+    ----------
+    cfg : CompanionConfig
+        ``[mission]`` (safety zone, latency, braking, altitude band), ``[mesh]`` (peer safety) and ``uav.index``.
+    speeds : ActionSpeeds
+    clearance : LevelClearance
+        The map's clearance (a peer's avoidance move must keep clear of it).
+    """
+
+    def __init__(self, cfg: CompanionConfig, speeds: ActionSpeeds, clearance: LevelClearance) -> None:
+        self._mission, self._mesh, self._own_id = cfg.mission, cfg.mesh, cfg.uav.index
+        self._speeds = speeds
+        self._clearance = clearance
+
+    def from_rangers(self, telemetry: Telemetry, commanded_xy_m_s: tuple[float, float]) -> Avoidance | None:
+        """The avoidance the latest ranger set calls for, the commanded reference's velocity ``commanded_xy_m_s``
+        (odometry frame) counted as closing speed."""
+        m, t = self._mission, telemetry
+        ranges = t.ranges.copy()
+        if not ranges[DOWN] < t.odom_alt_m() - FLOOR_TOLERANCE_M:
+            ranges[DOWN] = np.nan  # the floor itself (take-off, landing): only something standing on it fires
+        closing = np.maximum(t.closing.speeds_m_s, _commanded_closing_m_s(commanded_xy_m_s, t.odom_pose().yaw_rad))
+        action = avoidance_action(ranges, m.d_c_m, closing, m.reflex_latency_s, m.brake_m_s2)
+        if action is None:
+            return None
+        beam = [a for a, _ in AVOIDANCE_ACTIONS].index(action)
+        return Avoidance(Action(action.lower()), f"ranges {np.round(t.ranges, 2).tolist()}", False,
+                         float(t.closing.speeds_m_s[beam]))
+
+    def from_peers(self, pose: Pose, peer_table: dict[int, PeerInfo], sigma_max_m: float) -> Avoidance | None:
+        """The avoidance the peers' shared positions call for, from the estimate ``pose`` (its largest position
+        sigma ``sigma_max_m``)."""
+        m = self._mission
+        peers = {pid: (p.latest.x_m, p.latest.y_m, p.latest.altitude_m)
+                 for pid, p in peer_table.items() if p.latest is not None}
+        hit = peer_avoidance_action(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, peers, self._mesh.peer_safety_m,
+                                    self._mesh.peer_altitude_band_m, own_id=self._own_id,
+                                    live_ids={pid for pid, p in peer_table.items() if p.live},
+                                    altitude_band_m=(m.min_altitude_m, m.max_altitude_m),
+                                    climb_m=self._speeds.v_z_m_s * self._speeds.t_f_s)
+        if hit is None:
+            return None
+        px, py, _ = peers[hit[1]]
+        why = f"peer uav {hit[1]} at {math.hypot(px - pose.x_m, py - pose.y_m):.2f} m"
+        action = Action(hit[0].lower())
+        if action is Action.HOVER or self._move_clear(pose, action, sigma_max_m):
+            return Avoidance(action, why, True)
+        return Avoidance(Action.HOVER, f"{why}; its avoidance move would meet the map", True)
+
+    def _move_clear(self, pose: Pose, action: Action, sigma_max_m: float) -> bool:
+        """Whether ``action``'s straight path from ``pose``, and on by its braking distance ``v^2 / (2 a)``, keeps
+        ``min(PEER_MOVE_RADIUS_M + 2 sigma_max, PEER_MOVE_MAX_M)`` from the map."""
+        target = apply_action(pose, action, self._speeds)
+        d = np.array([target.x_m - pose.x_m, target.y_m - pose.y_m, target.z_m - pose.z_m])
+        length_m = float(np.linalg.norm(d))
+        if length_m < 1e-6:
+            return True
+        speed = length_m / self._speeds.t_f_s
+        a = np.array([pose.x_m, pose.y_m, pose.z_m])
+        end = a + d * (1.0 + speed * speed / (2.0 * self._mission.brake_m_s2) / length_m)
+        return self._clearance.segment_free(a, end, min(PEER_MOVE_RADIUS_M + 2.0 * sigma_max_m, PEER_MOVE_MAX_M))
+
+
+def _commanded_closing_m_s(velocity_xy_m_s: tuple[float, float], yaw_rad: float) -> np.ndarray:
+    """The commanded reference's speed towards each ranger's beam (forward, back, left, right; up and down 0),
+    shape (6,), m/s, from the odometry frame's velocity and heading (the body axes do not drift)."""
+    vx, vy = velocity_xy_m_s
+    f = math.cos(yaw_rad) * vx + math.sin(yaw_rad) * vy
+    left = -math.sin(yaw_rad) * vx + math.cos(yaw_rad) * vy
+    return np.maximum(np.array([f, -f, left, -left, 0.0, 0.0]), 0.0)
+
+
+def push_m_s(start: Pose, target: Pose, reflex: Avoidance | None) -> tuple[float, float]:
+    """A ranger reflex's extra velocity away from its obstacle (odometry frame, m/s): the speed the ranger saw it
+    close with, along the avoidance move. The odometry does not see a creep (its own drift), so the move alone
+    (0.4 m/s) only slowed a UAV creeping at 0.5 m/s towards a wall; with it the reference backs off faster
+    than the creep, within the limiter's v_x."""
+    if reflex is None or reflex.from_peer or reflex.closing_m_s <= 0.0:
+        return 0.0, 0.0
+    dx, dy = target.x_m - start.x_m, target.y_m - start.y_m
+    n, v = math.hypot(dx, dy), min(reflex.closing_m_s, PUSH_MAX_M_S)
+    return (0.0, 0.0) if n < 1e-6 else (v * dx / n, v * dy / n)
