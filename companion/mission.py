@@ -10,8 +10,9 @@ every live peer has acknowledged it (or ``mesh.ack_wait_s``), then lands.
 The mission holds its parts and runs the phases over them: the world and components built from the configuration
 (:mod:`companion.assembly`), the clock (:mod:`companion.clock`: lockstep or realtime, the same code on both), the
 telemetry fused into the localiser and the camera's view (:mod:`companion.sensing`), the reference path
-(:mod:`companion.tracking`), the avoidance reflex (:mod:`companion.reflex`), the approach to a landing
-(:mod:`companion.landing`) and the mesh (:mod:`companion.sharing`).
+(:mod:`companion.tracking`) and the offboard control that streams it (:mod:`companion.offboard`), the avoidance
+reflex (:mod:`companion.reflex`), the approach to a landing (:mod:`companion.landing`) and the mesh
+(:mod:`companion.sharing`).
 
 Safety: every reference is flown in the autopilot's odometry frame through the reference path: the estimate
 chooses the action, the airframe flies the action's body displacement, so an estimate that jumps by metres never
@@ -32,7 +33,6 @@ makes a lockstep mission unrepeatable (the harness marks it invalid).
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import logging
 import math
@@ -43,12 +43,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion.actions import Action, Pose, action_reference, apply_action
-from companion.assembly import World, action_speeds, camera_intrinsics, make_policy
-from companion.assembly import default_camera as _default_camera
-from companion.assembly import default_link as _default_link
-from companion.assembly import default_localiser as _default_localiser
-from companion.assembly import default_log as _default_log
-from companion.assembly import default_mesh as _default_mesh
+from companion.assembly import (
+    World,
+    action_speeds,
+    camera_intrinsics,
+    default_camera,
+    default_link,
+    default_log,
+    default_mesh,
+    make_policy,
+)
+from companion.assembly import default_localiser as _default_localiser  # the name the tests import from here
 from companion.clock import MissionClock
 from companion.config import CompanionConfig
 from companion.flightlog import FAULT_AUTOPILOT, FAULT_COMPILED_IN_FLIGHT, FlightLog
@@ -57,6 +62,7 @@ from companion.landing import Landing
 from companion.link import LinkError, LinkLost, MavsdkLink
 from companion.localisation import Localiser
 from companion.mesh_link import MeshLink, load_key
+from companion.offboard import MissionAbort, Offboard
 from companion.policy import Policy
 from companion.reflex import Avoidance, Reflex, push_m_s
 from companion.sensing import Lookout, Telemetry
@@ -86,14 +92,6 @@ class MissionResult:
     explored_cells: int = 0
     steps: int = 0
     faults: list[str] = field(default_factory=list)
-
-
-class _Fault(Exception):
-    """Ends the mission with an outcome after the fault has been logged."""
-
-    def __init__(self, outcome: str, detail: str) -> None:
-        super().__init__(detail)
-        self.outcome = outcome
 
 
 class Mission:
@@ -126,10 +124,10 @@ class Mission:
                  localiser_factory: Callable[[CompanionConfig, KnownMap, StartPose], Localiser] | None = None) -> None:
         self.cfg = config
         self.notifier = notifier or ServiceNotifier(environ={})
-        self._link_factory = link_factory or _default_link
-        self._camera_factory = camera_factory or _default_camera
-        self._log_factory = log_factory or _default_log
-        self._mesh_factory = mesh_factory or _default_mesh
+        self._link_factory = link_factory or default_link
+        self._camera_factory = camera_factory or default_camera
+        self._log_factory = log_factory or default_log
+        self._mesh_factory = mesh_factory or default_mesh
         if config.mesh.enabled and config.mesh.key_file is not None:
             load_key(config.mesh.key_file)  # MeshKeyError: asked for the mesh and cannot have it, a config error
             if not config.mesh.mission_id:
@@ -197,9 +195,11 @@ class Mission:
             try:
                 async with self._link_factory(self.cfg) as link, contextlib.nullcontext(self.sharing.mesh):
                     self.link = link
+                    self.offboard = Offboard(link, self.cfg.autopilot, self.tracker, self.telemetry, self.clock,
+                                             self.notifier, self.fault)
                     await self._fly(camera)
-            except _Fault as fault:
-                self.result.outcome = fault.outcome
+            except MissionAbort as abort:
+                self.result.outcome = abort.outcome
             except (LinkError, TimeoutError, OSError) as err:
                 self.fault("link", str(err))
                 self.result.outcome = "link lost" if isinstance(err, LinkLost) else "failed"
@@ -233,7 +233,7 @@ class Mission:
             self.fault("armed at start", "the autopilot is already armed (a restart in flight?): landing")
             await link.land()
             await self._wait_state(lambda: not link.armed, 60.0, None)
-            raise _Fault("failed", "landed instead of starting a mission in flight")
+            raise MissionAbort("failed", "landed instead of starting a mission in flight")
         self.policy = self.make_policy()
         if self.sharing.team_cells:
             self.policy.apply_peer_cells(self.sharing.team_cells)
@@ -244,7 +244,7 @@ class Mission:
         if await self._wait_state(climbed, 30.0, "take-off", guarded=True):
             await self.hold(climbed, 30.0, altitude_m=altitude)  # the reflex took over: climb on in offboard
         else:
-            await self._start_offboard()
+            await self.offboard.start()
         # initialise localisation over the start, holding the odometry point where the climb ended (an estimate
         # that converges by metres must not move the airframe; module companion.reference)
         self._enter("init hover")
@@ -321,10 +321,10 @@ class Mission:
         n_sub = max(1, round(m.t_f_s * m.setpoint_hz))
         dt, k0 = m.t_f_s / n_sub, 0
         for k in range(n_sub):
-            self._check_armed()
+            self.offboard.check_armed()
             ref, ref_velocity = action_reference(start, target, velocity, m.t_f_s, (k + 1 - k0) * dt, m.brake_m_s2)
             ref_velocity = (ref_velocity[0] + push[0], ref_velocity[1] + push[1], ref_velocity[2])
-            await self._send_reference(ref, self.tracker.with_shift_rate(ref_velocity, dt), dt)
+            await self.offboard.send(ref, self.tracker.with_shift_rate(ref_velocity, dt), dt)
             await self._step(dt)
             shift = self.tracker.shift_m
             moved = (shift[0] + push[0] * dt, shift[1] + push[1] * dt)
@@ -377,7 +377,7 @@ class Mission:
         t_end, dt = self.t_s + limit_s, 1.0 / m.setpoint_hz
         goal, next_plan_s = None, self.t_s
         while not done() and self.t_s < t_end - 1e-6:
-            self._check_armed()
+            self.offboard.check_armed()
             reflex = self._reflex()
             if reflex is not None:
                 await self._fly_action(reflex.action, reflex)
@@ -388,7 +388,7 @@ class Mission:
             elif goal is None:
                 here = self._plan_start()[0]
                 goal = here if altitude_m is None else Pose(here.x_m, here.y_m, altitude_m, here.yaw_rad)
-            await self._send_reference(goal, self.tracker.with_shift_rate((0.0, 0.0, 0.0), dt), dt)
+            await self.offboard.send(goal, self.tracker.with_shift_rate((0.0, 0.0, 0.0), dt), dt)
             await self._step(dt)
             goal = shifted(goal, self.tracker.shift_m)
             if self.camera is not None:  # keep the stream flowing (see _wait_state)
@@ -406,7 +406,8 @@ class Mission:
     async def _start_clock(self) -> None:
         mode = self.cfg.clock.mode
         if not await self.clock.probe(self.link, mode, self.cfg.mission.t_f_s) and mode == "lockstep":
-            raise _Fault("failed", self.fault("clock", "lockstep requested but the autopilot does not support it"))
+            raise MissionAbort("failed", self.fault("clock",
+                                                    "lockstep requested but the autopilot does not support it"))
         log.info("clock: %s", "lockstep (simulated time)" if self.clock.lockstep else "realtime")
         self.clock.start()
         self._ingest()
@@ -416,7 +417,7 @@ class Mission:
         correction and share."""
         dt = self.cfg.mission.t_f_s if duration_s is None else duration_s
         self.notifier.watchdog()
-        await self.clock.advance(self.link, dt, self.cfg.autopilot.link_loss_timeout_s, self._link_lost)
+        await self.clock.advance(self.link, dt, self.cfg.autopilot.link_loss_timeout_s, self.offboard.link_lost)
         self._ingest()
         self.tracker.follow(self.pose(), self.telemetry.odom_pose(), self.telemetry.odometry is not None,
                             self.sigma_max_m(), dt)
@@ -434,7 +435,7 @@ class Mission:
         while not done():
             if self.t_s >= t_end - 1e-6:
                 if what is not None:
-                    raise _Fault("failed", self.fault(what, f"not done within {limit_s:g} s"))
+                    raise MissionAbort("failed", self.fault(what, f"not done within {limit_s:g} s"))
                 return False
             await self._step(min(0.1, self.cfg.mission.t_f_s))
             if self.camera is not None:  # keep the stream flowing: the harness skips frames a full client cannot take
@@ -444,28 +445,10 @@ class Mission:
                 if reflex is not None:
                     log.info("reflex during %s: %s (%s), taking over in offboard", self.phase,
                              reflex.action.value, reflex.reason)
-                    await self._start_offboard()
+                    await self.offboard.start()
                     await self._fly_action(reflex.action, reflex)
                     return True
         return False
-
-    async def _link_lost(self, detail: str) -> None:
-        ap = self.cfg.autopilot
-        self.fault("link lost", detail)
-        if ap.on_link_loss == "exit":
-            raise _Fault("link lost", "exiting as configured (autopilot.on_link_loss = exit)")
-        deadline = time.monotonic() + ap.reconnect_wait_s
-        self.notifier.status(f"link lost ({detail}), waiting up to {ap.reconnect_wait_s:g} s")
-        while time.monotonic() < deadline:
-            self.notifier.watchdog()
-            await asyncio.sleep(0.2)
-            if self.link.link_alive(ap.link_loss_timeout_s):
-                self.fault("link back", "telemetry resumed; the autopilot's failsafe may have changed mode")
-                if self.clock.lockstep:
-                    return
-                await self._start_offboard()
-                return
-        raise _Fault("link lost", f"no link for {ap.reconnect_wait_s:g} s")
 
     # ------------------------------------------------------------------ sensing
     def _ingest(self) -> None:
@@ -490,7 +473,6 @@ class Mission:
         frame = self.clock.frame(camera)
         if frame is None:
             return False
-        # z: the camera's height over the floor from the down ranger
         seen = self.lookout.look(frame, self.ekf.pose, self.telemetry.attitude, self.ekf.covariance, self.flog,
                                  self.t_s)
         if seen is None:
@@ -516,37 +498,6 @@ class Mission:
         """Where the next action starts (:meth:`PlanTracker.plan_start`), from the odometry now."""
         t = self.telemetry
         return self.tracker.plan_start(t.odom_pose(), t.odom_velocity_m_s(), from_odometry)
-
-    async def _send_reference(self, ref: Pose, velocity_m_s: tuple[float, float, float] | None, dt_s: float) -> None:
-        """Send an odometry-frame reference (and feed-forward) through the limiter, as local NED."""
-        if self.telemetry.odometry is None:
-            return
-        await self.link.set_position_ned(*self.tracker.setpoint(ref, velocity_m_s, dt_s))
-
-    def _check_armed(self) -> None:
-        if not self.link.armed:
-            raise _Fault("crashed", self.fault("disarmed in flight", "the autopilot disarmed (collision?)"))
-
-    async def _start_offboard(self) -> None:
-        """Stream the odometry pose as a setpoint (the limiter starts there at rest), then OFFBOARD, retrying with
-        backoff."""
-        ap = self.cfg.autopilot
-        here = self.telemetry.odom_pose()
-        self.tracker.reset(here)
-        await self._send_reference(here, None, 0.0)
-        await asyncio.sleep(ap.setpoint_stream_lead_s)  # PX4: the stream must live before the switch (wall)
-        backoff = ap.offboard_retry_backoff_s
-        for attempt in range(1, ap.offboard_retry_max + 1):
-            self.notifier.watchdog()
-            try:
-                await self.link.start_offboard()
-                log.info("offboard started")
-                return
-            except Exception as err:  # OffboardError from MAVSDK: report and retry
-                self.fault("offboard", f"attempt {attempt} refused: {err}")
-                await asyncio.sleep(backoff)
-                backoff *= 2
-        raise _Fault("failed", self.fault("offboard", f"refused {ap.offboard_retry_max} times"))
 
     def _enter(self, phase: str) -> None:
         """Enter a flight phase (:data:`companion.flightlog.PHASES`): logged, and what the reflex reports."""
