@@ -404,6 +404,8 @@ class Mission:
 
     # ------------------------------------------------------------------ clock
     async def _start_clock(self) -> None:
+        """Probe the clock (``clock.mode``; a fault when lockstep is required and refused), start it, fuse the first
+        telemetry."""
         mode = self.cfg.clock.mode
         if not await self.clock.probe(self.link, mode, self.cfg.mission.t_f_s) and mode == "lockstep":
             raise MissionAbort("failed", self.fault("clock",
