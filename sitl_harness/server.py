@@ -207,7 +207,9 @@ class Harness:
         self.overruns = 0
         self.compiled_in_flight: list[tuple[str, float, float]] = []
         self._ended = [False] * config.n_uavs  # its companion's process has ended (companion_ended)
-        #: (uav, t_s, why) of every drop from the lockstep: why is "ended", "gone (no heartbeat)" or "silent"
+        self._armed_once = [False] * config.n_uavs
+        #: (uav, t_s, why) of every drop from the lockstep: why is "ended" (its process ended, or its flight: crashed,
+        #: or landed and disarmed), "gone (no heartbeat)" or "silent"
         self.lockstep_drops: list[tuple[int, float, str]] = []
 
     # ------------------------------------------------------------------ public
@@ -378,12 +380,16 @@ class Harness:
                     self.autopilots[uav].ack_step(*self._commit_src[uav], seq, 5)
         self._flush()
         if self.lockstep is not None:
+            for v in self.sim.vehicles:
+                self._armed_once[v.index] |= v.fs.armed
             heard = [ap.companion_seen_wall > -math.inf for ap in self.autopilots]  # ready: its first heartbeat
             gone = [ended or (h and ap.companion_seen_wall < wall - COMPANION_LOST_S)
                     for ended, h, ap in zip(self._ended, heard, self.autopilots, strict=True)]
             ready = [h or ended for h, ended in zip(heard, self._ended, strict=True)]
             for uav in self.lockstep.check_timeouts(self.sim.ticks, wall, gone, ready):
-                why = "ended" if self._ended[uav] else "gone (no heartbeat)" if gone[uav] else "silent"
+                v = self.sim.vehicles[uav]  # its flight is over: crashed, or landed and disarmed after flying
+                over = self._ended[uav] or v.crashed_by is not None or (self._armed_once[uav] and not v.fs.armed)
+                why = "ended" if over else "gone (no heartbeat)" if gone[uav] else "silent"
                 self.lockstep_drops.append((uav, self.sim.t_s, why))
                 self.sim.event(uav, f"lockstep: companion {why}, uav{uav} dropped from the lockstep")
                 self.autopilots[uav].statustext("lockstep: dropped, failsafe applies", severity=4)
