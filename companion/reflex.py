@@ -24,7 +24,12 @@ import numpy as np
 from companion.actions import Action, ActionSpeeds, Pose, apply_action
 from companion.config import CompanionConfig
 from companion.mesh_link import PeerInfo
-from companion.planner.avoidance import AVOIDANCE_ACTIONS, avoidance_action, peer_avoidance_action
+from companion.planner.avoidance import (
+    AVOIDANCE_ACTIONS,
+    avoidance_action,
+    peer_avoidance_action,
+    vertical_move_meets_peer,
+)
 from companion.sensing import DOWN, FLOOR_TOLERANCE_M, Telemetry
 from companion.world import LevelClearance
 
@@ -101,6 +106,17 @@ class Reflex:
         if action is Action.HOVER or self._move_clear(pose, action, sigma_max_m):
             return Avoidance(action, why, True)
         return Avoidance(Action.HOVER, f"{why}; its avoidance move would meet the map", True)
+
+    def vertical_onto_peer(self, pose: Pose, action: Action, peer_table: dict[int, PeerInfo]) -> str | None:
+        """Why the policy's ``action`` may not be flown, when it climbs or descends onto a peer nearby
+        (:func:`~companion.planner.avoidance.vertical_move_meets_peer`); None when it may."""
+        climb_m = apply_action(pose, action, self._speeds).z_m - pose.z_m
+        peers = {pid: (p.latest.x_m, p.latest.y_m, p.latest.altitude_m)
+                 for pid, p in peer_table.items() if p.latest is not None}
+        if vertical_move_meets_peer(pose.x_m, pose.y_m, pose.z_m, climb_m, peers, self._mesh.peer_safety_m,
+                                    self._mesh.peer_altitude_band_m):
+            return f"{action.value} would meet a peer's altitude within {self._mesh.peer_safety_m:.1f} m"
+        return None
 
     def _move_clear(self, pose: Pose, action: Action, sigma_max_m: float) -> bool:
         """Whether ``action``'s straight path from ``pose``, and on by its braking distance ``v^2 / (2 a)``, keeps

@@ -43,7 +43,8 @@ from collections import deque
 
 import numpy as np
 
-__all__ = ["AVOIDANCE_ACTIONS", "MAX_CLOSING_M_S", "ClosingSpeeds", "avoidance_action", "peer_avoidance_action"]
+__all__ = ["AVOIDANCE_ACTIONS", "MAX_CLOSING_M_S", "ClosingSpeeds", "avoidance_action", "peer_avoidance_action",
+           "vertical_move_meets_peer"]
 
 #: The avoidance action for each ranger (order of RANGER_GEOMETRY), and its axis into d_c (0 x, 1 y, 2 z).
 AVOIDANCE_ACTIONS: tuple[tuple[str, int], ...] = (
@@ -225,3 +226,33 @@ def peer_avoidance_action(x_m: float, y_m: float, altitude_m: float, yaw_rad: fl
     if abs(bx) >= abs(by):
         return ("Backward" if bx > 0 else "Forward"), pid
     return ("Go-right" if by > 0 else "Go-left"), pid
+
+
+def vertical_move_meets_peer(x_m: float, y_m: float, altitude_m: float, climb_m: float,
+                             peers_m: dict[int, tuple[float, float, float]], safety_m: float, band_m: float) -> bool:
+    r"""Whether a climb (``climb_m`` > 0) or descent (< 0) would bring the UAV within ``band_m`` in altitude of a peer
+    that is within ``safety_m`` horizontally, towards it.
+
+    Two UAVs parted vertically (:func:`peer_avoidance_action`) or passing at different altitudes are outside each
+    other's band; a planner's Go-down onto a peer below (or Go-up under one above) closes the altitude gap the
+    parting opened, and neither the band rule nor a ranger's range rate sees it in time (the up and down beams have
+    no closing speed; seen: two UAVs stacked 0.28 m apart met). With the peer at :math:`(p_x, p_y, p_z)`::
+
+        |p_xy - x_xy| < safety   and   |p_z - (z + climb)| < band   and   |p_z - (z + climb)| < |p_z - z|
+
+    Parameters
+    ----------
+    x_m, y_m, altitude_m : float
+        Own estimated position and altitude, m.
+    climb_m : float
+        The move's altitude change, m (0: not a vertical move, never meets).
+    peers_m : dict of int -> (x_m, y_m, altitude_m)
+        Peers' latest shared positions.
+    safety_m, band_m : float
+        As in :func:`peer_avoidance_action`, m.
+    """
+    if climb_m == 0.0:
+        return False
+    end = altitude_m + climb_m
+    return any(math.hypot(px - x_m, py - y_m) < safety_m and abs(pz - end) < min(band_m, abs(pz - altitude_m))
+               for px, py, pz in peers_m.values())

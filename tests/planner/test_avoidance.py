@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from companion.planner.avoidance import ClosingSpeeds, avoidance_action
+from companion.planner.avoidance import ClosingSpeeds, avoidance_action, vertical_move_meets_peer
 
 D_C = (0.3, 0.3, 0.3)
 
@@ -90,3 +90,15 @@ def test_two_peers_that_see_each_other_resolve_it_by_one_rule() -> None:
     assert rule(0, top0, 0.0, 1, top1) == ("Go-down", 1) and rule(1, top1, math.pi, 0, top0) == ("Hover", 0)
     assert rule(0, uav0, 0.0, 1, uav1, live=False) == ("Backward", 1)
     assert peer_avoidance_action(*uav0, 0.0, {1: uav1}, 1.0, 0.5) == ("Backward", 1)  # no rule without an id
+
+
+def test_a_vertical_move_onto_a_nearby_peer_is_refused() -> None:
+    """Seen: two UAVs parted vertically, then one descended onto the other (stacked 0.28 m apart, they met)."""
+    below = {2: (0.3, 0.0, 1.5)}  # a peer 0.3 m away horizontally, 0.7 m below
+    assert vertical_move_meets_peer(0.0, 0.0, 2.2, -0.5, below, safety_m=1.0, band_m=0.5)
+    assert not vertical_move_meets_peer(0.0, 0.0, 2.2, 0.5, below, safety_m=1.0, band_m=0.5)  # away from it
+    assert not vertical_move_meets_peer(0.0, 0.0, 2.2, 0.0, below, safety_m=1.0, band_m=0.5)  # not vertical
+    far = {2: (1.5, 0.0, 1.5)}
+    assert not vertical_move_meets_peer(0.0, 0.0, 2.2, -0.5, far, safety_m=1.0, band_m=0.5)
+    above = {1: (0.0, 0.2, 2.9)}
+    assert vertical_move_meets_peer(0.0, 0.0, 2.2, 0.5, above, safety_m=1.0, band_m=0.5)
