@@ -1,11 +1,12 @@
-"""Localisation EKF in closed loop: scripted lawnmower flights in the simulator, EKF vs ground truth.
+"""Localisation in closed loop: scripted lawnmower flights in the simulator, the localiser vs ground truth.
 
 Run::
 
     .venv/bin/python -m benchmarks.bench_ekf                       # 20 seeds x 300 s, both scenarios
     .venv/bin/python -m benchmarks.bench_ekf --quick               # 3 seeds x 60 s
     .venv/bin/python -m benchmarks.bench_ekf --seeds 5 --duration-s 120 --scenario one --workers 2
-    .venv/bin/python -m benchmarks.bench_ekf --set localiser=mcl --first-seed 20   # particles, held-out seeds
+    .venv/bin/python -m benchmarks.bench_ekf --first-seed 20        # held-out seeds 20-39
+    .venv/bin/python -m benchmarks.bench_ekf --set localiser=ekf    # the EKF instead of the particles (default mcl)
 
 Each flight (one UAV, JSBSim physics, the paper's noise: the harness spawns the vehicle N(0, 0.5 m) per
 axis off the scenario's start while its autopilot boots at local (0, 0, 0); odometry random walk
@@ -194,7 +195,7 @@ class FlightConfig:
     init_yaw_sigma_deg: float = 3.0
     localised_sigma_m: float = 0.2
     ekf: EkfConfig = field(default_factory=EkfConfig)
-    localiser: str = "ekf"
+    localiser: str = "mcl"
     particles: int = 1000
 
 
@@ -757,7 +758,8 @@ def main(argv: list[str] | None = None) -> None:
     else:
         results = [_run_one(c) for c in cfgs]
     wall = time.perf_counter() - w0
-    print(f"bench_ekf: {seeds} seeds x {duration:.0f} s per scenario, yaw mode {base.yaw_mode} "
+    print(f"bench_ekf: localiser {base.localiser}, {seeds} seeds from {args.first_seed} x {duration:.0f} s per "
+          f"scenario, yaw mode {base.yaw_mode} "
           f"(heading {base.heading_deg:.0f} deg), cruise {base.speed_m_s} m/s, "
           f"reflex {'on' if base.reflex else 'off'}, relocalise {'on' if base.relocalise else 'off'}, "
           f"{args.workers} workers, {wall:.0f} s wall")

@@ -271,8 +271,8 @@ class LocalisationConfig:
     gate_sigma: float = _opt(3.0, "Mahalanobis gate on ranger innovations, standard deviations", gt=0.0, le=100.0)
     ranger_max_m: float = _opt(4.0, "ranger maximum range: a reading at or beyond it means nothing in range, m",
                                gt=0.0, le=100.0)
-    method: str = _opt("ekf", "ekf: the map-based EKF with its relocaliser; mcl: Monte Carlo localisation "
-                       "(particles scored on the rangers, docs/LOCALISATION.md)", choices=("ekf", "mcl"))
+    method: str = _opt("mcl", "mcl: Monte Carlo localisation (particles scored on the rangers against the map); "
+                       "ekf: the map-based EKF with its relocaliser (docs/LOCALISATION.md)", choices=("mcl", "ekf"))
     particles: int = _opt(1000, "method = mcl: number of particles", ge=10, le=100_000)
 
 

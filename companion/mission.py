@@ -293,7 +293,8 @@ class Mission:
         else:
             action = self.policy.decide(self.pose(), pose_sigma_m=self.sigma_max_m())
             self.flog.planner(self.t_s, self.policy.statistics())
-            why = self.reflex.vertical_onto_peer(self.pose(), action, self.mesh.peers()) if self.mesh else None
+            mesh = self.sharing.mesh
+            why = self.reflex.vertical_onto_peer(self.pose(), action, mesh.peers()) if mesh is not None else None
             if why is not None:  # a peer's altitude below or above: hold, and leave the gap the parting opened
                 reflex = Avoidance(Action.HOVER, why, True)
                 action = reflex.action

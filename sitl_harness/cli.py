@@ -276,7 +276,7 @@ def _run_options(r: argparse.ArgumentParser) -> None:
     r.add_argument("--reward", choices=("A", "B"), default="B", help="the paper's reward option")
     r.add_argument("--t-max-s", type=T_MAX_S, default=600.0, help="mission time limit t_max, s (at least 1)")
     r.add_argument("--policy", choices=("lawnmower", "abt"), default="abt", help="the companions' planner.policy")
-    r.add_argument("--localiser", choices=("ekf", "mcl"), default="ekf", help="the companions' localisation.method")
+    r.add_argument("--localiser", choices=("mcl", "ekf"), default="mcl", help="the companions' localisation.method")
     r.add_argument("--out", default=None, help="folder for summary.json and the logs (default logs/run-<time>-seed<N>)")
     r.add_argument("--skip-warm-up", action="store_true",
                    help="do not build the compiled code first (a campaign builds it once for all its missions)")

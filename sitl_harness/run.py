@@ -70,7 +70,7 @@ class MissionSpec:
     policy : {'abt', 'lawnmower'}
     t_max_s : float
         Mission time limit, s of simulated time.
-    localiser : {'ekf', 'mcl'}
+    localiser : {'mcl', 'ekf'}
         The companions' ``localisation.method``.
     """
 
@@ -78,7 +78,7 @@ class MissionSpec:
     reward: str = "B"
     policy: str = "abt"
     t_max_s: float = 600.0
-    localiser: str = "ekf"
+    localiser: str = "mcl"
 
 
 @dataclass
