@@ -259,7 +259,7 @@ class MissionConfig:
 
 @dataclass(frozen=True)
 class LocalisationConfig:
-    """``[localisation]``: the EKF fusing odometry with the rangers against the known map."""
+    """``[localisation]``: odometry fused with the rangers against the known map (particles by default, or the EKF)."""
 
     initial_sigma_m: float = _opt(0.5, "initial x, y standard deviation (paper: N(0, 0.5 m)), m", gt=0.0, le=10.0)
     initial_yaw_sigma_deg: float = _opt(3.0, "initial yaw standard deviation, deg", gt=0.0, le=180.0)
