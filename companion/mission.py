@@ -204,7 +204,11 @@ class Mission:
                 self.fault("link", str(err))
                 self.result.outcome = "link lost" if isinstance(err, LinkLost) else "failed"
             except Exception as err:  # a MAVSDK action/offboard error we did not expect: a fault, not a crash
-                self.fault(FAULT_AUTOPILOT, f"{type(err).__name__}: {err}")
+                if type(err).__module__.startswith("mavsdk"):
+                    self.fault(FAULT_AUTOPILOT, f"{type(err).__name__}: {err}")
+                else:  # a bug of ours, not the autopilot's: the traceback to the log, the mission a failure
+                    log.exception("internal error")
+                    self.fault("internal", f"{type(err).__name__}: {err}")
                 self.result.outcome = "failed"
             finally:
                 if camera is not None:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
+from collections.abc import AsyncIterator
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -10,7 +12,7 @@ import pytest
 
 from companion import clock as clock_module
 from companion.config import load_config
-from companion.flightlog import FAULT_COMPILED_IN_FLIGHT, FAULT_LOCKSTEP_WAIT
+from companion.flightlog import FAULT_AUTOPILOT, FAULT_COMPILED_IN_FLIGHT, FAULT_LOCKSTEP_WAIT
 from companion.mission import Mission
 from tests.conftest import SCENARIO_ONE
 
@@ -65,3 +67,34 @@ def test_a_compilation_is_a_fault_once_the_clock_runs(mission: Mission) -> None:
     mission._on_compile("raycast_many", 1.5)
     assert mission.result.faults == [f"{FAULT_COMPILED_IN_FLIGHT}: raycast_many compiled at t=4.2 s, after the clock "
                                      "started (1.5 s)"]
+
+
+class _MavsdkStyleError(Exception):
+    """Stands for a MAVSDK plugin's error (ActionError, OffboardError): its class lives in a mavsdk module."""
+
+
+_MavsdkStyleError.__module__ = "mavsdk.plugins.action"
+
+
+@pytest.mark.parametrize(("error", "kind"), [(_MavsdkStyleError("DENIED"), FAULT_AUTOPILOT),
+                                             (AttributeError("'Mission' object has no attribute 'mesh'"), "internal")])
+def test_an_unexpected_error_is_the_autopilots_only_when_mavsdk_raised_it(tmp_path: Path, error: Exception,
+                                                                          kind: str) -> None:
+    """Seen: a bug of ours (an AttributeError) reported as "an autopilot command failed", which a lockstep campaign
+    counts as an invalid run (the machine's fault) instead of a failure of the software."""
+    path = tmp_path / "uav0.toml"
+    path.write_text(f'[scenario]\npath = "{SCENARIO_ONE}"\n[camera]\nsource = "none"\n[log]\ndir = "{tmp_path}"\n')
+
+    @contextlib.asynccontextmanager
+    async def link_factory(cfg: object) -> AsyncIterator[SimpleNamespace]:
+        yield SimpleNamespace()
+
+    m = Mission(load_config(path), link_factory=link_factory)
+
+    async def fly(camera: object) -> None:
+        raise error
+
+    m._fly = fly  # type: ignore[method-assign]
+    result = asyncio.run(m.run())
+    assert result.outcome == "failed"
+    assert [f.split(":")[0] for f in result.faults] == [kind]
