@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from companion.flightlog import read_flight_log
-from companion.localisation import RangerEkf
+from companion.localisation import Localiser
 from tests.conftest import ROOT, SCENARIO_ONE, free_tcp_base, harness_process
 
 pytestmark = pytest.mark.integration
@@ -95,21 +95,27 @@ def test_lawnmower_over_p1_finds_and_places_the_tag_without_collision(lawnmower_
     assert log.topic("/uav0/detections") and log.topic("/uav0/explored") and log.topic("/uav0/ekf")
 
 
-class _JumpingEkf(RangerEkf):
-    """The mission's EKF, whose estimate jumps by ``jump_m`` (world x, y) from ``at_s`` on: a relocalisation gone
-    wrong, as the mission sees it."""
+class _Jumping:
+    """The mission's localiser, whose estimate jumps by ``jump_m`` (world x, y) from ``at_s`` on: a relocalisation
+    gone wrong, as the mission sees it."""
 
-    def __init__(self, *args: object, jump_m: tuple[float, float], at_s: float, **kw: object) -> None:
-        super().__init__(*args, **kw)
-        self.jump_m, self.at_s, self.t_s = jump_m, at_s, 0.0
+    def __init__(self, inner: Localiser, jump_m: tuple[float, float], at_s: float) -> None:
+        self.inner, self.jump_m, self.at_s, self.t_s = inner, jump_m, at_s, 0.0
+
+    def predict_odometry(self, *args: object, **kw: object) -> None:
+        self.inner.predict_odometry(*args, **kw)
 
     def update_rangers(self, t_s: float, *args: object, **kw: object) -> object:
         self.t_s = t_s
-        return super().update_rangers(t_s, *args, **kw)
+        return self.inner.update_rangers(t_s, *args, **kw)
+
+    @property
+    def covariance(self) -> np.ndarray:
+        return self.inner.covariance
 
     @property
     def pose(self) -> tuple[float, float, float, float]:
-        x, y, z, yaw = super().pose
+        x, y, z, yaw = self.inner.pose
         if self.t_s >= self.at_s:
             x, y = x + self.jump_m[0], y + self.jump_m[1]
         return x, y, z, yaw
@@ -129,10 +135,8 @@ def _fly_with_a_jump(tmp_path: Path, jump_m: tuple[float, float], at_s: float) -
         cfg = load_config(_config(tmp_path, hp.base_port, 5600, mission__hover_init_s="8", mission__t_max_s="1",
                                   planner__policy='"lawnmower"', camera__source='"none"'))
 
-        def jumping(config: object, known_map: object, start: object) -> _JumpingEkf:
-            ekf = _default_localiser(config, known_map, start)
-            return _JumpingEkf(known_map, (start.x_m, start.y_m), start.yaw_rad, config=ekf.config, jump_m=jump_m,
-                               at_s=at_s)
+        def jumping(config: object, known_map: object, start: object) -> _Jumping:
+            return _Jumping(_default_localiser(config, known_map, start), jump_m, at_s)
 
         result = asyncio.run(Mission(cfg, localiser_factory=jumping).run())
     assert result.outcome == "not found", result
