@@ -3,6 +3,10 @@
     companion run --config deploy/config/sim-uav0.toml
     companion warm-up --config deploy/config/sim-uav0.toml   # build the compiled planner now, then exit
     companion config-reference        # every configuration key, as Markdown
+
+``run`` ends with a line saying how the mission ended and, when ``log.result_file`` is set, writes the same as a
+JSON result file (:class:`companion.outcome.MissionReport`); exit status 0 when the mission ran to its end
+(:attr:`companion.outcome.Outcome.normal`), 1 when a fault ended it, 2 for a bad configuration, 130 when interrupted.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ def _run(args: argparse.Namespace) -> int:
 
     log_subscribe(lambda level, *_: level < LogLevel.WARN)  # MAVSDK's own chatter: warnings and errors only
     from companion.mission import Mission
+    from companion.outcome import MissionReport
     from companion.service import ServiceNotifier
 
     notifier = ServiceNotifier()  # systemd readiness and watchdog; a no-op from a shell
@@ -53,11 +58,14 @@ def _run(args: argparse.Namespace) -> int:
             notifier.stopping("interrupted")
             print("companion: interrupted; the autopilot's offboard-loss failsafe takes over", file=sys.stderr)
             return 130
-        by = f" {result.found_by}" if result.outcome == "found by peer" else ""
-        target = f" at ({result.target_xy_m[0]:.2f}, {result.target_xy_m[1]:.2f}) m" if result.target_xy_m else ""
-        print(f"{config.uav.name}: {result.outcome}{by}{target} after {result.t_s:.1f} s, {result.steps} steps, "
-              f"{result.explored_cells} cells explored, {len(result.faults)} faults", flush=True)
-        return 0 if result.outcome in ("found", "found by peer", "not found", "policy done") else 1
+        report = MissionReport(config.uav.name, result)
+        print(report.line(), flush=True)
+        if config.log.result_file is not None:
+            try:
+                report.write(config.log.result_file)
+            except OSError as err:  # the console line stands; whoever reads the file finds none
+                print(f"companion: {config.log.result_file}: result file not written: {err}", file=sys.stderr)
+        return 0 if result.outcome.normal else 1
 
     with notifier:
         return asyncio.run(fly())

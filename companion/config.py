@@ -20,11 +20,14 @@ Defaults that depend on other keys (``uav.sysid = uav.index + 1``, ``camera.port
 ``mesh.port = 15000 + uav.index``, ``scenario.start_index = uav.index``, ``planner.time_budget_s =
 0.5 * mission.t_f_s``) are filled in when the configuration is built, so
 a loaded configuration holds concrete values only, except ``mission.target_tag_ids`` (``None``: the
-scenario's targets, see :meth:`CompanionConfig.resolved_target_tag_ids`) and the optional start
-overrides. Relative paths of ``scenario.path`` and ``mesh.key_file`` are resolved against the config
-file's folder; ``log.dir`` is taken as given (relative to the working directory).
+scenario's targets, see :meth:`CompanionConfig.resolved_target_tag_ids`), the optional start
+overrides and ``log.result_file``. Relative paths of ``scenario.path`` and ``mesh.key_file`` are resolved against
+the config file's folder; ``log.dir`` and ``log.result_file`` are taken as given (relative to the working
+directory).
 
-:func:`config_reference_markdown` renders the reference of every key (type, default, unit and range).
+:func:`dump_config` writes a configuration (the keys to set, or a whole one) as TOML, checked as a loaded file is:
+the harness writes its companions' files with it. :func:`config_reference_markdown` renders the reference of every
+key (type, default, unit and range).
 This module does not import the world model; :meth:`CompanionConfig.load_scenario` does, lazily.
 """
 
@@ -62,6 +65,7 @@ __all__ = [
     "ScenarioConfig",
     "UavConfig",
     "config_reference_markdown",
+    "dump_config",
     "load_config",
 ]
 
@@ -354,6 +358,9 @@ class LogConfig:
                           gt=0.0, le=1.0)
     level: str = _opt("INFO", "Python logging level forwarded to the console and the flight log",
                       choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    result_file: Path | None = _opt(  # noqa: RUF009
+        None, "write how the mission ended here as JSON (companion.outcome; relative to the working directory)",
+        auto="none: not written")
 
 
 _SECTIONS: dict[str, type] = {
@@ -696,6 +703,71 @@ def load_config(path: str | Path) -> CompanionConfig:
     except ValueError as e:  # tomllib.TOMLDecodeError, and an integer beyond Python's digit limit
         raise ConfigError(path, "<file>", str(path), f"not valid TOML: {e}") from None
     return _build(raw, source=str(path), base_dir=path.resolve().parent)
+
+
+def dump_config(sections: Mapping[str, Mapping[str, Any]]) -> str:
+    """The TOML text of a configuration given as ``{section: {key: value}}``, checked as :func:`load_config` checks
+    a file.
+
+    ``sections`` holds the keys to set (every other takes its default when the text is loaded) or a whole
+    configuration (:meth:`CompanionConfig.to_dict`). Sections and keys are written in the order of the
+    dataclasses; a ``None`` value is left out (TOML has no null: the key takes its default, which must then be
+    ``None``). Paths are written as given: a relative ``scenario.path`` or ``mesh.key_file`` is read against the
+    folder of the file the text goes to, a relative ``log.dir`` against the companion's working directory.
+
+    Parameters
+    ----------
+    sections : mapping of str to mapping of str to Any
+        Values of the TOML types: bool, int, float, str, Path, lists and tuples of them.
+
+    Returns
+    -------
+    str
+        One ``[section]`` table per non-empty section.
+
+    Raises
+    ------
+    ConfigError
+        With source ``"<dump>"``, for an unknown section or key or a wrongly typed, out-of-range or not-allowed
+        value, as :func:`load_config` would raise it for the written file; and for ``None`` where the default is
+        not.
+    """
+    raw: dict[str, dict[str, Any]] = {}
+    for name, table in sections.items():
+        cls = _SECTIONS.get(name)
+        raw[name] = {}
+        for key, value in table.items():
+            f = next((f for f in dataclasses.fields(cls) if f.name == key), None) if cls is not None else None
+            if value is None and f is not None:
+                if f.default is not None:
+                    raise ConfigError("<dump>", f"{name}.{key}", None, f"TOML has no null, and the default is "
+                                      f"{_fmt_default(f)}")
+                continue
+            raw[name][key] = value
+    _build(raw, source="<dump>", base_dir=Path.cwd())  # every check of a loaded file
+    blocks = []
+    for name, cls in _SECTIONS.items():
+        lines = [f"{key} = {_toml_value(raw[name][key])}" for key in (f.name for f in dataclasses.fields(cls))
+                 if key in raw.get(name, {})]
+        if lines:
+            blocks.append("\n".join([f"[{name}]", *lines]) + "\n")
+    return "\n".join(blocks)
+
+
+def _toml_value(v: Any) -> str:
+    """One TOML value: a float in its shortest exact form, a string as a basic string."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(int(v))
+    if isinstance(v, float):
+        return repr(float(v))  # finite (checked): TOML reads back the same double
+    if isinstance(v, str | Path):
+        # a JSON string is a TOML basic string once DEL, which TOML forbids raw and JSON does not escape, is escaped
+        return json.dumps(str(v), ensure_ascii=False).replace("\x7f", "\\u007f")
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"no TOML form for {type(v).__name__} {v!r}")  # pragma: no cover (the checks come first)
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -40,7 +40,6 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -59,6 +58,7 @@ from companion.jit import CompileWatch
 from companion.link import LinkError, LinkLost, MavsdkLink, OdometrySample, RangerSample
 from companion.localisation import RANGER_INDEX_BY_ORIENTATION, EkfConfig, Localiser, RangerEkf, ranger_index
 from companion.mesh_link import MeshLink, load_key
+from companion.outcome import MissionResult, Outcome
 from companion.planner.avoidance import AVOIDANCE_ACTIONS, ClosingSpeeds, avoidance_action, peer_avoidance_action
 from companion.planner.lawnmower import lawnmower_path
 from companion.planner.search import AbtPolicy, divided_zone
@@ -129,20 +129,6 @@ LOCKSTEP_WAIT_S = 5.0
 log = logging.getLogger("companion.mission")
 
 
-@dataclass
-class MissionResult:
-    """How a mission ended."""
-
-    outcome: str  # "found", "found by peer", "not found", "policy done", "link lost", "crashed", "failed"
-    t_s: float = 0.0
-    target_xy_m: tuple[float, float] | None = None
-    target_tag_id: int | None = None
-    found_by: int | None = None
-    explored_cells: int = 0
-    steps: int = 0
-    faults: list[str] = field(default_factory=list)
-
-
 class _Reflex(NamedTuple):
     """An avoidance action the reflex calls for, why, whether a peer (not a ranger) called for it, and the speed at
     which the ranger that fired saw its obstacle close (m/s; 0 for a peer)."""
@@ -156,7 +142,7 @@ class _Reflex(NamedTuple):
 class _Fault(Exception):
     """Ends the mission with an outcome after the fault has been logged."""
 
-    def __init__(self, outcome: str, detail: str) -> None:
+    def __init__(self, outcome: Outcome, detail: str) -> None:
         super().__init__(detail)
         self.outcome = outcome
 
@@ -219,7 +205,7 @@ class Mission:
         self.policy: Policy | None = None  # built once the clock is known
         self._latest_cell: int | None = None
         self._next_publish_s = 0.0
-        self.result = MissionResult("failed")
+        self.result = MissionResult(Outcome.FAILED)
         self.lockstep = False
         self.t_s = 0.0
         self._seq = 0
@@ -300,10 +286,10 @@ class Mission:
                 self.result.outcome = fault.outcome
             except (LinkError, TimeoutError, OSError) as err:
                 self._fault("link", str(err))
-                self.result.outcome = "link lost" if isinstance(err, LinkLost) else "failed"
+                self.result.outcome = Outcome.LINK_LOST if isinstance(err, LinkLost) else Outcome.FAILED
             except Exception as err:  # a MAVSDK action/offboard error we did not expect: a fault, not a crash
                 self._fault(FAULT_AUTOPILOT, f"{type(err).__name__}: {err}")
-                self.result.outcome = "failed"
+                self.result.outcome = Outcome.FAILED
             finally:
                 if camera is not None:
                     camera.close()
@@ -331,7 +317,7 @@ class Mission:
             self._fault("armed at start", "the autopilot is already armed (a restart in flight?): landing")
             await link.land()
             await self._wait_state(lambda: not link.armed, 60.0, None)
-            raise _Fault("failed", "landed instead of starting a mission in flight")
+            raise _Fault(Outcome.FAILED, "landed instead of starting a mission in flight")
         self.policy = self.make_policy()
         if self.team_cells:
             self.policy.apply_peer_cells(self.team_cells)
@@ -352,7 +338,7 @@ class Mission:
             pass
         self.result.t_s = self.t_s  # the search ends here; landing follows
         if self.mesh is not None:
-            if self.result.outcome in ("found", "found by peer"):  # hold until the team has heard
+            if self.result.outcome in (Outcome.FOUND, Outcome.FOUND_BY_PEER):  # hold until the team has heard
                 self._enter("ack hold")
                 await self._hold(lambda: self.mesh.detection_acked or not self.mesh.live_peers(),
                                  self.cfg.mesh.ack_wait_s)
@@ -379,10 +365,10 @@ class Mission:
         """
         m = self.cfg.mission
         if self.t_s >= m.t_max_s:
-            self.result.outcome = "not found"
+            self.result.outcome = Outcome.NOT_FOUND
             return True
         if self.policy.done:
-            self.result.outcome = "policy done"
+            self.result.outcome = Outcome.POLICY_DONE
             return True
         if self._peer_found():
             return True
@@ -526,7 +512,7 @@ class Mission:
         det = self.mesh.team_detection if self.mesh is not None else None
         if det is None or det[0] == self.cfg.uav.index:
             return False
-        self.result.outcome = "found by peer"
+        self.result.outcome = Outcome.FOUND_BY_PEER
         self.result.found_by, self.result.target_xy_m = det[0], (det[1], det[2])
         log.info("target found by uav %d at (%.2f, %.2f) m (heard over the mesh)", *det)
         return True
@@ -645,7 +631,8 @@ class Mission:
             self.lockstep = await self.link.commit_step(self.cfg.mission.t_f_s, self._seq)
             self._clock_s = self.cfg.mission.t_f_s
             if mode == "lockstep" and not self.lockstep:
-                raise _Fault("failed", self._fault("clock", "lockstep requested but the autopilot does not support it"))
+                raise _Fault(Outcome.FAILED,
+                             self._fault("clock", "lockstep requested but the autopilot does not support it"))
         log.info("clock: %s", "lockstep (simulated time)" if self.lockstep else "realtime")
         self._clock_started = True
         self._next_wall = self._t0_wall = time.monotonic()
@@ -713,7 +700,7 @@ class Mission:
         while not done():
             if self.t_s >= t_end - 1e-6:
                 if what is not None:
-                    raise _Fault("failed", self._fault(what, f"not done within {limit_s:g} s"))
+                    raise _Fault(Outcome.FAILED, self._fault(what, f"not done within {limit_s:g} s"))
                 return False
             await self._step(min(0.1, self.cfg.mission.t_f_s))
             if self.camera is not None:  # keep the stream flowing: the harness skips frames a full client cannot take
@@ -732,7 +719,7 @@ class Mission:
         ap = self.cfg.autopilot
         self._fault("link lost", detail)
         if ap.on_link_loss == "exit":
-            raise _Fault("link lost", "exiting as configured (autopilot.on_link_loss = exit)")
+            raise _Fault(Outcome.LINK_LOST, "exiting as configured (autopilot.on_link_loss = exit)")
         deadline = time.monotonic() + ap.reconnect_wait_s
         self.notifier.status(f"link lost ({detail}), waiting up to {ap.reconnect_wait_s:g} s")
         while time.monotonic() < deadline:
@@ -744,7 +731,7 @@ class Mission:
                     return
                 await self._start_offboard()
                 return
-        raise _Fault("link lost", f"no link for {ap.reconnect_wait_s:g} s")
+        raise _Fault(Outcome.LINK_LOST, f"no link for {ap.reconnect_wait_s:g} s")
 
     # ------------------------------------------------------------------ sensing
     def _ingest(self) -> None:
@@ -842,7 +829,7 @@ class Mission:
                 continue
             self.flog.detection(self.t_s, det.tag_id, tx, ty, fix.cov_xy_m2)
             log.info("target tag %d found at (%.2f, %.2f) m", det.tag_id, tx, ty)
-            self.result.outcome = "found"
+            self.result.outcome = Outcome.FOUND
             self.result.target_xy_m = (tx, ty)
             self.result.target_tag_id = det.tag_id
             self.result.found_by = self.cfg.uav.index
@@ -892,7 +879,7 @@ class Mission:
             return
         x, y, _, _ = self.ekf.pose
         r = self.result
-        found = r.outcome == "found" and r.target_xy_m is not None
+        found = r.outcome == Outcome.FOUND and r.target_xy_m is not None
         latest = self._latest_cell
         message = self.mesh.make_message(
             explored=frozenset(self.explored | self.team_cells), target_detected=found,
@@ -999,7 +986,7 @@ class Mission:
 
     def _check_armed(self) -> None:
         if not self.link.armed:
-            raise _Fault("crashed", self._fault("disarmed in flight", "the autopilot disarmed (collision?)"))
+            raise _Fault(Outcome.CRASHED, self._fault("disarmed in flight", "the autopilot disarmed (collision?)"))
 
     async def _start_offboard(self) -> None:
         """Stream the odometry pose as a setpoint (the limiter starts there at rest), then OFFBOARD, retrying with
@@ -1021,7 +1008,7 @@ class Mission:
                 self._fault("offboard", f"attempt {attempt} refused: {err}")
                 await asyncio.sleep(backoff)
                 backoff *= 2
-        raise _Fault("failed", self._fault("offboard", f"refused {ap.offboard_retry_max} times"))
+        raise _Fault(Outcome.FAILED, self._fault("offboard", f"refused {ap.offboard_retry_max} times"))
 
     def _enter(self, phase: str) -> None:
         """Enter a flight phase (:data:`companion.flightlog.PHASES`): logged, and what the reflex reports."""

@@ -133,7 +133,7 @@ def _serve(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from sitl_harness.run import MissionSpec, print_summary, run_mission
+    from sitl_harness.run import NO_REPORT, MissionSpec, print_summary, run_mission
 
     config = _checked_config(args)
     if isinstance(config, int):
@@ -152,7 +152,7 @@ def _run(args: argparse.Namespace) -> int:
     print(f"summary: {out / 'summary.json'}")
     if not summary["valid"]:
         return 3
-    return 0 if all(o["outcome"] != "no report" for o in summary["uavs"]) else 1  # a crash is an outcome
+    return 0 if all(o["outcome"] != NO_REPORT for o in summary["uavs"]) else 1  # a crash is an outcome
 
 
 def _replay(args: argparse.Namespace) -> int:

@@ -15,6 +15,7 @@ from companion.config import (
     CompanionConfig,
     ConfigError,
     config_reference_markdown,
+    dump_config,
     load_config,
 )
 
@@ -243,7 +244,7 @@ def test_every_field_has_a_unit_or_is_dimensionless() -> None:
                      "offboard_retry_max", "mode", "target_tag_ids", "seed", "gate_sigma", "source", "host", "port",
                      "device", "policy", "reward_option", "strategy", "episodes_per_step", "discount", "ucb_c",
                      "max_depth", "share_confidence", "enabled", "team_size", "peers", "key_file", "dir", "keep_n",
-                     "level", "mission_id"}
+                     "level", "mission_id", "result_file"}
     for cls in _SECTIONS.values():
         for f in dataclasses.fields(cls):
             assert f.name in dimensionless or f.name.endswith(units), f.name
@@ -259,3 +260,31 @@ def test_config_does_not_import_the_harness() -> None:
 def test_start_yaw_override_degrees(tmp_path: Path) -> None:
     cfg = load_config(write(tmp_path, f'[scenario]\npath = "{SCENARIO_ONE}"\nstart_yaw_deg = 45.0\n'))
     assert cfg.start_pose(cfg.load_scenario()).yaw_rad == pytest.approx(math.pi / 4)
+
+
+def test_a_whole_configuration_written_by_dump_config_loads_back_equal(tmp_path: Path) -> None:
+    cfg = load_config(CONFIGS / "sim-uav1.toml").with_overrides({"mission.t_max_s": 100 / 3, "mesh.peers": ["a:1"],
+                                                                  "mesh.mission_id": 'q"\\\t\x7fé😀\n'})
+    loaded = load_config(write(tmp_path, dump_config(cfg.to_dict())))
+    assert loaded.to_dict() == cfg.to_dict()  # every key, floats to the last bit, the odd string too
+
+
+def test_dump_config_writes_only_the_keys_given_and_loads_them_as_a_file_would(tmp_path: Path) -> None:
+    text = dump_config({"mesh": {"team_size": 2, "key_file": None}, "uav": {"index": 1}})
+    assert text == "[uav]\nindex = 1\n\n[mesh]\nteam_size = 2\n"  # the dataclasses' order; None: the default
+    cfg = load_config(write(tmp_path, text))
+    assert (cfg.uav.index, cfg.uav.sysid, cfg.mesh.team_size, cfg.mesh.port) == (1, 2, 2, 15001)
+
+
+@pytest.mark.parametrize(("sections", "message"), [
+    ({"uav": {"indx": 1}}, "<dump>: uav.indx = 1: unknown key (known: index, sysid, name)"),
+    ({"uavs": {}}, "<dump>: uavs = {}: unknown section"),
+    ({"mission": {"t_f_s": -1.0}}, "<dump>: mission.t_f_s = -1.0: must be > 0"),
+    ({"mission": {"t_f_s": math.inf}}, "<dump>: mission.t_f_s = inf: must be a finite float"),
+    ({"mission": {"t_f_s": None}}, "<dump>: mission.t_f_s = None: TOML has no null, and the default is 1.0"),
+    ({"uav": {"index": 3}, "mesh": {"team_size": 3}}, "<dump>: uav.index = 3: must be < mesh.team_size = 3"),
+])
+def test_dump_config_refuses_what_load_config_would(sections: dict, message: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        dump_config(sections)
+    assert str(err.value).startswith(message)
