@@ -31,9 +31,11 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any
 
+from sitl_harness.params import ParamTable, param_spec
 from sitl_harness.physics.model import QuadParams, euler_to_quat, quat_to_euler
 
 try:  # pragma: no cover - depends on the environment
@@ -52,13 +54,22 @@ NAN = math.nan
 # Parameters
 
 
+def _px4(name: str, to_si: Callable[[float], float] | None = None) -> Any:
+    """A field playing PX4 parameter ``name``: its default from :data:`sitl_harness.params.PARAMS`, in SI units
+    (``to_si`` converts from the table's unit, e.g. :func:`math.radians` for degrees)."""
+    default = param_spec(name).default
+    return field(default=to_si(default) if to_si is not None else default, metadata={"px4": name, "to_si": to_si})
+
+
 @dataclass(frozen=True)
 class ControllerParams:
     """Gains and limits, named after the PX4 parameters they play the role of (SI units).
 
-    Velocity-loop gains are in acceleration units as in current PX4 (``*_ACC``): m/s^2 per m/s,
-    m/s^2 per m, and m/s^2 per m/s^2. Rate-loop outputs are normalised torques (mixer units: a
-    roll/pitch/yaw torque of 1 moves each rotor's thrust fraction by +-0.5).
+    Every field but three is a PX4 parameter of :data:`sitl_harness.params.PARAMS` (its name, default, unit, range
+    and meaning are there; the field's name is the parameter's in lower case with its SI unit, e.g.
+    ``mpc_tiltmax_air_rad`` for MPC_TILTMAX_AIR in degrees; ``mpc_vel_d_lp_hz`` is MPC_VELD_LP and
+    ``mc_dterm_cutoff_hz`` IMU_DGYRO_CUTOFF). :meth:`from_params` takes the ones the emulator serves over MAVLink
+    from its live :class:`~sitl_harness.params.ParamTable`. The three of the emulator's own:
 
     Attributes
     ----------
@@ -66,85 +77,62 @@ class ControllerParams:
         Base step (attitude/rate/mixer period) [s].
     pos_divisor : int
         Position/velocity loop runs every ``pos_divisor`` base steps (5 -> 50 Hz).
-    mpc_xy_p, mpc_z_p : float
-        MPC_XY_P, MPC_Z_P: position gains [1/s].
-    mpc_xy_vel_p_acc, mpc_xy_vel_i_acc, mpc_xy_vel_d_acc : float
-        MPC_XY_VEL_P_ACC [1/s], MPC_XY_VEL_I_ACC [1/s^2], MPC_XY_VEL_D_ACC [-].
-    mpc_z_vel_p_acc, mpc_z_vel_i_acc, mpc_z_vel_d_acc : float
-        MPC_Z_VEL_P_ACC, MPC_Z_VEL_I_ACC, MPC_Z_VEL_D_ACC.
-    mpc_xy_vel_max_m_s : float
-        MPC_XY_VEL_MAX (PX4 12 m/s; indoor default 2 m/s).
-    mpc_z_vel_max_up_m_s, mpc_z_vel_max_dn_m_s : float
-        MPC_Z_VEL_MAX_UP (PX4 3), MPC_Z_VEL_MAX_DN (PX4 1.5); indoor defaults 1.5 and 1.0 m/s.
-    mpc_acc_hor_m_s2 : float
-        MPC_ACC_HOR: limit on the horizontal acceleration demand [m/s^2].
-    mpc_tiltmax_air_rad : float
-        MPC_TILTMAX_AIR: maximum tilt of the thrust vector [rad] (PX4 45 deg; indoor 35 deg).
     mpc_thr_hover : float or None
         MPC_THR_HOVER: hover collective thrust fraction; ``None`` = from the vehicle model
         (``m g / (4 T_max)`` = 0.52 for the Iris-class default).
-    mpc_thr_min, mpc_thr_max : float
-        MPC_THR_MIN, MPC_THR_MAX: collective thrust fraction limits in flight.
-    mpc_thr_xy_marg : float
-        MPC_THR_XY_MARG: horizontal thrust margin kept when vertical thrust saturates.
-    mpc_vel_d_lp_hz : float
-        Low-pass cut-off on the velocity derivative used by the D term [Hz].
-    mc_roll_p, mc_pitch_p, mc_yaw_p : float
-        MC_ROLL_P, MC_PITCH_P, MC_YAW_P: attitude gains [1/s].
-    mc_yaw_weight : float
-        MC_YAW_WEIGHT: weight of yaw relative to roll/pitch in the attitude error (0..1).
-    mc_rollrate_max_rad_s, mc_pitchrate_max_rad_s, mc_yawrate_max_rad_s : float
-        MC_ROLLRATE_MAX, MC_PITCHRATE_MAX (220 deg/s), MC_YAWRATE_MAX (PX4 200 deg/s; indoor 90).
-    mc_rollrate_p, mc_rollrate_i, mc_rollrate_d, mc_rr_int_lim : float
-        MC_ROLLRATE_P/I/D and MC_RR_INT_LIM (normalised torque per rad/s, per rad, per rad/s^2).
-    mc_pitchrate_p, mc_pitchrate_i, mc_pitchrate_d, mc_pr_int_lim : float
-        MC_PITCHRATE_P/I/D, MC_PR_INT_LIM.
-    mc_yawrate_p, mc_yawrate_i, mc_yawrate_d, mc_yr_int_lim : float
-        MC_YAWRATE_P/I/D, MC_YR_INT_LIM.
-    mc_dterm_cutoff_hz : float
-        IMU_DGYRO_CUTOFF: low-pass cut-off of the angular-acceleration estimate for the D term [Hz].
     """
 
     dt_s: float = 1.0 / 250.0
     pos_divisor: int = 5
-    mpc_xy_p: float = 0.95
-    mpc_z_p: float = 1.2
-    mpc_xy_vel_p_acc: float = 2.5
-    mpc_xy_vel_i_acc: float = 0.4
-    mpc_xy_vel_d_acc: float = 0.2
-    mpc_z_vel_p_acc: float = 4.0
-    mpc_z_vel_i_acc: float = 2.0
-    mpc_z_vel_d_acc: float = 0.0
-    mpc_xy_vel_max_m_s: float = 2.0
-    mpc_z_vel_max_up_m_s: float = 1.5
-    mpc_z_vel_max_dn_m_s: float = 1.0
-    mpc_acc_hor_m_s2: float = 3.0
-    mpc_tiltmax_air_rad: float = math.radians(35.0)
+    mpc_xy_p: float = _px4("MPC_XY_P")
+    mpc_z_p: float = _px4("MPC_Z_P")
+    mpc_xy_vel_p_acc: float = _px4("MPC_XY_VEL_P_ACC")
+    mpc_xy_vel_i_acc: float = _px4("MPC_XY_VEL_I_ACC")
+    mpc_xy_vel_d_acc: float = _px4("MPC_XY_VEL_D_ACC")
+    mpc_z_vel_p_acc: float = _px4("MPC_Z_VEL_P_ACC")
+    mpc_z_vel_i_acc: float = _px4("MPC_Z_VEL_I_ACC")
+    mpc_z_vel_d_acc: float = _px4("MPC_Z_VEL_D_ACC")
+    mpc_xy_vel_max_m_s: float = _px4("MPC_XY_VEL_MAX")
+    mpc_z_vel_max_up_m_s: float = _px4("MPC_Z_VEL_MAX_UP")
+    mpc_z_vel_max_dn_m_s: float = _px4("MPC_Z_VEL_MAX_DN")
+    mpc_acc_hor_m_s2: float = _px4("MPC_ACC_HOR")
+    mpc_tiltmax_air_rad: float = _px4("MPC_TILTMAX_AIR", math.radians)
     mpc_thr_hover: float | None = None
-    mpc_thr_min: float = 0.08
-    mpc_thr_max: float = 1.0
-    mpc_thr_xy_marg: float = 0.3
-    mpc_vel_d_lp_hz: float = 5.0
-    mc_roll_p: float = 6.5
-    mc_pitch_p: float = 6.5
-    mc_yaw_p: float = 2.8
-    mc_yaw_weight: float = 0.4
-    mc_rollrate_max_rad_s: float = math.radians(220.0)
-    mc_pitchrate_max_rad_s: float = math.radians(220.0)
-    mc_yawrate_max_rad_s: float = math.radians(90.0)
-    mc_rollrate_p: float = 0.25
-    mc_rollrate_i: float = 0.2
-    mc_rollrate_d: float = 0.003
-    mc_rr_int_lim: float = 0.3
-    mc_pitchrate_p: float = 0.25
-    mc_pitchrate_i: float = 0.2
-    mc_pitchrate_d: float = 0.003
-    mc_pr_int_lim: float = 0.3
-    mc_yawrate_p: float = 0.6
-    mc_yawrate_i: float = 0.3
-    mc_yawrate_d: float = 0.0
-    mc_yr_int_lim: float = 0.3
-    mc_dterm_cutoff_hz: float = 30.0
+    mpc_thr_min: float = _px4("MPC_THR_MIN")
+    mpc_thr_max: float = _px4("MPC_THR_MAX")
+    mpc_thr_xy_marg: float = _px4("MPC_THR_XY_MARG")
+    mpc_vel_d_lp_hz: float = _px4("MPC_VELD_LP")
+    mc_roll_p: float = _px4("MC_ROLL_P")
+    mc_pitch_p: float = _px4("MC_PITCH_P")
+    mc_yaw_p: float = _px4("MC_YAW_P")
+    mc_yaw_weight: float = _px4("MC_YAW_WEIGHT")
+    mc_rollrate_max_rad_s: float = _px4("MC_ROLLRATE_MAX", math.radians)
+    mc_pitchrate_max_rad_s: float = _px4("MC_PITCHRATE_MAX", math.radians)
+    mc_yawrate_max_rad_s: float = _px4("MC_YAWRATE_MAX", math.radians)
+    mc_rollrate_p: float = _px4("MC_ROLLRATE_P")
+    mc_rollrate_i: float = _px4("MC_ROLLRATE_I")
+    mc_rollrate_d: float = _px4("MC_ROLLRATE_D")
+    mc_rr_int_lim: float = _px4("MC_RR_INT_LIM")
+    mc_pitchrate_p: float = _px4("MC_PITCHRATE_P")
+    mc_pitchrate_i: float = _px4("MC_PITCHRATE_I")
+    mc_pitchrate_d: float = _px4("MC_PITCHRATE_D")
+    mc_pr_int_lim: float = _px4("MC_PR_INT_LIM")
+    mc_yawrate_p: float = _px4("MC_YAWRATE_P")
+    mc_yawrate_i: float = _px4("MC_YAWRATE_I")
+    mc_yawrate_d: float = _px4("MC_YAWRATE_D")
+    mc_yr_int_lim: float = _px4("MC_YR_INT_LIM")
+    mc_dterm_cutoff_hz: float = _px4("IMU_DGYRO_CUTOFF")
+
+    @classmethod
+    def from_params(cls, params: ParamTable) -> ControllerParams:
+        """The defaults, with every parameter that ``params`` holds (the served ones) taken from it."""
+        live = {}
+        for f in fields(cls):
+            name = f.metadata.get("px4")
+            if name is not None and name in params:
+                to_si = f.metadata["to_si"]
+                live[f.name] = to_si(params[name]) if to_si is not None else params[name]
+        return cls(**live)
 
 
 @dataclass(frozen=True)

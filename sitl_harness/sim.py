@@ -83,9 +83,7 @@ class Vehicle:
         self._nav: NavEstimate | None = None
 
     def _controller_params(self) -> ControllerParams:
-        p = self.fs.params
-        return ControllerParams(mpc_xy_vel_max_m_s=p["MPC_XY_VEL_MAX"], mpc_z_vel_max_up_m_s=p["MPC_Z_VEL_MAX_UP"],
-                                mpc_z_vel_max_dn_m_s=p["MPC_Z_VEL_MAX_DN"])
+        return ControllerParams.from_params(self.fs.params)
 
     def params_changed(self) -> None:
         """A PARAM_SET landed: rebuild the controller when one of its limits changed (PX4 applies them live)."""
