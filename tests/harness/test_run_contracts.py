@@ -11,7 +11,7 @@ import pytest
 import companion.config
 from companion.config import CompanionConfig, ConfigError, MeshConfig, load_config
 from companion.outcome import MissionReport, MissionResult, Outcome
-from sitl_harness.run import NO_REPORT, MissionSpec, UavOutcome, _companion_config, result_file
+from sitl_harness.run import NO_REPORT, MissionSpec, UavOutcome, _companion_config, _companions, result_file
 from sitl_harness.server import HarnessConfig
 from tests.conftest import SCENARIO_ONE
 
@@ -77,3 +77,19 @@ def test_a_companion_without_a_whole_result_file_has_no_report(tmp_path: Path, t
     o = UavOutcome(0)
     assert o.read(path) is None
     assert (o.outcome, o.t_s, o.cells) == (NO_REPORT, None, 0)
+
+
+def test_a_companion_that_dies_without_a_result_file_has_no_report_not_an_earlier_missions(tmp_path: Path) -> None:
+    """A real `companion run` that exits on a bad configuration (no such scenario) writes no result file; the one an
+    earlier mission left in the folder is not taken for its."""
+    config = tmp_path / "uav0.toml"
+    config.write_text(f'[scenario]\npath = "no-such.toml"\n[log]\ndir = "{tmp_path / "uav0"}"\n'
+                      f'result_file = "{result_file(tmp_path, 0)}"\n')
+    MissionReport("uav0", MissionResult(Outcome.FOUND, t_s=3.0)).write(result_file(tmp_path, 0))
+    outcomes, ended = [UavOutcome(0)], []
+    with _companions([config], tmp_path, outcomes, echo=False, on_exit=ended.append) as followers:
+        for f in followers:
+            f.join(timeout=120.0)
+    assert ended == [0]
+    assert (outcomes[0].outcome, outcomes[0].t_s, outcomes[0].exit_code) == (NO_REPORT, None, 2)
+    assert "no-such.toml" in (tmp_path / "uav0.out").read_text()
