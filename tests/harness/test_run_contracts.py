@@ -50,12 +50,14 @@ def test_a_key_the_companion_no_longer_knows_fails_at_the_harness(tmp_path: Path
                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
     """The companion renames ``mesh.key_file``: the harness's next configuration fails, naming the key, before any
     companion starts (an f-string of TOML wrote it, and the companion ran unauthenticated... or not at all)."""
-    fields = [(f.name if f.name != "key_file" else "key_path", f.type, f) for f in dataclasses.fields(MeshConfig)]
+    fields = [(f.name if f.name != "key_file" else "key_path", f.type,  # new Field objects: a dataclass renames its own
+               dataclasses.field(default=f.default, metadata=f.metadata)) for f in dataclasses.fields(MeshConfig)]
     renamed = dataclasses.make_dataclass("MeshConfig", fields, frozen=True)
     monkeypatch.setitem(companion.config._SECTIONS, "mesh", renamed)
     with pytest.raises(ConfigError, match=r"^<dump>: mesh\.key_file = .*: unknown key \(known: .*key_path"):
         _write(tmp_path)
     assert not (tmp_path / "uav1.toml").exists()
+    assert [f.name for f in dataclasses.fields(MeshConfig)].count("key_file") == 1  # the real one untouched
 
 
 def test_the_outcome_comes_from_the_result_file(tmp_path: Path) -> None:
