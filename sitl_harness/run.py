@@ -11,7 +11,10 @@ Before any clock starts, :func:`warm_up` builds the compiled code (numba) in a `
 subprocess, so no companion compiles its planner for a minute while the others fly, and the harness builds
 its own kernels.
 
-When every companion has exited (or the simulated time has run out), the harness stops, and the
+Each companion writes how its mission ended to ``DIR/uav<i>.result.json`` (its ``log.result_file``, a
+:class:`companion.outcome.MissionReport`), read into the summary's ``uavs`` entries once its process has ended; one
+that ends without it (killed, interrupted, dead on an error) is :data:`NO_REPORT`. When every companion has exited
+(or the simulated time has run out), the harness stops, and the
 summary (:func:`summarise`) is printed and written to ``DIR/summary.json`` beside the truth MCAP and
 every companion's flight log, with every collision explained from those logs
 (:func:`sitl_harness.report.collision_details`) and the mission's validity (:func:`invalid_reasons`); then
