@@ -38,7 +38,6 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -63,6 +62,7 @@ from companion.link import LinkError, LinkLost, MavsdkLink
 from companion.localisation import Localiser
 from companion.mesh_link import MeshLink, load_key
 from companion.offboard import MissionAbort, Offboard
+from companion.outcome import MissionResult, Outcome
 from companion.policy import Policy
 from companion.reflex import Avoidance, Reflex, push_m_s
 from companion.sensing import Lookout, Telemetry
@@ -78,20 +78,6 @@ REFLEX_MIN_ALTITUDE_M = 0.1
 #: The autopilot's landing is commanded again after the reflex interrupted it, at most this often.
 LAND_ATTEMPTS = 3
 log = logging.getLogger("companion.mission")
-
-
-@dataclass
-class MissionResult:
-    """How a mission ended."""
-
-    outcome: str  # "found", "found by peer", "not found", "policy done", "link lost", "crashed", "failed"
-    t_s: float = 0.0
-    target_xy_m: tuple[float, float] | None = None
-    target_tag_id: int | None = None
-    found_by: int | None = None
-    explored_cells: int = 0
-    steps: int = 0
-    faults: list[str] = field(default_factory=list)
 
 
 class Mission:
@@ -142,7 +128,7 @@ class Mission:
         self.sharing = Sharing(config)
         self.camera: object | None = None
         self.policy: Policy | None = None  # built once the clock is known
-        self.result = MissionResult("failed")
+        self.result = MissionResult(Outcome.FAILED)
         self.clock = MissionClock(self.fault)
         self.telemetry = Telemetry(self.ekf, config.localisation.ranger_max_m)
         self.tracker = PlanTracker(self.speeds, config.mission.brake_m_s2)  # every reference sent
@@ -202,14 +188,14 @@ class Mission:
                 self.result.outcome = abort.outcome
             except (LinkError, TimeoutError, OSError) as err:
                 self.fault("link", str(err))
-                self.result.outcome = "link lost" if isinstance(err, LinkLost) else "failed"
+                self.result.outcome = Outcome.LINK_LOST if isinstance(err, LinkLost) else Outcome.FAILED
             except Exception as err:  # a MAVSDK action/offboard error we did not expect: a fault, not a crash
                 if type(err).__module__.startswith("mavsdk"):
                     self.fault(FAULT_AUTOPILOT, f"{type(err).__name__}: {err}")
                 else:  # a bug of ours, not the autopilot's: the traceback to the log, the mission a failure
                     log.exception("internal error")
                     self.fault("internal", f"{type(err).__name__}: {err}")
-                self.result.outcome = "failed"
+                self.result.outcome = Outcome.FAILED
             finally:
                 if camera is not None:
                     camera.close()
@@ -237,7 +223,7 @@ class Mission:
             self.fault("armed at start", "the autopilot is already armed (a restart in flight?): landing")
             await link.land()
             await self._wait_state(lambda: not link.armed, 60.0, None)
-            raise MissionAbort("failed", "landed instead of starting a mission in flight")
+            raise MissionAbort(Outcome.FAILED, "landed instead of starting a mission in flight")
         self.policy = self.make_policy()
         if self.sharing.team_cells:
             self.policy.apply_peer_cells(self.sharing.team_cells)
@@ -259,7 +245,7 @@ class Mission:
         self.result.t_s = self.t_s  # the search ends here; landing follows
         mesh = self.sharing.mesh
         if mesh is not None:
-            if self.result.outcome in ("found", "found by peer"):  # hold until the team has heard
+            if self.result.outcome in (Outcome.FOUND, Outcome.FOUND_BY_PEER):  # hold until the team has heard
                 self._enter("ack hold")
                 await self.hold(lambda: mesh.detection_acked or not mesh.live_peers(), self.cfg.mesh.ack_wait_s)
             mesh.end_mission()
@@ -284,10 +270,10 @@ class Mission:
         """
         m = self.cfg.mission
         if self.t_s >= m.t_max_s:
-            self.result.outcome = "not found"
+            self.result.outcome = Outcome.NOT_FOUND
             return True
         if self.policy.done:
-            self.result.outcome = "policy done"
+            self.result.outcome = Outcome.POLICY_DONE
             return True
         if self._peer_found():
             return True
@@ -367,7 +353,7 @@ class Mission:
         det = self.sharing.peer_detection()
         if det is None:
             return False
-        self.result.outcome = "found by peer"
+        self.result.outcome = Outcome.FOUND_BY_PEER
         self.result.found_by, self.result.target_xy_m = det[0], (det[1], det[2])
         log.info("target found by uav %d at (%.2f, %.2f) m (heard over the mesh)", *det)
         return True
@@ -417,7 +403,7 @@ class Mission:
         telemetry."""
         mode = self.cfg.clock.mode
         if not await self.clock.probe(self.link, mode, self.cfg.mission.t_f_s) and mode == "lockstep":
-            raise MissionAbort("failed", self.fault("clock",
+            raise MissionAbort(Outcome.FAILED, self.fault("clock",
                                                     "lockstep requested but the autopilot does not support it"))
         log.info("clock: %s", "lockstep (simulated time)" if self.clock.lockstep else "realtime")
         self.clock.start()
@@ -446,7 +432,7 @@ class Mission:
         while not done():
             if self.t_s >= t_end - 1e-6:
                 if what is not None:
-                    raise MissionAbort("failed", self.fault(what, f"not done within {limit_s:g} s"))
+                    raise MissionAbort(Outcome.FAILED, self.fault(what, f"not done within {limit_s:g} s"))
                 return False
             await self._step(min(0.1, self.cfg.mission.t_f_s))
             if self.camera is not None:  # keep the stream flowing: the harness skips frames a full client cannot take
@@ -489,7 +475,7 @@ class Mission:
         if seen is None:
             return False
         log.info("target tag %d found at (%.2f, %.2f) m", seen.tag_id, *seen.xy_m)
-        self.result.outcome = "found"
+        self.result.outcome = Outcome.FOUND
         self.result.target_xy_m = seen.xy_m
         self.result.target_tag_id = seen.tag_id
         self.result.found_by = self.cfg.uav.index
@@ -500,7 +486,7 @@ class Mission:
         """What this UAV publishes now: its cells, its estimate at the autopilot's altitude, its own detection."""
         x, y, _, _ = self.ekf.pose
         r = self.result
-        found = r.outcome == "found" and r.target_xy_m is not None
+        found = r.outcome == Outcome.FOUND and r.target_xy_m is not None
         return Observation(self.lookout.explored, self.lookout.latest_cell, x, y, self.telemetry.odom_alt_m(),
                            r.target_xy_m if found else None)
 

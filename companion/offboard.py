@@ -20,6 +20,7 @@ from typing import Protocol
 from companion.actions import Pose
 from companion.clock import MissionClock
 from companion.config import AutopilotConfig
+from companion.outcome import Outcome
 from companion.sensing import Telemetry
 from companion.service import ServiceNotifier
 from companion.tracking import PlanTracker
@@ -31,7 +32,7 @@ log = logging.getLogger(__name__)
 class MissionAbort(Exception):
     """Ends the mission with an outcome after the fault has been logged."""
 
-    def __init__(self, outcome: str, detail: str) -> None:
+    def __init__(self, outcome: Outcome, detail: str) -> None:
         super().__init__(detail)
         self.outcome = outcome
 
@@ -84,7 +85,8 @@ class Offboard:
     def check_armed(self) -> None:
         """A disarm in flight ends the mission (``crashed``)."""
         if not self._link.armed:
-            raise MissionAbort("crashed", self._fault("disarmed in flight", "the autopilot disarmed (collision?)"))
+            raise MissionAbort(Outcome.CRASHED,
+                               self._fault("disarmed in flight", "the autopilot disarmed (collision?)"))
 
     async def start(self) -> None:
         """Stream the odometry pose as a setpoint (the limiter starts there at rest), then OFFBOARD, retrying with
@@ -105,14 +107,14 @@ class Offboard:
                 self._fault("offboard", f"attempt {attempt} refused: {err}")
                 await asyncio.sleep(backoff)
                 backoff *= 2
-        raise MissionAbort("failed", self._fault("offboard", f"refused {ap.offboard_retry_max} times"))
+        raise MissionAbort(Outcome.FAILED, self._fault("offboard", f"refused {ap.offboard_retry_max} times"))
 
     async def link_lost(self, detail: str) -> None:
         """The link is lost (``detail`` says how): end the mission, or return once the link is back."""
         ap = self._ap
         self._fault("link lost", detail)
         if ap.on_link_loss == "exit":
-            raise MissionAbort("link lost", "exiting as configured (autopilot.on_link_loss = exit)")
+            raise MissionAbort(Outcome.LINK_LOST, "exiting as configured (autopilot.on_link_loss = exit)")
         deadline = time.monotonic() + ap.reconnect_wait_s
         self._notifier.status(f"link lost ({detail}), waiting up to {ap.reconnect_wait_s:g} s")
         while time.monotonic() < deadline:
@@ -124,4 +126,4 @@ class Offboard:
                     return
                 await self.start()
                 return
-        raise MissionAbort("link lost", f"no link for {ap.reconnect_wait_s:g} s")
+        raise MissionAbort(Outcome.LINK_LOST, f"no link for {ap.reconnect_wait_s:g} s")

@@ -11,7 +11,10 @@ Before any clock starts, :func:`warm_up` builds the compiled code (numba) in a `
 subprocess, so no companion compiles its planner for a minute while the others fly, and the harness builds
 its own kernels.
 
-When every companion has exited (or the simulated time has run out), the harness stops, and the
+Each companion writes how its mission ended to ``DIR/uav<i>.result.json`` (its ``log.result_file``, a
+:class:`companion.outcome.MissionReport`), read into the summary's ``uavs`` entries once its process has ended; one
+that ends without it (killed, interrupted, dead on an error) is :data:`NO_REPORT`. When every companion has exited
+(or the simulated time has run out), the harness stops, and the
 summary (:func:`summarise`) is printed and written to ``DIR/summary.json`` beside the truth MCAP and
 every companion's flight log, with every collision explained from those logs
 (:func:`sitl_harness.report.collision_details`) and the mission's validity (:func:`invalid_reasons`); then
@@ -39,8 +42,10 @@ from typing import IO, Any, NamedTuple
 
 import numpy as np
 
+from companion.config import dump_config
 from companion.flightlog import FAULT_AUTOPILOT, FAULT_COMPILED_IN_FLIGHT, FAULT_LOCKSTEP_WAIT
 from companion.mesh_link import MeshDecodeError, decode, mission_tag
+from companion.outcome import MissionReport, ResultFileError
 from companion.world import ExplorationGrid
 from sitl_harness.live import LiveMission, LiveOptions
 from sitl_harness.ports import free_tcp_base, free_udp_base
@@ -48,15 +53,17 @@ from sitl_harness.report import FlightTrack, MissionLogs, collision_details, is_
 from sitl_harness.server import Harness, HarnessConfig
 from sitl_harness.truthlog import TruthPose
 
-__all__ = ["SUCCESS_RADIUS_M", "MissionSpec", "Referee", "invalid_reasons", "print_summary", "run_mission", "warm_up"]
+__all__ = ["NO_REPORT", "SUCCESS_RADIUS_M", "MissionSpec", "Referee", "invalid_reasons", "print_summary", "result_file",
+           "run_mission", "warm_up"]
 
 #: A reported target position counts as found within this distance of the truth, m (issue 5).
 SUCCESS_RADIUS_M = 0.5
 #: Simulated time allowed after t_max for the companions to land and report, s.
 LANDING_MARGIN_S = 60.0
 
-_RESULT = re.compile(r"^(?P<uav>uav\d+): (?P<outcome>[a-z ]+?)(?: \d+)?(?: at \((?P<x>[-\d.]+), (?P<y>[-\d.]+)\) m)? "
-                     r"after (?P<t>[\d.]+) s, (?P<steps>\d+) steps, (?P<cells>\d+) cells explored")
+#: The outcome of a companion that ended without a result file (killed, interrupted, dead on an error) or with a
+#: garbled one.
+NO_REPORT = "no report"
 
 
 @dataclass(frozen=True)
@@ -83,13 +90,34 @@ class MissionSpec:
 
 @dataclass
 class UavOutcome:
-    """What one companion printed when it ended."""
+    """What one companion reported when it ended (its result file), and its exit status.
+
+    Attributes
+    ----------
+    outcome : str
+        A :class:`companion.outcome.Outcome`, or :data:`NO_REPORT`.
+    t_s : float or None
+        Simulated time at the end of its search, s, to 0.1 s (as its console line gives it).
+    cells : int
+        Cells it explored.
+    """
 
     uav: int
-    outcome: str = "no report"
+    outcome: str = NO_REPORT
     t_s: float | None = None
     cells: int = 0
     exit_code: int | None = None
+
+    def read(self, path: Path) -> MissionReport | None:
+        """Take the outcome from the companion's result file and return it; without one (or with a garbled one),
+        keep :data:`NO_REPORT` and return None."""
+        try:
+            report = MissionReport.read(path)
+        except ResultFileError:
+            return None
+        r = report.result
+        self.outcome, self.t_s, self.cells = str(r.outcome), round(r.t_s, 1), r.explored_cells
+        return report
 
 
 @dataclass
@@ -133,46 +161,44 @@ class Referee:
         return int(self.grid.searchable[ids].sum()) / max(1, self.grid.n_searchable)
 
 
+def _companion_sections(cfg: HarnessConfig, spec: MissionSpec, uav: int, out: Path, key_file: Path,
+                        mission_id: str = "") -> dict[str, dict[str, Any]]:
+    """The keys the harness sets in UAV ``uav``'s configuration, as ``{section: {key: value}}`` of
+    :mod:`companion.config` (every other key takes the companion's default)."""
+    return {
+        "uav": {"index": uav},
+        "scenario": {"path": Path(cfg.scenario).resolve()},
+        "autopilot": {"url": f"udpin://{cfg.host}:{cfg.base_port + uav}", "on_link_loss": "exit"},
+        "clock": {"mode": cfg.clock},
+        "mission": {"seed": cfg.seed * 100 + uav, "t_max_s": spec.t_max_s},
+        "camera": {"source": "sim" if cfg.camera_base_port else "none", "host": cfg.host,
+                   "port": cfg.camera_base_port + uav if cfg.camera_base_port else 5600 + uav},
+        "planner": {"policy": spec.policy, "strategy": spec.strategy, "reward_option": spec.reward},
+        "mesh": {"enabled": True, "team_size": cfg.n_uavs, "host": cfg.host, "port": cfg.mesh_base_port + uav,
+                 "peers": [f"{cfg.host}:{cfg.relay_base_port + uav}"], "key_file": key_file.resolve(),
+                 "mission_id": mission_id},
+        "localisation": {"method": spec.localiser},
+        "log": {"dir": out / f"uav{uav}", "result_file": result_file(out, uav)},
+    }
+
+
 def _companion_config(cfg: HarnessConfig, spec: MissionSpec, uav: int, out: Path, key_file: Path,
                       mission_id: str = "", name: str | None = None) -> Path:
-    """Write UAV ``uav``'s configuration to ``out / name`` (default ``uav<uav>.toml``); return its path."""
-    text = f"""# generated by sitl-harness run
-[uav]
-index = {uav}
-[scenario]
-path = "{Path(cfg.scenario).resolve()}"
-[autopilot]
-url = "udpin://{cfg.host}:{cfg.base_port + uav}"
-on_link_loss = "exit"
-[clock]
-mode = "{cfg.clock}"
-[mission]
-seed = {cfg.seed * 100 + uav}
-t_max_s = {spec.t_max_s}
-[camera]
-source = "{'sim' if cfg.camera_base_port else 'none'}"
-host = "{cfg.host}"
-port = {cfg.camera_base_port + uav if cfg.camera_base_port else 5600 + uav}
-[planner]
-policy = "{spec.policy}"
-strategy = "{spec.strategy}"
-reward_option = "{spec.reward}"
-[mesh]
-enabled = true
-team_size = {cfg.n_uavs}
-host = "{cfg.host}"
-port = {cfg.mesh_base_port + uav}
-peers = ["{cfg.host}:{cfg.relay_base_port + uav}"]
-key_file = "{key_file.resolve()}"
-mission_id = "{mission_id}"
-[localisation]
-method = "{spec.localiser}"
-[log]
-dir = "{out / f'uav{uav}'}"
-"""
+    """Write UAV ``uav``'s configuration to ``out / name`` (default ``uav<uav>.toml``); return its path.
+
+    Written by :func:`companion.config.dump_config`: a key or value the companion's configuration does not know
+    raises :class:`~companion.config.ConfigError` here, before any companion starts.
+    """
+    text = dump_config(_companion_sections(cfg, spec, uav, out, key_file, mission_id))
     path = out / (name or f"uav{uav}.toml")
-    path.write_text(text)
+    path.write_text("# generated by sitl-harness run\n" + text)
     return path
+
+
+def result_file(out: Path, uav: int) -> Path:
+    """Where UAV ``uav``'s companion writes how its mission ended (``log.result_file``): ``out / uav<uav>.result.json``
+    (:class:`companion.outcome.MissionReport`)."""
+    return out / f"uav{uav}.result.json"
 
 
 def warm_up(cfg: HarnessConfig, spec: MissionSpec, out: Path, stream: IO[str] | None = None) -> float:
@@ -263,7 +289,8 @@ def _companions(configs: list[Path], out: Path, outcomes: list[UavOutcome], echo
                 on_exit: Callable[[int], None]) -> Iterator[list[threading.Thread]]:
     """Start one `companion run` per config; yield the threads that follow their output; never leave one behind.
 
-    ``on_exit(i)`` is called (from a follower thread) when companion ``i``'s process has ended.
+    Companion ``i``'s output goes to ``out / uav<i>.out``; when its process has ended, its outcome is read from its
+    result file (:func:`result_file`) into ``outcomes[i]`` and ``on_exit(i)`` is called (from its follower thread).
     """
     procs: list[subprocess.Popen[str]] = []
 
@@ -273,18 +300,17 @@ def _companions(configs: list[Path], out: Path, outcomes: list[UavOutcome], echo
         with (out / f"uav{i}.out").open("w") as log:
             for line in p.stdout:
                 log.write(line)
-                m = _RESULT.match(line.strip())
-                if m:
-                    o = outcomes[i]
-                    o.outcome, o.t_s, o.cells = m["outcome"], float(m["t"]), int(m["cells"])
-                    if echo:
-                        print(line.strip(), flush=True)
         outcomes[i].exit_code = p.wait()
+        report = outcomes[i].read(result_file(out, i))
+        if echo and report is not None:
+            print(report.line(), flush=True)  # the companion's own last line
         on_exit(i)
 
     env = companion_env(len(configs))
+    threads: list[threading.Thread] = []
     try:
-        for cfg in configs:
+        for i, cfg in enumerate(configs):
+            result_file(out, i).unlink(missing_ok=True)  # an earlier mission's in the same folder is not this one's
             procs.append(subprocess.Popen([sys.executable, "-m", "companion.cli", "run", "--config", str(cfg)],
                                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env))
         threads = [threading.Thread(target=follow, args=(i,), daemon=True) for i in range(len(procs))]
@@ -302,6 +328,8 @@ def _companions(configs: list[Path], out: Path, outcomes: list[UavOutcome], echo
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+        for t in threads:  # each reads its result file once its companion has gone: before the summary does
+            t.join(timeout=5.0)
 
 
 @contextlib.contextmanager
