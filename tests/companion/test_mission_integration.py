@@ -204,7 +204,9 @@ def test_landing_probes_for_clear_floor_when_furniture_is_not_on_the_map(tmp_pat
     cam = free_tcp_base(1)
     with harness_process(tmp_path, "--clock", "lockstep", "--seed", "3", camera_base_port=cam,
                          scenario=world) as hp:
-        proc = _companion(_config(tmp_path, hp.base_port, cam, mission__t_max_s="12", planner__policy='"lawnmower"'))
+        # the crate stands where this seed's 12 s flies to with the EKF's estimate (the particles end 1.3 m south)
+        proc = _companion(_config(tmp_path, hp.base_port, cam, mission__t_max_s="12", planner__policy='"lawnmower"',
+                                  localisation__method='"ekf"'))
         out, _ = proc.communicate(timeout=180)
     assert proc.returncode == 0 and "Traceback" not in out, out
     assert "probing for clear floor" in out and "landing: clear floor at" in out, out
