@@ -79,7 +79,7 @@ import numpy as np
 from companion.actions import ActionSpeeds, Pose
 from companion.planner.abt import peak_rss_bytes
 from companion.planner.lawnmower import lawnmower_path
-from companion.planner.search import AbstractSearchSim, AbtPolicy, run_episode
+from companion.planner.search import AbstractSearchSim, AbtPolicy, SearchParams, run_episode
 from companion.policy import LawnmowerPolicy
 from companion.world import ExplorationGrid, KnownMap, LevelClearance, load_scenario
 
@@ -129,8 +129,9 @@ def main(argv: list[str] | None = None) -> None:
             rows: dict[str, tuple[list[float], list[bool]]] = {"abt": ([], []), "lawnmower": ([], [])}
             dec_s, dec_n, eps = 0.0, 0, []
             for seed in range(args.seeds):
-                pol = AbtPolicy(km, grid, speeds, reward_option=args.reward, episodes_per_step=args.episodes,
-                                ucb_c=args.ucb_c, seed=seed, search_altitude_m=args.altitude, clearance=clearance)
+                params = SearchParams(reward_option=args.reward, episodes_per_step=args.episodes, ucb_c=args.ucb_c,
+                                      seed=seed, search_altitude_m=args.altitude)
+                pol = AbtPolicy(km, grid, speeds, params, clearance=clearance)
                 sim = AbstractSearchSim(pol.model, start, (tg.x_m, tg.y_m), seed=seed)
                 t0 = time.perf_counter()
                 r = run_episode(pol, sim, args.t_max)

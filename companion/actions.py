@@ -26,6 +26,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from companion.config import CompanionConfig
 
 __all__ = ["AVOIDANCE_ACTIONS", "SEARCH_ACTIONS", "Action", "ActionSpeeds", "Pose", "action_reference", "apply_action"]
 
@@ -50,13 +54,39 @@ AVOIDANCE_ACTIONS = (Action.BACKWARD, Action.GO_LEFT, Action.GO_RIGHT, Action.GO
 
 @dataclass(frozen=True)
 class ActionSpeeds:
-    """Manoeuvre speeds and duration (paper defaults)."""
+    """Manoeuvre speeds and duration (paper defaults), and the steps they make in one ``t_f``."""
 
     v_x_m_s: float = 0.8
     v_y_m_s: float = 0.4
     v_z_m_s: float = 0.5
     v_psi_rad_s: float = math.radians(30.0)
     t_f_s: float = 1.0
+
+    @classmethod
+    def from_config(cls, cfg: CompanionConfig) -> ActionSpeeds:
+        """The manoeuvre speeds and duration of ``[mission]``."""
+        m = cfg.mission
+        return cls(m.v_x_m_s, m.v_y_m_s, m.v_z_m_s, math.radians(m.v_psi_deg_s), m.t_f_s)
+
+    @property
+    def forward_m(self) -> float:
+        """Forward's step ``v_x t_f``, m."""
+        return self.v_x_m_s * self.t_f_s
+
+    @property
+    def side_m(self) -> float:
+        """Go-left's and Go-right's step ``v_y t_f``, m."""
+        return self.v_y_m_s * self.t_f_s
+
+    @property
+    def climb_m(self) -> float:
+        """Go-up's and Go-down's step ``v_z t_f``, m."""
+        return self.v_z_m_s * self.t_f_s
+
+    @property
+    def turn_rad(self) -> float:
+        """Turn-left's and Turn-right's yaw step ``v_psi t_f``, rad."""
+        return self.v_psi_rad_s * self.t_f_s
 
 
 @dataclass(frozen=True)
@@ -71,24 +101,23 @@ class Pose:
 
 def apply_action(pose: Pose, action: Action, speeds: ActionSpeeds) -> Pose:
     """The pose an action aims at from ``pose`` (see the module table)."""
-    t = speeds.t_f_s
     f = left = u = dpsi = 0.0
     if action is Action.FORWARD:
-        f = speeds.v_x_m_s * t
+        f = speeds.forward_m
     elif action is Action.BACKWARD:
-        f = -speeds.v_x_m_s * t / 2
+        f = -speeds.forward_m / 2
     elif action is Action.GO_LEFT:
-        left = speeds.v_y_m_s * t
+        left = speeds.side_m
     elif action is Action.GO_RIGHT:
-        left = -speeds.v_y_m_s * t
+        left = -speeds.side_m
     elif action is Action.GO_UP:
-        u = speeds.v_z_m_s * t
+        u = speeds.climb_m
     elif action is Action.GO_DOWN:
-        u = -speeds.v_z_m_s * t
+        u = -speeds.climb_m
     elif action is Action.TURN_LEFT:
-        dpsi = speeds.v_psi_rad_s * t
+        dpsi = speeds.turn_rad
     elif action is Action.TURN_RIGHT:
-        dpsi = -speeds.v_psi_rad_s * t
+        dpsi = -speeds.turn_rad
     c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
     yaw = (pose.yaw_rad + dpsi + math.pi) % (2 * math.pi) - math.pi
     return Pose(pose.x_m + f * c - left * s, pose.y_m + f * s + left * c, pose.z_m + u, yaw)

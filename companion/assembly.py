@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from companion.actions import ActionSpeeds
 from companion.config import CompanionConfig, ConfigError
@@ -26,7 +26,7 @@ from companion.localisation import EkfConfig, Localiser, RangerEkf
 from companion.localisation.mcl import MclConfig, ParticleLocaliser
 from companion.mesh_link import MeshLink
 from companion.planner.lawnmower import lawnmower_path
-from companion.planner.search import AbtPolicy, divided_zone
+from companion.planner.search import AbtPolicy, SearchParams, divided_zone
 from companion.policy import LawnmowerPolicy, Policy
 from companion.reflex import PEER_MOVE_MAX_M
 from companion.strategy import Strategy
@@ -37,7 +37,6 @@ from companion.world import load_scenario as load_scenario_file
 __all__ = [
     "LAWNMOWER_CLEARANCE_M",
     "World",
-    "action_speeds",
     "camera_intrinsics",
     "default_camera",
     "default_link",
@@ -129,12 +128,6 @@ class World:
 
 
 # ---------------------------------------------------------------------------------------------------- the parts
-def action_speeds(cfg: CompanionConfig) -> ActionSpeeds:
-    """The manoeuvre speeds and duration of ``[mission]``."""
-    m = cfg.mission
-    return ActionSpeeds(m.v_x_m_s, m.v_y_m_s, m.v_z_m_s, math.radians(m.v_psi_deg_s), m.t_f_s)
-
-
 def camera_intrinsics(cfg: CompanionConfig) -> CameraIntrinsics:
     """The pinhole intrinsics of ``[camera]``."""
     cam = cfg.camera
@@ -149,19 +142,15 @@ def make_policy(cfg: CompanionConfig, world: World, speeds: ActionSpeeds, lockst
     ``planner.time_budget_s`` of wall time; ``episodes_per_step`` overrides both (e.g. a warm-up decision that
     compiles the planner). The lawnmower flies lanes :data:`LAWNMOWER_CLEARANCE_M` clear of the map.
     """
-    pl, m, cam = cfg.planner, cfg.mission, cfg.camera
+    pl, m = cfg.planner, cfg.mission
     if pl.policy == "abt":
         zone = divided_zone(world.grid, cfg.uav.index, cfg.mesh.team_size) \
             if pl.strategy == Strategy.DIVIDED else None
-        return AbtPolicy(world.known_map, world.grid, speeds, reward_option=pl.reward_option,
-                         episodes_per_step=episodes_per_step or pl.episodes_per_step,
-                         time_budget_s=None if lockstep or episodes_per_step else pl.time_budget_s,
-                         discount=pl.discount,
-                         ucb_c=pl.ucb_c, max_depth=pl.max_depth, share_confidence=pl.share_confidence,
-                         strategy=pl.strategy, zone_m=zone, min_altitude_m=m.min_altitude_m,
-                         max_altitude_m=m.max_altitude_m, search_altitude_m=m.search_altitude_m,
-                         hfov_deg=cam.hfov_deg, aspect=cam.width_px / cam.height_px, seed=m.seed,
-                         clearance=world.clearance)
+        params = SearchParams.from_config(cfg, zone_m=zone)
+        if lockstep or episodes_per_step:
+            params = replace(params, episodes_per_step=episodes_per_step or params.episodes_per_step,
+                             time_budget_s=None)
+        return AbtPolicy(world.known_map, world.grid, speeds, params, clearance=world.clearance)
     start = world.start
     plan = lawnmower_path(world.known_map, m.search_altitude_m, clearance_m=LAWNMOWER_CLEARANCE_M,
                           start_xy_m=(start.x_m, start.y_m), clearance=world.clearance)

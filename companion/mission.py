@@ -42,10 +42,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from companion.actions import Action, Pose, action_reference, apply_action
+from companion.actions import Action, ActionSpeeds, Pose, action_reference, apply_action
 from companion.assembly import (
     World,
-    action_speeds,
     camera_intrinsics,
     default_camera,
     default_link,
@@ -134,7 +133,7 @@ class Mission:
                 log.warning("mesh: no mesh.mission_id: a recording of an earlier mission under this key is told "
                             "apart only by its timestamps; set a new one for every mission (docs/DEPLOY.md)")
         self.world = World.from_config(config)
-        self.speeds = action_speeds(config)
+        self.speeds = ActionSpeeds.from_config(config)
         self.intrinsics = camera_intrinsics(config)
         self.ekf = (localiser_factory or _default_localiser)(config, self.world.known_map, self.world.start)
         self.lookout = Lookout(self.world.grid, self.world.known_map, self.world.scenario.hall, self.world.tag_ids,

@@ -67,7 +67,7 @@ class LawnmowerPolicy:
                  lookahead_m: float | None = None) -> None:
         self.waypoints_m = np.asarray(waypoints_m, dtype=float).reshape(-1, 2)
         self.speeds = speeds
-        step = speeds.v_x_m_s * speeds.t_f_s
+        step = speeds.forward_m
         self.reach_m = reach_m if reach_m is not None else 0.6 * step
         self.lookahead_m = lookahead_m if lookahead_m is not None else 1.5 * step
         self.index = 0
@@ -121,7 +121,7 @@ class LawnmowerPolicy:
             return Action.HOVER
         ax, ay = self._aim(pose.x_m, pose.y_m)
         bearing_err = wrap_pi(math.atan2(ay - pose.y_m, ax - pose.x_m) - pose.yaw_rad)
-        half_turn = 0.5 * self.speeds.v_psi_rad_s * self.speeds.t_f_s
+        half_turn = 0.5 * self.speeds.turn_rad  # exact: (0.5 v_psi) t_f = 0.5 (v_psi t_f)
         if bearing_err > half_turn:
             return Action.TURN_LEFT
         if bearing_err < -half_turn:

@@ -97,7 +97,7 @@ class Reflex:
                                     self._mesh.peer_altitude_band_m, own_id=self._own_id,
                                     live_ids={pid for pid, p in peer_table.items() if p.live},
                                     altitude_band_m=(m.min_altitude_m, m.max_altitude_m),
-                                    climb_m=self._speeds.v_z_m_s * self._speeds.t_f_s)
+                                    climb_m=self._speeds.climb_m)
         if hit is None:
             return None
         px, py, _ = peers[hit[1]]

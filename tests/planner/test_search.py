@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, Pose
-from companion.planner.search import REWARDS, AbstractSearchSim, AbtPolicy, SearchModel, divided_zone
+from companion.planner.search import REWARDS, AbstractSearchSim, AbtPolicy, SearchModel, SearchParams, divided_zone
 from companion.planner.search import model as sm
 from companion.world import ExplorationGrid, KnownMap, LevelClearance, load_scenario
 
@@ -24,12 +24,12 @@ def world() -> tuple[KnownMap, ExplorationGrid]:
 
 @pytest.fixture(scope="module")
 def model_a(world) -> SearchModel:
-    return SearchModel(*world, reward_option="A")
+    return SearchModel(*world, params=SearchParams(reward_option="A"))
 
 
 @pytest.fixture(scope="module")
 def model_b(world) -> SearchModel:
-    return SearchModel(*world, reward_option="B")
+    return SearchModel(*world, params=SearchParams(reward_option="B"))
 
 
 def _far_cell(m: SearchModel) -> int:
@@ -136,7 +136,7 @@ def test_out_of_zone_and_legal(model_a: SearchModel, world) -> None:
     s2, o, r, t = _steps(m, top, sm.GO_UP, 1)[0]
     assert s2 == top and o & 4 and r == -610 and not t
     zone = divided_zone(world[1], 0, 3)
-    md = SearchModel(*world, zone_m=zone)
+    md = SearchModel(*world, params=SearchParams(zone_m=zone))
     s = md.encode(zone[2] - 0.3, 1.0, 1.5, 0.0, _far_cell(md))  # facing east, 0.3 m inside the border
     res = _steps(md, s, sm.FORWARD, 50)
     assert sum(1 for x in res if x[1] & 4) > 40 and all(x[0] == s for x in res if x[1] & 4)
@@ -163,7 +163,7 @@ def test_heuristic_finite_and_larger_near_unexplored(world) -> None:
 
 
 def _policy(world, **kw) -> AbtPolicy:
-    return AbtPolicy(*world, ActionSpeeds(), episodes_per_step=600, n_particles=300, **kw)
+    return AbtPolicy(*world, ActionSpeeds(), SearchParams(episodes_per_step=600, n_particles=300, **kw))
 
 
 def test_policy_avoids_wall_and_prefers_unexplored(world) -> None:
@@ -179,7 +179,7 @@ def test_policy_avoids_wall_and_prefers_unexplored(world) -> None:
     for yaw, least, most in ((math.pi, 4, 5), (0.0, 0, 0)):
         forward = 0
         for seed in range(3, 8):
-            pol = AbtPolicy(*world, ActionSpeeds(), episodes_per_step=2000, n_particles=300, seed=seed)
+            pol = AbtPolicy(*world, ActionSpeeds(), SearchParams(episodes_per_step=2000, n_particles=300, seed=seed))
             pol.observe([c for c in range(g.n_cells) if g.centers_m[c, 0] > -3.0], False)
             forward += pol.decide(Pose(0.0, 1.0, 1.5, yaw)) is Action.FORWARD
         assert least <= forward <= most, (yaw, forward)
@@ -216,7 +216,7 @@ def test_peer_cells_remove_lambda(world) -> None:
 
 
 def test_heuristic_discounts_turns_away_from_the_path(world) -> None:
-    m = SearchModel(*world, reward_option="A")
+    m = SearchModel(*world, params=SearchParams(reward_option="A"))
     x, y, z = 0.0, 1.0, 1.5
     near = np.linalg.norm(m.grid.centers_m - [x, y], axis=1) < 3.0
     m.set_explored(np.flatnonzero(near))  # explored surroundings: the path leads away from here
@@ -237,7 +237,7 @@ def test_heuristic_consistent_along_the_path(world) -> None:
     # open floor, the only unexplored cells 5 m north: one nominal Forward towards them keeps the value,
     # h(s) = c_F + gamma h(s'), so a deeper history is not worth less than the leaf's promise
     for option in ("A", "B"):
-        m = SearchModel(*world, reward_option=option)
+        m = SearchModel(*world, params=SearchParams(reward_option=option))
         c = m.grid.centers_m
         m.set_explored(np.flatnonzero(c[:, 1] < 6.0))
         m.refresh()
@@ -349,7 +349,7 @@ def test_heuristic_levels_joined_under_a_lintel(world) -> None:
     # only the north-east room is unexplored; its west door (x = 1, y 6.9..8.1) has a lintel at 2.1 m, so the
     # door is closed at 2.0 m and 2.5 m (for a 0.3 m radius): from just west of it, the best way in at 2.5 m is
     # two Go-downs
-    m = SearchModel(*world, uav_radius_m=0.3)
+    m = SearchModel(*world, params=SearchParams(uav_radius_m=0.3))
     c = m.grid.centers_m
     m.explored[:] = 1
     m.explored[(c[:, 0] > 1.0) & (c[:, 1] > 5.0)] = 0

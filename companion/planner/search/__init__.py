@@ -3,13 +3,15 @@
 * :class:`SearchModel`: states, search actions, observations, rewards (options A / B), heuristic, as a
   compiled model of :class:`companion.planner.abt.ABTSolver`.
 * :class:`AbtPolicy`: :class:`companion.policy.Policy` over the model (decide / observe / peer cells).
+* :class:`SearchParams`: the model's and the policy's parameters, built once from the configuration.
 * :class:`AbstractSearchSim`: the model's own abstract world (truth pose with the paper's noise, a
   fixed target), for tests and benchmarks.
 """
 
 from .model import REWARDS, SearchModel, divided_zone
+from .params import SearchParams
 from .policy import STRATEGIES, AbtPolicy
 from .sim import AbstractSearchSim, SimResult, run_episode
 
-__all__ = ["REWARDS", "STRATEGIES", "AbstractSearchSim", "AbtPolicy", "SearchModel", "SimResult", "divided_zone",
-           "run_episode"]
+__all__ = ["REWARDS", "STRATEGIES", "AbstractSearchSim", "AbtPolicy", "SearchModel", "SearchParams", "SimResult",
+           "divided_zone", "run_episode"]

@@ -140,13 +140,15 @@ from __future__ import annotations
 
 import heapq
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 
 import numba
 import numpy as np
 
 from companion.actions import ActionSpeeds
 from companion.world import ExplorationGrid, KnownMap, LevelClearance, exact_cap_m
+
+from .params import SearchParams
 
 __all__ = [
     "FORWARD",
@@ -533,33 +535,10 @@ class SearchModel:
         The exploration grid (cells, searchable mask).
     speeds : ActionSpeeds
         ``v_x, v_z, v_psi, t_f`` (v_y belongs to the avoidance actions).
-    reward_option : {'A', 'B'}
-        Row set of the paper's reward table.
-    discount : float
-        ``gamma``.
-    min_altitude_m, max_altitude_m : float
-        Altitude band; the levels are ``min + k v_z t_f`` up to ``max``.
-    search_altitude_m : float
-        Nominal search altitude (recorded; the heuristic has a field per altitude level).
-    lattice_m : float
-        Position lattice step ``q``.
-    yaw_step_deg : float
-        Yaw bin; must divide ``v_psi t_f``.
-    sigma_xy_m, sigma_yaw_deg : float
-        Pose noise per manoeuvre (paper: 0.2 m, 5 deg).
-    hfov_deg, aspect : float
-        Camera horizontal field of view and width / height.
-    p_detect, z_good_m : float
-        Detection probability inside the footprint and the altitude above which it falls.
-    uav_radius_m : float
-        Reflex distance ``r``: a move that comes closer than this to the known map is a hit (default the
-        mission's ``d_c``, 0.3 m).
-    collision_margin_m : float, optional
-        Half-side ``m`` of the square of poses around a lattice point over which its clearance is the least
-        (default ``lattice_m / 2``: every pose that snaps onto it).
-    zone_m : (x0, y0, x1, y1), optional
-        Assigned zone (strategy *divided*); leaving it is "out of flying zone".
-    level_clearance : LevelClearance, optional
+    params : SearchParams
+        Rewards, discount, altitude band, camera, lattice, noise, detection, collision radius and margin, zone
+        (:class:`~companion.planner.search.params.SearchParams`; its policy fields are unused here).
+    clearance : LevelClearance, optional
         The known map's clearance to share (the mission's, with ``cap_m >= max(0.8, uav_radius_m + 0.1)``);
         by default one of the model's own, its layers at ``z_levels`` computed now.
     """
@@ -571,43 +550,30 @@ class SearchModel:
         known_map: KnownMap,
         grid: ExplorationGrid,
         speeds: ActionSpeeds | None = None,
+        params: SearchParams | None = None,
         *,
-        reward_option: str = "A",
-        discount: float = 0.95,
-        min_altitude_m: float = 0.5,
-        max_altitude_m: float = 2.5,
-        search_altitude_m: float = 1.5,
-        lattice_m: float = 0.1,
-        yaw_step_deg: float = 5.0,
-        sigma_xy_m: float = 0.2,
-        sigma_yaw_deg: float = 5.0,
-        hfov_deg: float = 70.0,
-        aspect: float = 4.0 / 3.0,
-        p_detect: float = 0.95,
-        z_good_m: float = 3.5,
-        uav_radius_m: float = 0.2,
-        collision_margin_m: float | None = None,
-        zone_m: Sequence[float] | None = None,
-        level_clearance: LevelClearance | None = None,
+        clearance: LevelClearance | None = None,
     ) -> None:
-        if reward_option not in REWARDS:
-            raise ValueError(f"reward_option must be 'A' or 'B', got {reward_option!r}")
+        pa = params or SearchParams()
+        if pa.reward_option not in REWARDS:
+            raise ValueError(f"reward_option must be 'A' or 'B', got {pa.reward_option!r}")
         sp = speeds or ActionSpeeds()
-        self.known_map, self.grid, self.speeds = known_map, grid, sp
-        self.reward_option = reward_option
-        self.rewards = dict(REWARDS[reward_option])
-        self.discount = float(discount)
-        self.lattice_m = q = float(lattice_m)
+        self.known_map, self.grid, self.speeds, self.params = known_map, grid, sp, pa
+        self.reward_option = pa.reward_option
+        self.rewards = dict(REWARDS[pa.reward_option])
+        self.discount = float(pa.discount)
+        self.lattice_m = q = float(pa.lattice_m)
         hall = known_map.hall
         self.x0, self.y0 = hall.x_min_m, hall.y_min_m
         nx = math.floor(hall.width_m / q + 1e-9) + 1
         ny = math.floor(hall.depth_m / q + 1e-9) + 1
-        dz = sp.v_z_m_s * sp.t_f_s
-        nz = math.floor((max_altitude_m - min_altitude_m) / dz + 1e-9) + 1
+        dz = sp.climb_m
+        nz = math.floor((pa.max_altitude_m - pa.min_altitude_m) / dz + 1e-9) + 1
         if nz > (1 << Z_BITS):
             raise ValueError("too many altitude levels")
-        self.z_levels = min_altitude_m + dz * np.arange(nz)
-        turn_deg = math.degrees(sp.v_psi_rad_s * sp.t_f_s)
+        self.z_levels = pa.min_altitude_m + dz * np.arange(nz)
+        turn_deg = math.degrees(sp.turn_rad)
+        yaw_step_deg = pa.yaw_step_deg
         self.dyaw = math.radians(yaw_step_deg)
         nyaw = round(360.0 / yaw_step_deg)
         if nyaw > (1 << YAW_BITS) or abs(turn_deg / yaw_step_deg - round(turn_deg / yaw_step_deg)) > 1e-6:
@@ -634,14 +600,14 @@ class SearchModel:
         self.seen_bits = nb
         # clearance on the lattice at each level: the least over the square of half-side m around the lattice
         # point (every pose that snaps to it), whole centimetres rounded down (O(1) lookups)
-        self.uav_radius_m = float(uav_radius_m)
-        self.collision_margin_m = q / 2.0 if collision_margin_m is None else float(collision_margin_m)
+        self.uav_radius_m = uav_radius_m = float(pa.uav_radius_m)
+        self.collision_margin_m = q / 2.0 if pa.collision_margin_m is None else float(pa.collision_margin_m)
         cap_m = max(0.8, self.uav_radius_m + 0.1)
-        if level_clearance is None:
-            level_clearance = LevelClearance(known_map, self.z_levels, cap_m=cap_m)
-        elif level_clearance.map is not known_map or level_clearance.cap_m < cap_m:
-            raise ValueError(f"level_clearance must be of this known map with cap_m >= {cap_m} m")
-        self.level_clearance = level_clearance
+        if clearance is None:
+            clearance = LevelClearance(known_map, self.z_levels, cap_m=cap_m)
+        elif clearance.map is not known_map or clearance.cap_m < cap_m:
+            raise ValueError(f"clearance must be of this known map with cap_m >= {cap_m} m")
+        self.clearance = clearance
         cap_exact_m = exact_cap_m(cap_m, known_map.voxel_m)  # a shared one may reach farther: same field here
         gx = self.x0 + q * np.arange(nx)
         gy = self.y0 + q * np.arange(ny)
@@ -649,14 +615,14 @@ class SearchModel:
         clear = np.zeros((nx, ny, nz), np.uint8)
         for k, z in enumerate(self.z_levels):
             pts = np.column_stack([px.ravel(), py.ravel(), np.full(px.size, z)])
-            c_m = np.minimum(self.level_clearance.min_in_square(pts, self.collision_margin_m), cap_exact_m)
+            c_m = np.minimum(self.clearance.min_in_square(pts, self.collision_margin_m), cap_exact_m)
             c_cm = np.floor(100.0 * c_m + 1e-6)
             clear[:, :, k] = np.clip(c_cm, 0, 255).reshape(nx, ny)
         self.clear_cm = clear
         self.blocked = blocked = clear < 100.0 * self.uav_radius_m
         zx0, zy0 = hall.x_min_m + uav_radius_m, hall.y_min_m + uav_radius_m
         zx1, zy1 = hall.x_max_m - uav_radius_m, hall.y_max_m - uav_radius_m
-        self.zone_m = None if zone_m is None else tuple(float(v) for v in zone_m)
+        self.zone_m = pa.zone_m
         if self.zone_m is not None:
             zx0, zy0 = max(zx0, self.zone_m[0]), max(zy0, self.zone_m[1])
             zx1, zy1 = min(zx1, self.zone_m[2]), min(zy1, self.zone_m[3])
@@ -665,29 +631,29 @@ class SearchModel:
         self.searchable = grid.searchable.astype(np.uint8)
         # heuristic lattice: 2q, free at each altitude level (a door's lintel blocks the upper levels)
         hf = 2
-        self.search_altitude_m = float(search_altitude_m)
+        self.search_altitude_m = float(pa.search_altitude_m)
         self.h_free = ~blocked[::hf, ::hf, :] & (self.zone[::hf, ::hf, None] != 0)
         hx, hy = self.h_free.shape[:2]
         self.hfield = np.zeros((hx, hy, nz))
         self.hdir = np.full((hx, hy, nz), np.nan)
         self._h_xy = (px[::hf, ::hf], py[::hf, ::hf])
-        self._h_step = 2 * q / (sp.v_x_m_s * sp.t_f_s)
+        self._h_step = 2 * q / sp.forward_m
         # risk of a hit per manoeuvre from each heuristic lattice point: the pose noise (per axis N(0, sigma_xy))
         # carries the UAV past its clearance margin, p = P(|N(0, sigma_xy)| > c - r) = erfc((c - r) / (sigma sqrt 2));
         # a hit ends the history, so in -log space it adds -ln(1 - p) per manoeuvre (the penalty itself ignored)
         c_h = self.clear_cm[::hf, ::hf, :] / 100.0 - self.uav_radius_m
-        p_hit = np.array([math.erfc(v / (sigma_xy_m * math.sqrt(2.0))) for v in np.maximum(c_h, 0.0).ravel()])
+        p_hit = np.array([math.erfc(v / (pa.sigma_xy_m * math.sqrt(2.0))) for v in np.maximum(c_h, 0.0).ravel()])
         self._h_risk = -np.log1p(-np.minimum(p_hit, 0.999)).reshape(c_h.shape)
         r = self.rewards
         cost = np.array([r["forward"], r["turn"], r["turn"], r["hover"], r["up_down"], r["up_down"]], np.float64)
-        tan_h = math.tan(math.radians(hfov_deg) / 2)
-        self.tan_h, self.tan_v = tan_h, tan_h / aspect
-        self.p_detect, self.z_good_m = float(p_detect), float(z_good_m)
+        tan_h = math.tan(math.radians(pa.hfov_deg) / 2)
+        self.tan_h, self.tan_v = tan_h, tan_h / pa.aspect
+        self.p_detect, self.z_good_m = float(pa.p_detect), float(pa.z_good_m)
         self.ints = np.array([bx, by, bt, sh_y, sh_yaw, sh_z, sh_t, sh_done, sh_seen, nx, ny, nyaw, nz, grid.n_cols,
                               grid.n_rows, aa, ab, nt, hx, hy, hf], np.int64)
-        self.fl = np.array([self.x0, self.y0, q, grid.x_min_m, grid.y_min_m, grid.cell_size_m, sp.v_x_m_s * sp.t_f_s,
-                            sp.v_psi_rad_s * sp.t_f_s, dz, sigma_xy_m, math.radians(sigma_yaw_deg), self.tan_h,
-                            self.tan_v, p_detect, z_good_m, min_altitude_m, self.dyaw, r["detect"], r["new_cell"],
+        self.fl = np.array([self.x0, self.y0, q, grid.x_min_m, grid.y_min_m, grid.cell_size_m, sp.forward_m,
+                            sp.turn_rad, dz, pa.sigma_xy_m, math.radians(pa.sigma_yaw_deg), self.tan_h, self.tan_v,
+                            pa.p_detect, pa.z_good_m, pa.min_altitude_m, self.dyaw, r["detect"], r["new_cell"],
                             r["hit"], r["out_of_zone"], self.discount, 100.0 * self.uav_radius_m,
                             r["forward"] / (1.0 - self.discount)], np.float64)  # last: K = c_F / (1 - gamma)
         self.cost = cost

@@ -29,7 +29,8 @@ Budget: ``episodes_per_step`` (lockstep, deterministic per seed), or ``time_budg
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
+from dataclasses import replace
 
 import numpy as np
 
@@ -40,6 +41,7 @@ from companion.strategy import STRATEGIES, Strategy
 from companion.world import ExplorationGrid, KnownMap, LevelClearance
 
 from .model import SearchModel
+from .params import SearchParams
 
 __all__ = ["STRATEGIES", "AbtPolicy"]
 
@@ -63,45 +65,19 @@ class AbtPolicy:
     grid : ExplorationGrid
     speeds : ActionSpeeds
         From ``mission.v_*`` and ``mission.t_f_s``.
-    reward_option : {'A', 'B'}
-        ``planner.reward_option``.
-    episodes_per_step : int
-        ``planner.episodes_per_step`` (used when ``time_budget_s`` is None).
-    time_budget_s : float, optional
-        ``planner.time_budget_s`` in realtime; None for the episode budget (lockstep).
-    discount, ucb_c : float
-        ``planner.discount``, ``planner.ucb_c`` (30 suits values near 1000; see :mod:`benchmarks.bench_search`).
-    estimator : {'max', 'mean'}
-        The solver's value estimator (:class:`ABTSolver`). ``'max'`` (default) backs up ``V(b) = max_a Q(b, a)``:
-        with the mean, the first visits of every action at each new node (the untried-first rule) drag the
-        values of a deep subtree towards those of a random walk, which near walls and doors means collisions,
-        so the UAV avoided doors (measurements in :mod:`benchmarks.bench_search`).
-    max_depth : int
-        ``planner.max_depth``.
-    share_confidence : float
-        ``planner.share_confidence`` (lambda).
-    strategy : {'independent', 'divided', 'informed'}
-        ``planner.strategy``. *independent* and *divided* ignore peer cells; *divided* confines the UAV
-        to ``zone_m`` (out-of-zone penalty outside it).
-    zone_m : (x0, y0, x1, y1), optional
-        The assigned zone for *divided* (e.g. :func:`.model.divided_zone`).
-    min_altitude_m, max_altitude_m, search_altitude_m : float
-        ``mission.*``.
-    hfov_deg : float
-        ``camera.hfov_deg`` (aspect from ``camera.width_px / height_px``).
-    aspect : float
-        Image width / height.
-    seed : int
-        ``mission.seed``.
-    n_particles : int
-        Size of the target particle set and of each root belief.
+    params : SearchParams
+        The policy's and its model's parameters (:meth:`SearchParams.from_config`): budget (``episodes_per_step``,
+        or ``time_budget_s`` when not None), ``ucb_c``, ``estimator``, ``max_depth``, ``strategy`` (*independent*
+        and *divided* ignore peer cells; *divided* confines the UAV to ``zone_m``, out-of-zone penalty outside
+        it), ``share_confidence`` (lambda), ``n_particles``, ``safety_m``, ``seed``; the rest go to the model.
+        The estimator ``'max'`` (default) backs up ``V(b) = max_a Q(b, a)``: with the mean, the first visits of
+        every action at each new node (the untried-first rule) drag the values of a deep subtree towards those of a
+        random walk, which near walls and doors means collisions, so the UAV avoided doors (measurements in
+        :mod:`benchmarks.bench_search`). ``safety_m`` is the avoidance reflex's horizontal safety distance d_c: a
+        root move that would come within it of the map under the estimate's uncertainty is illegal
+        (:meth:`uncertain_moves`); 0 turns that off.
     clearance : LevelClearance, optional
-        The known map's clearance to share with the model (see :class:`SearchModel`'s ``level_clearance``).
-    safety_m : float
-        The avoidance reflex's horizontal safety distance d_c, m: a root move that would come within it of the
-        map under the estimate's uncertainty is illegal (:meth:`uncertain_moves`); 0 turns that off.
-    model_kwargs
-        Passed to :class:`SearchModel` (lattice, noise, detection, radius).
+        The known map's clearance to share with the model (see :class:`SearchModel`).
     """
 
     def __init__(
@@ -109,49 +85,27 @@ class AbtPolicy:
         known_map: KnownMap,
         grid: ExplorationGrid,
         speeds: ActionSpeeds | None = None,
+        params: SearchParams | None = None,
         *,
-        reward_option: str = "A",
-        episodes_per_step: int = 2000,
-        time_budget_s: float | None = None,
-        discount: float = 0.95,
-        ucb_c: float = 30.0,
-        estimator: str = "max",
-        max_depth: int = 90,
-        share_confidence: float = 0.9,
-        strategy: str = "independent",
-        zone_m: Sequence[float] | None = None,
-        min_altitude_m: float = 0.5,
-        max_altitude_m: float = 2.5,
-        search_altitude_m: float = 1.5,
-        hfov_deg: float = 70.0,
-        aspect: float = 4.0 / 3.0,
-        seed: int = 0,
-        n_particles: int = 1000,
         clearance: LevelClearance | None = None,
-        safety_m: float = 0.3,
-        **model_kwargs: float,
     ) -> None:
-        if strategy not in STRATEGIES:
-            raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
-        if strategy == Strategy.DIVIDED and zone_m is None:
-            raise ValueError("strategy 'divided' needs zone_m")
-        self.strategy = strategy
-        self.model = SearchModel(known_map, grid, speeds, reward_option=reward_option, discount=discount,
-                                 min_altitude_m=min_altitude_m, max_altitude_m=max_altitude_m,
-                                 search_altitude_m=search_altitude_m, hfov_deg=hfov_deg, aspect=aspect,
-                                 zone_m=zone_m if strategy == Strategy.DIVIDED else None, level_clearance=clearance,
-                                 **model_kwargs)
+        pa = params or SearchParams()
+        self.params = pa
+        self.strategy = pa.strategy
+        self.model = SearchModel(known_map, grid, speeds,
+                                 pa if pa.strategy == Strategy.DIVIDED else replace(pa, zone_m=None),
+                                 clearance=clearance)
         self.grid = grid
         self.speeds = speeds or ActionSpeeds()
-        self.safety_m = float(safety_m)
-        self.episodes_per_step = int(episodes_per_step)
-        self.time_budget_s = time_budget_s
-        self.ucb_c = float(ucb_c)
-        self.estimator = estimator
-        self.max_depth = int(max_depth)
-        self.share_confidence = float(share_confidence)
-        self.seed = int(seed)
-        self.n_particles = int(n_particles)
+        self.safety_m = float(pa.safety_m)
+        self.episodes_per_step = int(pa.episodes_per_step)
+        self.time_budget_s = pa.time_budget_s
+        self.ucb_c = float(pa.ucb_c)
+        self.estimator = pa.estimator
+        self.max_depth = int(pa.max_depth)
+        self.share_confidence = float(pa.share_confidence)
+        self.seed = int(pa.seed)
+        self.n_particles = int(pa.n_particles)
         self._rng = np.random.default_rng([self.seed, 101])
         self._step = 0
         self._found = False
@@ -190,7 +144,7 @@ class AbtPolicy:
         out = np.zeros(len(SEARCH_ACTIONS), bool)
         if pose_sigma_m <= 0.0 or self.safety_m <= 0.0:
             return out
-        clearance = self.model.level_clearance
+        clearance = self.model.clearance
         v = clearance.voxel_m
         a = np.array([pose.x_m, pose.y_m, pose.z_m])
         c0 = float(clearance.at(a[None, :])[0])

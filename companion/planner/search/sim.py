@@ -22,6 +22,7 @@ from companion.actions import Action, Pose, apply_action
 from companion.frames import wrap_pi
 
 from .model import SearchModel
+from .params import SearchParams
 
 __all__ = ["AbstractSearchSim", "SimResult", "run_episode"]
 
@@ -65,13 +66,14 @@ class AbstractSearchSim:
         The target's position.
     seed : int
     sigma_xy_m, sigma_yaw_deg : float
-        Flight noise per manoeuvre.
+        Flight noise per manoeuvre (default the model's default, :class:`.SearchParams`).
     uav_radius_m : float
-        Reflex distance.
+        Reflex distance (default the model's default collision radius).
     """
 
     def __init__(self, model: SearchModel, start: Pose, target_xy_m: tuple[float, float], seed: int = 0,
-                 sigma_xy_m: float = 0.2, sigma_yaw_deg: float = 5.0, uav_radius_m: float = 0.2) -> None:
+                 sigma_xy_m: float = SearchParams.sigma_xy_m, sigma_yaw_deg: float = SearchParams.sigma_yaw_deg,
+                 uav_radius_m: float = SearchParams.uav_radius_m) -> None:
         self.model = model
         self.pose = start
         self.target_xy_m = (float(target_xy_m[0]), float(target_xy_m[1]))
@@ -97,7 +99,7 @@ class AbstractSearchSim:
         psi_w = self.rng.normal(0.0, self.sigma_yaw)
         x_w, y_w = self.rng.normal(0.0, self.sigma_xy_m, size=2)
         c, s = math.cos(p.yaw_rad + psi_w), math.sin(p.yaw_rad + psi_w)
-        fwd = m.speeds.v_x_m_s * m.speeds.t_f_s if action is Action.FORWARD else 0.0
+        fwd = m.speeds.forward_m if action is Action.FORWARD else 0.0
         # Eq. (3)-(4): P(t+1) = P(t) + T_r(psi + psi_w) (V_m dt + P_w)
         new = Pose(p.x_m + c * (fwd + x_w) - s * y_w, p.y_m + s * (fwd + x_w) + c * y_w, aim.z_m,
                    wrap_pi(aim.yaw_rad + psi_w))
@@ -115,7 +117,7 @@ class AbstractSearchSim:
         With a radius up to its cap it uses the model's :class:`~companion.world.LevelClearance` (equal to the
         full field there), so the map's whole 3-D clearance field is never built.
         """
-        lc = self.model.level_clearance
+        lc = self.model.clearance
         if 0.0 < self.uav_radius_m <= lc.cap_m:
             return lc.segment_free(a, b, self.uav_radius_m)
         return self.model.known_map.segment_free(a, b, radius_m=self.uav_radius_m)
