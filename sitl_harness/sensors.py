@@ -164,9 +164,9 @@ class RangerArray:
     ----------
     known_map
         Object with ``raycast_batch(origins_m (N, 3), dirs (N, 3), max_range_m) -> (N,)`` in world ENU.
-    max_range_m : float
-        Beyond this a ranger reads exactly ``max_range_m``.
-    noise_sigma_m : float
+    ranger_max_m : float
+        Beyond this a ranger reads exactly ``ranger_max_m``.
+    ranger_noise_m : float
         Gaussian range noise (the down ranger is exact, as the paper assumes).
     min_range_m : float
         Readings are clipped below at this distance.
@@ -177,14 +177,14 @@ class RangerArray:
     def __init__(
         self,
         known_map: object,
-        max_range_m: float = 4.0,
-        noise_sigma_m: float = 0.01,
+        ranger_max_m: float = 4.0,
+        ranger_noise_m: float = 0.01,
         min_range_m: float = 0.02,
         uav_radius_m: float = 0.15,
     ) -> None:
         self.known_map = known_map
-        self.max_range_m = max_range_m
-        self.noise_sigma_m = noise_sigma_m
+        self.ranger_max_m = ranger_max_m
+        self.ranger_noise_m = ranger_noise_m
         self.min_range_m = min_range_m
         self.uav_radius_m = uav_radius_m
         self._dirs_frd = np.array([r.dir_frd for r in RANGERS])
@@ -210,19 +210,19 @@ class RangerArray:
         Returns
         -------
         (6,) array
-            Ranges in metres in the order of :data:`RANGERS`, in [min_range_m, max_range_m].
+            Ranges in metres in the order of :data:`RANGERS`, in [min_range_m, ranger_max_m].
         """
         dirs_ned = self._dirs_frd @ rot_frd_to_ned.T  # (6, 3)
         origin_enu = np.array([pos_ned_m[1], pos_ned_m[0], -pos_ned_m[2]])
         dirs_enu = dirs_ned[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
         origins = np.repeat(origin_enu[None, :], 6, axis=0)
-        ranges = np.array(self.known_map.raycast_batch(origins, dirs_enu, self.max_range_m), dtype=float)
+        ranges = np.array(self.known_map.raycast_batch(origins, dirs_enu, self.ranger_max_m), dtype=float)
         if len(others_ned_m):
             ranges = np.minimum(ranges, self._hit_uavs(np.asarray(pos_ned_m), dirs_ned, others_ned_m))
-        hit = ranges < self.max_range_m
-        noise = rng.normal(0.0, self.noise_sigma_m, 6) * self._noisy
-        ranges = np.where(hit, ranges + noise, self.max_range_m)
-        return np.clip(ranges, self.min_range_m, self.max_range_m)
+        hit = ranges < self.ranger_max_m
+        noise = rng.normal(0.0, self.ranger_noise_m, 6) * self._noisy
+        ranges = np.where(hit, ranges + noise, self.ranger_max_m)
+        return np.clip(ranges, self.min_range_m, self.ranger_max_m)
 
     def _hit_uavs(self, origin: np.ndarray, dirs: np.ndarray, others: np.ndarray) -> np.ndarray:
         r"""Ray-sphere distance to the nearest other UAV, inf where a beam misses them all.

@@ -79,7 +79,7 @@ class ClosingSpeeds:
 
     Parameters
     ----------
-    max_range_m : float
+    ranger_max_m : float
         The rangers' maximum range, metres.
     window : int
         Ranger sets in the slope (>= 2).
@@ -90,8 +90,8 @@ class ClosingSpeeds:
         The closing speeds after the latest :meth:`update`, m/s (zeros before two sets).
     """
 
-    def __init__(self, max_range_m: float, window: int = 4) -> None:
-        self.max_range_m = max_range_m
+    def __init__(self, ranger_max_m: float, window: int = 4) -> None:
+        self.ranger_max_m = ranger_max_m
         self.window = max(2, window)
         self.speeds_m_s = np.zeros(6)
         self._t: deque[float] = deque(maxlen=self.window)
@@ -107,7 +107,7 @@ class ClosingSpeeds:
         if len(t) < 2 or not np.all(dt > 0.0):
             return v
         r = np.stack(self._r)[:, :4]  # (n, 4) horizontal beams
-        good = np.isfinite(r) & (r < self.max_range_m)  # (n, 4)
+        good = np.isfinite(r) & (r < self.ranger_max_m)  # (n, 4)
         with np.errstate(invalid="ignore"):
             steady = np.abs(np.diff(r, axis=0)) <= MAX_CLOSING_M_S * dt[:, None]  # (n - 1, 4)
         for i in range(4):

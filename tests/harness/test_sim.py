@@ -32,7 +32,7 @@ def test_rangers_read_a_known_pillar_and_max_range_beyond(noise_m: float) -> Non
     x = (pillar.min_m[0] + pillar.max_m[0]) / 2
     y = pillar.min_m[1] - 1.3
     z = 1.0
-    rangers = RangerArray(MAP, max_range_m=4.0, noise_sigma_m=noise_m)
+    rangers = RangerArray(MAP, ranger_max_m=4.0, ranger_noise_m=noise_m)
     rng = np.random.default_rng(3)
     # facing north (NED yaw 0): forward sees the pillar's south face, down sees the floor, up the ceiling
     pos_ned = np.array([y, x, -z])
@@ -46,13 +46,13 @@ def test_rangers_read_a_known_pillar_and_max_range_beyond(noise_m: float) -> Non
     if noise_m:
         assert np.std(fwd) == pytest.approx(noise_m, rel=0.35)
     # turned to face east (NED yaw 90 deg) with nothing within 4 m east of the pillar row: max range
-    far = RangerArray(MAP, max_range_m=1.0, noise_sigma_m=noise_m)
+    far = RangerArray(MAP, ranger_max_m=1.0, ranger_noise_m=noise_m)
     r = far.read(pos_ned, _rot(math.pi / 2), np.zeros((0, 3)), rng)
     assert r[names.index("forward")] == 1.0  # beyond max range reads max range exactly
 
 
 def test_rangers_see_another_uav() -> None:
-    rangers = RangerArray(MAP, max_range_m=4.0, noise_sigma_m=0.0, uav_radius_m=0.15)
+    rangers = RangerArray(MAP, ranger_max_m=4.0, ranger_noise_m=0.0, uav_radius_m=0.15)
     own = np.array([0.0, 0.0, -1.0])
     peer = np.array([[1.0, 0.0, -1.0]])  # 1 m north
     r = rangers.read(own, _rot(0.0), peer, np.random.default_rng(0))

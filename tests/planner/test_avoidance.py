@@ -42,17 +42,17 @@ def test_an_approach_fires_the_reflex_earlier_by_its_stopping_distance() -> None
 
 def test_closing_speeds_follow_the_range_rate_and_ignore_jumps() -> None:
     rng = np.random.default_rng(4)
-    rates = ClosingSpeeds(max_range_m=4.0)
+    rates = ClosingSpeeds(ranger_max_m=4.0)
     for k in range(6):  # forward wall approached at 0.5 m/s, right wall receding, 1 cm noise
         r = np.array([1.0 - 0.05 * k, 4.0, 2.0, 1.0 + 0.05 * k, 1.0, 1.5]) + rng.normal(0.0, 0.01, 6)
         v = rates.update(0.1 * k, np.minimum(r, 4.0))
     assert abs(v[0] - 0.5) < 0.15 and v[3] == 0.0 and v[1] == 0.0  # back at max range: nothing seen
     assert v[4] == 0.0 and v[5] == 0.0  # up and down are never used
-    jump = ClosingSpeeds(max_range_m=4.0)
+    jump = ClosingSpeeds(ranger_max_m=4.0)
     for k, fwd in enumerate([3.0, 3.0, 0.8, 0.8]):  # a beam swept onto a nearer surface: not motion
         v = jump.update(0.1 * k, np.array([fwd, 3.0, 3.0, 3.0, 1.0, 1.5]))
     assert v[0] == 0.0
-    swept = ClosingSpeeds(max_range_m=4.0)  # a turn brings a pillar into the beam, then the UAV closes on it
+    swept = ClosingSpeeds(ranger_max_m=4.0)  # a turn brings a pillar into the beam, then the UAV closes on it
     for k, fwd in enumerate([3.1, 0.55, 0.50, 0.45]):
         v = swept.update(0.1 * k, np.array([fwd, 3.0, 3.0, 3.0, 1.0, 1.5]))
         assert v[0] == (0.0 if k < 3 else pytest.approx(0.5))  # from the third reading since the sweep on
