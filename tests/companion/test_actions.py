@@ -7,6 +7,7 @@ import math
 import pytest
 
 from companion.actions import Action, ActionSpeeds, Pose, action_reference, apply_action
+from companion.config import load_config
 
 SPEEDS = ActionSpeeds()
 
@@ -42,3 +43,11 @@ def test_a_climb_brakes_horizontally_and_rises_at_v_z() -> None:
     assert ref.y_m < 0.0 and v[1] == pytest.approx(-0.3 + 1.5 * 0.2)  # stopped after 0.2 s
     hover, v_hover = action_reference(start, apply_action(start, Action.HOVER, SPEEDS), (0.0, 0.0, 0.0), 1.0, 0.7, 1.5)
     assert (hover.x_m, hover.y_m, hover.z_m) == (0.0, 0.0, 1.5) and v_hover == (0.0, 0.0, 0.0)
+
+
+def test_speeds_of_the_default_config_are_the_papers_and_their_steps_are_v_t_f(tmp_path) -> None:
+    (tmp_path / "c.toml").write_text("")
+    speeds = ActionSpeeds.from_config(load_config(tmp_path / "c.toml"))
+    assert speeds == SPEEDS
+    fast = ActionSpeeds(t_f_s=0.5)
+    assert (fast.forward_m, fast.side_m, fast.climb_m, fast.turn_rad) == (0.4, 0.2, 0.25, math.radians(30.0) * 0.5)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 
 from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, Pose
+from companion.config import load_config
 from companion.planner.search import REWARDS, AbstractSearchSim, AbtPolicy, SearchModel, SearchParams, divided_zone
 from companion.planner.search import model as sm
 from companion.world import ExplorationGrid, KnownMap, LevelClearance, load_scenario
@@ -381,3 +383,16 @@ def test_moves_unsafe_under_the_estimates_uncertainty_are_illegal_at_the_root(wo
     along = Pose(0.0, -2.15, 1.5, 0.0)  # 0.35 m from the wall, facing east
     assert not pol.uncertain_moves(along, 0.3)[forward]
     assert pol.uncertain_moves(Pose(0.0, -2.0, 1.5, math.radians(-90)), 0.3)[forward]
+
+
+def test_params_of_the_default_config_are_the_params_defaults(tmp_path: Path) -> None:
+    (tmp_path / "c.toml").write_text("")
+    cfg = load_config(tmp_path / "c.toml")
+    params = SearchParams.from_config(cfg)
+    assert params.time_budget_s == cfg.planner.time_budget_s  # 0.5 * t_f: realtime; a lockstep mission drops it
+    assert dataclasses.replace(params, time_budget_s=None) == SearchParams()
+
+
+def test_params_refuse_divided_without_a_zone() -> None:
+    with pytest.raises(ValueError, match="zone_m"):
+        SearchParams(strategy="divided")

@@ -64,7 +64,7 @@ class AbtPolicy:
     known_map : KnownMap
     grid : ExplorationGrid
     speeds : ActionSpeeds
-        From ``mission.v_*`` and ``mission.t_f_s``.
+        From ``mission.v_*`` and ``mission.t_f_s`` (:meth:`ActionSpeeds.from_config`).
     params : SearchParams
         The policy's and its model's parameters (:meth:`SearchParams.from_config`): budget (``episodes_per_step``,
         or ``time_budget_s`` when not None), ``ucb_c``, ``estimator``, ``max_depth``, ``strategy`` (*independent*
