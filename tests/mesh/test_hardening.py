@@ -6,6 +6,7 @@ from __future__ import annotations
 import select
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +28,20 @@ def _wait(link: MeshLink, count: int, timeout_s: float = 10.0) -> list[ShareMess
     return got
 
 
+def _reader_settled(link: MeshLink, quiet_s: float = 0.3, timeout_s: float = 10.0) -> None:
+    """Wait until the link's reader thread has read nothing more for ``quiet_s`` (no poll: the mission polls once
+    per step, and the reader alone must keep the junk from pushing a genuine datagram out)."""
+    deadline = time.monotonic() + timeout_s
+    seen, since = -1, time.monotonic()
+    while time.monotonic() < deadline:
+        n = link._inbox.flooded  # grows with every junk datagram read once its queue is full
+        if n != seen:
+            seen, since = n, time.monotonic()
+        elif time.monotonic() - since >= quiet_s:
+            return
+        time.sleep(0.02)
+
+
 def test_a_burst_of_junk_does_not_push_a_genuine_message_out(clock: FakeClock) -> None:
     """The socket's default buffer held about 256 small datagrams, and the mission polls once per step: 300 junk
     datagrams of 63 bytes then a genuine one used to lose the genuine one."""
@@ -35,6 +50,7 @@ def test_a_burst_of_junk_does_not_push_a_genuine_message_out(clock: FakeClock) -
         flood = ("import socket\ns = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)\n"
                  f"for k in range(3000):\n    s.sendto(bytes([k % 256]) * 63, {rx.address!r})\n")
         subprocess.run([sys.executable, "-c", flood], check=True, timeout=60)  # an attacker's process
+        _reader_settled(rx)  # on a loaded machine the reader thread may still be draining the socket
         sent = tx.publish(tx.make_message(explored={4}))
         got = _wait(rx, 1)
         assert got == [sent]
