@@ -65,7 +65,9 @@ def test_check_camera_detects_the_tag_under_the_uav(tmp_path: Path) -> None:
         other = run_hil("check_camera.py", "--config", str(config), "--expect-tag", "--tag-id", "7")
     assert seen.returncode == 0 and last_line(seen) == "PASS", seen.stdout + seen.stderr
     assert "tag 1 detected at pixel" in seen.stdout and "frames/s" in seen.stdout
-    assert other.returncode == 1 and last_line(other) == "FAIL: no target tag detected", other.stdout
+    # the tag check fails; on a loaded machine the frame-rate check may fail with it ("FAIL: 6.3 frames/s < ...; ")
+    assert other.returncode == 1 and last_line(other).startswith("FAIL: "), other.stdout
+    assert last_line(other).endswith("no target tag detected"), other.stdout
     assert "no target tag seen (" in other.stdout  # the tag of id 1 is there, of another id
 
 
