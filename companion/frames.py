@@ -38,3 +38,19 @@ def yaw_enu_to_ned(yaw_enu_rad: float) -> float:
 def yaw_ned_to_enu(yaw_ned_rad: float) -> float:
     """NED yaw -> ENU yaw, wrapped."""
     return wrap_pi(math.pi / 2.0 - yaw_ned_rad)
+
+
+def odometry_body_increment(n0_m: float, e0_m: float, yaw0_ned_rad: float, n1_m: float, e1_m: float,
+                            yaw1_ned_rad: float) -> tuple[float, float, float]:
+    r"""The odometry's move between two samples in its own body-yaw frame: forward f and right r (m) and the yaw
+    change (NED, clockwise, rad), with the mid-interval yaw :math:`\bar\psi_o = \psi_{o,0} + \Delta\psi_o / 2`::
+
+        f =  cos(psi_o) dn + sin(psi_o) de,   r = -sin(psi_o) dn + cos(psi_o) de,   dpsi_o = wrap(psi_1 - psi_0)
+
+    A rigid rotation of the odometry frame turns the increment and the odometry yaw alike, so (f, r) is the true
+    body increment whatever the odometry's yaw drift (the localisers apply it with their own yaw)."""
+    dn, de = n1_m - n0_m, e1_m - e0_m
+    dpsi = wrap_pi(yaw1_ned_rad - yaw0_ned_rad)
+    ym = yaw0_ned_rad + 0.5 * dpsi
+    c, s = math.cos(ym), math.sin(ym)
+    return c * dn + s * de, -s * dn + c * de, dpsi

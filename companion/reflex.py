@@ -91,8 +91,7 @@ class Reflex:
         """The avoidance the peers' shared positions call for, from the estimate ``pose`` (its largest position
         sigma ``sigma_max_m``)."""
         m = self._mission
-        peers = {pid: (p.latest.x_m, p.latest.y_m, p.latest.altitude_m)
-                 for pid, p in peer_table.items() if p.latest is not None}
+        peers = _shared_positions(peer_table)
         hit = peer_avoidance_action(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, peers, self._mesh.peer_safety_m,
                                     self._mesh.peer_altitude_band_m, own_id=self._own_id,
                                     live_ids={pid for pid, p in peer_table.items() if p.live},
@@ -111,8 +110,7 @@ class Reflex:
         """Why the policy's ``action`` may not be flown, when it climbs or descends onto a peer nearby
         (:func:`~companion.planner.avoidance.vertical_move_meets_peer`); None when it may."""
         climb_m = apply_action(pose, action, self._speeds).z_m - pose.z_m
-        peers = {pid: (p.latest.x_m, p.latest.y_m, p.latest.altitude_m)
-                 for pid, p in peer_table.items() if p.latest is not None}
+        peers = _shared_positions(peer_table)
         if vertical_move_meets_peer(pose.x_m, pose.y_m, pose.z_m, climb_m, peers, self._mesh.peer_safety_m,
                                     self._mesh.peer_altitude_band_m):
             return f"{action.value} would meet a peer's altitude within {self._mesh.peer_safety_m:.1f} m"
@@ -130,6 +128,12 @@ class Reflex:
         a = np.array([pose.x_m, pose.y_m, pose.z_m])
         end = a + d * (1.0 + speed * speed / (2.0 * self._mission.brake_m_s2) / length_m)
         return self._clearance.segment_free(a, end, min(PEER_MOVE_RADIUS_M + 2.0 * sigma_max_m, PEER_MOVE_MAX_M))
+
+
+def _shared_positions(peer_table: dict[int, PeerInfo]) -> dict[int, tuple[float, float, float]]:
+    """Each heard peer's latest shared (x_m, y_m, altitude_m)."""
+    return {pid: (p.latest.x_m, p.latest.y_m, p.latest.altitude_m)
+            for pid, p in peer_table.items() if p.latest is not None}
 
 
 def _commanded_closing_m_s(velocity_xy_m_s: tuple[float, float], yaw_rad: float) -> np.ndarray:

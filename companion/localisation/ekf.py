@@ -124,17 +124,16 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from companion.frames import wrap_pi
+from companion.frames import odometry_body_increment, wrap_pi
 from companion.localisation.altitude import DownRangerAltitude
-from companion.localisation.rangers import HORIZONTAL_RANGERS, RANGER_GEOMETRY, beam_dirs_enu
+from companion.localisation.rangers import HORIZONTAL_RANGERS, RANGER_GEOMETRY, beam_dirs_enu, ranger_index
 from companion.localisation.relocaliser import FLAT_KEYS, OdometrySample, Relocaliser, RelocaliserConfig
 from companion.localisation.types import RangerInnovation, RangerUpdate
 
 __all__ = ["EkfConfig", "RangerEkf"]
 
 _H_IDX = HORIZONTAL_RANGERS
-_UP = next(i for i, g in enumerate(RANGER_GEOMETRY) if g.name == "up")
-_DOWN = next(i for i, g in enumerate(RANGER_GEOMETRY) if g.name == "down")
+_UP, _DOWN = ranger_index("up"), ranger_index("down")
 _N_STENCIL = 7  # nominal, +-x, +-y, +-yaw
 _GAMMA = math.sqrt(3.0)  # central-difference step in standard deviations (optimal for Gaussians)
 _Q_SCALE = math.sqrt(_GAMMA**2 - 1.0) / (2.0 * _GAMMA**2)
@@ -468,12 +467,7 @@ class RangerEkf:
             return
         t0, n0, e0, yaw0, d0 = prev
         dt = max(float(t_s) - t0, 0.0)
-        dn, de = float(odom_n_m) - n0, float(odom_e_m) - e0
-        dpsi = wrap_pi(float(odom_yaw_rad) - yaw0)
-        ym = yaw0 + 0.5 * dpsi
-        c, s = math.cos(ym), math.sin(ym)
-        f = c * dn + s * de
-        r = -s * dn + c * de
+        f, r, dpsi = odometry_body_increment(n0, e0, yaw0, float(odom_n_m), float(odom_e_m), float(odom_yaw_rad))
         yaw = float(self._ekf.x[2, 0])
         cm, sm = math.cos(yaw - 0.5 * dpsi), math.sin(yaw - 0.5 * dpsi)
         dx, dy = f * cm + r * sm, f * sm - r * cm

@@ -41,16 +41,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.frames import wrap_pi
+from companion.frames import odometry_body_increment
 from companion.localisation.altitude import DownRangerAltitude
-from companion.localisation.rangers import RANGER_GEOMETRY, beam_dirs_enu
+from companion.localisation.rangers import HORIZONTAL_RANGERS, RANGER_GEOMETRY, beam_dirs_enu, ranger_index
 from companion.localisation.types import RangerInnovation, RangerUpdate
 
 __all__ = ["MclConfig", "ParticleLocaliser"]
 
-_H_IDX = np.flatnonzero(np.array([g.horizontal for g in RANGER_GEOMETRY]))
-_UP = next(i for i, g in enumerate(RANGER_GEOMETRY) if g.name == "up")
-_DOWN = next(i for i, g in enumerate(RANGER_GEOMETRY) if g.name == "down")
+_H_IDX = HORIZONTAL_RANGERS
+_UP, _DOWN = ranger_index("up"), ranger_index("down")
 
 
 @dataclass(frozen=True)
@@ -147,11 +146,7 @@ class ParticleLocaliser:
         cfg = self.config
         t0, n0, e0, yaw0, d0 = prev
         dt = max(float(t_s) - t0, 0.0)
-        dn, de = float(odom_n_m) - n0, float(odom_e_m) - e0
-        dpsi = wrap_pi(float(odom_yaw_rad) - yaw0)
-        ym = yaw0 + 0.5 * dpsi
-        f = math.cos(ym) * dn + math.sin(ym) * de
-        r = -math.sin(ym) * dn + math.cos(ym) * de
+        f, r, dpsi = odometry_body_increment(n0, e0, yaw0, float(odom_n_m), float(odom_e_m), float(odom_yaw_rad))
         p = self._p
         psi_bar = p[:, 2] - 0.5 * dpsi
         cb, sb = np.cos(psi_bar), np.sin(psi_bar)

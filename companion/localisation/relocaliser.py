@@ -35,7 +35,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from companion.frames import wrap_pi
+from companion.frames import odometry_body_increment, wrap_pi
 from companion.localisation.rangers import HORIZONTAL_RANGERS, beam_dirs_enu
 from companion.localisation.types import RangerInnovation
 
@@ -365,10 +365,7 @@ class Relocaliser:
         if cand is None or o[0] - cand[1][0] > cfg.confirm_s:
             return False
         (cx, cy, cpsi), (_, n0, e0, y0, _) = cand[0], cand[1]
-        dn, de = o[1] - n0, o[2] - e0
-        dpsi = wrap_pi(o[3] - y0)
-        ym = y0 + 0.5 * dpsi
-        f, r = math.cos(ym) * dn + math.sin(ym) * de, -math.sin(ym) * dn + math.cos(ym) * de
+        f, r, dpsi = odometry_body_increment(n0, e0, y0, o[1], o[2], o[3])
         pm = cpsi - 0.5 * dpsi
         carried = np.array([cx + f * math.cos(pm) + r * math.sin(pm), cy + f * math.sin(pm) - r * math.cos(pm),
                             cpsi - dpsi])
