@@ -646,9 +646,9 @@ def _stats(all_results: list[FlightResult]) -> dict[str, float]:
     d = np.concatenate([r.dr for r in results])
     p = np.concatenate([r.cov for r in results])
     err = e[:, :2] - t[:, :2]
-    yaw_err = (e[:, 2] - t[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    yaw_err = wrap_pi(e[:, 2] - t[:, 2])
     dr_err = d[:, :2] - t[:, :2]
-    dr_yaw = (d[:, 2] - t[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    dr_yaw = wrap_pi(d[:, 2] - t[:, 2])
     pxy = p[:, :2, :2]
     m2 = np.einsum("ni,nij,nj->n", err, np.linalg.inv(pxy), err)
     sx, sy, syaw = np.sqrt(p[:, 0, 0]), np.sqrt(p[:, 1, 1]), np.sqrt(p[:, 2, 2])

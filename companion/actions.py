@@ -28,6 +28,8 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import TYPE_CHECKING
 
+from companion.frames import wrap_pi
+
 if TYPE_CHECKING:
     from companion.config import CompanionConfig
 
@@ -119,7 +121,7 @@ def apply_action(pose: Pose, action: Action, speeds: ActionSpeeds) -> Pose:
     elif action is Action.TURN_RIGHT:
         dpsi = -speeds.turn_rad
     c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
-    yaw = (pose.yaw_rad + dpsi + math.pi) % (2 * math.pi) - math.pi
+    yaw = wrap_pi(pose.yaw_rad + dpsi)
     return Pose(pose.x_m + f * c - left * s, pose.y_m + f * s + left * c, pose.z_m + u, yaw)
 
 

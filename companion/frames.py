@@ -1,4 +1,4 @@
-"""World ENU <-> the autopilot's local NED: the companion's one place for frame conversion.
+"""World ENU <-> the autopilot's local NED: the one place for frame conversion (the companion's and the harness's).
 
 World (scenario, map, EKF): ENU, x east, y north, z up, metres, yaw counter-clockwise from +x.
 Autopilot (MAVLink LOCAL_POSITION_NED, setpoints): NED, x north, y east, z down, yaw clockwise from north.
@@ -11,13 +11,28 @@ Autopilot (MAVLink LOCAL_POSITION_NED, setpoints): NED, x north, y east, z down,
 from __future__ import annotations
 
 import math
+from typing import TypeVar
+
+import numpy as np
 
 __all__ = ["enu_to_ned", "ned_to_enu", "wrap_pi", "yaw_enu_to_ned", "yaw_ned_to_enu"]
 
+TWO_PI = 2.0 * math.pi
+_Angle = TypeVar("_Angle", float, np.ndarray)
 
-def wrap_pi(angle_rad: float) -> float:
-    """Wrap an angle to [-pi, pi)."""
-    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+def wrap_pi(angle_rad: _Angle) -> _Angle:
+    """Wrap an angle (a float, or an array elementwise) to (-pi, pi], exactly: ``fmod`` by 2 pi (no rounding),
+    then one 2 pi step where the remainder lies outside. The companion, the harness and its physics use this one."""
+    if isinstance(angle_rad, np.ndarray):
+        a = np.fmod(angle_rad, TWO_PI)
+        return np.where(a > math.pi, a - TWO_PI, np.where(a <= -math.pi, a + TWO_PI, a))
+    a = math.fmod(angle_rad, TWO_PI)
+    if a > math.pi:
+        a -= TWO_PI
+    elif a <= -math.pi:
+        a += TWO_PI
+    return a
 
 
 def enu_to_ned(x_m: float, y_m: float, z_m: float) -> tuple[float, float, float]:

@@ -22,8 +22,8 @@ import math
 from dataclasses import dataclass
 from enum import IntEnum
 
+from companion.frames import wrap_pi
 from companion.protocol import MavResult
-from sitl_harness.frames import wrap_pi
 from sitl_harness.params import ParamTable
 
 __all__ = [

@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from companion.frames import enu_to_ned, wrap_pi, yaw_enu_to_ned
 from companion.world import KnownMap, Scenario
 from sitl_harness.control import Controller, ControllerParams, NavState, Setpoint
 from sitl_harness.flightstack import Demand, FlightStack, NavEstimate, SetpointTarget
-from sitl_harness.frames import enu_to_ned, wrap_pi, yaw_enu_to_ned
 from sitl_harness.params import ParamTable
 from sitl_harness.physics import QuadParams, QuadState, make_physics
 from sitl_harness.sensors import OdometryDrift, OdometryNoise, RangerArray

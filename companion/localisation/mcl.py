@@ -25,7 +25,24 @@ Update (each horizontal ranger i with a reading z_i; h_ij the range ray cast fro
     w_j <- w_j prod_i l_ij
 
 then the weights are normalised; when the effective sample size 1 / sum w_j^2 falls below ``resample_frac`` N
-the particles are resampled (systematic) and roughened by ``jitter_m`` / ``jitter_yaw_deg``. eps_short takes a
+the particles are resampled (systematic) and roughened by ``jitter_m`` / ``jitter_yaw_deg``.
+
+Recovery (augmented MCL, Thrun et al., *Probabilistic Robotics*, Table 8.3): the readings' mean likelihood
+under the prior weights, ``w_avg = sum_j w_j prod_i l_ij`` (about 1 when the cloud explains them), feeds a slow
+and a fast average::
+
+    w_slow += a_slow (w_avg - w_slow)        w_fast += a_fast (w_avg - w_fast)
+    n_inject = N min(inject_max_frac, max(0, 1 - w_fast / (k max(w_slow, w_min))))      k = recovery_ratio
+
+When the readings suddenly fit the cloud much worse than they used to (by more than ``k``; a change of view
+alone moves ``w_avg`` by less) (the true pose has left it: a wrong face
+taken for the right one, a yaw lost in a turn), or fit them badly whatever they did before (``w_fast`` below
+``recovery_w_min``: a cloud that converged on a wrong pose at take-off has no better past; with four beams on
+walls a cloud on the true pose scores about 0.4, one beam explained by none of its particles 0.1), the
+particles are resampled and ``n_inject`` of them are
+drawn afresh around the estimate (``inject_sigma_m``, ``inject_yaw_sigma_deg``, not over the whole map: the
+odometry keeps the truth within a metre or two of it). They survive only if they explain the readings
+better; the estimate's spread grows meanwhile, which the planner's margins read. eps_short takes a
 return shorter than the map's (a peer, a person) as possible, eps_rand any other outlier, so that one odd beam
 costs a particle a bounded log(eps) and never wipes out the true pose.
 
@@ -41,7 +58,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.frames import odometry_body_increment
+from companion.frames import odometry_body_increment, wrap_pi
 from companion.localisation.altitude import DownRangerAltitude
 from companion.localisation.rangers import HORIZONTAL_RANGERS, RANGER_GEOMETRY, beam_dirs_enu, ranger_index
 from companion.localisation.types import RangerInnovation, RangerUpdate
@@ -73,6 +90,13 @@ class MclConfig:
     jitter_yaw_deg: float = 0.2
     alt_jump_m: float = 0.3
     alt_jump_persist: int = 5
+    recovery_alpha_slow: float = 0.02
+    recovery_alpha_fast: float = 0.2
+    recovery_ratio: float = 0.5
+    recovery_w_min: float = 0.02
+    inject_max_frac: float = 0.1
+    inject_sigma_m: float = 0.5
+    inject_yaw_sigma_deg: float = 20.0
     seed: int = 0
 
 
@@ -109,13 +133,15 @@ class ParticleLocaliser:
         self._summary()
         self.last_update: RangerUpdate | None = None
         self.n_resamples = 0
+        self.n_injected = 0
+        self._w_slow = self._w_fast = math.nan  # recovery averages of the readings' mean likelihood
 
     # ---------------------------------------------------------------------------------- outputs
     def _summary(self) -> None:
         p, w = self._p, self._w
         c, s = float(w @ np.cos(p[:, 2])), float(w @ np.sin(p[:, 2]))
         yaw = math.atan2(s, c)
-        d = np.column_stack([p[:, 0] - w @ p[:, 0], p[:, 1] - w @ p[:, 1], np.angle(np.exp(1j * (p[:, 2] - yaw)))])
+        d = np.column_stack([p[:, 0] - w @ p[:, 0], p[:, 1] - w @ p[:, 1], wrap_pi(p[:, 2] - yaw)])
         self._mean = np.array([float(w @ p[:, 0]), float(w @ p[:, 1]), yaw])
         self._cov = (d * w[:, None]).T @ d
 
@@ -170,7 +196,7 @@ class ParticleLocaliser:
             p[:, 5] = phi * p[:, 5] + q * syaw * noise[:, 5]
         elif not in_air:
             p[:, 3:] = 0.0
-        p[:, 2] = np.angle(np.exp(1j * p[:, 2]))
+        p[:, 2] = wrap_pi(p[:, 2])
         if odom_d_m is not None and d0 is not None:
             self._alt.z_m -= float(odom_d_m) - d0
         self._summary()
@@ -228,11 +254,12 @@ class ParticleLocaliser:
                 status = "used"
             log_w += np.log(like)
             innovations[i] = RangerInnovation(name, meas, pred, meas - pred, math.nan, math.nan, status)
-        log_w -= log_w.max()
-        w = np.exp(log_w)
+        top = float(log_w.max())
+        w = np.exp(log_w - top)
+        n_inject = self._recovery(math.exp(top) * float(w.sum()))  # sum_j w_j prod_i l_ij
         self._w = w / w.sum()
-        if 1.0 / float(self._w @ self._w) < cfg.resample_frac * n:
-            self._resample()
+        if n_inject > 0 or 1.0 / float(self._w @ self._w) < cfg.resample_frac * n:
+            self._resample(n_inject)
         self._summary()
         innovations[_UP] = RangerInnovation("up", float(z[_UP]), float(rays[-2]), float(z[_UP]) - float(rays[-2]),
                                             math.nan, math.nan, "not_used")
@@ -243,8 +270,20 @@ class ParticleLocaliser:
         self.last_update = rec
         return rec
 
-    def _resample(self) -> None:
-        """Systematic resampling, then roughening."""
+    def _recovery(self, w_avg: float) -> int:
+        """Update the slow and fast averages with the readings' mean likelihood ``w_avg``; the particles to draw
+        afresh (module docstring, Recovery)."""
+        cfg = self.config
+        if not math.isfinite(self._w_slow):
+            self._w_slow = self._w_fast = w_avg
+            return 0
+        self._w_slow += cfg.recovery_alpha_slow * (w_avg - self._w_slow)
+        self._w_fast += cfg.recovery_alpha_fast * (w_avg - self._w_fast)
+        usual = cfg.recovery_ratio * max(self._w_slow, cfg.recovery_w_min)
+        return int(min(cfg.inject_max_frac, max(0.0, 1.0 - self._w_fast / usual)) * len(self._p))
+
+    def _resample(self, n_inject: int = 0) -> None:
+        """Systematic resampling, then roughening; the last ``n_inject`` drawn afresh around the estimate."""
         cfg = self.config
         n = len(self._p)
         positions = (self._rng.random() + np.arange(n)) / n
@@ -254,6 +293,13 @@ class ParticleLocaliser:
         p[:, 0] += cfg.jitter_m * jit[:, 0]
         p[:, 1] += cfg.jitter_m * jit[:, 1]
         p[:, 2] += math.radians(cfg.jitter_yaw_deg) * jit[:, 2]
+        if n_inject > 0:
+            k = self._rng.choice(n, n_inject, replace=False)
+            fresh = self._rng.standard_normal((n_inject, 3))
+            p[k, 0] = self._mean[0] + cfg.inject_sigma_m * fresh[:, 0]
+            p[k, 1] = self._mean[1] + cfg.inject_sigma_m * fresh[:, 1]
+            p[k, 2] = wrap_pi(self._mean[2] + math.radians(cfg.inject_yaw_sigma_deg) * fresh[:, 2])
+            self.n_injected += n_inject
         self._p = p
         self._w = np.full(n, 1.0 / n)
         self.n_resamples += 1

@@ -429,7 +429,7 @@ class Relocaliser:
         kappa2 = (cap / cfg.robust_m) ** 2
         scan = np.minimum(err * err / var, kappa2).sum(axis=(1, 2))
         d = hyps - x0
-        d[:, 2] = (d[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+        d[:, 2] = wrap_pi(d[:, 2])
         prior = np.einsum("ni,ij,nj->n", d, p_inv, d)
         if rates is not None:
             prior = prior + (rates / self._syaw) ** 2

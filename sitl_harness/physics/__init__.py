@@ -11,7 +11,7 @@ Use :func:`make_physics` to pick one by name.
 from __future__ import annotations
 
 from sitl_harness.physics.jsbsim_quad import JSBSimQuad
-from sitl_harness.physics.model import G_M_S2, QuadParams, QuadPhysics, QuadState, wrap_pi
+from sitl_harness.physics.model import G_M_S2, QuadParams, QuadPhysics, QuadState
 from sitl_harness.physics.python_quad import PurePythonQuad
 
 BACKENDS = ("jsbsim", "python")
@@ -51,5 +51,4 @@ __all__ = [
     "QuadPhysics",
     "QuadState",
     "make_physics",
-    "wrap_pi",
 ]

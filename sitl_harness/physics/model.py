@@ -25,8 +25,6 @@ from typing import Protocol, runtime_checkable
 G_M_S2 = 9.80665
 """Standard gravity [m/s^2] used by the flat-earth backend and the controller."""
 
-TWO_PI = 2.0 * math.pi
-
 
 @dataclass(frozen=True)
 class QuadParams:
@@ -231,16 +229,6 @@ class QuadPhysics(Protocol):
     def stop(self) -> None:
         """Cut the motors for good (crash or kill): the vehicle falls and comes to rest on the floor."""
         ...
-
-
-def wrap_pi(angle_rad: float) -> float:
-    """Wrap an angle to (-pi, pi] [rad]."""
-    a = math.fmod(angle_rad, TWO_PI)
-    if a > math.pi:
-        a -= TWO_PI
-    elif a <= -math.pi:
-        a += TWO_PI
-    return a
 
 
 def euler_to_quat(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:

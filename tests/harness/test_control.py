@@ -7,10 +7,11 @@ import math
 
 import pytest
 
+from companion.frames import wrap_pi
 from sitl_harness import control
 from sitl_harness.control import Controller, ControllerParams, NavState, Setpoint
 from sitl_harness.physics import QuadParams, QuadState, make_physics
-from sitl_harness.physics.model import euler_to_quat, wrap_pi
+from sitl_harness.physics.model import euler_to_quat
 
 P = QuadParams()
 REST_D_M = -(P.leg_height_m - P.static_compression_m)

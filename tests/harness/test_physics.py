@@ -6,6 +6,7 @@ import math
 
 import pytest
 
+from companion.frames import wrap_pi
 from sitl_harness.control import Controller, Setpoint
 from sitl_harness.physics import (
     JSBSimQuad,
@@ -16,7 +17,7 @@ from sitl_harness.physics import (
     make_physics,
 )
 from sitl_harness.physics.jsbsim_quad import generate_model_xml
-from sitl_harness.physics.model import euler_to_quat, quat_to_euler, wrap_pi
+from sitl_harness.physics.model import euler_to_quat, quat_to_euler
 
 BACKENDS = ("jsbsim", "python")
 P = QuadParams()

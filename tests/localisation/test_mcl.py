@@ -78,3 +78,22 @@ def test_the_same_seed_gives_the_same_estimate(map_one: KnownMap) -> None:
         hover(mcl, map_one, truth, 0.5)
         poses.append(mcl.pose)
     assert poses[0] == poses[1] != poses[2]
+
+
+def test_a_cloud_that_misses_the_true_pose_recovers(map_one: KnownMap) -> None:
+    """A tight cloud 0.45 m and 25 deg off the truth (the true pose outside it: a wrong face taken for the right
+    one) finds the truth within 3 s of hover on every seed, by the particles drawn afresh; without them
+    (``inject_max_frac = 0``) some seeds stay on the wrong pose."""
+    truth = (-4.5, -1.2, 1.3, math.radians(135.0))
+
+    def final_error(seed: int, inject_max_frac: float) -> tuple[float, float]:
+        cfg = MclConfig(seed=seed, initial_sigma_m=0.05, initial_yaw_sigma_deg=1.0, inject_max_frac=inject_max_frac)
+        mcl = ParticleLocaliser(map_one, (truth[0] + 0.4, truth[1] - 0.2), truth[3] - math.radians(25.0), 1.3, cfg)
+        hover(mcl, map_one, truth, 3.0)
+        x, y, _, yaw = mcl.pose
+        return math.hypot(x - truth[0], y - truth[1]), abs(math.degrees(yaw - truth[3]))
+
+    recovered = [final_error(seed, MclConfig.inject_max_frac) for seed in range(1, 7)]
+    assert all(e < 0.15 and yaw < 5.0 for e, yaw in recovered), recovered
+    stuck = [final_error(seed, 0.0) for seed in range(1, 7)]
+    assert any(e > 0.3 and yaw > 15.0 for e, yaw in stuck), stuck
