@@ -415,8 +415,9 @@ class Mission:
         self.notifier.watchdog()
         await self.clock.advance(self.link, dt, self.cfg.autopilot.link_loss_timeout_s, self.offboard.link_lost)
         self._ingest()
+        b = self.ekf.drift_rate
         self.tracker.follow(self.pose(), self.telemetry.odom_pose(), self.telemetry.odometry is not None,
-                            self.sigma_max_m(), dt)
+                            self.sigma_max_m(), dt, (float(b[0]), float(b[1])))
         self.sharing.after_step(self.t_s, self._observation(), self.policy, self.flog)
 
     async def _wait_state(self, done: Callable[[], bool], limit_s: float, what: str | None,

@@ -100,7 +100,8 @@ class PlanTracker:
         vel_ned = (v[1], v[0], -v[2]) if velocity_m_s is not None else None
         return p.y_m, p.x_m, -p.z_m, yaw_enu_to_ned(p.yaw_rad), vel_ned
 
-    def follow(self, est: Pose, odo: Pose, have_odometry: bool, sigma_max_m: float, dt_s: float) -> None:
+    def follow(self, est: Pose, odo: Pose, have_odometry: bool, sigma_max_m: float, dt_s: float,
+               drift_rate_m_s: tuple[float, float] = (0.0, 0.0)) -> None:
         r"""After a step: how far the plan moves (odometry frame) to follow the estimate's latest correction.
 
         The estimate moved by :math:`\Delta\hat p` and the odometry by :math:`\Delta p_o` over the step; what the
@@ -111,8 +112,16 @@ class PlanTracker:
         A small one of a converged estimate (``|c| <= CORRECTION_JUMP_M``, ``sigma_max_m`` <=
         :data:`CORRECTION_SIGMA_M`: the rangers pulling the estimate back as the odometry drifts) is queued and
         flown at most v_x (the reference's own limit; 0.4 m/s lagged behind the paper's drift), with its rate as a
-        feed-forward, so the airframe stays where the estimate says without a dash; any other (a relocalisation, an
-        estimate still converging) is dropped with what was queued, and moves only the next plan (the next
+        feed-forward, so the airframe stays where the estimate says without a dash. An estimate still converging
+        (after take-off, after open space) moves its mean towards the truth while the aircraft stays, so its
+        corrections are not flown; only the part its drift-rate states predict is, the localiser's odometry
+        drift rate ``b`` (``drift_rate_m_s``, world, m/s: the odometry reads ``b`` more than the motion, so an
+        aircraft holding the odometry creeps by ``-b dt``)::
+
+            c_b = R(delta') b dt
+
+        (unobserved, ``b`` falls back to 0 with its Gauss-Markov prior, and nothing is flown). A larger
+        correction (a relocalisation) is dropped with what was queued, and moves only the next plan (the next
         decision, the next world target). Sets :attr:`shift_m` for the step.
         """
         prev, self._mapping = self._mapping, (est, odo)
@@ -124,9 +133,13 @@ class PlanTracker:
         ex, ey = est.x_m - prev[0].x_m, est.y_m - prev[0].y_m
         cx = (odo.x_m - prev[1].x_m) - (c * ex - s * ey)
         cy = (odo.y_m - prev[1].y_m) - (s * ex + c * ey)
-        if math.hypot(cx, cy) > CORRECTION_JUMP_M or sigma_max_m > CORRECTION_SIGMA_M:
+        if math.hypot(cx, cy) > CORRECTION_JUMP_M:
             self._pending_m = (0.0, 0.0)
             return
+        if sigma_max_m > CORRECTION_SIGMA_M:
+            self._pending_m = (0.0, 0.0)
+            bx, by = drift_rate_m_s
+            cx, cy = (c * bx - s * by) * dt_s, (s * bx + c * by) * dt_s
         px, py = self._pending_m[0] + cx, self._pending_m[1] + cy
         n, step = math.hypot(px, py), self._v_x_m_s * dt_s
         k = 1.0 if n <= step else step / n

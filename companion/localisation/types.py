@@ -113,3 +113,9 @@ class Localiser(Protocol):
         """Covariance of (x, y, yaw), shape (3, 3)."""
         ...
 
+    @property
+    def drift_rate(self) -> np.ndarray:
+        """The odometry's estimated drift rate (b_x m/s, b_y m/s, b_yaw rad/s), world ENU, shape (3,): the odometry
+        reads this much more than the motion."""
+        ...
+

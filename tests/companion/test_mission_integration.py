@@ -114,6 +114,10 @@ class _Jumping:
         return self.inner.covariance
 
     @property
+    def drift_rate(self) -> np.ndarray:
+        return self.inner.drift_rate
+
+    @property
     def pose(self) -> tuple[float, float, float, float]:
         x, y, z, yaw = self.inner.pose
         if self.t_s >= self.at_s:

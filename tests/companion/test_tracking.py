@@ -1,0 +1,60 @@
+"""How the plan follows the estimate (PlanTracker.follow): a converged estimate's corrections are flown, a
+relocalisation never, and a converging estimate's only through its drift-rate states."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from companion.actions import ActionSpeeds, Pose
+from companion.tracking import CORRECTION_SIGMA_M, PlanTracker
+
+DT_S = 0.1
+
+
+def _tracker() -> PlanTracker:
+    t = PlanTracker(ActionSpeeds(), brake_m_s2=1.5)
+    t.reset(Pose(0.0, 0.0, 1.5, 0.0))
+    return t
+
+
+def _step(t: PlanTracker, est_x_m: float, sigma_m: float, drift_m_s: tuple[float, float] = (0.0, 0.0)) -> None:
+    """One step with the odometry still at the origin (yaw 0, aligned with the world) and the estimate at x."""
+    t.follow(Pose(est_x_m, 0.0, 1.5, 0.0), Pose(0.0, 0.0, 1.5, 0.0), True, sigma_m, DT_S, drift_m_s)
+
+
+def test_a_converged_estimate_that_sees_the_aircraft_creep_flies_it_back() -> None:
+    """The estimate moves 3 cm east while the odometry reads still: the aircraft crept east, the plan goes 3 cm
+    west (within v_x dt)."""
+    t = _tracker()
+    _step(t, 0.0, 0.1)
+    _step(t, 0.03, 0.1)
+    assert t.shift_m == pytest.approx((-0.03, 0.0))
+
+
+def test_a_relocalisation_is_never_flown() -> None:
+    t = _tracker()
+    _step(t, 0.0, 0.1)
+    _step(t, 0.5, 0.1)
+    assert t.shift_m == (0.0, 0.0)
+
+
+def test_a_converging_estimate_flies_only_its_drift_rate() -> None:
+    """sigma above CORRECTION_SIGMA_M: the mean's 10 cm move is the estimate finding the truth, not the aircraft
+    moving, and is not flown; the drift rate the localiser holds (the odometry reads 0.2 m/s east more than the
+    motion: the aircraft creeps west) is, as 0.2 m/s east."""
+    t = _tracker()
+    _step(t, 0.0, CORRECTION_SIGMA_M + 0.2)
+    _step(t, 0.1, CORRECTION_SIGMA_M + 0.2)
+    assert t.shift_m == (0.0, 0.0)
+    _step(t, 0.1, CORRECTION_SIGMA_M + 0.2, drift_m_s=(0.2, 0.0))
+    assert t.shift_m == pytest.approx((0.2 * DT_S, 0.0))
+
+
+def test_the_drift_rate_is_turned_into_the_odometry_frame() -> None:
+    """The odometry's yaw reads 90 deg more than the estimate's: a world drift east is odometry north."""
+    t = _tracker()
+    for _ in range(2):
+        t.follow(Pose(0.0, 0.0, 1.5, 0.0), Pose(0.0, 0.0, 1.5, math.pi / 2), True, 1.0, DT_S, (0.2, 0.0))
+    assert t.shift_m == pytest.approx((0.0, 0.2 * DT_S), abs=1e-12)
