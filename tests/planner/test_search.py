@@ -366,15 +366,17 @@ def test_heuristic_levels_joined_under_a_lintel(world) -> None:
 
 
 def test_moves_unsafe_under_the_estimates_uncertainty_are_illegal_at_the_root(world) -> None:
-    """Issue 12: the planner knows its pose is uncertain. Facing the south wall (y = -2.5) from 1.3 m, Forward ends
-    0.5 m from it: legal for a sure estimate, illegal when 2 sigma would carry the path inside d_c (0.3 m). A UAV
-    already that close may still fly along the wall or away from it, never closer."""
+    """Issue 12: the planner knows its pose is uncertain. Facing the south wall (y = -2.5) from 1.5 m, Forward ends
+    0.7 m from it and its braking (0.21 m at 0.8 m/s and 1.5 m/s^2) 0.49 m: legal for a sure estimate, illegal when
+    2 sigma would carry it inside d_c (0.3 m). A UAV already that close may still fly along the wall or away from
+    it, never closer."""
     pol = _policy(world, seed=3)
-    facing_wall = Pose(0.0, -1.2, 1.5, math.radians(-90))
+    facing_wall = Pose(0.0, -1.0, 1.5, math.radians(-90))
     forward = SEARCH_ACTIONS.index(Action.FORWARD)
     assert not pol.uncertain_moves(facing_wall, 0.0).any()
-    assert not pol.uncertain_moves(facing_wall, 0.05)[forward]  # d_c + 0.1 m = 0.4 m < 0.5 m
-    unsafe = pol.uncertain_moves(facing_wall, 0.2)  # d_c + 0.4 m = 0.7 m > 0.5 m
+    assert not pol.uncertain_moves(facing_wall, 0.05)[forward]  # d_c + 0.1 m = 0.4 m < 0.49 m
+    assert pol.uncertain_moves(facing_wall, 0.15)[forward]  # 0.6 m: beyond the move's end (0.7 m), not its braking
+    unsafe = pol.uncertain_moves(facing_wall, 0.2)  # d_c + 0.4 m = 0.7 m > 0.49 m
     assert unsafe[forward] and unsafe.sum() == 1  # turns, Hover, Up and Down stay legal
     for seed in range(3, 6):
         pol = _policy(world, seed=seed)

@@ -75,6 +75,9 @@ class SearchParams:
     safety_m : float
         The avoidance reflex's horizontal safety distance d_c, m (:meth:`AbtPolicy.uncertain_moves`); 0 turns the
         root check off.
+    brake_m_s2 : float
+        The reference's deceleration when an action stops the UAV (``mission.brake_m_s2``), m/s^2: the root check
+        extends a move by its braking distance.
     seed : int
         ``mission.seed``.
     """
@@ -106,6 +109,7 @@ class SearchParams:
     max_depth: int = 90
     n_particles: int = 1000
     safety_m: float = 0.3
+    brake_m_s2: float = 1.5
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -128,4 +132,5 @@ class SearchParams:
                    max_altitude_m=m.max_altitude_m, search_altitude_m=m.search_altitude_m, hfov_deg=cam.hfov_deg,
                    aspect=cam.width_px / cam.height_px, zone_m=zone_m, strategy=pl.strategy,
                    share_confidence=pl.share_confidence, episodes_per_step=pl.episodes_per_step,
-                   time_budget_s=pl.time_budget_s, ucb_c=pl.ucb_c, max_depth=pl.max_depth, seed=m.seed)
+                   time_budget_s=pl.time_budget_s, ucb_c=pl.ucb_c, max_depth=pl.max_depth, safety_m=m.d_c_m[0],
+                   brake_m_s2=m.brake_m_s2, seed=m.seed)

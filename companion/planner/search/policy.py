@@ -98,6 +98,7 @@ class AbtPolicy:
         self.grid = grid
         self.speeds = speeds or ActionSpeeds()
         self.safety_m = float(pa.safety_m)
+        self.brake_m_s2 = float(pa.brake_m_s2)
         self.episodes_per_step = int(pa.episodes_per_step)
         self.time_budget_s = pa.time_budget_s
         self.ucb_c = float(pa.ucb_c)
@@ -127,7 +128,9 @@ class AbtPolicy:
         The model's states carry the pose on a lattice with a fixed manoeuvre noise; the real estimate may be far
         less certain (after open space, before the rangers fix it). Forward, the one search action that moves
         the UAV horizontally, from the estimate ``p_0`` along its nominal path ``p(s)`` (sampled every half voxel)
-        is unsafe when::
+        and on by the braking distance ``u^2 / (2 a)`` at its speed ``u`` (the reference brakes from ``u`` when the
+        next action stops the UAV: 0.21 m past the model's end at the paper's 0.8 m/s; seen: a UAV that braked into
+        a door's jamb) is unsafe when::
 
             min_s c(p(s)) < min(d_c + k sigma, c(p_0)) - v / 2,      k = POSE_SIGMAS
 
@@ -153,7 +156,12 @@ class AbtPolicy:
             if action is not Action.FORWARD:
                 continue
             t = apply_action(pose, action, self.speeds)
-            out[i] = clearance.segment_min(a, (t.x_m, t.y_m, t.z_m)) < limit
+            d = np.array([t.x_m, t.y_m, t.z_m]) - a
+            length_m = float(np.linalg.norm(d[:2]))
+            if length_m > 1e-6:
+                u = length_m / self.speeds.t_f_s
+                d *= 1.0 + u * u / (2.0 * self.brake_m_s2) / length_m
+            out[i] = clearance.segment_min(a, a + d) < limit
         return out
 
     # ---- Policy protocol ---------------------------------------------------------------------------
