@@ -283,7 +283,8 @@ class Mission:
             action = self.policy.decide(self.pose(), pose_sigma_m=self.sigma_max_m())
             self.flog.planner(self.t_s, self.policy.statistics())
             mesh = self.sharing.mesh
-            why = self.reflex.vertical_onto_peer(self.pose(), action, mesh.peers()) if mesh is not None else None
+            why = (self.reflex.vertical_onto_peer(self.pose(), action, mesh.peers(), self.t_s)
+                   if mesh is not None else None)
             if why is not None:  # a peer's altitude below or above: hold, and leave the gap the parting opened
                 reflex = Avoidance(Action.HOVER, why, True)
                 action = reflex.action
@@ -341,7 +342,7 @@ class Mission:
         mesh = self.sharing.mesh
         if hit is not None or mesh is None or not with_peers:
             return hit
-        return self.reflex.from_peers(self.pose(), mesh.peers(), self.sigma_max_m())
+        return self.reflex.from_peers(self.pose(), mesh.peers(), self.sigma_max_m(), self.t_s)
 
     def sigma_max_m(self) -> float:
         """The estimate's largest position standard deviation (its x, y covariance's largest eigenvalue), m."""

@@ -33,7 +33,7 @@ from companion.planner.avoidance import (
 from companion.sensing import DOWN, FLOOR_TOLERANCE_M, Telemetry
 from companion.world import LevelClearance
 
-__all__ = ["PEER_MOVE_MAX_M", "PEER_MOVE_RADIUS_M", "PUSH_MAX_M_S", "Avoidance", "Reflex", "push_m_s"]
+__all__ = ["PEER_AGE_MAX_S", "PEER_MOVE_MAX_M", "PEER_MOVE_RADIUS_M", "PUSH_MAX_M_S", "Avoidance", "Reflex", "push_m_s"]
 #: A peer's avoidance move is flown only when its straight path, with the braking after it, keeps this clearance
 #: from the map plus twice the estimate's largest position sigma (at most PEER_MOVE_MAX_M); otherwise the UAV
 #: hovers and leaves the way out to the peer, which avoids it too (seen: two Forward away from a peer under a door's
@@ -43,6 +43,9 @@ PEER_MOVE_MAX_M = 0.6
 #: A ranger reflex backs off faster by at most this (the paper's v_y): a false closing speed must not become a dash,
 #: m/s.
 PUSH_MAX_M_S = 0.4
+#: A peer's shared position counts as at most this old when its band grows by its possible vertical motion (a lost
+#: peer's failsafe holds, then lands it: it is avoided horizontally), s.
+PEER_AGE_MAX_S = 2.0
 
 
 class Avoidance(NamedTuple):
@@ -87,9 +90,12 @@ class Reflex:
         return Avoidance(Action(action.lower()), f"ranges {np.round(t.ranges, 2).tolist()}", False,
                          float(t.closing.speeds_m_s[beam]))
 
-    def from_peers(self, pose: Pose, peer_table: dict[int, PeerInfo], sigma_max_m: float) -> Avoidance | None:
+    def from_peers(self, pose: Pose, peer_table: dict[int, PeerInfo], sigma_max_m: float,
+                   now_s: float | None = None) -> Avoidance | None:
         """The avoidance the peers' shared positions call for, from the estimate ``pose`` (its largest position
-        sigma ``sigma_max_m``)."""
+        sigma ``sigma_max_m``) at mission time ``now_s``. A vertical parting that would meet another peer's
+        altitude (:meth:`vertical_onto_peer`) is held as a hover (seen: two UAVs parting downwards from a third met
+        each other)."""
         m = self._mission
         peers = _shared_positions(peer_table)
         hit = peer_avoidance_action(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, peers, self._mesh.peer_safety_m,
@@ -102,17 +108,26 @@ class Reflex:
         px, py, _ = peers[hit[1]]
         why = f"peer uav {hit[1]} at {math.hypot(px - pose.x_m, py - pose.y_m):.2f} m"
         action = Action(hit[0].lower())
+        others = {pid: p for pid, p in peer_table.items() if pid != hit[1]}
+        meets = self.vertical_onto_peer(pose, action, others, now_s)
+        if meets is not None:
+            return Avoidance(Action.HOVER, f"{why}; {meets}", True)
         if action is Action.HOVER or self._move_clear(pose, action, sigma_max_m):
             return Avoidance(action, why, True)
         return Avoidance(Action.HOVER, f"{why}; its avoidance move would meet the map", True)
 
-    def vertical_onto_peer(self, pose: Pose, action: Action, peer_table: dict[int, PeerInfo]) -> str | None:
-        """Why the policy's ``action`` may not be flown, when it climbs or descends onto a peer nearby
-        (:func:`~companion.planner.avoidance.vertical_move_meets_peer`); None when it may."""
+    def vertical_onto_peer(self, pose: Pose, action: Action, peer_table: dict[int, PeerInfo],
+                           now_s: float | None = None) -> str | None:
+        """Why ``action`` may not be flown, when it climbs or descends onto a peer nearby
+        (:func:`~companion.planner.avoidance.vertical_move_meets_peer`, each peer's band grown by how far it may
+        have climbed or descended since its shared position: its age at ``now_s``, mission time, at most
+        :data:`PEER_AGE_MAX_S`; None: not grown); None when it may."""
         climb_m = apply_action(pose, action, self._speeds).z_m - pose.z_m
         peers = _shared_positions(peer_table)
+        ages = {pid: min(max(now_s - p.latest.timestamp_s, 0.0), PEER_AGE_MAX_S)
+                for pid, p in peer_table.items() if p.latest is not None and now_s is not None}
         if vertical_move_meets_peer(pose.x_m, pose.y_m, pose.z_m, climb_m, peers, self._mesh.peer_safety_m,
-                                    self._mesh.peer_altitude_band_m):
+                                    self._mesh.peer_altitude_band_m, ages, self._speeds.v_z_m_s):
             return f"{action.value} would meet a peer's altitude within {self._mesh.peer_safety_m:.1f} m"
         return None
 

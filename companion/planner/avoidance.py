@@ -229,16 +229,21 @@ def peer_avoidance_action(x_m: float, y_m: float, altitude_m: float, yaw_rad: fl
 
 
 def vertical_move_meets_peer(x_m: float, y_m: float, altitude_m: float, climb_m: float,
-                             peers_m: dict[int, tuple[float, float, float]], safety_m: float, band_m: float) -> bool:
+                             peers_m: dict[int, tuple[float, float, float]], safety_m: float, band_m: float,
+                             ages_s: dict[int, float] | None = None, v_z_m_s: float = 0.0) -> bool:
     r"""Whether a climb (``climb_m`` > 0) or descent (< 0) would bring the UAV within ``band_m`` in altitude of a peer
     that is within ``safety_m`` horizontally, towards it.
 
     Two UAVs parted vertically (:func:`peer_avoidance_action`) or passing at different altitudes are outside each
     other's band; a planner's Go-down onto a peer below (or Go-up under one above) closes the altitude gap the
     parting opened, and neither the band rule nor a ranger's range rate sees it in time (the up and down beams have
-    no closing speed; seen: two UAVs stacked 0.28 m apart met). With the peer at :math:`(p_x, p_y, p_z)`::
+    no closing speed; seen: two UAVs stacked 0.28 m apart met). A shared position is ``a_j`` old (up to t_f, the
+    sharing period, and the mesh's delay), and the peer may have climbed or descended at ``v_z`` since (seen: a UAV
+    parting downwards from a third one descended onto a peer whose message, 0.6 m higher, was a second old), so its
+    band grows by that much. With the peer at :math:`(p_x, p_y, p_z)`::
 
-        |p_xy - x_xy| < safety   and   |p_z - (z + climb)| < band   and   |p_z - (z + climb)| < |p_z - z|
+        |p_xy - x_xy| < safety   and   |p_z - (z + climb)| < b_j   and   |p_z - (z + climb)| < |p_z - z|,
+        b_j = band + v_z a_j
 
     Parameters
     ----------
@@ -250,9 +255,15 @@ def vertical_move_meets_peer(x_m: float, y_m: float, altitude_m: float, climb_m:
         Peers' latest shared positions.
     safety_m, band_m : float
         As in :func:`peer_avoidance_action`, m.
+    ages_s : dict of int -> float, optional
+        How old each peer's shared position is, s (missing: 0).
+    v_z_m_s : float
+        The peers' vertical speed, m/s.
     """
     if climb_m == 0.0:
         return False
     end = altitude_m + climb_m
-    return any(math.hypot(px - x_m, py - y_m) < safety_m and abs(pz - end) < min(band_m, abs(pz - altitude_m))
-               for px, py, pz in peers_m.values())
+    ages = ages_s or {}
+    return any(math.hypot(px - x_m, py - y_m) < safety_m
+               and abs(pz - end) < min(band_m + v_z_m_s * ages.get(pid, 0.0), abs(pz - altitude_m))
+               for pid, (px, py, pz) in peers_m.items())

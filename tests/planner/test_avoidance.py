@@ -102,3 +102,14 @@ def test_a_vertical_move_onto_a_nearby_peer_is_refused() -> None:
     assert not vertical_move_meets_peer(0.0, 0.0, 2.2, -0.5, far, safety_m=1.0, band_m=0.5)
     above = {1: (0.0, 0.2, 2.9)}
     assert vertical_move_meets_peer(0.0, 0.0, 2.2, 0.5, above, safety_m=1.0, band_m=0.5)
+
+
+def test_a_stale_peer_altitude_counts_as_it_may_have_moved_since() -> None:
+    """A peer 0.6 m above a climb's end shared its altitude a second ago; it may have descended 0.5 m since (seen: a
+    UAV climbed back into a peer that was descending, parted from a third one): the climb is refused. The same
+    message just sent does not refuse it."""
+    above = {1: (0.2, 0.0, 2.1)}
+    assert not vertical_move_meets_peer(0.0, 0.0, 1.0, 0.5, above, safety_m=1.0, band_m=0.5, ages_s={1: 0.0},
+                                        v_z_m_s=0.5)
+    assert vertical_move_meets_peer(0.0, 0.0, 1.0, 0.5, above, safety_m=1.0, band_m=0.5, ages_s={1: 1.0},
+                                    v_z_m_s=0.5)

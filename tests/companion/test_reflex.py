@@ -1,0 +1,38 @@
+"""The reflex's peer rules on shared positions (companion.reflex.Reflex): the vertical parting, and what holds it."""
+
+from __future__ import annotations
+
+from companion.actions import Action, ActionSpeeds, Pose
+from companion.config import CompanionConfig
+from companion.mesh_link import PeerInfo, ShareMessage
+from companion.reflex import Reflex
+from companion.world import KnownMap, LevelClearance
+
+
+def _peer(pid: int, x_m: float, y_m: float, altitude_m: float, t_s: float) -> PeerInfo:
+    msg = ShareMessage(sender_id=pid, timestamp_s=t_s, x_m=x_m, y_m=y_m, altitude_m=altitude_m)
+    return PeerInfo(pid, ("127.0.0.1", 1), 0.0, t_s, True, 1, msg, False)
+
+
+def _reflex(map_one: KnownMap, own_id: int) -> Reflex:
+    cfg = CompanionConfig().with_overrides(uav__index=own_id)
+    return Reflex(cfg, ActionSpeeds(), LevelClearance(map_one, (1.5,)))
+
+
+def test_two_peers_part_by_index(map_one: KnownMap) -> None:
+    """uav1 and uav2 0.4 m apart at one altitude in the open: the lower id descends, the higher climbs."""
+    here = Pose(0.0, 2.0, 1.5, 0.0)
+    assert _reflex(map_one, 1).from_peers(here, {2: _peer(2, 0.4, 2.0, 1.5, 10.0)}, 0.1, 10.0).action is Action.GO_DOWN
+    assert _reflex(map_one, 2).from_peers(here, {1: _peer(1, 0.4, 2.0, 1.5, 10.0)}, 0.1, 10.0).action is Action.GO_UP
+
+
+def test_a_parting_onto_a_third_peer_holds(map_one: KnownMap) -> None:
+    """uav1 parts downwards from uav2, but uav0 is 0.7 m below it (its message a second old: it may have climbed
+    0.5 m since): uav1 holds, and uav0, parting downwards from uav1 in its turn, opens the gap (seen: the two
+    lower UAVs of three met)."""
+    here = Pose(0.0, 2.0, 2.0, 0.0)
+    peers = {2: _peer(2, 0.4, 2.0, 2.0, 10.0), 0: _peer(0, 0.2, 2.1, 1.3, 9.0)}
+    hold = _reflex(map_one, 1).from_peers(here, peers, 0.1, 10.0)
+    assert hold.action is Action.HOVER and "peer uav 2" in hold.reason
+    alone = {2: peers[2], 0: _peer(0, 3.0, 2.1, 1.3, 9.0)}  # uav0 far away horizontally
+    assert _reflex(map_one, 1).from_peers(here, alone, 0.1, 10.0).action is Action.GO_DOWN
