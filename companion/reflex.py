@@ -10,7 +10,9 @@ the floor is meant to be near at take-off and landing, furniture under a descent
 
 Peers: two UAVs closer than ``mesh.peer_safety_m`` resolve it by one rule both apply
 (:func:`~companion.planner.avoidance.peer_avoidance_action`): they part vertically, the higher index up and the
-lower down (a move that would meet the map becomes a hover). A lost peer is avoided at its last position (its
+lower down (a move that would meet the map, or a third peer's altitude, becomes a hover). A shared position is up to
+a t_f old: each live peer's zone and altitude band grow by how far it may have flown since (its age times v_x and
+v_z), for the parting and for the policy's climbs and descents. A lost peer is avoided at its last position (its
 autopilot's failsafe holds it there, then lands), horizontally.
 """
 
@@ -43,8 +45,8 @@ PEER_MOVE_MAX_M = 0.6
 #: A ranger reflex backs off faster by at most this (the paper's v_y): a false closing speed must not become a dash,
 #: m/s.
 PUSH_MAX_M_S = 0.4
-#: A peer's shared position counts as at most this old when its band grows by its possible vertical motion (a lost
-#: peer's failsafe holds, then lands it: it is avoided horizontally), s.
+#: A peer's shared position counts as at most this old when its zone and band grow by how far it may have flown since
+#: (a lost peer's failsafe holds, then lands it), s.
 PEER_AGE_MAX_S = 2.0
 
 
@@ -93,7 +95,8 @@ class Reflex:
     def from_peers(self, pose: Pose, peer_table: dict[int, PeerInfo], sigma_max_m: float,
                    now_s: float | None = None) -> Avoidance | None:
         """The avoidance the peers' shared positions call for, from the estimate ``pose`` (its largest position
-        sigma ``sigma_max_m``) at mission time ``now_s``. A vertical parting that would meet another peer's
+        sigma ``sigma_max_m``) at mission time ``now_s`` (each peer's zone grown by how far it may have flown since
+        its shared position, :func:`_ages`). A vertical parting that would meet another peer's
         altitude (:meth:`vertical_onto_peer`) is held as a hover (seen: two UAVs parting downwards from a third met
         each other)."""
         m = self._mission
@@ -102,7 +105,8 @@ class Reflex:
                                     self._mesh.peer_altitude_band_m, own_id=self._own_id,
                                     live_ids={pid for pid, p in peer_table.items() if p.live},
                                     altitude_band_m=(m.min_altitude_m, m.max_altitude_m),
-                                    climb_m=self._speeds.climb_m)
+                                    climb_m=self._speeds.climb_m, ages_s=_ages(peer_table, now_s),
+                                    v_h_m_s=self._speeds.v_x_m_s)
         if hit is None:
             return None
         px, py, _ = peers[hit[1]]
@@ -119,15 +123,13 @@ class Reflex:
     def vertical_onto_peer(self, pose: Pose, action: Action, peer_table: dict[int, PeerInfo],
                            now_s: float | None = None) -> str | None:
         """Why ``action`` may not be flown, when it climbs or descends onto a peer nearby
-        (:func:`~companion.planner.avoidance.vertical_move_meets_peer`, each peer's band grown by how far it may
-        have climbed or descended since its shared position: its age at ``now_s``, mission time, at most
-        :data:`PEER_AGE_MAX_S`; None: not grown); None when it may."""
+        (:func:`~companion.planner.avoidance.vertical_move_meets_peer`, each peer's band and zone grown by how far
+        it may have flown since its shared position, :func:`_ages`); None when it may."""
         climb_m = apply_action(pose, action, self._speeds).z_m - pose.z_m
         peers = _shared_positions(peer_table)
-        ages = {pid: min(max(now_s - p.latest.timestamp_s, 0.0), PEER_AGE_MAX_S)
-                for pid, p in peer_table.items() if p.latest is not None and now_s is not None}
         if vertical_move_meets_peer(pose.x_m, pose.y_m, pose.z_m, climb_m, peers, self._mesh.peer_safety_m,
-                                    self._mesh.peer_altitude_band_m, ages, self._speeds.v_z_m_s):
+                                    self._mesh.peer_altitude_band_m, _ages(peer_table, now_s), self._speeds.v_z_m_s,
+                                    self._speeds.v_x_m_s):
             return f"{action.value} would meet a peer's altitude within {self._mesh.peer_safety_m:.1f} m"
         return None
 
@@ -149,6 +151,16 @@ def _shared_positions(peer_table: dict[int, PeerInfo]) -> dict[int, tuple[float,
     """Each heard peer's latest shared (x_m, y_m, altitude_m)."""
     return {pid: (p.latest.x_m, p.latest.y_m, p.latest.altitude_m)
             for pid, p in peer_table.items() if p.latest is not None}
+
+
+def _ages(peer_table: dict[int, PeerInfo], now_s: float | None) -> dict[int, float]:
+    """How old each live peer's shared position is at mission time ``now_s`` (its message's mission time), s, within
+    [0, :data:`PEER_AGE_MAX_S`]; empty when ``now_s`` is None. A lost peer is left out (0): its failsafe holds it
+    where it was, or it has crashed there."""
+    if now_s is None:
+        return {}
+    return {pid: min(max(now_s - p.latest.timestamp_s, 0.0), PEER_AGE_MAX_S)
+            for pid, p in peer_table.items() if p.latest is not None and p.live}
 
 
 def _commanded_closing_m_s(velocity_xy_m_s: tuple[float, float], yaw_rad: float) -> np.ndarray:

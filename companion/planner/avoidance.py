@@ -164,8 +164,8 @@ def avoidance_action(ranges_m: np.ndarray, d_c_m: np.ndarray | tuple[float, floa
 def peer_avoidance_action(x_m: float, y_m: float, altitude_m: float, yaw_rad: float,
                           peers_m: dict[int, tuple[float, float, float]], safety_m: float, band_m: float,
                           own_id: int | None = None, live_ids: frozenset[int] | set[int] = frozenset(),
-                          altitude_band_m: tuple[float, float] = (-math.inf, math.inf), climb_m: float = 0.0
-                          ) -> tuple[str, int] | None:
+                          altitude_band_m: tuple[float, float] = (-math.inf, math.inf), climb_m: float = 0.0,
+                          ages_s: dict[int, float] | None = None, v_h_m_s: float = 0.0) -> tuple[str, int] | None:
     r"""The avoidance action for the nearest peer inside the safety zone, or None.
 
     A peer that does not move (lost: its autopilot's failsafe holds it, then lands), or any peer when ``own_id``
@@ -182,6 +182,10 @@ def peer_avoidance_action(x_m: float, y_m: float, altitude_m: float, yaw_rad: fl
     they part vertically. The higher id climbs ('Go-up'), the lower one descends ('Go-down'), each by ``climb_m``
     while that stays inside ``altitude_band_m``, else it holds ('Hover'); one that holds at the band's edge
     leaves the parting to the other, which has the room.
+
+    A shared position is ``a_j`` old (up to t_f, the sharing period, plus the mesh's delay), and the peer may have
+    flown towards the UAV at ``v_h`` since (seen: a peer's Forward met a UAV whose parting began 0.9 m from its
+    second-old position), so each peer's zone is ``safety + v_h a_j``.
 
     Parameters
     ----------
@@ -201,17 +205,23 @@ def peer_avoidance_action(x_m: float, y_m: float, altitude_m: float, yaw_rad: fl
         Lowest and highest altitude the UAV may take, m.
     climb_m : float
         Height of a Go-up / Go-down (v_z t_f), m.
+    ages_s : dict of int -> float, optional
+        How old each peer's shared position is, s (missing: 0).
+    v_h_m_s : float
+        The peers' horizontal speed, m/s.
 
     Returns
     -------
     (str, int) or None
         The action and the peer's id.
     """
+    ages = ages_s or {}
     best: tuple[float, int, float, float] | None = None
     for pid, (px, py, pz) in peers_m.items():
         dx, dy = px - x_m, py - y_m
         d = math.hypot(dx, dy)
-        if d < safety_m and abs(pz - altitude_m) < band_m and (best is None or d < best[0]):
+        zone_m = safety_m + v_h_m_s * ages.get(pid, 0.0)
+        if d < zone_m and abs(pz - altitude_m) < band_m and (best is None or d < best[0]):
             best = (d, pid, dx, dy)
     if best is None:
         return None
@@ -230,7 +240,8 @@ def peer_avoidance_action(x_m: float, y_m: float, altitude_m: float, yaw_rad: fl
 
 def vertical_move_meets_peer(x_m: float, y_m: float, altitude_m: float, climb_m: float,
                              peers_m: dict[int, tuple[float, float, float]], safety_m: float, band_m: float,
-                             ages_s: dict[int, float] | None = None, v_z_m_s: float = 0.0) -> bool:
+                             ages_s: dict[int, float] | None = None, v_z_m_s: float = 0.0,
+                             v_h_m_s: float = 0.0) -> bool:
     r"""Whether a climb (``climb_m`` > 0) or descent (< 0) would bring the UAV within ``band_m`` in altitude of a peer
     that is within ``safety_m`` horizontally, towards it.
 
@@ -238,12 +249,12 @@ def vertical_move_meets_peer(x_m: float, y_m: float, altitude_m: float, climb_m:
     other's band; a planner's Go-down onto a peer below (or Go-up under one above) closes the altitude gap the
     parting opened, and neither the band rule nor a ranger's range rate sees it in time (the up and down beams have
     no closing speed; seen: two UAVs stacked 0.28 m apart met). A shared position is ``a_j`` old (up to t_f, the
-    sharing period, and the mesh's delay), and the peer may have climbed or descended at ``v_z`` since (seen: a UAV
-    parting downwards from a third one descended onto a peer whose message, 0.6 m higher, was a second old), so its
-    band grows by that much. With the peer at :math:`(p_x, p_y, p_z)`::
+    sharing period, and the mesh's delay), and the peer may have climbed or descended at ``v_z``, and flown at
+    ``v_h``, since (seen: a UAV climbed back into a peer whose message, 0.6 m higher, was a second old), so its band
+    and zone grow by that much. With the peer at :math:`(p_x, p_y, p_z)`::
 
-        |p_xy - x_xy| < safety   and   |p_z - (z + climb)| < b_j   and   |p_z - (z + climb)| < |p_z - z|,
-        b_j = band + v_z a_j
+        |p_xy - x_xy| < s_j   and   |p_z - (z + climb)| < b_j   and   |p_z - (z + climb)| < |p_z - z|,
+        s_j = safety + v_h a_j,   b_j = band + v_z a_j
 
     Parameters
     ----------
@@ -257,13 +268,13 @@ def vertical_move_meets_peer(x_m: float, y_m: float, altitude_m: float, climb_m:
         As in :func:`peer_avoidance_action`, m.
     ages_s : dict of int -> float, optional
         How old each peer's shared position is, s (missing: 0).
-    v_z_m_s : float
-        The peers' vertical speed, m/s.
+    v_z_m_s, v_h_m_s : float
+        The peers' vertical and horizontal speeds, m/s.
     """
     if climb_m == 0.0:
         return False
     end = altitude_m + climb_m
     ages = ages_s or {}
-    return any(math.hypot(px - x_m, py - y_m) < safety_m
+    return any(math.hypot(px - x_m, py - y_m) < safety_m + v_h_m_s * ages.get(pid, 0.0)
                and abs(pz - end) < min(band_m + v_z_m_s * ages.get(pid, 0.0), abs(pz - altitude_m))
                for pid, (px, py, pz) in peers_m.items())

@@ -36,3 +36,14 @@ def test_a_parting_onto_a_third_peer_holds(map_one: KnownMap) -> None:
     assert hold.action is Action.HOVER and "peer uav 2" in hold.reason
     alone = {2: peers[2], 0: _peer(0, 3.0, 2.1, 1.3, 9.0)}  # uav0 far away horizontally
     assert _reflex(map_one, 1).from_peers(here, alone, 0.1, 10.0).action is Action.GO_DOWN
+
+
+def test_a_stale_shared_position_counts_as_nearer(map_one: KnownMap) -> None:
+    """A peer 1.4 m away by a message a second old may have flown 0.8 m towards the UAV since: they part. Just sent,
+    the same position is outside the 1 m zone; a lost peer's position is where it stays, and is not grown."""
+    here = Pose(0.0, 2.0, 1.5, 0.0)
+    stale = _peer(2, 1.4, 2.0, 1.5, 9.0)
+    assert _reflex(map_one, 1).from_peers(here, {2: stale}, 0.1, 10.0).action is Action.GO_DOWN
+    assert _reflex(map_one, 1).from_peers(here, {2: _peer(2, 1.4, 2.0, 1.5, 10.0)}, 0.1, 10.0) is None
+    lost = PeerInfo(2, ("127.0.0.1", 1), 0.0, 9.0, False, 1, stale.latest, False)
+    assert _reflex(map_one, 1).from_peers(here, {2: lost}, 0.1, 10.0) is None
