@@ -376,6 +376,22 @@ class CameraRenderer:
         return project_points(tag_corners_world(target, margin_cells), np.asarray(pos_enu_m, float), r_wc,
                               self.intrinsics)
 
+    def shows_tag(
+        self, pos_enu_m: np.ndarray | tuple[float, float, float], roll_rad: float, pitch_rad: float,
+        yaw_enu_rad: float,
+    ) -> bool:
+        """False only when no target's tag changes a pixel of the frame :meth:`render` draws from this pose.
+
+        The test is the one the drawing itself makes (:meth:`_tag_roi`): a tag is composited into the bounding
+        box of its projected corners, white margin included, grown by one pixel; when that box is empty for every
+        target the frame is the floor, walls and boxes alone, with no part of any tag in it. A tag hidden under
+        a box still counts as shown (conservative). The camera's position and attitude are the true ones, as for
+        :meth:`render`.
+        """
+        c = np.asarray(pos_enu_m, dtype=float).reshape(3)
+        r_wc = camera_rotation(roll_rad, pitch_rad, yaw_enu_rad)
+        return any(self._tag_roi(target, c, r_wc) is not None for target in self._targets)
+
     def tag_in_view(
         self, target: Target, pos_enu_m: np.ndarray | tuple[float, float, float], roll_rad: float,
         pitch_rad: float, yaw_enu_rad: float, border_px: float = 2.0,
@@ -424,17 +440,26 @@ class CameraRenderer:
         return cv2.warpPerspective(self._levels[level], h_fi @ a, (w, h), flags=cv2.INTER_LINEAR,
                                    borderMode=cv2.BORDER_CONSTANT, borderValue=60)
 
-    def _draw_tag(self, img: np.ndarray, target: Target, h_fi: np.ndarray, c: np.ndarray, r_wc: np.ndarray) -> None:
+    def _tag_roi(self, target: Target, c: np.ndarray, r_wc: np.ndarray) -> tuple[int, int, int, int] | None:
+        """The image rectangle ``(x0, y0, x1, y1)`` (end exclusive) :meth:`_draw_tag` composites a target's tag
+        into: the bounding box of its projected corners (with the white margin) grown by a pixel, clipped to the
+        image; None when it draws nothing (a corner behind the near plane, or the box wholly beyond the image)."""
         w, h = self.camera.width_px, self.camera.height_px
-        outer = tag_corners_world(target, TAG_MARGIN_CELLS)
-        uv, depth = project_points(outer, c, r_wc, self.intrinsics)
+        uv, depth = project_points(tag_corners_world(target, TAG_MARGIN_CELLS), c, r_wc, self.intrinsics)
         if np.any(depth < NEAR_M):
-            return
+            return None
         x0, y0 = np.floor(uv.min(axis=0)).astype(int) - 1
         x1, y1 = np.ceil(uv.max(axis=0)).astype(int) + 2
         x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
         if x1 <= x0 or y1 <= y0:
+            return None
+        return int(x0), int(y0), int(x1), int(y1)
+
+    def _draw_tag(self, img: np.ndarray, target: Target, h_fi: np.ndarray, c: np.ndarray, r_wc: np.ndarray) -> None:
+        roi = self._tag_roi(target, c, r_wc)
+        if roi is None:
             return
+        x0, y0, x1, y1 = roi
         tex = _tag_texture(target.tag_id)
         n = tex.shape[0]
         side_m = target.tag_size_m * (8 + 2 * TAG_MARGIN_CELLS) / 8.0
@@ -453,8 +478,8 @@ class CameraRenderer:
         lo = cv2.resize(hi, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA).astype(np.uint16)
         alpha = cv2.resize(alpha_hi, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA).astype(np.uint16)
         # hi was 0 outside the tag, so lo is already premultiplied by alpha: out = lo + (1 - a) roi
-        roi = img[y0:y1, x0:x1].astype(np.uint16)
-        img[y0:y1, x0:x1] = np.clip(lo + (roi * (255 - alpha) + 127) // 255, 0, 255).astype(np.uint8)
+        under = img[y0:y1, x0:x1].astype(np.uint16)
+        img[y0:y1, x0:x1] = np.clip(lo + (under * (255 - alpha) + 127) // 255, 0, 255).astype(np.uint8)
 
     def _draw_solids(self, img: np.ndarray, c: np.ndarray, r_wc: np.ndarray) -> None:
         w, h = self.camera.width_px, self.camera.height_px

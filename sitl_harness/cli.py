@@ -73,7 +73,7 @@ def _harness_config(args: argparse.Namespace) -> HarnessConfig:
         join_timeout_s=args.join_timeout_s, camera_base_port=args.camera_base_port, camera_hz=args.camera_hz,
         camera=CameraModel(width_px=args.camera_width_px, height_px=args.camera_height_px,
                            hfov_deg=args.camera_hfov_deg),
-        target=args.target, sim=sim, net=net, relay_base_port=args.relay_base_port,
+        camera_frames=args.camera_frames, target=args.target, sim=sim, net=net, relay_base_port=args.relay_base_port,
         mesh_base_port=args.mesh_base_port,
     )
 
@@ -264,6 +264,9 @@ def _world_options(s: argparse.ArgumentParser, clock: str, ports: int | None = N
     s.add_argument("--camera-width-px", type=_IMAGE_PX, default=640)
     s.add_argument("--camera-height-px", type=_IMAGE_PX, default=480)
     s.add_argument("--camera-hfov-deg", type=real(gt=1.0, lt=179.0), default=70.0)
+    s.add_argument("--camera-frames", choices=("tags", "full"), default="tags",
+                   help="tags: a frame no tag can show in is sent uniform grey, not rendered (the same detections, "
+                        "grey thumbnails); full: render every frame")
     s.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="PX4 parameter override, e.g. COM_OF_LOSS_T=0.5 (repeatable)")
     add_net_arguments(s, free_ports=ports is not None)

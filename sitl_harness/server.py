@@ -39,12 +39,16 @@ from sitl_harness.netspec import NetworkSpec, scenario_network
 from sitl_harness.sim import SimConfig, Simulation
 from sitl_harness.truthlog import TruthLog
 
-__all__ = ["Harness", "HarnessConfig", "HarnessObserver"]
+__all__ = ["CAMERA_FRAMES", "TAGLESS_GREY", "Harness", "HarnessConfig", "HarnessObserver"]
 
 _IMMEDIATE = {"HEARTBEAT", "PING"}
 #: Lockstep: a companion whose heartbeats (MAVSDK sends them at 1 Hz of wall time) stopped this long ago has ended;
 #: it is dropped from the lockstep at once rather than after step_timeout_s. Wall seconds.
 COMPANION_LOST_S = 3.0
+#: :attr:`HarnessConfig.camera_frames`' choices.
+CAMERA_FRAMES = ("tags", "full")
+#: The grey level of a frame in which no tag can show, with ``camera_frames = 'tags'`` (the floor's mean shade).
+TAGLESS_GREY = 128
 
 
 @dataclass(frozen=True)
@@ -77,6 +81,12 @@ class HarnessConfig:
     camera_hz : float
         Camera frame rate, Hz of simulated time; frames are rendered only while a client is connected.
     camera : CameraModel
+    camera_frames : str
+        'tags' (the default): a frame in which no tag of the mission can show (:meth:`CameraRenderer.shows_tag`,
+        from the true pose) is sent as a uniform grey frame (:data:`TAGLESS_GREY`) instead of being rendered; every
+        other frame is rendered in full. 'full': every frame is rendered. The companion's detections are the same
+        either way (a rendered frame without a tag holds no tag to detect), only what a tag-free frame looks like
+        differs (the flight log's camera thumbnails).
     target : str or None
         The one scenario target whose AprilTag lies on the floor this mission (e.g. 'P1'); None lays them all.
     sim : SimConfig
@@ -103,6 +113,7 @@ class HarnessConfig:
     camera_base_port: int = 5600
     camera_hz: float = 10.0
     camera: CameraModel = field(default_factory=CameraModel)
+    camera_frames: str = "tags"
     target: str | None = None
     sim: SimConfig = field(default_factory=SimConfig)
     net: NetworkSpec | None = None
@@ -114,6 +125,8 @@ class HarnessConfig:
             raise ValueError(f"clock must be 'realtime' or 'lockstep', not {self.clock!r}")
         if self.n_uavs < 1:
             raise ValueError(f"n_uavs must be >= 1, not {self.n_uavs}")
+        if self.camera_frames not in CAMERA_FRAMES:
+            raise ValueError(f"camera_frames must be one of {CAMERA_FRAMES}, not {self.camera_frames!r}")
 
 
 class HarnessObserver(Protocol):
@@ -196,6 +209,7 @@ class Harness:
                 self.close()
                 raise
             self._renderers = [None] * config.n_uavs
+        self._tagless_frame = np.full((config.camera.height_px, config.camera.width_px), TAGLESS_GREY, np.uint8)
         self._camera_every = max(1, round(1.0 / (config.camera_hz * self.sim.dt_s)))
         self._last_frame_tick = [-self._camera_every] * config.n_uavs
         self._queues: list[deque[mav.MAVLink_message]] = [deque() for _ in self.sim.vehicles]
@@ -338,7 +352,8 @@ class Harness:
         Realtime: every 1 / camera_hz. Lockstep: at the end of each committed step (at most camera_hz), before
         the step's ACK, so the companion always gets the frame of the instant it resumes at and none is
         dropped for a busy client. The frame's noise is seeded by its tick, so frames do not depend on when
-        a client connected.
+        a client connected, nor on which frames before were rendered. With ``camera_frames = 'tags'`` a frame no
+        tag can show in is the uniform :data:`TAGLESS_GREY` frame, not rendered (see :class:`HarnessConfig`).
         """
         sim, cam = self.sim, self.cameras[uav]
         if not cam.has_clients:
@@ -355,7 +370,10 @@ class Harness:
         v = sim.vehicles[uav]
         pos, yaw = sim.truth_enu(uav)
         roll, pitch, _ = v.state.euler_rad
-        frame = renderer.render(pos, roll, pitch, yaw, frame_index=sim.ticks)
+        if self.config.camera_frames == "full" or renderer.shows_tag(pos, roll, pitch, yaw):
+            frame = renderer.render(pos, roll, pitch, yaw, frame_index=sim.ticks)
+        else:
+            frame = self._tagless_frame
         cam.publish(sim.t_s, sim.ticks, frame)
         self._last_frame_tick[uav] = sim.ticks
 

@@ -10,7 +10,7 @@ import pytest
 
 from companion.vision import TagDetector, camera_rotation, project_points
 from companion.world import KnownMap, Scenario, Target
-from sitl_harness.camera import TAG_MARGIN_CELLS, CameraModel, CameraRenderer
+from sitl_harness.camera import TAG_MARGIN_CELLS, CameraModel, CameraRenderer, random_pose_seeing
 
 
 def test_shape_dtype_and_determinism(tall_one: Scenario, tall_map: KnownMap) -> None:
@@ -113,3 +113,28 @@ def test_wall_side_hides_the_floor_behind(clean_renderer: CameraRenderer, tall_o
     assert np.all(depth > 0) and np.all((uv >= 0).all(axis=1) & (uv[:, 0] < 640) & (uv[:, 1] < 480))
     vals = img[np.rint(uv[:, 1]).astype(int), np.rint(uv[:, 0]).astype(int)]
     assert len(set(vals.tolist())) == 1  # one flat wall face, not the textured floor
+
+
+def test_shows_tag_is_false_only_for_frames_without_any_tag_pixel(tall_one: Scenario, tall_map: KnownMap) -> None:
+    """Where ``shows_tag`` is False the frame is pixel for pixel the one drawn with no target at all (what the
+    harness's ``camera_frames = 'tags'`` relies on), and it is True wherever the tag can be detected."""
+    r = CameraRenderer(tall_one, tall_map, seed=3)
+    bare = CameraRenderer(dataclasses.replace(tall_one, targets={}), tall_map, seed=3)
+    detector = TagDetector([t.tag_id for t in tall_one.targets.values()])
+    tag = tall_one.targets["P1"]
+    rng = np.random.default_rng(11)
+    shown = hidden = 0
+    for i in range(120):
+        c = (tag.x_m + rng.uniform(-3.0, 3.0), tag.y_m + rng.uniform(-3.0, 3.0), rng.uniform(0.5, 3.5))
+        roll, pitch, yaw = rng.uniform(-0.25, 0.25), rng.uniform(-0.25, 0.25), rng.uniform(-math.pi, math.pi)
+        frame = r.render(c, roll, pitch, yaw, frame_index=i)
+        if r.shows_tag(c, roll, pitch, yaw):
+            shown += 1
+            continue
+        hidden += 1
+        assert np.array_equal(frame, bare.render(c, roll, pitch, yaw, frame_index=i))
+        assert detector.detect(frame) == []
+    for _ in range(20):  # every pose that sees the whole tag shows it
+        pose = random_pose_seeing(r, tag, rng.uniform(1.0, 3.0), rng)
+        assert r.shows_tag(pose.position_m, pose.roll_rad, pose.pitch_rad, pose.yaw_rad)
+    assert shown > 10 and hidden > 10
