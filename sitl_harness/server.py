@@ -276,9 +276,13 @@ class Harness:
     def run(self, until_sim_s: float = math.inf, until_wall_s: float = math.inf) -> None:
         """Run until :meth:`stop`, or until simulated / wall time reaches a bound.
 
-        The map's kernels are built (or loaded from numba's cache) first, before simulated time can advance.
+        The map's kernels are built (or loaded from numba's cache) first, and the cameras' renderers, before
+        simulated time can advance: built in the loop at the first frame, they would stall it for seconds, long
+        enough on a loaded machine for the companions' heartbeats to look stopped (:data:`COMPANION_LOST_S`).
         """
         self.sim.known_map.warm_up()
+        for uav in range(len(self._renderers)):
+            self._renderer(uav)
         with CompileWatch(self._on_compile):
             self._run(until_sim_s, until_wall_s)
 
@@ -358,15 +362,7 @@ class Harness:
         sim, cam = self.sim, self.cameras[uav]
         if not cam.has_clients:
             return
-        renderer = self._renderers[uav]
-        if renderer is None:
-            scenario = self.scenario
-            if self.config.target is not None:
-                scenario = dataclasses.replace(scenario, targets={self.config.target:
-                                                                  scenario.targets[self.config.target]})
-            renderer = CameraRenderer(scenario, sim.known_map, self.config.camera, seed=self.config.seed,
-                                      noise_seed=self.config.seed * 1000 + uav)
-            self._renderers[uav] = renderer
+        renderer = self._renderer(uav)
         v = sim.vehicles[uav]
         pos, yaw = sim.truth_enu(uav)
         roll, pitch, _ = v.state.euler_rad
@@ -376,6 +372,19 @@ class Harness:
             frame = self._tagless_frame
         cam.publish(sim.t_s, sim.ticks, frame)
         self._last_frame_tick[uav] = sim.ticks
+
+    def _renderer(self, uav: int) -> CameraRenderer:
+        """UAV ``uav``'s camera renderer, built on first use (its floor texture, shared by the team, takes seconds)."""
+        renderer = self._renderers[uav]
+        if renderer is None:
+            scenario = self.scenario
+            if self.config.target is not None:
+                scenario = dataclasses.replace(scenario, targets={self.config.target:
+                                                                  scenario.targets[self.config.target]})
+            renderer = CameraRenderer(scenario, self.sim.known_map, self.config.camera, seed=self.config.seed,
+                                      noise_seed=self.config.seed * 1000 + uav)
+            self._renderers[uav] = renderer
+        return renderer
 
     def _complete_steps(self) -> None:
         assert self.lockstep is not None
