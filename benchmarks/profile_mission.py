@@ -12,7 +12,10 @@ them with ``python -m pstats`` or snakeviz). Printed per process: its profiled t
 the others (``select`` / ``epoll`` / ``poll``: in lockstep the harness and the companions hand the step to each
 other, so the wall time is the sum of their work per step, not the largest), and its most expensive functions
 (own time). cProfile roughly doubles the cost of pure-Python code, so the wall time printed is not the mission's;
-the shares are what to act on (issue 13, item 2).
+the shares are what to act on (issue 13, item 2). ``--cpu`` times with each process's CPU clock instead of the
+wall clock: waiting then costs nothing, nor does being preempted by the other processes on a loaded machine (a
+woken receiver often preempts the sender inside its ``sendto``), so the figures are each function's CPU time,
+its threads' included.
 """
 
 from __future__ import annotations
@@ -28,10 +31,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 _SITECUSTOMIZE = '''
-import atexit, cProfile, os, sys
+import atexit, cProfile, os, sys, time
 _out = os.environ.get("UAV_PROFILE_DIR")
 if _out:
-    _profile = cProfile.Profile()
+    _profile = cProfile.Profile(time.process_time) if os.environ.get("UAV_PROFILE_CPU") else cProfile.Profile()
     _profile.enable()
 
     def _dump():
@@ -77,6 +80,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=5001)
     ap.add_argument("--t-max-s", type=float, default=120.0)
     ap.add_argument("--top", type=int, default=12, help="functions shown per process")
+    ap.add_argument("--cpu", action="store_true", help="time with the process's CPU clock, not the wall clock")
     ap.add_argument("--out", default=None, help="folder of the run and its profiles (default: a temporary one)")
     ap.add_argument("mission_args", nargs="*", help="-- then further `sitl-harness run` options")
     args = ap.parse_args(argv)
@@ -85,7 +89,7 @@ def main(argv: list[str] | None = None) -> None:
     for d in (site, profiles):
         d.mkdir(parents=True, exist_ok=True)
     (site / "sitecustomize.py").write_text(_SITECUSTOMIZE)
-    env = {**os.environ, "UAV_PROFILE_DIR": str(profiles),
+    env = {**os.environ, "UAV_PROFILE_DIR": str(profiles), **({"UAV_PROFILE_CPU": "1"} if args.cpu else {}),
            "PYTHONPATH": os.pathsep.join(p for p in (str(site), os.environ.get("PYTHONPATH", "")) if p)}
     cmd = [sys.executable, "-m", "sitl_harness.cli", "run", "--scenario", args.scenario, "--uavs", str(args.uavs),
            "--target", args.target, "--seed", str(args.seed), "--t-max-s", str(args.t_max_s), "--out", str(out / "run"),
