@@ -120,7 +120,7 @@ class LevelClearance:
         eps = 1e-9
         lo = np.floor(u - h + eps).astype(np.int64)  # voxel of the square's low corner
         hi = np.maximum(lo, np.ceil(u + h - eps).astype(np.int64) - 1)  # the high corner's, its edge excluded
-        ks = np.array([self.layer(z) for z in p[:, 2]])
+        ks = np.floor((p[:, 2] - self.map.origin_m[2]) / v).astype(np.int64)  # :meth:`layer` of each, at once
         out = np.full(p.shape[0], np.inf)
         nx, ny = self.map.shape[:2]
         span = int((hi - lo).max()) + 1 if p.shape[0] else 0
