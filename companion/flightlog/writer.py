@@ -130,6 +130,11 @@ def quaternion(yaw_rad: float, pitch_rad: float = 0.0, roll_rad: float = 0.0) ->
 
 def _jsonable(v: Any) -> Any:
     """Convert numpy values, dataclasses, tuples and paths to JSON values (non-finite floats -> None)."""
+    t = type(v)
+    if t is float:  # the common leaves first, by exact type (the abstract Mapping test below is slow)
+        return v if math.isfinite(v) else None
+    if v is None or t is int or t is str or t is bool:
+        return v
     if isinstance(v, Mapping):
         return {str(k): _jsonable(x) for k, x in v.items()}
     if dataclasses.is_dataclass(v) and not isinstance(v, type):
