@@ -76,6 +76,8 @@ BAD_INPUTS = [
      "sitl-harness serve: error: argument --speed: 'nan': must be a finite number"),
     ("serve camera-hz 0", (*SERVE, "--camera-hz", "0"),
      "sitl-harness serve: error: argument --camera-hz: '0': must be > 0"),
+    ("serve camera-frames some", (*SERVE, "--camera-frames", "some"),
+     "sitl-harness serve: error: argument --camera-frames: invalid choice: 'some' (choose from 'tags', 'full')"),
     ("serve ranger-max-m -1", (*SERVE, "--ranger-max-m", "-1"),
      "sitl-harness serve: error: argument --ranger-max-m: '-1': must be > 0"),
     ("serve duration-s -1", (*SERVE, "--duration-s", "-1"),
