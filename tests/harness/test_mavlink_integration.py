@@ -216,14 +216,15 @@ def test_more_uavs_than_starts_are_laid_out_along_the_start_line(tmp_path: Path)
     assert min(math.dist(a, b) for i, a in enumerate(starts) for b in starts[i + 1:]) >= 0.99
 
 
-def test_downward_camera_streams_frames_on_simulated_time(tmp_path: Path) -> None:
+def _three_frames(tmp_path: Path, *args: str) -> list:
+    """UAV 1's first three camera frames from a `serve` with ``args``."""
     from companion.vision.camera import SimCameraSource
     from companion.vision.geometry import CameraIntrinsics
     from tests.conftest import free_tcp_base
 
     port = free_tcp_base(2)
     intr = CameraIntrinsics.from_hfov(640, 480, 70.0)
-    with harness_process(tmp_path, uavs=2, camera_base_port=port) as hp:
+    with harness_process(tmp_path, *args, uavs=2, camera_base_port=port) as hp:
         assert any(f"tcp://127.0.0.1:{port + 1}" in line for line in hp.banner)
         with SimCameraSource("127.0.0.1", port + 1, intr) as cam:
             frames = []
@@ -236,8 +237,22 @@ def test_downward_camera_streams_frames_on_simulated_time(tmp_path: Path) -> Non
     assert len(frames) == 3
     assert all(f.image.shape == (480, 640) and f.image.dtype.name == "uint8" for f in frames)
     assert frames[0].t_s < frames[1].t_s < frames[2].t_s
+    return frames
+
+
+def test_downward_camera_streams_frames_on_simulated_time(tmp_path: Path) -> None:
+    frames = _three_frames(tmp_path, "--camera-frames", "full")
     assert frames[0].image.mean() > 30  # the lit floor 10 cm below the camera, not a black frame
     assert (frames[0].image != frames[1].image).any()  # sensor noise differs frame to frame
+
+
+def test_a_frame_no_tag_can_show_in_is_uniform_grey_by_default(tmp_path: Path) -> None:
+    """UAV 1 stands on the floor far from every tag: with ``--camera-frames tags`` (the default) its frames are sent
+    without being rendered."""
+    from sitl_harness.server import TAGLESS_GREY
+
+    frames = _three_frames(tmp_path)
+    assert all((f.image == TAGLESS_GREY).all() for f in frames)
 
 
 def test_a_companion_that_ended_before_it_was_heard_is_dropped_at_once() -> None:
