@@ -85,8 +85,9 @@ class HarnessConfig:
         'tags' (the default): a frame in which no tag of the mission can show (:meth:`CameraRenderer.shows_tag`,
         from the true pose) is sent as a uniform grey frame (:data:`TAGLESS_GREY`) instead of being rendered; every
         other frame is rendered in full. 'full': every frame is rendered. The companion's detections are the same
-        either way (a rendered frame without a tag holds no tag to detect), only what a tag-free frame looks like
-        differs (the flight log's camera thumbnails).
+        either way unless its detector would have seen a tag in a rendered frame with none in it (it has not in the
+        10,000 tag-free frames of ``benchmarks/bench_vision.py``); what differs is what a tag-free frame looks like
+        (the flight log's camera thumbnails) and its cost (no rendering; detecting a uniform frame costs a quarter).
     target : str or None
         The one scenario target whose AprilTag lies on the floor this mission (e.g. 'P1'); None lays them all.
     sim : SimConfig
