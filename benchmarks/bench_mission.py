@@ -13,7 +13,9 @@ every companion (the children's resource usage once the run has ended), which ot
 much less than the wall time. ``--baseline DIR`` flies the same mission on another checkout of the project (e.g.
 one at the commit before a speed-up, with this interpreter: its dependencies must match) right after, prints
 both and checks that the two summaries are the same apart from wall time, paths and memory (the lockstep's
-promise: a seed gives the same mission). Without it, the figure the issue was filed with is printed as such.
+promise: a seed gives the same mission), with the values of the fields that differ. Without it, the figure the
+issue was filed with is printed as such. ``--out DIR`` keeps both missions' folders (``DIR/this``,
+``DIR/baseline``: their summaries and logs).
 """
 
 from __future__ import annotations
@@ -74,11 +76,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--reward", default="B")
     ap.add_argument("--t-max-s", type=float, default=600.0)
     ap.add_argument("--baseline", type=Path, default=None, help="another checkout to fly the same mission on")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="keep the missions' folders here (this/, baseline/: summary.json and the logs, to see how two "
+                         "summaries differ); default a temporary folder")
     args = ap.parse_args(argv)
     print(f"bench_mission: {args.scenario} {args.target}, {args.uavs} UAVs, {args.strategy}, reward {args.reward}, "
           f"seed {args.seed}, t_max {args.t_max_s:g} s, lockstep; load average {os.getloadavg()[0]:.1f} "
           f"on {os.cpu_count()} cores (other load inflates the wall time, much less the CPU time)")
-    with tempfile.TemporaryDirectory(prefix="bench_mission-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="bench_mission-") as scratch:
+        tmp = args.out or Path(scratch)
         # untimed: a 1 s mission per checkout, so that neither timed one compiles (numba's cache is per checkout)
         for code in (ROOT, args.baseline) if args.baseline is not None else (ROOT,):
             fly(code.resolve(), args, Path(tmp) / f"prime-{len(code.parts)}-{code.name}", t_max_s=1.0)
@@ -97,9 +103,11 @@ def main(argv: list[str] | None = None) -> None:
         b = {k: v for k, v in b_summary.items() if k not in VOLATILE}
         a["config"] = {k: v for k, v in a["config"].items() if k != "scenario"}
         b["config"] = {k: v for k, v in b["config"].items() if k != "scenario"}
-        same = a == b
-        print("summaries: identical apart from " + ", ".join(VOLATILE) if same else
-              "summaries DIFFER: " + ", ".join(k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)))
+        differ = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+        print("summaries DIFFER: " + ", ".join(differ) if differ else
+              "summaries: identical apart from " + ", ".join(VOLATILE))
+        for k in differ:
+            print(f"  {k}: this {str(a.get(k))[:300]}\n  {' ' * len(k)}  baseline {str(b.get(k))[:300]}")
 
 
 if __name__ == "__main__":
