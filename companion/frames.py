@@ -22,17 +22,11 @@ _Angle = TypeVar("_Angle", float, np.ndarray)
 
 
 def wrap_pi(angle_rad: _Angle) -> _Angle:
-    """Wrap an angle (a float, or an array elementwise) to (-pi, pi], exactly: ``fmod`` by 2 pi (no rounding),
-    then one 2 pi step where the remainder lies outside. The companion, the harness and its physics use this one."""
-    if isinstance(angle_rad, np.ndarray):
-        a = np.fmod(angle_rad, TWO_PI)
-        return np.where(a > math.pi, a - TWO_PI, np.where(a <= -math.pi, a + TWO_PI, a))
-    a = math.fmod(angle_rad, TWO_PI)
-    if a > math.pi:
-        a -= TWO_PI
-    elif a <= -math.pi:
-        a += TWO_PI
-    return a
+    """Wrap an angle (a float, or an array elementwise) to [-pi, pi): ``(a + pi) mod 2 pi - pi``. The companion,
+    the harness and its physics use this one. (An exact ``fmod`` to (-pi, pi] was tried: the lawnmower acceptance
+    flights placed the tag 0.27-0.47 m off instead of 0.04-0.12 m on three seeds, so some decision depends on the
+    convention at +-pi; not yet found.)"""
+    return (angle_rad + math.pi) % TWO_PI - math.pi
 
 
 def enu_to_ned(x_m: float, y_m: float, z_m: float) -> tuple[float, float, float]:

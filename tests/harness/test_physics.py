@@ -224,5 +224,5 @@ def test_euler_quaternion_round_trip() -> None:
         assert math.fsum(c * c for c in q) == pytest.approx(1.0)
         r = quat_to_euler(*q)
         assert r == pytest.approx((roll, pitch, yaw), abs=1e-12)
-    assert wrap_pi(-math.pi) == math.pi
-    assert wrap_pi(3 * math.pi) == pytest.approx(math.pi)
+    assert wrap_pi(math.pi) == -math.pi
+    assert wrap_pi(3 * math.pi) == pytest.approx(-math.pi)
