@@ -28,12 +28,15 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from companion.frames import wrap_pi
 
 if TYPE_CHECKING:
     from companion.config import CompanionConfig
 
-__all__ = ["AVOIDANCE_ACTIONS", "SEARCH_ACTIONS", "Action", "ActionSpeeds", "Pose", "action_reference", "apply_action"]
+__all__ = ["AVOIDANCE_ACTIONS", "SEARCH_ACTIONS", "Action", "ActionSpeeds", "Pose", "action_reference", "apply_action",
+           "braked_end_m"]
 
 
 class Action(Enum):
@@ -177,3 +180,16 @@ def action_reference(start: Pose, target: Pose, velocity_m_s: tuple[float, float
     z = start.z_m + dz * frac
     vz = dz / t_f_s if moving and abs(dz) > 0.01 else 0.0
     return Pose(x, y, z, target.yaw_rad), (vx, vy, vz)
+
+
+def braked_end_m(start: Pose, target: Pose, t_f_s: float, brake_m_s2: float) -> np.ndarray | None:
+    """Where a move from ``start`` to ``target`` over ``t_f_s`` ends once the reference has braked from its speed
+    ``u = |d| / t_f`` at ``brake_m_s2`` (a): the straight path on by ``u^2 / (2 a)``, world point, shape (3,), m.
+    None when the move does not move (under 1 micrometre)."""
+    a = np.array([start.x_m, start.y_m, start.z_m])
+    d = np.array([target.x_m, target.y_m, target.z_m]) - a
+    length_m = float(np.linalg.norm(d))
+    if length_m < 1e-6:
+        return None
+    u = length_m / t_f_s
+    return a + d * (1.0 + u * u / (2.0 * brake_m_s2) / length_m)

@@ -23,7 +23,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from companion.actions import Action, ActionSpeeds, Pose, apply_action
+from companion.actions import Action, ActionSpeeds, Pose, apply_action, braked_end_m
 from companion.config import CompanionConfig
 from companion.mesh_link import PeerInfo
 from companion.planner.avoidance import (
@@ -136,14 +136,10 @@ class Reflex:
     def _move_clear(self, pose: Pose, action: Action, sigma_max_m: float) -> bool:
         """Whether ``action``'s straight path from ``pose``, and on by its braking distance ``v^2 / (2 a)``, keeps
         ``min(PEER_MOVE_RADIUS_M + 2 sigma_max, PEER_MOVE_MAX_M)`` from the map."""
-        target = apply_action(pose, action, self._speeds)
-        d = np.array([target.x_m - pose.x_m, target.y_m - pose.y_m, target.z_m - pose.z_m])
-        length_m = float(np.linalg.norm(d))
-        if length_m < 1e-6:
+        end = braked_end_m(pose, apply_action(pose, action, self._speeds), self._speeds.t_f_s, self._mission.brake_m_s2)
+        if end is None:
             return True
-        speed = length_m / self._speeds.t_f_s
         a = np.array([pose.x_m, pose.y_m, pose.z_m])
-        end = a + d * (1.0 + speed * speed / (2.0 * self._mission.brake_m_s2) / length_m)
         return self._clearance.segment_free(a, end, min(PEER_MOVE_RADIUS_M + 2.0 * sigma_max_m, PEER_MOVE_MAX_M))
 
 

@@ -34,7 +34,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, Pose, apply_action
+from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, Pose, apply_action, braked_end_m
 from companion.planner.abt import ABTSolver
 from companion.planner.abt import core as abt_core
 from companion.strategy import STRATEGIES, Strategy
@@ -155,13 +155,8 @@ class AbtPolicy:
         for i, action in enumerate(SEARCH_ACTIONS):
             if action is not Action.FORWARD:
                 continue
-            t = apply_action(pose, action, self.speeds)
-            d = np.array([t.x_m, t.y_m, t.z_m]) - a
-            length_m = float(np.linalg.norm(d[:2]))
-            if length_m > 1e-6:
-                u = length_m / self.speeds.t_f_s
-                d *= 1.0 + u * u / (2.0 * self.brake_m_s2) / length_m
-            out[i] = clearance.segment_min(a, a + d) < limit
+            end = braked_end_m(pose, apply_action(pose, action, self.speeds), self.speeds.t_f_s, self.brake_m_s2)
+            out[i] = clearance.segment_min(a, a if end is None else end) < limit
         return out
 
     # ---- Policy protocol ---------------------------------------------------------------------------
