@@ -67,7 +67,7 @@ from companion.reflex import Avoidance, Reflex, push_m_s
 from companion.sensing import Lookout, Telemetry
 from companion.service import ServiceNotifier
 from companion.sharing import Observation, Sharing
-from companion.tracking import PlanTracker, shifted, world_to_odom
+from companion.tracking import PlanTracker, shifted
 from companion.vision import CameraIntrinsics
 from companion.world import KnownMap, StartPose
 
@@ -306,8 +306,9 @@ class Mission:
         feed-forward (:func:`companion.actions.action_reference`) through the limiter. The
         estimate does not enter: a relocalisation changes the next decision, not this one. The reflex is
         checked on every ranger set: a ranger reflex pre-empts the action (and a peer's avoidance, whose
-        move may head for a wall), a peer's avoidance pre-empts only the policy; the pre-empting action
-        starts its own reference.
+        move may head for a wall), a peer's avoidance pre-empts only the policy, and a ranger reflex calling
+        for another avoidance pre-empts a ranger reflex (its move heads for something else: seen, a go-right
+        flown for its whole second into a wall); the pre-empting action starts its own reference.
         """
         m = self.cfg.mission
         start, velocity = self._plan_start(from_odometry=reflex is not None)
@@ -326,13 +327,12 @@ class Mission:
             start, target = (shifted(p, moved) for p in (start, target))
             if each_step is not None and each_step():
                 return True
-            if reflex is None or reflex.from_peer:
-                new = self._reflex(with_peers=reflex is None)
-                if new is not None:
-                    reflex, k0 = new, k + 1
-                    start, velocity = self._plan_start(from_odometry=True)
-                    target = self._target(start, new.action, "reflex", new.reason)
-                    push = push_m_s(start, target, reflex)
+            new = self._reflex(with_peers=reflex is None)
+            if new is not None and not (reflex is not None and not reflex.from_peer and new.action is reflex.action):
+                reflex, k0 = new, k + 1
+                start, velocity = self._plan_start(from_odometry=True)
+                target = self._target(start, new.action, "reflex", new.reason)
+                push = push_m_s(start, target, reflex)
         return False
 
     def _reflex(self, with_peers: bool = True) -> Avoidance | None:
@@ -379,7 +379,8 @@ class Mission:
                 goal, next_plan_s = None, self.t_s
                 continue
             if at is not None and self.t_s >= next_plan_s - 1e-9:
-                goal, next_plan_s = world_to_odom(at, self.pose(), self.telemetry.odom_pose()), self.t_s + m.t_f_s
+                goal = self.tracker.to_odom(at, self.pose(), self.telemetry.odom_pose())
+                next_plan_s = self.t_s + m.t_f_s
             elif goal is None:
                 here = self._plan_start()[0]
                 goal = here if altitude_m is None else Pose(here.x_m, here.y_m, altitude_m, here.yaw_rad)

@@ -78,19 +78,26 @@ class Reflex:
         self._clearance = clearance
 
     def from_rangers(self, telemetry: Telemetry, commanded_xy_m_s: tuple[float, float]) -> Avoidance | None:
-        """The avoidance the latest ranger set calls for, the commanded reference's velocity ``commanded_xy_m_s``
-        (odometry frame) counted as closing speed."""
+        """The avoidance the latest ranger set calls for (:func:`~companion.planner.avoidance.avoidance_action`).
+
+        Each beam's closing speed is at least the known motion's along it: the commanded reference's velocity
+        ``commanded_xy_m_s`` and the autopilot's odometry velocity (both odometry frame). The second is what the
+        airframe really does, within the odometry's drift rate: it keeps moving after its reference has stopped
+        (seen: 1.0 m/s towards a wall, 0.3 s after a reference that had braked at 0.8 m/s, while a beam sweeping
+        onto the wall closed too fast for a range rate).
+        """
         m, t = self._mission, telemetry
         ranges = t.ranges.copy()
         if not ranges[DOWN] < t.odom_alt_m() - FLOOR_TOLERANCE_M:
             ranges[DOWN] = np.nan  # the floor itself (take-off, landing): only something standing on it fires
-        closing = np.maximum(t.closing.speeds_m_s, _commanded_closing_m_s(commanded_xy_m_s, t.odom_pose().yaw_rad))
-        action = avoidance_action(ranges, m.d_c_m, closing, m.reflex_latency_s, m.brake_m_s2)
+        yaw = t.odom_pose().yaw_rad
+        motion = np.maximum(_along_beams_m_s(commanded_xy_m_s, yaw), _along_beams_m_s(t.odom_velocity_m_s()[:2], yaw))
+        action = avoidance_action(ranges, m.d_c_m, t.closing.speeds_m_s, m.reflex_latency_s, m.brake_m_s2, motion)
         if action is None:
             return None
-        beam = [a for a, _ in AVOIDANCE_ACTIONS].index(action)
-        return Avoidance(Action(action.lower()), f"ranges {np.round(t.ranges, 2).tolist()}", False,
-                         float(t.closing.speeds_m_s[beam]))
+        names = [a for a, _ in AVOIDANCE_ACTIONS]
+        closing = float(t.closing.speeds_m_s[names.index(action)]) if action in names else 0.0
+        return Avoidance(Action(action.lower()), f"ranges {np.round(t.ranges, 2).tolist()}", False, closing)
 
     def from_peers(self, pose: Pose, peer_table: dict[int, PeerInfo], sigma_max_m: float,
                    now_s: float | None = None) -> Avoidance | None:
@@ -159,8 +166,8 @@ def _ages(peer_table: dict[int, PeerInfo], now_s: float | None) -> dict[int, flo
             for pid, p in peer_table.items() if p.latest is not None and p.live}
 
 
-def _commanded_closing_m_s(velocity_xy_m_s: tuple[float, float], yaw_rad: float) -> np.ndarray:
-    """The commanded reference's speed towards each ranger's beam (forward, back, left, right; up and down 0),
+def _along_beams_m_s(velocity_xy_m_s: tuple[float, float], yaw_rad: float) -> np.ndarray:
+    """A horizontal velocity's speed towards each ranger's beam (forward, back, left, right; up and down 0),
     shape (6,), m/s, from the odometry frame's velocity and heading (the body axes do not drift)."""
     vx, vy = velocity_xy_m_s
     f = math.cos(yaw_rad) * vx + math.sin(yaw_rad) * vy

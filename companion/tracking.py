@@ -93,6 +93,13 @@ class PlanTracker:
         self.limiter.reset(odo, odo_velocity_m_s[:2])
         return odo, odo_velocity_m_s
 
+    def to_odom(self, point: Pose, est: Pose, odo: Pose) -> Pose:
+        """A world point in the odometry frame (:func:`world_to_odom`) for a move to it, which already counts
+        every correction of the estimate so far: those still queued are dropped, or they would be flown twice
+        (seen: a landing approach carried 0.45 m of queued correction past its spot and into a wall)."""
+        self._pending_m = (0.0, 0.0)
+        return world_to_odom(point, est, odo)
+
     def setpoint(self, ref: Pose, velocity_m_s: tuple[float, float, float] | None, dt_s: float) -> NedSetpoint:
         """An odometry-frame reference (and feed-forward) through the limiter, as local NED."""
         out = self.limiter.limit(ref, velocity_m_s, dt_s)

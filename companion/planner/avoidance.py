@@ -23,12 +23,14 @@ stops in the zone or in the wall: without it the reflex fired 0.29 m from a part
 0.1 s later. t_l (``mission.reflex_latency_s``, 0.3 s) covers the step, the setpoint and the attitude's reversal:
 measured on the simulated quadrotor closing at 0.8 m/s, the reading at 0.58 m was followed by 0.46 m of travel
 (t_l = 0.31 s at a = 1.5 m/s^2); with 0.15 s the UAV met the wall, with 0.3 s it stopped 0.30 m from it (tests:
-the estimate-jump flights of tests/companion/test_mission_integration.py). v_i is also at least the commanded
-reference's speed along the beam (the mission passes the larger), which a range rate misses when it takes a fast
-approach for a beam's jump. v_i is the range rate of the last
-few readings (:class:`ClosingSpeeds`), not the autopilot's velocity: GPS-denied, that velocity carries the
-odometry's drift rate, and the UAV that touched the partition crept at 0.46 m/s while its autopilot
-reported 0.03 m/s towards it (holding its drifting position is exactly what made it creep).
+the estimate-jump flights of tests/companion/test_mission_integration.py). v_i is the range rate of the last few
+readings (:class:`ClosingSpeeds`), and at least the known motion's speed along the beam: the commanded reference's
+and the autopilot's odometry velocity's (:meth:`companion.reflex.Reflex.from_rangers`), which a range rate misses
+when it takes a fast approach for a beam's jump, or a turn's sweep for no approach. Neither velocity replaces the
+range rate: GPS-denied, the odometry carries its drift rate, and the UAV that touched the partition crept at
+0.46 m/s while its autopilot reported 0.03 m/s towards it (holding its drifting position is exactly what made it
+creep). Two neighbouring beams that both see a wall place it at its own distance, not at the beams' oblique
+ranges (:func:`avoidance_action`).
 
 Peers (mesh): two live UAVs whose shared positions are within ``safety_m`` horizontally and ``band_m`` in
 altitude part vertically, the higher id up and the lower down (:func:`peer_avoidance_action`); a lost peer is
@@ -55,6 +57,8 @@ AVOIDANCE_ACTIONS: tuple[tuple[str, int], ...] = (
     ("Go-down", 2),  # up ranger
     ("Go-up", 2),  # down ranger
 )
+#: The neighbouring horizontal beams (90 deg apart) whose two readings place an oblique wall.
+_NEIGHBOUR_BEAMS: tuple[tuple[int, int], ...] = ((0, 2), (0, 3), (1, 2), (1, 3))
 
 #: Faster range changes are not motion but a beam meeting another surface (an edge, a max-range reading ending) or
 #: sweeping along an oblique wall in a turn (2 m/s there fired false reflexes; two peers part vertically instead).
@@ -123,8 +127,25 @@ class ClosingSpeeds:
 
 def avoidance_action(ranges_m: np.ndarray, d_c_m: np.ndarray | tuple[float, float, float],
                      closing_m_s: np.ndarray | None = None, latency_s: float = 0.0,
-                     brake_m_s2: float = math.inf) -> str | None:
-    """The avoidance action the rangers call for, or None when every ranger is outside its safety zone.
+                     brake_m_s2: float = math.inf, motion_m_s: np.ndarray | None = None) -> str | None:
+    r"""The avoidance action the rangers call for, or None when every ranger is outside its safety zone.
+
+    Each ranger i fires when its range at standstill ``r_stop,i`` (module docstring) is inside d_c of its axis.
+    Two neighbouring horizontal beams (forward or back with left or right, 90 deg apart) that both see a wall see
+    it obliquely: the wall's line through the two hit points lies at
+
+    .. math::  d_{ij} = r_i r_j / \sqrt{r_i^2 + r_j^2}
+
+    from the centre, less than either range (0.71 r at 45 deg: the UAV met a wall 0.15 m away while both beams
+    read 0.22 m, and a single beam's d_c of 0.3 m was 0.21 m from the wall). ``d_ij`` stands for the pair, at the
+    closing speed along the wall's normal ``n = d_ij (1 / r_i, 1 / r_j)`` (beam axes): the larger of each beam's
+    closing speed times its ``d_ij / r``, and the known motion's ``d_ij (u_i / r_i + u_j / r_j)``. Where the two
+    beams see two walls (a corner), ``d_ij`` is less than the distance to either: the pair fires a little early.
+    A pair's avoidance is the one of its nearer beam.
+
+    The avoidance move goes towards the opposite beam; when that beam reads less than the one that fires (the
+    move would head for the nearer obstacle: seen, a turn's sweep on the left beam sent a UAV right, into a wall
+    0.84 m away), the action is 'Hover': stop where the UAV is.
 
     Parameters
     ----------
@@ -138,27 +159,39 @@ def avoidance_action(ranges_m: np.ndarray, d_c_m: np.ndarray | tuple[float, floa
         Time from the reading until the autopilot brakes, s.
     brake_m_s2 : float
         Braking deceleration, m/s^2 (inf: stops at once).
+    motion_m_s : array_like, shape (6,), optional
+        The known motion's speed along each beam (the commanded reference's, the autopilot's odometry's; >= 0),
+        m/s; each beam's closing speed is at least this. None: none known.
 
     Returns
     -------
     str or None
-        One of 'Backward', 'Forward', 'Go-right', 'Go-left', 'Go-down', 'Go-up'; the ranger with the
-        smallest r_i / d_c of its axis wins.
+        One of 'Backward', 'Forward', 'Go-right', 'Go-left', 'Go-down', 'Go-up', 'Hover'; the ranger (or
+        pair) with the smallest r_stop / d_c of its axis wins.
     """
     r = np.asarray(ranges_m, dtype=float).reshape(6)
     d = np.asarray(d_c_m, dtype=float).reshape(3)
-    if closing_m_s is not None:
-        v = np.maximum(np.asarray(closing_m_s, dtype=float).reshape(6), 0.0)
-        r = r - v * latency_s - v * v / (2.0 * brake_m_s2)  # r_stop = r - v t_l - v^2 / (2 a)
+    u = np.zeros(6) if motion_m_s is None else np.maximum(np.asarray(motion_m_s, dtype=float).reshape(6), 0.0)
+    v = u if closing_m_s is None else np.maximum(np.asarray(closing_m_s, dtype=float).reshape(6), u)
+    candidates = [(i, float(r[i]), float(v[i]), float(d[axis])) for i, (_, axis) in enumerate(AVOIDANCE_ACTIONS)]
+    for i, j in _NEIGHBOUR_BEAMS:
+        if math.isfinite(r[i]) and math.isfinite(r[j]) and r[i] > 0.0 and r[j] > 0.0:
+            d_ij = float(r[i] * r[j] / math.hypot(r[i], r[j]))
+            v_ij = max(v[i] * d_ij / r[i], v[j] * d_ij / r[j], d_ij * (u[i] / r[i] + u[j] / r[j]))
+            candidates.append((i if r[i] <= r[j] else j, d_ij, float(v_ij), float(min(d[0], d[1]))))
     best, best_ratio = None, 1.0
-    for i, (action, axis) in enumerate(AVOIDANCE_ACTIONS):
-        ri, di = float(r[i]), float(d[axis])
-        if not (math.isfinite(ri) and di > 0.0):
+    for beam, dist_m, speed, zone_m in candidates:
+        stop_m = dist_m - speed * latency_s - speed * speed / (2.0 * brake_m_s2)  # r_stop = r - v t_l - v^2/(2a)
+        if not (math.isfinite(stop_m) and zone_m > 0.0):
             continue
-        ratio = ri / di
-        if ratio < best_ratio:
-            best, best_ratio = action, ratio
-    return best
+        if stop_m / zone_m < best_ratio:
+            best, best_ratio = beam, stop_m / zone_m
+    if best is None:
+        return None
+    opposite = best ^ 1  # forward/back, left/right, up/down
+    if math.isfinite(r[opposite]) and r[opposite] < r[best]:
+        return "Hover"
+    return AVOIDANCE_ACTIONS[best][0]
 
 
 def peer_avoidance_action(x_m: float, y_m: float, altitude_m: float, yaw_rad: float,

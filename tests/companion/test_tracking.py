@@ -58,3 +58,16 @@ def test_the_drift_rate_is_turned_into_the_odometry_frame() -> None:
     for _ in range(2):
         t.follow(Pose(0.0, 0.0, 1.5, 0.0), Pose(0.0, 0.0, 1.5, math.pi / 2), True, 1.0, DT_S, (0.2, 0.0))
     assert t.shift_m == pytest.approx((0.0, 0.2 * DT_S), abs=1e-12)
+
+
+def test_a_move_to_a_world_point_flies_no_correction_twice() -> None:
+    """A 0.25 m correction is queued (flown at v_x dt a step); the move to a world point, mapped through the
+    corrected estimate, already counts it: once mapped, nothing more of it is flown."""
+    t = _tracker()
+    _step(t, 0.0, 0.1)
+    _step(t, 0.25, 0.1)
+    assert t.shift_m[0] == pytest.approx(-0.08)  # v_x dt of the 0.25 m; 0.17 m still queued
+    goal = t.to_odom(Pose(1.0, 0.0, 1.5, 0.0), Pose(0.25, 0.0, 1.5, 0.0), Pose(0.0, 0.0, 1.5, 0.0))
+    assert (goal.x_m, goal.y_m) == pytest.approx((0.75, 0.0))
+    _step(t, 0.25, 0.1)
+    assert t.shift_m == (0.0, 0.0)

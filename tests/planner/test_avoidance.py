@@ -113,3 +113,35 @@ def test_a_stale_peer_altitude_counts_as_it_may_have_moved_since() -> None:
                                         v_z_m_s=0.5)
     assert vertical_move_meets_peer(0.0, 0.0, 1.0, 0.5, above, safety_m=1.0, band_m=0.5, ages_s={1: 1.0},
                                     v_z_m_s=0.5)
+
+
+def test_an_oblique_wall_fires_on_its_distance_not_on_the_beams_ranges() -> None:
+    """A wall at 45 deg across the forward and right beams, 0.28 m away: each beam reads 0.40 m, outside d_c,
+    the wall's distance 0.40 / sqrt(2) is inside."""
+    r = np.array([0.40, 4.0, 4.0, 0.40, 1.0, 1.5])
+    assert avoidance_action(r, D_C) == "Backward"
+    r[3] = 4.0  # the right beam sees nothing: a wall ahead, 0.40 m away
+    assert avoidance_action(r, D_C) is None
+    # a wall 0.5 m away at 45 deg (beams 0.71 m), closed on at 0.6 m/s along its normal (0.85 m/s on each beam)
+    r = np.array([0.71, 4.0, 0.71, 4.0, 1.0, 1.5])
+    closing = np.array([0.85, 0.0, 0.85, 0.0, 0.0, 0.0])
+    assert avoidance_action(r, D_C, closing, latency_s=0.3, brake_m_s2=1.5) == "Backward"
+    assert avoidance_action(r, D_C, closing / 2, latency_s=0.3, brake_m_s2=1.5) is None
+
+
+def test_the_known_motion_counts_as_closing_speed() -> None:
+    """A beam that swept onto a wall has no range rate yet; the autopilot's 1 m/s towards it does count."""
+    r = np.array([0.8, 4.0, 4.0, 4.0, 1.0, 1.5])
+    assert avoidance_action(r, D_C, np.zeros(6), 0.3, 1.5) is None
+    motion = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert avoidance_action(r, D_C, np.zeros(6), 0.3, 1.5, motion) == "Backward"
+
+
+def test_an_avoidance_never_heads_for_a_nearer_obstacle() -> None:
+    """The left beam closes fast (a turn's sweep) at 1.0 m; going right would head for the wall 0.8 m away on
+    the right: the UAV stops instead."""
+    r = np.array([4.0, 4.0, 1.0, 0.8, 1.0, 1.5])
+    closing = np.array([0.0, 0.0, 1.4, 0.0, 0.0, 0.0])
+    assert avoidance_action(r, D_C, closing, 0.3, 1.5) == "Hover"
+    r[3] = 1.2
+    assert avoidance_action(r, D_C, closing, 0.3, 1.5) == "Go-right"
