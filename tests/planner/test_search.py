@@ -398,3 +398,14 @@ def test_params_of_the_default_config_are_the_params_defaults(tmp_path: Path) ->
 def test_params_refuse_divided_without_a_zone() -> None:
     with pytest.raises(ValueError, match="zone_m"):
         SearchParams(strategy="divided")
+
+
+def test_a_climb_into_a_lintel_is_illegal_under_an_uncertain_estimate(world) -> None:
+    """In the west door of the north-east room (x = 1, y 6.9..8.1, lintel at 2.1 m) at 1.8 m: Go-up (to 2.3 m
+    and its braking) enters the lintel's layer, Go-down does not; each altitude's own clearance decides."""
+    pol = _policy(world, seed=3)
+    in_door = Pose(1.0, 7.5, 1.8, 0.0)
+    unsafe = pol.uncertain_moves(in_door, 0.05)
+    assert unsafe[SEARCH_ACTIONS.index(Action.GO_UP)]
+    assert not unsafe[SEARCH_ACTIONS.index(Action.GO_DOWN)]
+    assert not pol.uncertain_moves(Pose(1.0, 7.5, 1.2, 0.0), 0.05)[SEARCH_ACTIONS.index(Action.GO_UP)]

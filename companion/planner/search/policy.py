@@ -54,6 +54,12 @@ TIMED_CAPACITY_NODES = 1 << 18
 #: A move is illegal at the root when, this many of the estimate's standard deviations off, its path would come
 #: within the safety distance of the map (:meth:`AbtPolicy.uncertain_moves`).
 POSE_SIGMAS = 2.0
+#: The search actions :meth:`AbtPolicy.uncertain_moves` checks: those that move the UAV.
+_MOVES = (Action.FORWARD, Action.GO_UP, Action.GO_DOWN)
+#: The horizontal disc a climb or a descent checks (:meth:`AbtPolicy._disc_meets_new_layer`): rings at these
+#: fractions of its radius, this many points on each (0.2 m apart on a 1 m ring).
+_DISC_RINGS = (0.25, 0.5, 0.75, 1.0)
+_DISC_POINTS = 32
 
 
 class AbtPolicy:
@@ -123,22 +129,27 @@ class AbtPolicy:
         self._sync_model()
 
     def uncertain_moves(self, pose: Pose, pose_sigma_m: float) -> np.ndarray:
-        r"""The search actions whose straight path, under the estimate's uncertainty, comes too close to the map.
+        r"""The search actions whose path, under the estimate's uncertainty, comes too close to the map.
 
         The model's states carry the pose on a lattice with a fixed manoeuvre noise; the real estimate may be far
-        less certain (after open space, before the rangers fix it). Forward, the one search action that moves
-        the UAV horizontally, from the estimate ``p_0`` along its nominal path ``p(s)`` (sampled every half voxel)
-        and on by the braking distance ``u^2 / (2 a)`` at its speed ``u`` (the reference brakes from ``u`` when the
-        next action stops the UAV: 0.21 m past the model's end at the paper's 0.8 m/s; seen: a UAV that braked into
-        a door's jamb) is unsafe when::
+        less certain (after open space, before the rangers fix it). Forward, from the estimate ``p_0`` along its
+        nominal path ``p(s)`` (sampled every half voxel) and on by the braking distance ``u^2 / (2 a)`` at its
+        speed ``u`` (the reference brakes from ``u`` when the next action stops the UAV: 0.21 m past the model's end
+        at the paper's 0.8 m/s; seen: a UAV that braked into a door's jamb) is unsafe when::
 
             min_s c(p(s)) < min(d_c + k sigma, c(p_0)) - v / 2,      k = POSE_SIGMAS
 
         with ``c`` the map's clearance (capped), ``sigma`` = ``pose_sigma_m`` and ``v`` the voxel: a UAV ``k`` sigma
         off its estimate would meet the reflex's zone on the way. The ``c(p_0)`` term lets a UAV that is already
         that close move along or away from the map (only getting closer is refused); turns and Hover are always
-        legal, so the UAV can look around until the rangers fix its pose. Go-up and Go-down are left to the model:
-        the altitude is exact (the down laser), and their horizontal uncertainty is the hover's.
+        legal, so the UAV can look around until the rangers fix its pose.
+
+        Go-up and Go-down (with their braking) are unsafe when, at an altitude on the way, the horizontal disc of
+        radius ``min(d_c + k sigma, c_cap)`` around the estimate meets the map where it does not at the current
+        altitude (:meth:`_disc_meets_new_layer`): the altitude is exact (the down laser), but a descent beside a low
+        wall or a climb beside a lintel brings the uncertain horizontal position into that wall's layer (seen: a
+        UAV 0.35 m off its estimate drifted over the 2.5 m office wall at 2.6 m and met its top when the policy
+        descended 0.4 m from it).
 
         Returns
         -------
@@ -151,13 +162,33 @@ class AbtPolicy:
         v = clearance.voxel_m
         a = np.array([pose.x_m, pose.y_m, pose.z_m])
         c0 = float(clearance.at(a[None, :])[0])
-        limit = min(self.safety_m + POSE_SIGMAS * pose_sigma_m, clearance.cap_m, c0) - v / 2.0
+        reach_m = min(self.safety_m + POSE_SIGMAS * pose_sigma_m, clearance.cap_m)
         for i, action in enumerate(SEARCH_ACTIONS):
-            if action is not Action.FORWARD:
+            if action not in _MOVES:
                 continue
             end = braked_end_m(pose, apply_action(pose, action, self.speeds), self.speeds.t_f_s, self.brake_m_s2)
-            out[i] = clearance.segment_min(a, a if end is None else end) < limit
+            if end is None:
+                continue
+            if action is Action.FORWARD:
+                out[i] = clearance.segment_min(a, end) < min(reach_m, c0) - v / 2.0
+            else:
+                out[i] = self._disc_meets_new_layer(a, float(end[2]), reach_m)
         return out
+
+    def _disc_meets_new_layer(self, p_m: np.ndarray, z_end_m: float, radius_m: float) -> bool:
+        """Whether the horizontal disc of ``radius_m`` around ``p_m`` (shape (3,)) meets the map at some altitude
+        between ``p_m``'s and ``z_end_m`` (every voxel) at a point it does not meet at ``p_m``'s altitude: the disc
+        sampled on rings of :data:`_DISC_RINGS` fractions of the radius, :data:`_DISC_POINTS` points each."""
+        known_map = self.model.known_map
+        v = known_map.voxel_m
+        rings = np.asarray(_DISC_RINGS) * radius_m
+        a = np.linspace(0.0, 2.0 * np.pi, _DISC_POINTS, endpoint=False)
+        xy = np.concatenate([np.stack([p_m[0] + r * np.cos(a), p_m[1] + r * np.sin(a)], axis=1) for r in rings])
+        steps = max(1, int(np.ceil(abs(z_end_m - p_m[2]) / v)))
+        z = np.linspace(p_m[2], z_end_m, steps + 1)  # (L,), z[0] the current altitude
+        pts = np.concatenate([np.column_stack([xy, np.full(len(xy), zk)]) for zk in z])
+        occ = known_map.is_occupied(pts).reshape(len(z), len(xy))
+        return bool((occ[1:] & ~occ[0]).any())
 
     # ---- Policy protocol ---------------------------------------------------------------------------
     @property
