@@ -216,6 +216,9 @@ class AutopilotConfig:
                                            gt=0.0, le=10.0)
     setpoint_stream_lead_s: float = _opt(1.0, "stream setpoints this long before starting offboard (PX4 rule), s",
                                          ge=0.5, le=10.0)
+    position_gain_1_s: float = _opt(0.95, "the autopilot's horizontal position gain (PX4 MPC_XY_P): it commands the "
+                                    "reference's velocity plus this times the reference's lead over the odometry, "
+                                    "which the reflex counts as closing speed, 1/s", ge=0.0, le=10.0)
 
 
 @dataclass(frozen=True)

@@ -338,7 +338,9 @@ class Mission:
     def _reflex(self, with_peers: bool = True) -> Avoidance | None:
         """The avoidance the reflex (:mod:`companion.reflex`) calls for, from the raw rangers first, then
         (``with_peers``) the peers' shared positions."""
-        hit = self.reflex.from_rangers(self.telemetry, self.tracker.limiter.velocity_m_s)
+        gain = self.cfg.autopilot.position_gain_1_s
+        commanded = self.tracker.commanded_velocity_m_s(self.telemetry.odom_pose(), gain)
+        hit = self.reflex.from_rangers(self.telemetry, commanded)
         mesh = self.sharing.mesh
         if hit is not None or mesh is None or not with_peers:
             return hit

@@ -93,6 +93,15 @@ class PlanTracker:
         self.limiter.reset(odo, odo_velocity_m_s[:2])
         return odo, odo_velocity_m_s
 
+    def commanded_velocity_m_s(self, odo: Pose, position_gain_1_s: float) -> tuple[float, float]:
+        """The horizontal velocity the autopilot commands now (odometry frame, m/s): the last reference's rate plus
+        the gain times its lead over the odometry pose ``odo``, ``v_cmd = u + K_p (r - p_o)``. A reference up to
+        :data:`PLAN_TRACK_M` ahead of a lagging UAV made it fly 1.2 m/s on a 0.8 m/s reference, towards a corner."""
+        (ux, uy), ref = self.limiter.velocity_m_s, self.limiter.last
+        if ref is None:
+            return ux, uy
+        return ux + position_gain_1_s * (ref.x_m - odo.x_m), uy + position_gain_1_s * (ref.y_m - odo.y_m)
+
     def to_odom(self, point: Pose, est: Pose, odo: Pose) -> Pose:
         """A world point in the odometry frame (:func:`world_to_odom`) for a move to it, which already counts
         every correction of the estimate so far: those still queued are dropped, or they would be flown twice

@@ -71,3 +71,11 @@ def test_a_move_to_a_world_point_flies_no_correction_twice() -> None:
     assert (goal.x_m, goal.y_m) == pytest.approx((0.75, 0.0))
     _step(t, 0.25, 0.1)
     assert t.shift_m == (0.0, 0.0)
+
+
+def test_the_commanded_velocity_counts_the_references_lead() -> None:
+    """A reference 0.3 m ahead of the UAV, moving at 0.8 m/s: the autopilot commands 0.8 + 0.95 * 0.3 m/s."""
+    t = _tracker()
+    t.limiter.reset(Pose(0.08, 0.0, 1.5, 0.0), (0.8, 0.0))
+    vx, vy = t.commanded_velocity_m_s(Pose(-0.22, 0.0, 1.5, 0.0), 0.95)
+    assert vx == pytest.approx(0.8 + 0.95 * 0.3) and vy == pytest.approx(0.0)
