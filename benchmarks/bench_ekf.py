@@ -90,7 +90,8 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.localisation import EkfConfig, RangerEkf, wrap_pi
+from companion.frames import wrap_pi
+from companion.localisation import EkfConfig, RangerEkf
 from companion.localisation.mcl import MclConfig, ParticleLocaliser
 from companion.planner.avoidance import avoidance_action
 from companion.planner.lawnmower import _dedupe, _Grid, _runs, lawnmower_path

@@ -7,7 +7,6 @@ directions, world beams) is :mod:`~companion.localisation.rangers`. How it works
 docs/LOCALISATION.md.
 """
 
-from companion.frames import wrap_pi
 from companion.localisation.ekf import EkfConfig, RangerEkf
 from companion.localisation.rangers import (
     HORIZONTAL_RANGERS,
@@ -37,5 +36,4 @@ __all__ = [
     "RelocaliserConfig",
     "beam_dirs_enu",
     "ranger_index",
-    "wrap_pi",
 ]

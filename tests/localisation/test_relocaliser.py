@@ -8,7 +8,8 @@ from dataclasses import fields
 
 import numpy as np
 
-from companion.localisation import EkfConfig, RelocaliserConfig, wrap_pi
+from companion.frames import wrap_pi
+from companion.localisation import EkfConfig, RelocaliserConfig
 from companion.localisation.relocaliser import FLAT_KEYS
 from companion.world import KnownMap
 from tests.localisation.conftest import MAX_R, hover, make_ekf
