@@ -35,7 +35,8 @@ from companion.planner.avoidance import (
 from companion.sensing import DOWN, FLOOR_TOLERANCE_M, Telemetry
 from companion.world import LevelClearance
 
-__all__ = ["PEER_AGE_MAX_S", "PEER_MOVE_MAX_M", "PEER_MOVE_RADIUS_M", "PUSH_MAX_M_S", "Avoidance", "Reflex", "push_m_s"]
+__all__ = ["PEER_AGE_MAX_S", "PEER_MOVE_MAX_M", "PEER_MOVE_RADIUS_M", "PEER_SIGMAS", "PEER_SIGMA_GROWTH_MAX_M",
+           "PUSH_MAX_M_S", "Avoidance", "Reflex", "push_m_s"]
 #: A peer's avoidance move is flown only when its straight path, with the braking after it, keeps this clearance
 #: from the map plus twice the estimate's largest position sigma (at most PEER_MOVE_MAX_M); otherwise the UAV
 #: hovers and leaves the way out to the peer, which avoids it too (seen: two Forward away from a peer under a door's
@@ -45,6 +46,10 @@ PEER_MOVE_MAX_M = 0.6
 #: A ranger reflex backs off faster by at most this (the paper's v_y): a false closing speed must not become a dash,
 #: m/s.
 PUSH_MAX_M_S = 0.4
+#: A peer's zone grows by this many of the UAV's own estimate's largest position sigma, by at most
+#: PEER_SIGMA_GROWTH_MAX_M (m): two UAVs whose estimates are uncertain part vertically before their estimates meet.
+PEER_SIGMAS = 2.0
+PEER_SIGMA_GROWTH_MAX_M = 1.5
 #: A peer's shared position counts as at most this old when its zone and band grow by how far it may have flown since
 #: (a lost peer's failsafe holds, then lands it), s.
 PEER_AGE_MAX_S = 2.0
@@ -103,12 +108,16 @@ class Reflex:
                    now_s: float | None = None) -> Avoidance | None:
         """The avoidance the peers' shared positions call for, from the estimate ``pose`` (its largest position
         sigma ``sigma_max_m``) at mission time ``now_s`` (each peer's zone grown by how far it may have flown since
-        its shared position, :func:`_ages`). A vertical parting that would meet another peer's
-        altitude (:meth:`vertical_onto_peer`) is held as a hover (seen: two UAVs parting downwards from a third met
-        each other)."""
+        its shared position, :func:`_ages`, and by :data:`PEER_SIGMAS` times ``sigma_max_m``, at most
+        :data:`PEER_SIGMA_GROWTH_MAX_M`: the UAV's own position is that uncertain, and a peer's estimate, converging
+        alike after take-off, often more; seen: two UAVs 13 s into the search, their estimates 0.6 and 2.3 m off,
+        met at the same altitude, 2.1 m apart by their shared positions). A vertical parting that would meet another
+        peer's altitude (:meth:`vertical_onto_peer`) is held as a hover (seen: two UAVs parting downwards from a
+        third met each other)."""
         m = self._mission
         peers = _shared_positions(peer_table)
-        hit = peer_avoidance_action(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, peers, self._mesh.peer_safety_m,
+        safety_m = self._mesh.peer_safety_m + min(PEER_SIGMAS * sigma_max_m, PEER_SIGMA_GROWTH_MAX_M)
+        hit = peer_avoidance_action(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, peers, safety_m,
                                     self._mesh.peer_altitude_band_m, own_id=self._own_id,
                                     live_ids={pid for pid, p in peer_table.items() if p.live},
                                     altitude_band_m=(m.min_altitude_m, m.max_altitude_m),

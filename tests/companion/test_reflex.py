@@ -47,3 +47,12 @@ def test_a_stale_shared_position_counts_as_nearer(map_one: KnownMap) -> None:
     assert _reflex(map_one, 1).from_peers(here, {2: _peer(2, 1.4, 2.0, 1.5, 10.0)}, 0.1, 10.0) is None
     lost = PeerInfo(2, ("127.0.0.1", 1), 0.0, 9.0, False, 1, stale.latest, False)
     assert _reflex(map_one, 1).from_peers(here, {2: lost}, 0.1, 10.0) is None
+
+
+def test_an_uncertain_estimate_parts_from_a_peer_farther_away(map_one: KnownMap) -> None:
+    """A peer 2.0 m away by its fresh shared position: outside the 1 m zone of a converged estimate (sigma 0.1 m),
+    inside that of one 0.6 m uncertain (1 + 2 x 0.6 m), as right after take-off: they part before they meet."""
+    here = Pose(0.0, 2.0, 1.5, 0.0)
+    peer = {2: _peer(2, 2.0, 2.0, 1.5, 10.0)}
+    assert _reflex(map_one, 1).from_peers(here, peer, 0.1, 10.0) is None
+    assert _reflex(map_one, 1).from_peers(here, peer, 0.6, 10.0).action is Action.GO_DOWN
