@@ -327,6 +327,8 @@ class Mission:
             start, target = (shifted(p, moved) for p in (start, target))
             if each_step is not None and each_step():
                 return True
+            if each_step is None:
+                self._drain_camera()
             new = self._reflex(with_peers=reflex is None)
             if new is not None and not (reflex is not None and not reflex.from_peer and new.action is reflex.action):
                 reflex, k0 = new, k + 1
@@ -334,6 +336,14 @@ class Mission:
                 target = self._target(start, new.action, "reflex", new.reason)
                 push = push_m_s(start, target, reflex)
         return False
+
+    def _drain_camera(self) -> None:
+        """Take the newest camera frame and drop it, between looks: the harness skips the frames a client whose
+        buffer is full cannot take, and a look that then misses its step's frame stalls the lockstep (seen: a reflex
+        flown through the initialisation hover left the stream unread for a second; the search's first look waited
+        5 s and the mission was invalid)."""
+        if self.camera is not None:
+            self.camera.read(timeout_s=0.0)
 
     def _reflex(self, with_peers: bool = True) -> Avoidance | None:
         """The avoidance the reflex (:mod:`companion.reflex`) calls for, from the raw rangers first, then
@@ -389,8 +399,7 @@ class Mission:
             await self.offboard.send(goal, self.tracker.with_shift_rate((0.0, 0.0, 0.0), dt), dt)
             await self._step(dt)
             goal = shifted(goal, self.tracker.shift_m)
-            if self.camera is not None:  # keep the stream flowing (see _wait_state)
-                self.camera.read(timeout_s=0.0)
+            self._drain_camera()
 
     def _target(self, pose: Pose, action: Action, source: str, reason: str = "") -> Pose:
         """Log the action and return its world target (altitude kept inside the configured band)."""
@@ -439,8 +448,7 @@ class Mission:
                     raise MissionAbort(Outcome.FAILED, self.fault(what, f"not done within {limit_s:g} s"))
                 return False
             await self._step(min(0.1, self.cfg.mission.t_f_s))
-            if self.camera is not None:  # keep the stream flowing: the harness skips frames a full client cannot take
-                self.camera.read(timeout_s=0.0)
+            self._drain_camera()
             if guarded and self.link.armed and self.telemetry.odom_alt_m() > REFLEX_MIN_ALTITUDE_M and not done():
                 reflex = self._reflex()
                 if reflex is not None:
