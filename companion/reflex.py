@@ -3,16 +3,20 @@
 It never reads the estimate for the rangers, and the mission checks it at ``setpoint_hz`` in every phase from
 take-off to touchdown; an avoidance takes priority over the planner (docs/DESIGN.md, Actions).
 
-Rangers: the closing speed along each beam is the larger of the range rate and the commanded reference's speed
-towards it (the companion knows what it commands; a range rate misses a fast approach it takes for a beam's
-jump). The down ranger fires only on something above the floor (:data:`~companion.sensing.FLOOR_TOLERANCE_M`):
+Rangers: the closing speed along each beam is the larger of the range rate and the known motion's speed towards it:
+the velocity the autopilot commands (the reference's rate plus its position gain times the reference's lead) and
+the autopilot's odometry velocity (a range rate misses a fast approach it takes for a beam's jump, or a turn's sweep
+for no approach); :func:`~companion.planner.avoidance.avoidance_action` says which avoidance that calls for. The
+down ranger fires only on something above the floor (:data:`~companion.sensing.FLOOR_TOLERANCE_M`):
 the floor is meant to be near at take-off and landing, furniture under a descent is not.
 
 Peers: two UAVs closer than ``mesh.peer_safety_m`` resolve it by one rule both apply
 (:func:`~companion.planner.avoidance.peer_avoidance_action`): they part vertically, the higher index up and the
-lower down (a move that would meet the map, or a third peer's altitude, becomes a hover). A shared position is up to
+lower down; a parting held by the band's edge or a third peer's altitude becomes a move apart on the body axis
+away from the peer, and a move that would meet the map a hover. A shared position is up to
 a t_f old: each live peer's zone and altitude band grow by how far it may have flown since (its age times v_x and
-v_z), for the parting and for the policy's climbs and descents. A lost peer is avoided at its last position (its
+v_z), for the parting and for the policy's climbs and descents; the zone also grows with the UAV's own estimate's
+uncertainty (twice its sigma). A lost peer is avoided at its last position (its
 autopilot's failsafe holds it there, then lands), horizontally.
 """
 
@@ -130,11 +134,25 @@ class Reflex:
         action = Action(hit[0].lower())
         others = {pid: p for pid, p in peer_table.items() if pid != hit[1]}
         meets = self.vertical_onto_peer(pose, action, others, now_s)
-        if meets is not None:
-            return Avoidance(Action.HOVER, f"{why}; {meets}", True)
-        if action is Action.HOVER or self._move_clear(pose, action, sigma_max_m):
+        if meets is not None or action is Action.HOVER:
+            why = f"{why}; {meets or 'no room to part vertically'}"
+            return self._apart(pose, (px, py), sigma_max_m, why)
+        if self._move_clear(pose, action, sigma_max_m):
             return Avoidance(action, why, True)
         return Avoidance(Action.HOVER, f"{why}; its avoidance move would meet the map", True)
+
+    def _apart(self, pose: Pose, peer_xy_m: tuple[float, float], sigma_max_m: float, why: str) -> Avoidance:
+        """When the vertical parting is held (the band's edge, a third peer's altitude) and the peer is inside the
+        mesh's safety zone itself: the move along the body axis that points most nearly away from it, when its path
+        keeps clear of the map (:meth:`_move_clear`), else a hover. Both UAVs of a held parting move apart so (seen:
+        two UAVs, the higher at the band's top and the lower above a third, both hovered 0.3 m apart and met)."""
+        px, py = peer_xy_m
+        if math.hypot(px - pose.x_m, py - pose.y_m) < self._mesh.peer_safety_m:
+            away = peer_avoidance_action(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, {-1: (px, py, pose.z_m)},
+                                         self._mesh.peer_safety_m, math.inf)
+            if away is not None and self._move_clear(pose, Action(away[0].lower()), sigma_max_m):
+                return Avoidance(Action(away[0].lower()), f"{why}: moving apart", True)
+        return Avoidance(Action.HOVER, why, True)
 
     def vertical_onto_peer(self, pose: Pose, action: Action, peer_table: dict[int, PeerInfo],
                            now_s: float | None = None) -> str | None:

@@ -26,14 +26,17 @@ def test_two_peers_part_by_index(map_one: KnownMap) -> None:
     assert _reflex(map_one, 2).from_peers(here, {1: _peer(1, 0.4, 2.0, 1.5, 10.0)}, 0.1, 10.0).action is Action.GO_UP
 
 
-def test_a_parting_onto_a_third_peer_holds(map_one: KnownMap) -> None:
+def test_a_parting_onto_a_third_peer_is_held_and_the_pair_moves_apart(map_one: KnownMap) -> None:
     """uav1 parts downwards from uav2, but uav0 is 0.7 m below it (its message a second old: it may have climbed
-    0.5 m since): uav1 holds, and uav0, parting downwards from uav1 in its turn, opens the gap (seen: the two
-    lower UAVs of three met)."""
+    0.5 m since): uav1 does not descend (seen: the two lower UAVs of three met) but backs away from uav2, which is
+    0.4 m ahead of it (seen: two held partings hovered 0.3 m apart and met)."""
     here = Pose(0.0, 2.0, 2.0, 0.0)
     peers = {2: _peer(2, 0.4, 2.0, 2.0, 10.0), 0: _peer(0, 0.2, 2.1, 1.3, 9.0)}
-    hold = _reflex(map_one, 1).from_peers(here, peers, 0.1, 10.0)
-    assert hold.action is Action.HOVER and "peer uav 2" in hold.reason
+    held = _reflex(map_one, 1).from_peers(here, peers, 0.1, 10.0)
+    assert held.action is Action.BACKWARD and "peer uav 2" in held.reason and "moving apart" in held.reason
+    top = Pose(0.0, 2.0, 2.5, 0.0)  # uav2 at the band's top cannot climb: it moves apart too, forwards here
+    assert _reflex(map_one, 2).from_peers(top, {1: _peer(1, -0.4, 2.0, 2.5, 10.0)}, 0.1, 10.0).action \
+        is Action.FORWARD
     alone = {2: peers[2], 0: _peer(0, 3.0, 2.1, 1.3, 9.0)}  # uav0 far away horizontally
     assert _reflex(map_one, 1).from_peers(here, alone, 0.1, 10.0).action is Action.GO_DOWN
 
