@@ -330,7 +330,8 @@ class Mission:
             if each_step is None:
                 self._drain_camera()
             new = self._reflex(with_peers=reflex is None)
-            if new is not None and not (reflex is not None and not reflex.from_peer and new.action is reflex.action):
+            flying_it = reflex is not None and not reflex.from_peer and new is not None and new.action is reflex.action
+            if new is not None and not flying_it:  # a ranger reflex already flying this avoidance goes on
                 reflex, k0 = new, k + 1
                 start, velocity = self._plan_start(from_odometry=True)
                 target = self._target(start, new.action, "reflex", new.reason)

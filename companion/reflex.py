@@ -116,8 +116,8 @@ class Reflex:
         :data:`PEER_SIGMA_GROWTH_MAX_M`: the UAV's own position is that uncertain, and a peer's estimate, converging
         alike after take-off, often more; seen: two UAVs 13 s into the search, their estimates 0.6 and 2.3 m off,
         met at the same altitude, 2.1 m apart by their shared positions). A vertical parting that would meet another
-        peer's altitude (:meth:`vertical_onto_peer`) is held as a hover (seen: two UAVs parting downwards from a
-        third met each other)."""
+        peer's altitude (:meth:`vertical_onto_peer`; seen: two UAVs parting downwards from a third met each other),
+        or that the altitude band's edge holds, becomes :meth:`_apart`."""
         m = self._mission
         peers = _shared_positions(peer_table)
         safety_m = self._mesh.peer_safety_m + min(PEER_SIGMAS * sigma_max_m, PEER_SIGMA_GROWTH_MAX_M)
@@ -148,10 +148,12 @@ class Reflex:
         two UAVs, the higher at the band's top and the lower above a third, both hovered 0.3 m apart and met)."""
         px, py = peer_xy_m
         if math.hypot(px - pose.x_m, py - pose.y_m) < self._mesh.peer_safety_m:
+            # without own_id the rule is the body-axis one, away from the one peer given (any id, at this altitude)
             away = peer_avoidance_action(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, {-1: (px, py, pose.z_m)},
                                          self._mesh.peer_safety_m, math.inf)
-            if away is not None and self._move_clear(pose, Action(away[0].lower()), sigma_max_m):
-                return Avoidance(Action(away[0].lower()), f"{why}: moving apart", True)
+            action = None if away is None else Action(away[0].lower())
+            if action is not None and self._move_clear(pose, action, sigma_max_m):
+                return Avoidance(action, f"{why}: moving apart", True)
         return Avoidance(Action.HOVER, why, True)
 
     def vertical_onto_peer(self, pose: Pose, action: Action, peer_table: dict[int, PeerInfo],
