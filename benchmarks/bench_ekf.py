@@ -152,7 +152,7 @@ class FlightConfig:
     drift_feedforward : bool
         Add the filter's drift-rate estimate to the velocity feed-forward (see :func:`_setpoint`): the
         autopilot's velocity includes the odometry's drift rate.
-    init_sigma_m, init_yaw_sigma_deg : float
+    initial_sigma_m, initial_yaw_sigma_deg : float
         The filter's initial standard deviations; it starts at the scenario's start pose (the harness
         puts the vehicle N(0, 0.5 m) per axis off it, the yaw as named).
     localised_sigma_m : float
@@ -192,8 +192,8 @@ class FlightConfig:
     v_y_m_s: float = 0.4
     v_z_m_s: float = 0.5
     v_psi_deg_s: float = 30.0
-    init_sigma_m: float = 0.5
-    init_yaw_sigma_deg: float = 3.0
+    initial_sigma_m: float = 0.5
+    initial_yaw_sigma_deg: float = 3.0
     localised_sigma_m: float = 0.2
     ekf: EkfConfig = field(default_factory=EkfConfig)
     localiser: str = "mcl"
@@ -452,12 +452,12 @@ def fly(cfg: FlightConfig, known_map: KnownMap | None = None, scenario: Scenario
     # the companion knows only the scenario's start: the harness spawned the vehicle N(0, 0.5 m) off it
     if cfg.localiser == "mcl":
         ekf = ParticleLocaliser(known_map, (start.x_m, start.y_m), start.yaw_rad, start.z_m,
-                                MclConfig(particles=cfg.particles, initial_sigma_m=cfg.init_sigma_m,
-                                          initial_yaw_sigma_deg=cfg.init_yaw_sigma_deg, seed=cfg.seed))
+                                MclConfig(particles=cfg.particles, initial_sigma_m=cfg.initial_sigma_m,
+                                          initial_yaw_sigma_deg=cfg.initial_yaw_sigma_deg, seed=cfg.seed))
     else:
         ekf = RangerEkf(known_map, (start.x_m, start.y_m), start.yaw_rad, start.z_m,
-                        replace(cfg.ekf, initial_sigma_m=cfg.init_sigma_m,
-                                initial_yaw_sigma_deg=cfg.init_yaw_sigma_deg))
+                        replace(cfg.ekf, initial_sigma_m=cfg.initial_sigma_m,
+                                initial_yaw_sigma_deg=cfg.initial_yaw_sigma_deg))
     plan = _route(cfg, known_map, (start.x_m, start.y_m))
     carrot = _Carrot(plan)
     heading = start.yaw_rad
@@ -712,10 +712,10 @@ def _overrides(name: str, defaults: dict[str, object], items: list[str]) -> dict
     return out
 
 
-def _ekf_config(range_sigma_m: float, items: list[str]) -> EkfConfig:
-    """The filter's configuration from ``--range-sigma-m`` and the ``--ekf FIELD=VALUE`` overrides, the fields by
+def _ekf_config(ranger_sigma_m: float, items: list[str]) -> EkfConfig:
+    """The filter's configuration from ``--ranger-sigma-m`` and the ``--ekf FIELD=VALUE`` overrides, the fields by
     their flat names (the relocaliser's as ``reloc``, ``reloc_*`` and ``lockout_*``: EkfConfig.from_flat)."""
-    return EkfConfig.from_flat(**{"range_sigma_m": range_sigma_m,
+    return EkfConfig.from_flat(**{"ranger_sigma_m": ranger_sigma_m,
                                   **_overrides("EkfConfig", EkfConfig().flat(), items)})
 
 
@@ -732,8 +732,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--yaw-mode", choices=("fixed", "spin", "active"), default=FlightConfig.yaw_mode,
                     help="heading while flying: fixed, constant spin, or active (most informative for the EKF)")
     ap.add_argument("--altitude-m", type=float, default=FlightConfig.altitude_m)
-    ap.add_argument("--init-sigma-m", type=float, default=FlightConfig.init_sigma_m)
-    ap.add_argument("--range-sigma-m", type=float, default=EkfConfig.range_sigma_m)
+    ap.add_argument("--initial-sigma-m", type=float, default=FlightConfig.initial_sigma_m)
+    ap.add_argument("--ranger-sigma-m", type=float, default=EkfConfig.ranger_sigma_m)
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override any FlightConfig field (repeatable), e.g. --set reflex=False")
     ap.add_argument("--ekf", action="append", default=[], metavar="FIELD=VALUE",
@@ -742,9 +742,9 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     seeds, duration = (3, 60.0) if args.quick else (args.seeds, args.duration_s)
     names = ("one", "two") if args.scenario == "both" else (args.scenario,)
-    ekf_cfg = _ekf_config(args.range_sigma_m, args.ekf)
+    ekf_cfg = _ekf_config(args.ranger_sigma_m, args.ekf)
     base = replace(FlightConfig(duration_s=duration, heading_deg=args.heading_deg, yaw_mode=args.yaw_mode,
-                                altitude_m=args.altitude_m, init_sigma_m=args.init_sigma_m, ekf=ekf_cfg),
+                                altitude_m=args.altitude_m, initial_sigma_m=args.initial_sigma_m, ekf=ekf_cfg),
                    **_overrides("FlightConfig", {f.name: getattr(FlightConfig(), f.name) for f in fields(FlightConfig)},
                                 args.set))
     cfgs = [replace(base, scenario=n, seed=s) for n in names

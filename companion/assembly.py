@@ -164,16 +164,16 @@ def default_localiser(cfg: CompanionConfig, known_map: KnownMap, start: StartPos
         return ParticleLocaliser(known_map, (start.x_m, start.y_m), start.yaw_rad,
                                  config=MclConfig(particles=loc.particles, initial_sigma_m=loc.initial_sigma_m,
                                                   initial_yaw_sigma_deg=loc.initial_yaw_sigma_deg,
-                                                  drift_sigma_m_per_sqrt_s=loc.odom_drift_sigma_m,
-                                                  drift_yaw_sigma_deg_per_sqrt_s=loc.odom_drift_yaw_sigma_deg,
-                                                  max_range_m=loc.ranger_max_m, seed=cfg.mission.seed))
+                                                  odom_drift_sigma_m=loc.odom_drift_sigma_m,
+                                                  odom_drift_yaw_sigma_deg=loc.odom_drift_yaw_sigma_deg,
+                                                  ranger_max_m=loc.ranger_max_m, seed=cfg.mission.seed))
     return RangerEkf(known_map, (start.x_m, start.y_m), start.yaw_rad,
                      config=EkfConfig(initial_sigma_m=loc.initial_sigma_m,
                                       initial_yaw_sigma_deg=loc.initial_yaw_sigma_deg,
-                                      drift_sigma_m_per_sqrt_s=loc.odom_drift_sigma_m,
-                                      drift_yaw_sigma_deg_per_sqrt_s=loc.odom_drift_yaw_sigma_deg,
-                                      range_sigma_m=loc.ranger_sigma_m, gate_sigma=loc.gate_sigma,
-                                      max_range_m=loc.ranger_max_m))
+                                      odom_drift_sigma_m=loc.odom_drift_sigma_m,
+                                      odom_drift_yaw_sigma_deg=loc.odom_drift_yaw_sigma_deg,
+                                      ranger_sigma_m=loc.ranger_sigma_m, gate_sigma=loc.gate_sigma,
+                                      ranger_max_m=loc.ranger_max_m))
 
 
 def default_link(cfg: CompanionConfig) -> MavsdkLink:

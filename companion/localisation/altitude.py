@@ -26,7 +26,7 @@ class DownRangerAltitude:
     Parameters
     ----------
     known_map : KnownMap
-    max_range_m : float
+    ranger_max_m : float
         A reading at or beyond it is no altitude.
     jump_m : float
     persist : int
@@ -41,16 +41,16 @@ class DownRangerAltitude:
         A reading has set z (until then any jump is taken).
     """
 
-    def __init__(self, known_map: object, max_range_m: float, jump_m: float, persist: int, z_m: float = 0.0) -> None:
+    def __init__(self, known_map: object, ranger_max_m: float, jump_m: float, persist: int, z_m: float = 0.0) -> None:
         self.known_map = known_map
-        self.max_range_m = max_range_m
+        self.ranger_max_m = ranger_max_m
         self.jump_m, self.persist = jump_m, persist
         self.z_m, self.jumps, self.initialised = float(z_m), 0, False
 
     def update(self, x_m: float, y_m: float, meas: float, pred: float, roll_rad: float, pitch_rad: float
                ) -> RangerInnovation:
         """Fuse one down reading ``meas`` (m) with the map's prediction ``pred`` (m) cast from (x_m, y_m, z_m)."""
-        if not math.isfinite(meas) or meas >= self.max_range_m - 1e-6:
+        if not math.isfinite(meas) or meas >= self.ranger_max_m - 1e-6:
             return RangerInnovation("down", meas, pred, math.nan, math.nan, math.nan, "not_used")
         vertical = math.cos(roll_rad) * math.cos(pitch_rad)
         km = self.known_map

@@ -95,10 +95,10 @@ Rules for each reading (the ``status`` of its :class:`RangerInnovation`):
 * ``grazing``: the beam meets the surface more obliquely than ``max_incidence_deg`` (for a plane
   |dh/d(x, y)| = 1 / cos(incidence)); there the range is so nonlinear in yaw that a few degrees of
   yaw error break the linearisation, so the reading is skipped.
-* max range (the ranger reads >= ``max_range_m``: "nothing within range"): when the prediction is
+* max range (the ranger reads >= ``ranger_max_m``: "nothing within range"): when the prediction is
   also >= max range there is no information (``max_no_info``); when the map predicts a shorter
   range the reading is a one-sided constraint "range >= max", fused as a soft update towards
-  ``max_range_m`` with the wide ``max_range_sigma_m`` (``max_soft``) and the same gate, which lets
+  ``ranger_max_m`` with the wide ``max_range_sigma_m`` (``max_soft``) and the same gate, which lets
   near misses at the end of the range pull the estimate gently and rejects the rest.
 * ``unmodelled``: a return although the map predicts nothing within range (a peer, clutter, or a
   large estimate error): the linearised model has no slope there, so the reading is skipped.
@@ -145,10 +145,10 @@ class EkfConfig:
 
     Attributes
     ----------
-    drift_sigma_m_per_sqrt_s : float
+    odom_drift_sigma_m : float
         Odometry x, y drift in flight, m/sqrt(s) (paper: 0.2 m per 1 s manoeuvre): the long-run
         diffusion of the position error, :math:`\mathrm{Var}\,e(T) \to s_p^2 T`.
-    drift_yaw_sigma_deg_per_sqrt_s : float
+    odom_drift_yaw_sigma_deg : float
         Odometry yaw drift in flight, deg/sqrt(s) (paper: 5 deg per manoeuvre), likewise.
     drift_tau_s : float
         Correlation time of the drift *rate* (Gauss-Markov state of the filter), s. The rate's
@@ -159,15 +159,15 @@ class EkfConfig:
     drift_white_frac : float
         White-noise floor on x, y, yaw as a fraction of the diffusion (model mismatch of the
         Gauss-Markov approximation), :math:`Q_{white} = f\,s_p^2\,dt`.
-    ground_sigma_m_per_sqrt_s, ground_yaw_sigma_deg_per_sqrt_s : float
+    ground_drift_sigma_m, ground_drift_yaw_sigma_deg : float
         The same on the ground (default 0: odometry does not drift standing still).
     initial_sigma_m : float
         Initial x, y standard deviation, m (paper: 0.5).
     initial_yaw_sigma_deg : float
         Initial yaw standard deviation, deg.
-    range_sigma_m : float
+    ranger_sigma_m : float
         Ranger noise standard deviation used in R, m (sensor noise plus model error).
-    max_range_m : float
+    ranger_max_m : float
         Ranger maximum range, m: a reading at or beyond it means "nothing within range".
     max_range_sigma_m : float
         Standard deviation of the soft "range >= max" update, m.
@@ -192,16 +192,16 @@ class EkfConfig:
         configuration had them before the relocaliser got its own, are read by :meth:`from_flat`.
     """
 
-    drift_sigma_m_per_sqrt_s: float = 0.2
-    drift_yaw_sigma_deg_per_sqrt_s: float = 5.0
+    odom_drift_sigma_m: float = 0.2
+    odom_drift_yaw_sigma_deg: float = 5.0
     drift_tau_s: float = 0.5
     drift_white_frac: float = 0.3
-    ground_sigma_m_per_sqrt_s: float = 0.0
-    ground_yaw_sigma_deg_per_sqrt_s: float = 0.0
+    ground_drift_sigma_m: float = 0.0
+    ground_drift_yaw_sigma_deg: float = 0.0
     initial_sigma_m: float = 0.5
     initial_yaw_sigma_deg: float = 3.0
-    range_sigma_m: float = 0.03
-    max_range_m: float = 4.0
+    ranger_sigma_m: float = 0.03
+    ranger_max_m: float = 4.0
     max_range_sigma_m: float = 0.3
     gate_sigma: float = 3.0
     jac_step_m: float = 0.01
@@ -366,8 +366,8 @@ class RangerEkf:
         self.last_update: RangerUpdate | None = None
         self.n_range_updates = 0
         cfg = self.config
-        self.relocaliser = Relocaliser(cfg.reloc, self._raycast, cfg.max_range_m, cfg.drift_sigma_m_per_sqrt_s,
-                                       cfg.drift_yaw_sigma_deg_per_sqrt_s)
+        self.relocaliser = Relocaliser(cfg.reloc, self._raycast, cfg.ranger_max_m, cfg.odom_drift_sigma_m,
+                                       cfg.odom_drift_yaw_sigma_deg)
         self.reset(start_xy_m, start_yaw_rad, start_z_m)
 
     # ---------------------------------------------------------------------------------- state
@@ -392,7 +392,7 @@ class RangerEkf:
         self._ekf.x = np.array([[float(xy_m[0])], [float(xy_m[1])], [wrap_pi(float(yaw_rad))], [0.0], [0.0], [0.0]])
         self._ekf.P = np.diag([s * s, s * s, sy * sy, 0.0, 0.0, 0.0])
         self._reset_drift()
-        self.altitude = DownRangerAltitude(self.known_map, cfg.max_range_m, cfg.alt_jump_m, cfg.alt_jump_persist,
+        self.altitude = DownRangerAltitude(self.known_map, cfg.ranger_max_m, cfg.alt_jump_m, cfg.alt_jump_persist,
                                            z_m)
         self._odom: OdometrySample | None = None
         self.relocaliser.reset()
@@ -428,7 +428,7 @@ class RangerEkf:
         cfg = self.config
         if cfg.drift_tau_s <= 0.0:
             return 0.0, 0.0
-        sp, syaw = cfg.drift_sigma_m_per_sqrt_s, math.radians(cfg.drift_yaw_sigma_deg_per_sqrt_s)
+        sp, syaw = cfg.odom_drift_sigma_m, math.radians(cfg.odom_drift_yaw_sigma_deg)
         return sp * sp / (2.0 * cfg.drift_tau_s), syaw * syaw / (2.0 * cfg.drift_tau_s)
 
     def _reset_drift(self) -> None:
@@ -486,8 +486,8 @@ class RangerEkf:
         q = np.zeros((6, 6))
         if in_air and cfg.drift_tau_s > 0.0:
             # drift rates b (Gauss-Markov, tau): e' = e - g b + w_e,  b' = phi b + w_b  (see _markov_blocks)
-            d_xy = cfg.drift_sigma_m_per_sqrt_s**2
-            d_yaw = math.radians(cfg.drift_yaw_sigma_deg_per_sqrt_s) ** 2
+            d_xy = cfg.odom_drift_sigma_m**2
+            d_yaw = math.radians(cfg.odom_drift_yaw_sigma_deg) ** 2
             g_xy, phi_xy, qee, qeb, qbb = _markov_blocks(dt, d_xy, cfg.drift_tau_s)
             g_yaw, phi_yaw, qee_y, qeb_y, qbb_y = _markov_blocks(dt, d_yaw, cfg.drift_tau_s)
             wf = cfg.drift_white_frac * dt
@@ -499,9 +499,9 @@ class RangerEkf:
             g_xy = g_yaw = 0.0
             phi_xy = phi_yaw = 1.0
             if in_air:
-                sp, syaw = cfg.drift_sigma_m_per_sqrt_s, math.radians(cfg.drift_yaw_sigma_deg_per_sqrt_s)
+                sp, syaw = cfg.odom_drift_sigma_m, math.radians(cfg.odom_drift_yaw_sigma_deg)
             else:
-                sp, syaw = cfg.ground_sigma_m_per_sqrt_s, math.radians(cfg.ground_yaw_sigma_deg_per_sqrt_s)
+                sp, syaw = cfg.ground_drift_sigma_m, math.radians(cfg.ground_drift_yaw_sigma_deg)
             q[0, 0] = q[1, 1] = sp * sp * dt
             q[2, 2] = syaw * syaw * dt
         # F = d f(x, u) / d x  (the increment turns with the estimated yaw; the rates are integrated by g)
@@ -537,7 +537,7 @@ class RangerEkf:
         z = np.asarray(ranges_m, dtype=float).reshape(6)
         ekf = self._ekf
         x0 = ekf.x[:3, 0].copy()
-        max_r = cfg.max_range_m
+        max_r = cfg.ranger_max_m
         extra = beam_dirs_enu(roll_rad, pitch_rad, float(x0[2]))[0]
         # --- one batched ray cast: 7 stencil rays per horizontal ranger + the up and down beams
         sqrt_p = self._stencil_sqrt(ekf.P[:3, :3])
@@ -547,7 +547,7 @@ class RangerEkf:
         sqrt_p_inv = np.linalg.inv(sqrt_p)
 
         innovations: list[RangerInnovation | None] = [None] * 6
-        r_var = cfg.range_sigma_m**2
+        r_var = cfg.ranger_sigma_m**2
         gate2 = cfg.gate_sigma**2
         grazing2 = 1.0 / math.cos(math.radians(cfg.max_incidence_deg)) ** 2
         for k, i in enumerate(_H_IDX):
@@ -672,7 +672,7 @@ class RangerEkf:
         if n_extra:
             origins[n_st:] = (poses[0, 0], poses[0, 1], self.altitude.z_m)
             directions[n_st:] = extra
-        rays = self._raycast(origins, directions, self.config.max_range_m)
+        rays = self._raycast(origins, directions, self.config.ranger_max_m)
         return rays[:n_st].reshape(k, nh, _N_STENCIL), rays[n_st:]
 
     def heading_score(self, yaw_candidates_rad: np.ndarray, xy_m: Sequence[float] | None = None,
@@ -711,13 +711,13 @@ class RangerEkf:
         sqrt_p_inv = np.linalg.inv(sqrt_p)
         poses = np.column_stack([np.full(yaws.size, px), np.full(yaws.size, py), yaws])
         stencil, _ = self._cast_stencil(poses, sqrt_p, 0.0, 0.0)
-        r_var = cfg.range_sigma_m**2
+        r_var = cfg.ranger_sigma_m**2
         grazing2 = 1.0 / math.cos(math.radians(cfg.max_incidence_deg)) ** 2
         out = np.empty(yaws.size)
         for c in range(yaws.size):
             p = p0.copy()
             for r in stencil[c]:
-                if r[0] >= cfg.max_range_m - 1e-6:
+                if r[0] >= cfg.ranger_max_m - 1e-6:
                     continue
                 h, nonlin_var = _divided_differences(r, sqrt_p_inv)
                 if h[0] ** 2 + h[1] ** 2 > grazing2 or nonlin_var > cfg.edge_tol_m**2:

@@ -76,15 +76,15 @@ class MclConfig:
     particles: int = 1000
     initial_sigma_m: float = 0.5
     initial_yaw_sigma_deg: float = 3.0
-    drift_sigma_m_per_sqrt_s: float = 0.2
-    drift_yaw_sigma_deg_per_sqrt_s: float = 5.0
+    odom_drift_sigma_m: float = 0.2
+    odom_drift_yaw_sigma_deg: float = 5.0
     drift_tau_s: float = 0.5
     white_frac: float = 0.3
     sigma_hit_m: float = 0.1
     sigma_max_m: float = 0.3
     eps_short: float = 0.1
     eps_rand: float = 0.02
-    max_range_m: float = 4.0
+    ranger_max_m: float = 4.0
     resample_frac: float = 0.5
     jitter_m: float = 0.01
     jitter_yaw_deg: float = 0.2
@@ -128,7 +128,7 @@ class ParticleLocaliser:
         p[:, 3:] = 0.0
         self._p = p  # (N, 6): x, y, yaw, b_x, b_y, b_yaw
         self._w = np.full(n, 1.0 / n)
-        self._alt = DownRangerAltitude(known_map, cfg.max_range_m, cfg.alt_jump_m, cfg.alt_jump_persist, start_z_m)
+        self._alt = DownRangerAltitude(known_map, cfg.ranger_max_m, cfg.alt_jump_m, cfg.alt_jump_persist, start_z_m)
         self._odom: tuple[float, float, float, float, float | None] | None = None
         self._summary()
         self.last_update: RangerUpdate | None = None
@@ -180,7 +180,7 @@ class ParticleLocaliser:
         p[:, 1] += f * sb - r * cb
         p[:, 2] -= dpsi
         if in_air and dt > 0.0:
-            sp, syaw = cfg.drift_sigma_m_per_sqrt_s, math.radians(cfg.drift_yaw_sigma_deg_per_sqrt_s)
+            sp, syaw = cfg.odom_drift_sigma_m, math.radians(cfg.odom_drift_yaw_sigma_deg)
             p[:, 0] -= p[:, 3] * dt
             p[:, 1] -= p[:, 4] * dt
             p[:, 2] -= p[:, 5] * dt
@@ -231,9 +231,9 @@ class ParticleLocaliser:
         extra = beam_dirs_enu(roll_rad, pitch_rad, float(mean_before[2]))[0]
         directions[n * nh] = extra[_UP]
         directions[n * nh + 1] = extra[_DOWN]
-        rays = self.known_map.raycast_batch(origins, directions, cfg.max_range_m)
+        rays = self.known_map.raycast_batch(origins, directions, cfg.ranger_max_m)
         h = rays[: n * nh].reshape(n, nh)
-        max_r = cfg.max_range_m - 1e-6
+        max_r = cfg.ranger_max_m - 1e-6
         log_w = np.log(np.maximum(self._w, 1e-300))
         innovations: list[RangerInnovation | None] = [None] * 6
         for k, i in enumerate(_H_IDX):
@@ -246,7 +246,7 @@ class ParticleLocaliser:
             hk = h[:, k]
             if meas >= max_r:
                 like = np.where(hk >= max_r, 1.0,
-                                cfg.eps_rand + np.exp(-0.5 * ((cfg.max_range_m - hk) / cfg.sigma_max_m) ** 2))
+                                cfg.eps_rand + np.exp(-0.5 * ((cfg.ranger_max_m - hk) / cfg.sigma_max_m) ** 2))
                 status = "max_soft"
             else:
                 like = (np.exp(-0.5 * ((meas - hk) / cfg.sigma_hit_m) ** 2) + cfg.eps_short * (meas < hk)

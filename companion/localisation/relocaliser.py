@@ -140,9 +140,9 @@ class Relocaliser:
     config : RelocaliserConfig
     raycast : callable
         ``raycast_batch(origins_m (N, 3), directions (N, 3), max_range_m) -> (N,)`` of the known map, world ENU.
-    max_range_m : float
+    ranger_max_m : float
         Ranger maximum range, m.
-    drift_sigma_m_per_sqrt_s, drift_yaw_sigma_deg_per_sqrt_s : float
+    odom_drift_sigma_m, odom_drift_yaw_sigma_deg : float
         The odometry's drift in flight (the filter's): the chain variance and the yaw-rate prior.
 
     Attributes
@@ -152,12 +152,12 @@ class Relocaliser:
     """
 
     def __init__(self, config: RelocaliserConfig, raycast: Callable[[np.ndarray, np.ndarray, float], np.ndarray],
-                 max_range_m: float, drift_sigma_m_per_sqrt_s: float, drift_yaw_sigma_deg_per_sqrt_s: float) -> None:
+                 ranger_max_m: float, odom_drift_sigma_m: float, odom_drift_yaw_sigma_deg: float) -> None:
         self.config = config
         self._raycast = raycast
-        self._max_range_m = max_range_m
-        self._sp = drift_sigma_m_per_sqrt_s
-        self._syaw = math.radians(drift_yaw_sigma_deg_per_sqrt_s)
+        self._ranger_max_m = ranger_max_m
+        self._sp = odom_drift_sigma_m
+        self._syaw = math.radians(odom_drift_yaw_sigma_deg)
         self.n_relocalised = 0
         self.n_searches = 0
         self.reset()
@@ -411,7 +411,7 @@ class Relocaliser:
             yaw_k = hyps[:, 2] - dpsi if rates is None else hyps[:, 2] - dpsi - rates * (t_now - t_k)
             dirs[:, k] = beam_dirs_enu(roll, pitch, yaw_k)[:, HORIZONTAL_RANGERS]
         origins[..., 2] = z_m
-        max_r = self._max_range_m
+        max_r = self._ranger_max_m
         pred = self._raycast(origins.reshape(-1, 3), dirs.reshape(-1, 3), max_r).reshape(nh, nw, nb)
         meas = np.stack([w[6] for w in win])[None, :, :]
         m_max = meas >= max_r - 1e-6

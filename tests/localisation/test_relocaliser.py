@@ -37,10 +37,10 @@ def test_bench_ekf_overrides_the_relocaliser_by_its_flat_names() -> None:
     from benchmarks.bench_ekf import _ekf_config
 
     cfg = _ekf_config(0.02, ["reloc=false", "reloc_window=5", "reloc_span_m=0.2,0.9", "lockout_inflate=2",
-                             "range_sigma_m=0.05", "drift_tau_s=0"])
+                             "ranger_sigma_m=0.05", "drift_tau_s=0"])
     assert cfg.reloc == RelocaliserConfig(enabled=False, window=5, span_m=(0.2, 0.9), lockout_inflate=2.0)
-    assert cfg.range_sigma_m == 0.05 and cfg.drift_tau_s == 0.0
-    assert _ekf_config(0.02, []) == EkfConfig(range_sigma_m=0.02)
+    assert cfg.ranger_sigma_m == 0.05 and cfg.drift_tau_s == 0.0
+    assert _ekf_config(0.02, []) == EkfConfig(ranger_sigma_m=0.02)
 
 
 def test_lockout_recovery_from_a_wrong_confident_start(map_one: KnownMap) -> None:
@@ -89,7 +89,7 @@ def test_relocaliser_window_profiles_the_odometry_yaw_drift_rate(map_one: KnownM
     c_true, c_zero, c_wrong = (float(reloc._scan_cost(x_true, x_true[0], p_inv, ekf.pose[2], np.array([r]))[0])
                                for r in (b, 0.0, -b))
     assert c_true < c_zero < c_wrong
-    assert c_true - float((b / math.radians(ekf.config.drift_yaw_sigma_deg_per_sqrt_s)) ** 2) < 1.0
+    assert c_true - float((b / math.radians(ekf.config.odom_drift_yaw_sigma_deg)) ** 2) < 1.0
     np.testing.assert_allclose(ekf.relocaliser._rate_grid(), np.radians([-5.0, 0.0, 5.0]))
     one = make_ekf(map_one, truth[:2], truth[3])  # default: no rate dimension
     np.testing.assert_array_equal(one.relocaliser._rate_grid(), [0.0])
