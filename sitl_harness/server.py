@@ -43,8 +43,11 @@ __all__ = ["CAMERA_FRAMES", "TAGLESS_GREY", "Harness", "HarnessConfig", "Harness
 
 _IMMEDIATE = {"HEARTBEAT", "PING"}
 #: Lockstep: a companion whose heartbeats (MAVSDK sends them at 1 Hz of wall time) stopped this long ago has ended;
-#: it is dropped from the lockstep at once rather than after step_timeout_s. Wall seconds.
-COMPANION_LOST_S = 3.0
+#: it is dropped from the lockstep at once rather than after step_timeout_s. Wall seconds. A live companion starved
+#: of CPU sends none either: at 3 s, one of twelve companions on a 2-core machine at load 6 was dropped during its
+#: take-off and its mission marked invalid (a companion the mission runner started is dropped the moment its
+#: process ends, :meth:`Harness.companion_ended`, so this only bounds the wait for one started elsewhere).
+COMPANION_LOST_S = 10.0
 #: :attr:`HarnessConfig.camera_frames`' choices.
 CAMERA_FRAMES = ("tags", "full")
 #: The grey level of a frame in which no tag can show, with ``camera_frames = 'tags'`` (the floor's mean shade).
