@@ -62,13 +62,12 @@ from companion.localisation import Localiser
 from companion.mesh_link import MeshLink, load_key
 from companion.offboard import MissionAbort, Offboard
 from companion.outcome import MissionResult, Outcome
-from companion.planner.search.policy import POSE_SIGMAS
 from companion.policy import Policy
 from companion.reflex import Avoidance, Reflex, push_m_s
 from companion.sensing import Lookout, Telemetry
 from companion.service import ServiceNotifier
 from companion.sharing import Observation, Sharing
-from companion.tracking import CORRECTION_SIGMA_M, PlanTracker, clearance_push_m, shifted
+from companion.tracking import PlanTracker, shifted
 from companion.vision import CameraIntrinsics
 from companion.world import KnownMap, StartPose
 
@@ -358,19 +357,6 @@ class Mission:
             return hit
         return self.reflex.from_peers(self.pose(), mesh.peers(), self.sigma_max_m(), self.t_s)
 
-    def _keep_clear_m(self, est: Pose, sigma_m: float, dt_s: float) -> tuple[float, float]:
-        """How far the plan moves away from the map this step (world frame, m): a converged estimate (sigma at most
-        :data:`~companion.tracking.CORRECTION_SIGMA_M`) closer to it than ``d_c + k sigma`` (k =
-        :data:`~companion.planner.search.policy.POSE_SIGMAS`, as the policy's uncertain moves) is pushed out at v_y
-        (:func:`~companion.tracking.clearance_push_m`). The policy refuses a move that comes that close; turns,
-        hovers and the drift bring the UAV there too (seen: a UAV hovering 0.35 m from a door's jamb by its
-        estimate, 0.25 m off, drifted into it). A still converging estimate may be metres off: no push."""
-        if sigma_m > CORRECTION_SIGMA_M or self.telemetry.odometry is None:
-            return 0.0, 0.0
-        clearance = self.world.clearance
-        need = min(min(self.cfg.mission.d_c_m[:2]) + POSE_SIGMAS * sigma_m, clearance.cap_m - clearance.voxel_m)
-        return clearance_push_m(clearance, est, need, self.speeds.v_y_m_s * dt_s)
-
     def sigma_max_m(self) -> float:
         """The estimate's largest position standard deviation (its x, y covariance's largest eigenvalue), m."""
         return math.sqrt(float(np.linalg.eigvalsh(self.ekf.covariance[:2, :2])[-1]))
@@ -443,9 +429,9 @@ class Mission:
         self.notifier.watchdog()
         await self.clock.advance(self.link, dt, self.cfg.autopilot.link_loss_timeout_s, self.offboard.link_lost)
         self._ingest()
-        b, est, sigma = self.ekf.drift_rate, self.pose(), self.sigma_max_m()
-        self.tracker.follow(est, self.telemetry.odom_pose(), self.telemetry.odometry is not None, sigma, dt,
-                            (float(b[0]), float(b[1])), self._keep_clear_m(est, sigma, dt))
+        b = self.ekf.drift_rate
+        self.tracker.follow(self.pose(), self.telemetry.odom_pose(), self.telemetry.odometry is not None,
+                            self.sigma_max_m(), dt, (float(b[0]), float(b[1])))
         self.sharing.after_step(self.t_s, self._observation(), self.policy, self.flog)
 
     async def _wait_state(self, done: Callable[[], bool], limit_s: float, what: str | None,

@@ -12,15 +12,11 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from companion.actions import ActionSpeeds, Pose
 from companion.frames import wrap_pi, yaw_enu_to_ned
 from companion.reference import ReferenceLimiter
-from companion.world import LevelClearance
 
-__all__ = ["CORRECTION_JUMP_M", "CORRECTION_SIGMA_M", "GRADIENT_MIN", "PLAN_TRACK_M", "PlanTracker", "clearance_push_m",
-           "shifted", "world_to_odom"]
+__all__ = ["CORRECTION_JUMP_M", "CORRECTION_SIGMA_M", "PLAN_TRACK_M", "PlanTracker", "shifted", "world_to_odom"]
 #: An action starts from the last reference while the odometry is within this of it (the UAV tracks its plan),
 #: else from the odometry pose, m.
 PLAN_TRACK_M = 0.3
@@ -30,10 +26,6 @@ CORRECTION_JUMP_M = 0.3
 #: estimate are the odometry's drift; those of one still converging (after take-off, after open space) fix the
 #: estimate, and move the plan only, m.
 CORRECTION_SIGMA_M = 0.3
-
-#: A clearance gradient (m per m) below this is a ridge, halfway between two obstacles (a door's centre line, a
-#: corridor's): no direction leads away from both, and the plan is not pushed.
-GRADIENT_MIN = 0.5
 
 #: A position setpoint in local NED: north, east, down (m), NED yaw (rad), and the NED velocity feed-forward (m/s).
 NedSetpoint = tuple[float, float, float, float, tuple[float, float, float] | None]
@@ -52,33 +44,6 @@ def world_to_odom(point: Pose, est: Pose, odo: Pose) -> Pose:
     c, s = math.cos(delta), math.sin(delta)
     dx, dy = point.x_m - est.x_m, point.y_m - est.y_m
     return Pose(odo.x_m + c * dx - s * dy, odo.y_m + s * dx + c * dy, point.z_m, wrap_pi(point.yaw_rad + delta))
-
-
-def clearance_push_m(clearance: LevelClearance, est: Pose, need_m: float, step_m: float) -> tuple[float, float]:
-    r"""How far the plan moves this step (world frame, m) to keep the estimate ``need_m`` from the map.
-
-    The map's clearance ``c`` (capped, :class:`~companion.world.LevelClearance`) rises away from the nearest
-    obstacle; its gradient at the estimate ``p`` (central differences over one voxel ``v``, horizontal) gives the
-    way out::
-
-        g = (c(p + v e_x) - c(p - v e_x), c(p + v e_y) - c(p - v e_y)) / (2 v)
-        push = min(need - c(p), step) g / |g|      when c(p) < need and |g| >= GRADIENT_MIN, else 0
-
-    A ridge (:data:`GRADIENT_MIN`) gives none: in a door's centre the way out of one jamb leads to the other.
-    """
-    p = np.array([[est.x_m, est.y_m, est.z_m]])
-    c0 = float(clearance.at(p)[0])
-    if not c0 < need_m or step_m <= 0.0:
-        return 0.0, 0.0
-    v = clearance.voxel_m
-    probes = p + v * np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0]])
-    c = clearance.at(probes)
-    gx, gy = float(c[0] - c[1]) / (2.0 * v), float(c[2] - c[3]) / (2.0 * v)
-    n = math.hypot(gx, gy)
-    if n < GRADIENT_MIN:
-        return 0.0, 0.0
-    k = min(need_m - c0, step_m) / n
-    return gx * k, gy * k
 
 
 def shifted(p: Pose, d_m: tuple[float, float]) -> Pose:
@@ -152,7 +117,7 @@ class PlanTracker:
         return p.y_m, p.x_m, -p.z_m, yaw_enu_to_ned(p.yaw_rad), vel_ned
 
     def follow(self, est: Pose, odo: Pose, have_odometry: bool, sigma_max_m: float, dt_s: float,
-               drift_rate_m_s: tuple[float, float] = (0.0, 0.0), push_m: tuple[float, float] = (0.0, 0.0)) -> None:
+               drift_rate_m_s: tuple[float, float] = (0.0, 0.0)) -> None:
         r"""After a step: how far the plan moves (odometry frame) to follow the estimate's latest correction.
 
         The estimate moved by :math:`\Delta\hat p` and the odometry by :math:`\Delta p_o` over the step; what the
@@ -173,8 +138,7 @@ class PlanTracker:
 
         (unobserved, ``b`` falls back to 0 with its Gauss-Markov prior, and nothing is flown). A larger
         correction (a relocalisation) is dropped with what was queued, and moves only the next plan (the next
-        decision, the next world target). Last, the plan moves by ``push_m`` (world frame, m; e.g.
-        :func:`clearance_push_m`), turned into the odometry frame, in every case. Sets :attr:`shift_m` for the step.
+        decision, the next world target). Sets :attr:`shift_m` for the step.
         """
         prev, self._mapping = self._mapping, (est, odo)
         self.shift_m = (0.0, 0.0)
@@ -187,17 +151,16 @@ class PlanTracker:
         cy = (odo.y_m - prev[1].y_m) - (s * ex + c * ey)
         if math.hypot(cx, cy) > CORRECTION_JUMP_M:
             self._pending_m = (0.0, 0.0)
-            cx, cy = 0.0, 0.0
-        elif sigma_max_m > CORRECTION_SIGMA_M:
+            return
+        if sigma_max_m > CORRECTION_SIGMA_M:
             self._pending_m = (0.0, 0.0)
             bx, by = drift_rate_m_s
             cx, cy = (c * bx - s * by) * dt_s, (s * bx + c * by) * dt_s
         px, py = self._pending_m[0] + cx, self._pending_m[1] + cy
         n, step = math.hypot(px, py), self._v_x_m_s * dt_s
         k = 1.0 if n <= step else step / n
-        fx, fy = px * k, py * k
-        self._pending_m = (px - fx, py - fy)
-        self.shift_m = (fx + c * push_m[0] - s * push_m[1], fy + s * push_m[0] + c * push_m[1])
+        self.shift_m = (px * k, py * k)
+        self._pending_m = (px - self.shift_m[0], py - self.shift_m[1])
         self.limiter.shift(*self.shift_m)
 
     def with_shift_rate(self, velocity_m_s: tuple[float, float, float], dt_s: float) -> tuple[float, float, float]:

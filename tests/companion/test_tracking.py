@@ -8,8 +8,7 @@ import math
 import pytest
 
 from companion.actions import ActionSpeeds, Pose
-from companion.tracking import CORRECTION_SIGMA_M, PlanTracker, clearance_push_m
-from companion.world import KnownMap, LevelClearance
+from companion.tracking import CORRECTION_SIGMA_M, PlanTracker
 
 DT_S = 0.1
 
@@ -80,28 +79,3 @@ def test_the_commanded_velocity_counts_the_references_lead() -> None:
     t.limiter.reset(Pose(0.08, 0.0, 1.5, 0.0), (0.8, 0.0))
     vx, vy = t.commanded_velocity_m_s(Pose(-0.22, 0.0, 1.5, 0.0), 0.95)
     assert vx == pytest.approx(0.8 + 0.95 * 0.3) and vy == pytest.approx(0.0)
-
-
-def test_a_plan_too_close_to_a_wall_moves_away_from_it_and_not_on_a_ridge(map_two: KnownMap) -> None:
-    """Scenario two's cross wall has its south face at y = 2.9 m. An estimate 0.4 m south of it (x = -9, no door
-    near) that must keep 0.7 m moves the plan south by one step; 0.8 m south of it, or needing 0.3 m, nothing
-    moves. In the west door's middle (x = -7, 1.6 m wide) the two jambs are equally near: a ridge, no push."""
-    clearance = LevelClearance(map_two, cap_m=1.0)
-    dx, dy = clearance_push_m(clearance, Pose(-9.0, 2.5, 1.5, 0.0), need_m=0.7, step_m=0.04)
-    assert dx == pytest.approx(0.0, abs=1e-3) and dy == pytest.approx(-0.04, abs=1e-3)
-    assert clearance_push_m(clearance, Pose(-9.0, 2.5, 1.5, 0.0), need_m=0.3, step_m=0.04) == (0.0, 0.0)
-    assert clearance_push_m(clearance, Pose(-9.0, 2.1, 1.5, 0.0), need_m=0.7, step_m=0.04) == (0.0, 0.0)
-    assert clearance_push_m(clearance, Pose(-7.0, 3.0, 1.5, 0.0), need_m=0.9, step_m=0.04) == (0.0, 0.0)
-    # the last bit of the way is only what is missing
-    dx, dy = clearance_push_m(clearance, Pose(-9.0, 2.5, 1.5, 0.0), need_m=0.41, step_m=0.04)
-    assert math.hypot(dx, dy) == pytest.approx(0.41 - float(clearance.at([[-9.0, 2.5, 1.5]])[0]), abs=1e-6)
-
-
-def test_the_push_moves_the_plan_in_the_odometry_frame() -> None:
-    """The push is given in the world frame; with the odometry turned 90 deg from the world, a push east moves the
-    plan north in the odometry frame."""
-    t = _tracker()
-    odo = Pose(0.0, 0.0, 1.5, math.pi / 2)
-    t.follow(Pose(0.0, 0.0, 1.5, 0.0), odo, True, 0.1, DT_S)
-    t.follow(Pose(0.0, 0.0, 1.5, 0.0), odo, True, 0.1, DT_S, push_m=(0.04, 0.0))
-    assert t.shift_m == pytest.approx((0.0, 0.04))
