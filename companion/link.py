@@ -27,7 +27,6 @@ from mavsdk.asyncio import Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkDirectError, MavlinkMessage
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, VelocityNedYaw
-from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
 
 from companion.protocol import LOCKSTEP_COMMIT_CMD, MavResult
@@ -116,7 +115,6 @@ class MavsdkLink:
         self.telemetry: TelemetryAsync
         self.action: ActionAsync
         self.offboard: OffboardAsync
-        self.param: ParamAsync
         self.direct: MavlinkDirectAsync
         self.autopilot_sysid = 0
 
@@ -131,7 +129,6 @@ class MavsdkLink:
         self.telemetry = TelemetryAsync(system)
         self.action = ActionAsync(system)
         self.offboard = OffboardAsync(system)
-        self.param = ParamAsync(system)
         self.direct = MavlinkDirectAsync(system)
         self.last_rx_wall = time.monotonic()
         self._spawn(self._direct("LOCAL_POSITION_NED", self._on_position))
@@ -230,17 +227,8 @@ class MavsdkLink:
         except TimeoutError as err:
             raise LinkError(f"autopilot not armable with a local position within {timeout_s:g} s") from err
 
-    async def arm_and_take_off(self, altitude_m: float, max_horizontal_m_s: float) -> None:
-        """Set MIS_TAKEOFF_ALT and MPC_XY_VEL_MAX, arm and command take-off (PX4 climbs and then holds).
-
-        MPC_XY_VEL_MAX bounds the velocity PX4's position loop commands, the setpoint's feed-forward plus its gain
-        times the position error: a reference that leads a lagging UAV, or a correction flown on top of a move,
-        cannot make it fly faster than ``max_horizontal_m_s`` (seen: 1.3 m/s on a 0.8 m/s reference, into a wall).
-        """
-        try:
-            await self.param.set_param_float("MPC_XY_VEL_MAX", float(max_horizontal_m_s))
-        except ParamError as err:
-            raise LinkError(f"the autopilot refused MPC_XY_VEL_MAX = {max_horizontal_m_s:g} m/s: {err}") from err
+    async def arm_and_take_off(self, altitude_m: float) -> None:
+        """Set MIS_TAKEOFF_ALT, arm and command take-off (PX4 climbs and then holds)."""
         await self.action.set_takeoff_altitude(altitude_m)
         await self.action.arm()
         await self.action.takeoff()

@@ -228,7 +228,7 @@ class Mission:
             self.policy.apply_peer_cells(self.sharing.team_cells)
         altitude = cfg.mission.search_altitude_m
         self._enter("take-off")
-        await link.arm_and_take_off(altitude, self.speeds.v_x_m_s)  # never faster than the paper's v_x
+        await link.arm_and_take_off(altitude)
         climbed = lambda: self.telemetry.odom_alt_m() > altitude - 0.15  # noqa: E731
         if await self._wait_state(climbed, 30.0, "take-off", guarded=True):
             await self.hold(climbed, 30.0, altitude_m=altitude)  # the reflex took over: climb on in offboard

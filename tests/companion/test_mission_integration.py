@@ -197,30 +197,6 @@ def test_the_hover_flies_out_the_odometry_drift_without_chasing_the_estimate(tmp
     assert not [e for e in events if "crash" in e["event"]], events
 
 
-def test_the_uav_never_flies_faster_than_the_papers_v_x(tmp_path: Path) -> None:
-    """The companion sets the autopilot's MPC_XY_VEL_MAX to v_x (0.8 m/s) before take-off: a string of Forwards
-    whose reference leads the lagging UAV, or a correction flown on top of a move, made the position loop command
-    up to 1.3 m/s. Without odometry drift (the truth is the odometry), over 40 s of the lawnmower's legs the true
-    horizontal speed, over any 0.2 s, stays within 5 % of v_x."""
-    from sitl_harness.truthlog import read_truth
-
-    with harness_process(tmp_path, "--clock", "lockstep", "--seed", "3", "--odom-init-sigma-m", "0",
-                         "--odom-drift-sigma-m", "0", "--odom-drift-yaw-sigma-deg", "0") as hp:
-        proc = _companion(_config(tmp_path, hp.base_port, 5600, mission__t_max_s="40", planner__policy='"lawnmower"',
-                                  camera__source='"none"'))
-        out, _ = proc.communicate(timeout=240)
-    assert proc.returncode == 0 and "Traceback" not in out, out
-    poses, events = read_truth(hp.log_file())
-    truth = np.array(poses[0])
-    t = truth[:, 0]
-    k = np.searchsorted(t, t + 0.2)
-    i = np.nonzero(k < len(t))[0]
-    speed = np.hypot(*(truth[k[i], 1:3] - truth[i, 1:3]).T) / (t[k[i]] - t[i])
-    assert speed.max() > 0.7, speed.max()  # it did fly its legs
-    assert speed.max() <= 0.8 * 1.05, speed.max()
-    assert not [e for e in events if "crash" in e["event"]], events
-
-
 def test_landing_probes_for_clear_floor_when_furniture_is_not_on_the_map(tmp_path: Path) -> None:
     """A crate that the companion's map lacks stands where the mission ends, beside the start (where the rangers
     fix the pose): the down ranger sees it under the UAV, so the companion probes around for clear floor and
