@@ -14,8 +14,7 @@ from companion.vision import Camera, CameraIntrinsics, SimCameraSource, VideoCap
 def test_reads_frames_of_a_video_file(tmp_path: Path) -> None:
     path = tmp_path / "clip.avi"
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (160, 120))
-    if not writer.isOpened():
-        pytest.skip("no MJPG writer in this OpenCV build")
+    assert writer.isOpened(), "no MJPG writer in this OpenCV build (the opencv-python wheels have one)"
     for k in range(5):
         frame = np.full((120, 160, 3), 40 * k + 20, dtype=np.uint8)
         writer.write(frame)
