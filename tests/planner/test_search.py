@@ -409,3 +409,18 @@ def test_a_climb_into_a_lintel_is_illegal_under_an_uncertain_estimate(world) -> 
     assert unsafe[SEARCH_ACTIONS.index(Action.GO_UP)]
     assert not unsafe[SEARCH_ACTIONS.index(Action.GO_DOWN)]
     assert not pol.uncertain_moves(Pose(1.0, 7.5, 1.2, 0.0), 0.05)[SEARCH_ACTIONS.index(Action.GO_UP)]
+
+
+def test_a_descent_onto_a_wall_top_in_the_current_voxel_layer_is_illegal() -> None:
+    """Scenario two's office wall (y 8.4..8.6, top at 2.5 m). Seen (seed 5013): a UAV at 2.49 m, in the wall's top
+    voxel layer, its estimate 0.65 m south of the wall with sigma 0.28 m, descended onto the wall. The disc at its
+    altitude already met the wall top, so the old check found nothing new; the wall's top is new below it."""
+    sc = load_scenario(ROOT / "scenarios" / "scenario_two.toml")
+    pol = AbtPolicy(KnownMap(sc), ExplorationGrid(sc), ActionSpeeds(), SearchParams(episodes_per_step=50))
+    down = SEARCH_ACTIONS.index(Action.GO_DOWN)
+    for z_m in (2.47, 2.49, 2.6):  # in the top layer, and above the wall
+        assert pol.uncertain_moves(Pose(6.4, 7.75, z_m, math.radians(84)), 0.28)[down], z_m
+        assert not pol.uncertain_moves(Pose(6.4, 7.75, z_m, math.radians(84)), 0.05)[down], z_m
+    beside = Pose(6.4, 8.15, 1.5, 0.0)  # 0.25 m from the wall's face, below its top: the wall spans the descent
+    assert not pol.uncertain_moves(beside, 0.3)[down]
+    assert not pol.uncertain_moves(beside, 0.3)[SEARCH_ACTIONS.index(Action.GO_UP)]

@@ -177,18 +177,27 @@ class AbtPolicy:
 
     def _disc_meets_new_layer(self, p_m: np.ndarray, z_end_m: float, radius_m: float) -> bool:
         """Whether the horizontal disc of ``radius_m`` around ``p_m`` (shape (3,)) meets the map at some altitude
-        between ``p_m``'s and ``z_end_m`` (every voxel) at a point it does not meet at ``p_m``'s altitude: the disc
-        sampled on rings of :data:`_DISC_RINGS` fractions of the radius, :data:`_DISC_POINTS` points each."""
+        between ``p_m``'s and ``z_end_m`` (every voxel) at a point it does not already meet across ``p_m``'s
+        altitude: the disc sampled on rings of :data:`_DISC_RINGS` fractions of the radius, :data:`_DISC_POINTS`
+        points each.
+
+        A point counts as already met only when the map holds it both at the current altitude ``z_0`` and one
+        voxel against the move (``z_0 + v`` for a descent, ``z_0 - v`` for a climb): an obstacle that spans the
+        UAV's altitude, which the horizontal check and the rangers deal with. An obstacle whose top (or underside)
+        lies in the current voxel layer is new: seen, a UAV at 2.49 m, in the top layer of the 2.5 m office wall,
+        descended onto it.
+        """
         known_map = self.model.known_map
         v = known_map.voxel_m
         rings = np.asarray(_DISC_RINGS) * radius_m
         a = np.linspace(0.0, 2.0 * np.pi, _DISC_POINTS, endpoint=False)
         xy = np.concatenate([np.stack([p_m[0] + r * np.cos(a), p_m[1] + r * np.sin(a)], axis=1) for r in rings])
         steps = max(1, int(np.ceil(abs(z_end_m - p_m[2]) / v)))
-        z = np.linspace(p_m[2], z_end_m, steps + 1)  # (L,), z[0] the current altitude
+        behind_m = p_m[2] - np.sign(z_end_m - p_m[2]) * v
+        z = np.concatenate([[behind_m], np.linspace(p_m[2], z_end_m, steps + 1)])  # (L + 1,): behind, z_0, ...
         pts = np.concatenate([np.column_stack([xy, np.full(len(xy), zk)]) for zk in z])
         occ = known_map.is_occupied(pts).reshape(len(z), len(xy))
-        return bool((occ[1:] & ~occ[0]).any())
+        return bool((occ[2:] & ~(occ[0] & occ[1])).any())
 
     # ---- Policy protocol ---------------------------------------------------------------------------
     @property
