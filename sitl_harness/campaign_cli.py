@@ -134,18 +134,7 @@ def sigterm_interrupts() -> Iterator[None]:
 
 
 def add_campaign_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Add the ``campaign`` command to ``sitl-harness``'s subcommands.
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        From ``ArgumentParser.add_subparsers``.
-
-    Returns
-    -------
-    argparse.ArgumentParser
-        The ``campaign`` parser.
-    """
+    """Add the ``campaign`` command to sitl-harness's ``subparsers`` (from ``add_subparsers``); return its parser."""
     c = subparsers.add_parser(
         "campaign", help="run a grid of seeded missions concurrently; write results.csv, summaries, box plots",
         description="Run scenario x uavs x strategy x reward x target x runs missions (`sitl-harness run`), "
@@ -227,18 +216,7 @@ def _experiment_command(args: argparse.Namespace) -> int:
 
 
 def add_experiment_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Add the ``experiment`` command to ``sitl-harness``'s subcommands.
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        From ``ArgumentParser.add_subparsers``.
-
-    Returns
-    -------
-    argparse.ArgumentParser
-        The ``experiment`` parser.
-    """
+    """Add the ``experiment`` command to sitl-harness's ``subparsers`` (from ``add_subparsers``); return its parser."""
     groups = "; ".join(f"{g} = {' '.join(s)}" for g, s in SECTION_GROUPS.items())
     e = subparsers.add_parser(
         "experiment", help="the paper's Experiments One and Two (and beyond): campaigns, then DIR/report.md",

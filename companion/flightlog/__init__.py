@@ -43,35 +43,14 @@ Modules: :mod:`~companion.flightlog.schema` (the JSON schemas, phases and fault 
 
 from __future__ import annotations
 
+from companion.flightlog import schema
 from companion.flightlog.reader import FlightLogContents, LoggedMessage, read_flight_log, recover_flight_log
 from companion.flightlog.retention import prune_logs
-from companion.flightlog.schema import (
-    ACTION_SCHEMA,
-    EKF_SCHEMA,
-    FAULT_AUTOPILOT,
-    FAULT_COMPILED_IN_FLIGHT,
-    FAULT_LOCKSTEP_WAIT,
-    FAULT_SCHEMA,
-    MESH_SCHEMA,
-    PHASE_SCHEMA,
-    PHASES,
-    PLANNER_SCHEMA,
-    RANGER_ORIENTATIONS,
-)
+from companion.flightlog.schema import *  # noqa: F403 (the schema's names: its __all__)
 from companion.flightlog.writer import FlightLog, FlightLogHandler, log_time_ns, quaternion, stamp
 
 __all__ = [
-    "ACTION_SCHEMA",
-    "EKF_SCHEMA",
-    "FAULT_AUTOPILOT",
-    "FAULT_COMPILED_IN_FLIGHT",
-    "FAULT_LOCKSTEP_WAIT",
-    "FAULT_SCHEMA",
-    "MESH_SCHEMA",
-    "PHASES",
-    "PHASE_SCHEMA",
-    "PLANNER_SCHEMA",
-    "RANGER_ORIENTATIONS",
+    *schema.__all__,
     "FlightLog",
     "FlightLogContents",
     "FlightLogHandler",

@@ -8,39 +8,16 @@ explored cells and the repeat of a detection until acknowledged. Every rejection
 :class:`MeshDecodeError` with a :class:`DecodeReason`.
 """
 
-from companion.mesh_link.codec import (
-    MAX_DATAGRAM_BYTES,
-    MIN_KEY_BYTES,
-    VERSION,
-    DecodeReason,
-    MeshDecodeError,
-    MeshKeyError,
-    ShareMessage,
-    decode,
-    encode,
-    encoded_size,
-    load_key,
-    mission_tag,
-)
+from companion.mesh_link import codec
+from companion.mesh_link.codec import *  # noqa: F403 (the codec's names: its __all__)
 from companion.mesh_link.guard import ReplayGuard
 from companion.mesh_link.link import MeshCounters, MeshLink, PeerInfo, parse_peer
 
 __all__ = [
-    "MAX_DATAGRAM_BYTES",
-    "MIN_KEY_BYTES",
-    "VERSION",
-    "DecodeReason",
+    *codec.__all__,
     "MeshCounters",
-    "MeshDecodeError",
-    "MeshKeyError",
     "MeshLink",
     "PeerInfo",
     "ReplayGuard",
-    "ShareMessage",
-    "decode",
-    "encode",
-    "encoded_size",
-    "load_key",
-    "mission_tag",
     "parse_peer",
 ]
