@@ -31,7 +31,7 @@ from collections.abc import Sequence
 
 import jsbsim
 
-from sitl_harness.physics.model import MotorLag, QuadBackend, QuadParams, QuadState, make_state
+from sitl_harness.physics.model import MotorLag, QuadBackend, QuadParams, QuadState, euler_to_quat, make_state
 
 FT_M = 0.3048
 """Metres per foot."""
@@ -351,22 +351,16 @@ class JSBSimQuad(QuadBackend):
         psi = g_psi()
         if psi > math.pi:  # [0, 2 pi) -> (-pi, pi]
             psi -= 2.0 * math.pi
-        # q = q_z(psi) q_y(theta) q_x(phi), half angles
-        cr = math.cos(0.5 * phi)
-        sr = math.sin(0.5 * phi)
-        cp = math.cos(0.5 * th)
-        sp = math.sin(0.5 * th)
-        cy = math.cos(0.5 * psi)
-        sy = math.sin(0.5 * psi)
+        q = euler_to_quat(phi, th, psi)
         d = -g_h() * FT_M
         on_ground = False
         if d > self._near_floor_m:
-            # foot depth below the floor: d_i = d + R[2,:] r_i with
-            # R[2,:] = (-sin th, sin ph cos th, cos ph cos th) (double-angle from the half angles)
-            cth = cp * cp - sp * sp
-            r31 = -2.0 * sp * cp
-            r32 = 2.0 * sr * cr * cth
-            r33 = (cr * cr - sr * sr) * cth
+            # foot depth below the floor: d_i = d + R[2,:] r_i with R[2,:] the body-to-NED rotation's third row,
+            # from q = (w, x, y, z): (2 (x z - w y), 2 (y z + w x), w^2 - x^2 - y^2 + z^2)
+            w, x, y, z = q
+            r31 = 2.0 * (x * z - w * y)
+            r32 = 2.0 * (y * z + w * x)
+            r33 = w * w - x * x - y * y + z * z
             for fx, fy, fz in self._feet:
                 if d + r31 * fx + r32 * fy + r33 * fz > 0.0:
                     on_ground = True
@@ -375,12 +369,7 @@ class JSBSimQuad(QuadBackend):
             g_t(),
             (self._pos0_n + g_n() * FT_M, self._pos0_e + g_e() * FT_M, d),
             (g_vn() * FT_M, g_ve() * FT_M, g_vd() * FT_M),
-            (
-                cr * cp * cy + sr * sp * sy,
-                sr * cp * cy - cr * sp * sy,
-                cr * sp * cy + sr * cp * sy,
-                cr * cp * sy - sr * sp * cy,
-            ),
+            q,
             (phi, th, psi),
             (g_p(), g_q(), g_r()),
             (g_ax() * FT_M, g_ay() * FT_M, g_az() * FT_M),
