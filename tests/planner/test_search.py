@@ -12,7 +12,7 @@ import pytest
 from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, Pose
 from companion.config import load_config
 from companion.planner.search import REWARDS, AbstractSearchSim, AbtPolicy, SearchModel, SearchParams, divided_zone
-from companion.planner.search import model as sm
+from companion.planner.search import kernels as sk
 from companion.world import ExplorationGrid, KnownMap, LevelClearance, load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -42,8 +42,8 @@ def _far_cell(m: SearchModel) -> int:
 
 def _steps(m: SearchModel, s: int, a: int, n: int, seed: int = 0) -> list[tuple[int, int, float, bool]]:
     np.random.seed(seed)  # numba's generator
-    sm._seed_numba(seed)
-    return [sm.jit_step(m.jit_data, np.int64(s), np.int64(a)) for _ in range(n)]
+    sk._seed_numba(seed)
+    return [sk.jit_step(m.jit_data, np.int64(s), np.int64(a)) for _ in range(n)]
 
 
 def test_encode_decode_roundtrip(model_a: SearchModel) -> None:
@@ -59,17 +59,17 @@ def test_encode_decode_roundtrip(model_a: SearchModel) -> None:
 def test_kinematics_mean_and_noise(model_a: SearchModel) -> None:
     m = model_a
     s = m.encode(0.0, 1.0, 1.5, math.radians(90), _far_cell(m))  # facing north in open floor
-    out = [m.decode(s2) for s2, *_ in _steps(m, s, sm.FORWARD, 400)]
+    out = [m.decode(s2) for s2, *_ in _steps(m, s, sk.FORWARD, 400)]
     dx = np.array([o["x_m"] for o in out])
     dy = np.array([o["y_m"] for o in out]) - 1.0
     assert dy.mean() == pytest.approx(0.8, abs=0.04)  # v_x t_f
     assert dx.mean() == pytest.approx(0.0, abs=0.04)
     assert dx.std() == pytest.approx(math.hypot(0.2, 0.8 * math.radians(5)), rel=0.2)  # N(0, 0.2) + yaw noise
-    yaw = [m.decode(s2)["yaw_rad"] for s2, *_ in _steps(m, s, sm.TURN_LEFT, 200)]
+    yaw = [m.decode(s2)["yaw_rad"] for s2, *_ in _steps(m, s, sk.TURN_LEFT, 200)]
     assert np.median(yaw) == pytest.approx(math.radians(120))  # +v_psi t_f
-    z = [m.decode(s2)["z_m"] for s2, *_ in _steps(m, s, sm.GO_UP, 20)]
+    z = [m.decode(s2)["z_m"] for s2, *_ in _steps(m, s, sk.GO_UP, 20)]
     assert set(z) == {2.0}  # altitude exact
-    z = [m.decode(s2)["z_m"] for s2, *_ in _steps(m, s, sm.GO_DOWN, 20)]
+    z = [m.decode(s2)["z_m"] for s2, *_ in _steps(m, s, sk.GO_DOWN, 20)]
     assert set(z) == {1.0}
 
 
@@ -97,9 +97,9 @@ def test_action_costs_a_vs_b(model_a: SearchModel, model_b: SearchModel) -> None
 def test_new_cells_rewarded_once(model_a: SearchModel) -> None:
     m = model_a
     s = m.encode(0.0, 1.0, 1.5, math.radians(90), _far_cell(m))
-    s2, o, r, t = _steps(m, s, sm.HOVER, 1)[0]
+    s2, o, r, t = _steps(m, s, sk.HOVER, 1)[0]
     assert not t and r > 0 and (r + 10) % 60 == 0 and (o >> 11) > 0  # new cells: +60 each, obs names one
-    _s3, _o3, r3, _t = _steps(m, int(s2), sm.HOVER, 1, seed=1)[0]
+    _s3, _o3, r3, _t = _steps(m, int(s2), sk.HOVER, 1, seed=1)[0]
     assert r3 <= r - 60 or r3 == -10  # the history's bitset: not paid twice for the same cells
 
 
@@ -108,39 +108,39 @@ def test_terminal_on_detection(model_a: SearchModel) -> None:
     cell = m.grid.cell_id(0.5, 1.5)
     cx, cy = m.grid.cell_center(cell)  # the target's cell right under the UAV
     s = m.encode(cx, cy, 1.5, math.radians(90), cell)
-    res = _steps(m, s, sm.HOVER, 200)
+    res = _steps(m, s, sk.HOVER, 200)
     det = [x for x in res if x[1] & 1]
     assert 0.85 < len(det) / len(res) <= 1.0  # p_d = 0.95 in the footprint
     for s2, _o, r, t in det:
         assert t and r >= 300 - 10 and m.decode(s2)["done"] == 1
     s2 = det[0][0]
-    assert sm.jit_step(m.jit_data, s2, np.int64(0))[3] and m.heuristic(int(s2)) == 0.0
+    assert sk.jit_step(m.jit_data, s2, np.int64(0))[3] and m.heuristic(int(s2)) == 0.0
 
 
 def test_collision_penalty_next_to_pillar(model_a: SearchModel, model_b: SearchModel) -> None:
     # pillar_sw: centre (-2.0, 2.5), 0.5 m square; 0.6 m south of it, facing north, Forward 0.8 m hits it
     for m, hit in ((model_a, -700), (model_b, -350)):
         s = m.encode(-2.0, 1.65, 1.5, math.radians(90), _far_cell(m))
-        res = _steps(m, s, sm.FORWARD, 100)
+        res = _steps(m, s, sk.FORWARD, 100)
         hits = [x for x in res if x[1] & 2]
         assert len(hits) > 80
         for _s2, _o, r, t in hits:
             assert t and r <= hit + 60 * 9 - 3
         s = m.encode(-2.0, 1.65, 1.5, math.radians(-90), _far_cell(m))  # facing away: free
-        assert not any(x[1] & 2 for x in _steps(m, s, sm.FORWARD, 50))
+        assert not any(x[1] & 2 for x in _steps(m, s, sk.FORWARD, 50))
 
 
 def test_out_of_zone_and_legal(model_a: SearchModel, world) -> None:
     m = model_a
     top = m.encode(0.0, 1.0, 2.5, 0.0, _far_cell(m))
     legal = m.legal_actions(top)
-    assert not legal[sm.GO_UP] and legal[sm.GO_DOWN] and legal[sm.FORWARD]
-    s2, o, r, t = _steps(m, top, sm.GO_UP, 1)[0]
+    assert not legal[sk.GO_UP] and legal[sk.GO_DOWN] and legal[sk.FORWARD]
+    s2, o, r, t = _steps(m, top, sk.GO_UP, 1)[0]
     assert s2 == top and o & 4 and r == -610 and not t
     zone = divided_zone(world[1], 0, 3)
     md = SearchModel(*world, params=SearchParams(zone_m=zone))
     s = md.encode(zone[2] - 0.3, 1.0, 1.5, 0.0, _far_cell(md))  # facing east, 0.3 m inside the border
-    res = _steps(md, s, sm.FORWARD, 50)
+    res = _steps(md, s, sk.FORWARD, 50)
     assert sum(1 for x in res if x[1] & 4) > 40 and all(x[0] == s for x in res if x[1] & 4)
 
 
@@ -264,10 +264,10 @@ def test_ranger_observation(model_a: SearchModel) -> None:
     ranges = lambda o: [(o >> (3 + 2 * k)) & 3 for k in range(4)]  # noqa: E731  front, left, back, right
     # open floor: every ranger reads "far" (bin 3)
     s = m.encode(0.0, 1.0, 1.5, math.radians(90), cell)
-    assert all(ranges(o) == [3, 3, 3, 3] for _s2, o, _r, _t in _steps(m, s, sm.TURN_LEFT, 20))
+    assert all(ranges(o) == [3, 3, 3, 3] for _s2, o, _r, _t in _steps(m, s, sk.TURN_LEFT, 20))
     # facing the pillar 0.6 m north (its face at ~2.25 m): the front ranger reads near, the back one far
     s = m.encode(-2.0, 1.65, 1.5, math.radians(90), cell)
-    out = [ranges(o) for _s2, o, _r, t in _steps(m, s, sm.TURN_LEFT, 200, seed=1) if not t]
+    out = [ranges(o) for _s2, o, _r, t in _steps(m, s, sk.TURN_LEFT, 200, seed=1) if not t]
     assert np.mean([r[0] < 3 for r in out]) > 0.5 and np.mean([r[2] == 3 for r in out]) > 0.9
 
 
@@ -276,8 +276,8 @@ def test_legal_forward_not_into_a_wall(model_a: SearchModel) -> None:
     cell = _far_cell(m)
     into = m.legal_actions(m.encode(-2.0, 1.65, 1.5, math.radians(90), cell))  # nominal Forward hits the pillar
     away = m.legal_actions(m.encode(-2.0, 1.65, 1.5, math.radians(-90), cell))
-    assert not into[sm.FORWARD] and into[sm.TURN_LEFT] and into[sm.HOVER]
-    assert away[sm.FORWARD]
+    assert not into[sk.FORWARD] and into[sk.TURN_LEFT] and into[sk.HOVER]
+    assert away[sk.FORWARD]
 
 
 def _lattice_index(m: SearchModel, x: float, y: float, z: float) -> tuple[int, int, int]:
@@ -322,9 +322,9 @@ def test_start_inside_the_margin_can_leave_it(model_a: SearchModel, world) -> No
     assert m.clear_cm[i, j, k] < 100 * m.uav_radius_m
     north = m.encode(2.5, 4.7, 2.0, math.radians(90), _far_cell(m))
     south = m.encode(2.5, 4.7, 2.0, math.radians(-90), _far_cell(m))
-    assert all(x[3] and x[1] & 2 for x in _steps(m, north, sm.FORWARD, 50))  # into the wall: always a hit
-    assert not any(x[1] & 2 for x in _steps(m, south, sm.FORWARD, 200))  # away from it: never
-    hover = [x[1] & 2 != 0 for x in _steps(m, north, sm.HOVER, 400)]
+    assert all(x[3] and x[1] & 2 for x in _steps(m, north, sk.FORWARD, 50))  # into the wall: always a hit
+    assert not any(x[1] & 2 for x in _steps(m, south, sk.FORWARD, 200))  # away from it: never
+    hover = [x[1] & 2 != 0 for x in _steps(m, north, sk.HOVER, 400)]
     assert 0.1 < np.mean(hover) < 0.6  # hovering: a hit only when the drift goes towards the wall
 
 
