@@ -8,7 +8,7 @@ import numba
 import numpy as np
 import pytest
 
-from companion.planner.abt import ABTSolver, CompiledModel, Model, core
+from companion.planner.abt import ABTSolver, CompiledModel, Model, core, tree
 from companion.planner.abt.solver import release_free_memory
 from companion.planner.problems import rocksample as rs
 from companion.planner.problems.tiger import LISTEN, OPEN_RIGHT, Tiger
@@ -25,17 +25,17 @@ def make(model, seed=0, **kw) -> ABTSolver:
     return ABTSolver(model, seed=seed, **kw)
 
 
-def live_entries(t: core.Tree):
+def live_entries(t: tree.Tree):
     """Yield (start, length) of every live sequence."""
-    for seq in range(int(t.meta[core.N_SEQS])):
+    for seq in range(int(t.meta[tree.N_SEQS])):
         ln = int(t.s_len[seq])
         if ln:
             yield int(t.s_start[seq]), ln, float(t.s_leafv[seq])
 
 
-def recomputed_mean_stats(t: core.Tree, gamma: float) -> tuple[np.ndarray, np.ndarray]:
+def recomputed_mean_stats(t: tree.Tree, gamma: float) -> tuple[np.ndarray, np.ndarray]:
     """``n(b,a)`` and ``R(b,a)`` of the mean estimator recomputed from the histories."""
-    nn = int(t.meta[core.N_NODES])
+    nn = int(t.meta[tree.N_NODES])
     n = np.zeros((nn, t.an_n.shape[1]), np.int64)
     r = np.zeros((nn, t.an_n.shape[1]))
     for st, ln, leafv in live_entries(t):
@@ -60,8 +60,8 @@ def test_ucb_tries_untried_first(model) -> None:
     visits = s.action_visits()
     assert np.all(visits[legal] == 1) and visits.sum() == len(legal)
     # on a hand-made node: an untried legal action beats any tried one, then UCB1
-    t = core.allocate_tree(3, 4, 16, 4, 4)
-    t.meta[core.N_NODES] = 1
+    t = tree.allocate_tree(3, 4, 16, 4, 4)
+    t.meta[tree.N_NODES] = 1
     t.legal[0] = [True, True, False]
     t.an_n[0] = [10, 0, 0]
     t.an_r[0] = [1000.0, 0, 0]
@@ -95,7 +95,7 @@ def test_reroot_keeps_subtree_and_tops_up(model) -> None:
     s.improve(episodes=4000)
     t = s.tree
     a = rs.CHECK + 4  # check rock 4: two observation children, each holding part of the particles
-    child = core.hash_get(t, 0, a, rs.GOOD)
+    child = tree.hash_get(t, 0, a, rs.GOOD)
     assert child > 0
     old_row = t.an_n[child].copy()
     old_q = t.an_r[child] / np.maximum(t.an_n[child], 1)
@@ -148,7 +148,7 @@ def test_max_estimator_is_consistent(model) -> None:
     s.update(rs.EAST, rs.NONE)
     s.improve(episodes=1000)
     t, g = s.tree, s.gamma
-    nn = int(t.meta[core.N_NODES])
+    nn = int(t.meta[tree.N_NODES])
     rew = np.zeros((nn, t.an_n.shape[1]))  # R(b,a): immediate rewards of the live entries
     for st, ln, _leafv in live_entries(t):
         for e in range(st, st + ln - 1):
@@ -242,7 +242,7 @@ def test_change_repair_is_exact_for_mean_estimator() -> None:
     # every history and statistic of the subtree
     a = s.best_action()
     obs = rs.NONE if a < rs.CHECK else rs.GOOD
-    child = core.hash_get(s.tree, 0, a, obs)
+    child = tree.hash_get(s.tree, 0, a, obs)
     kept_row, kept_np = s.tree.an_n[child].copy(), int(s.tree.nd_np[child])
     assert s.update(a, obs)
     t = s.tree
@@ -343,8 +343,8 @@ def test_child_table_and_memory_release(model) -> None:
     s = make(model, min_particles=100)
     s.improve(episodes=2000)
     t = s.tree
-    nn = int(t.meta[core.N_NODES])
+    nn = int(t.meta[tree.N_NODES])
     for n in range(1, nn):  # every child is found under its own (parent, action, observation)
-        assert core.hash_get(t, int(t.nd_parent[n]), int(t.nd_action[n]), int(t.nd_obs[n])) == n
-    assert core.hash_get(t, 0, rs.CHECK, 12345) == -1
+        assert tree.hash_get(t, int(t.nd_parent[n]), int(t.nd_action[n]), int(t.nd_obs[n])) == n
+    assert tree.hash_get(t, 0, rs.CHECK, 12345) == -1
     assert isinstance(release_free_memory(), bool)

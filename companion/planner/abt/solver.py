@@ -16,7 +16,7 @@ Design
 ------
 * One compiled ABT core for every model (see :mod:`.core`); plain-Python models go through the bridge of
   :mod:`.bridge`. There is no second pure-Python copy of the algorithm to keep in sync.
-* The tree is a struct of preallocated numpy arrays (:class:`~.core.Tree`) on anonymous mappings: a re-root
+* The tree is a struct of preallocated numpy arrays (:class:`~.tree.Tree`) on anonymous mappings: a re-root
   compacts it in place and returns the pages it no longer uses. The compiled loops stop with ``NEED_GROW``
   before they would overflow; this class then doubles the arrays and resumes with the same random stream.
 * Every compiled call gets a seed derived from ``(seed, call number)``, so for an episode budget the tree
@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from . import core
+from . import core, tree
 from .bridge import PythonModelAdapter, bridge_heuristic, bridge_legal, bridge_step
 from .protocol import is_compiled
 
@@ -47,7 +47,7 @@ _MALLOC_TRIM = getattr(ctypes.CDLL(_LIBC_NAME), "malloc_trim", None) if _LIBC_NA
 def release_free_memory() -> bool:
     """Return the C heap's free pages to the operating system (glibc ``malloc_trim(0)``).
 
-    The tree arrays live on mappings of their own (:func:`.core.release_unused` returns their unused
+    The tree arrays live on mappings of their own (:func:`.tree.release_unused` returns their unused
     pages after a re-root); the small per-step arrays (the previous belief, the subtree map) come from
     the C heap, whose free pages glibc otherwise keeps resident.
     Costs well under a millisecond; a no-op (returns False) where the C library has no ``malloc_trim``.
@@ -175,10 +175,10 @@ class ABTSolver:
         if estimator not in ("max", "mean"):
             raise ValueError("estimator must be 'max' or 'mean'")
         self.estimator = estimator
-        self._est = core.MAX_BACKUP if estimator == "max" else core.MEAN_BACKUP
+        self._est = tree.MAX_BACKUP if estimator == "max" else tree.MEAN_BACKUP
         self._cap = int(capacity)
-        self._t = core.allocate_tree(self.n_actions, self._cap, 16 * self._cap, 4 * self._cap, 4 * self._cap)
-        self._t.meta[core.ESTIMATOR] = self._est
+        self._t = tree.allocate_tree(self.n_actions, self._cap, 16 * self._cap, 4 * self._cap, 4 * self._cap)
+        self._t.meta[tree.ESTIMATOR] = self._est
         self._dt = core.data_type(self._data)
         self._last_eps = 0
         self._last_secs = 0.0
@@ -215,10 +215,10 @@ class ABTSolver:
         t = self._t
         m = t.meta
         cn, ce, cs, cr = t.nd_v.shape[0], t.e_state.shape[0], t.s_start.shape[0], t.root_seq.shape[0]
-        need_n = int(m[core.N_NODES]) + nodes + 1
-        need_e = int(m[core.N_ENTRIES]) + entries + self.max_depth + 2
-        need_s = int(m[core.N_SEQS]) + seqs + 1
-        need_r = int(m[core.N_ROOT]) + seqs + 1
+        need_n = int(m[tree.N_NODES]) + nodes + 1
+        need_e = int(m[tree.N_ENTRIES]) + entries + self.max_depth + 2
+        need_s = int(m[tree.N_SEQS]) + seqs + 1
+        need_r = int(m[tree.N_ROOT]) + seqs + 1
 
         def grown(cap: int, need: int) -> int:
             while cap < need:
@@ -227,7 +227,7 @@ class ABTSolver:
 
         new = (grown(cn, need_n), grown(ce, need_e), grown(cs, need_s), grown(cr, need_r))
         if 2 * need_n > t.h_val.shape[0] or new != (cn, ce, cs, cr):
-            self._t = core.grow_tree(t, self.n_actions, *new)
+            self._t = tree.grow_tree(t, self.n_actions, *new)
 
     # ------------------------------------------------------------------------------------------------
     # search
@@ -291,7 +291,7 @@ class ABTSolver:
         """
         t = self._t
         q = np.full(self.n_actions, np.nan)
-        if t.meta[core.N_NODES] == 0:
+        if t.meta[tree.N_NODES] == 0:
             return q
         n = t.an_n[0]
         ok = (n > 0) & t.legal[0]
@@ -300,13 +300,13 @@ class ABTSolver:
 
     def action_visits(self) -> np.ndarray:
         """Root visit counts ``n(b0, a)``, int64 (n_actions,)."""
-        if self._t.meta[core.N_NODES] == 0:
+        if self._t.meta[tree.N_NODES] == 0:
             return np.zeros(self.n_actions, np.int64)
         return self._t.an_n[0].astype(np.int64)
 
     def legal_root_actions(self) -> np.ndarray:
         """Indices of the root belief's legal actions, int64 (k,)."""
-        if self._t.meta[core.N_NODES] == 0:
+        if self._t.meta[tree.N_NODES] == 0:
             return np.zeros(0, np.int64)
         return np.flatnonzero(self._t.legal[0])
 
@@ -323,7 +323,7 @@ class ABTSolver:
             True for an action that may not be chosen now.
         """
         mask = np.asarray(forbidden, dtype=bool).reshape(self.n_actions)
-        if self._t.meta[core.N_NODES] > 0:
+        if self._t.meta[tree.N_NODES] > 0:
             self._t.legal[0] &= ~mask
 
     def best_action(self) -> int:
@@ -340,7 +340,7 @@ class ABTSolver:
     def root_states(self) -> list[Any]:
         """States of the root particles (the current belief sample)."""
         t = self._t
-        nr = int(t.meta[core.N_ROOT])
+        nr = int(t.meta[tree.N_ROOT])
         ids = t.e_state[t.s_start[t.root_seq[:nr]]]
         return [self._decode(s) for s in ids]
 
@@ -364,19 +364,19 @@ class ABTSolver:
         a = int(action)
         obs = int(observation) if self._adapter is None else self._adapter.obs_id(observation)
         t = self._t
-        nr = int(t.meta[core.N_ROOT])
+        nr = int(t.meta[tree.N_ROOT])
         prev = t.e_state[t.s_start[t.root_seq[:nr]]].copy()
-        child = core.hash_get(t, 0, a, obs) if t.meta[core.N_NODES] > 0 else -1
+        child = tree.hash_get(t, 0, a, obs) if t.meta[tree.N_NODES] > 0 else -1
         new_id, _counts = core.subtree_map(t, child)
         core.compact(t, new_id)
-        core.release_unused(t)
+        tree.release_unused(t)
         mp = self.min_particles
         self._ensure(entries=mp, seqs=mp, nodes=1)
-        need = mp - int(self._t.meta[core.N_ROOT])
+        need = mp - int(self._t.meta[tree.N_ROOT])
         if need > 0:
             self._k("particle_filter")(self._t, prev, a, obs, need, need * self.pf_tries_per_particle,
                                        self._next_seed(), self.gamma, step, heur, legal, self._data)
-        need = mp - int(self._t.meta[core.N_ROOT])
+        need = mp - int(self._t.meta[tree.N_ROOT])
         gen = getattr(self.model, "generate_particles", None)
         if need > 0 and gen is not None:
             extra = gen(a, observation, need, self._rng)
@@ -384,7 +384,7 @@ class ABTSolver:
                 self._ensure(entries=len(extra), seqs=len(extra), nodes=1)
                 ids = np.asarray([self._encode(s) for s in extra], np.int64)
                 self._k("add_particles")(self._t, ids, self.gamma, heur, legal, self._data)
-        self.belief_lost = int(self._t.meta[core.N_ROOT]) == 0
+        self.belief_lost = int(self._t.meta[tree.N_ROOT]) == 0
         self._steps_taken += 1
         if self._adapter is not None:
             self._compact_states()
@@ -394,7 +394,7 @@ class ABTSolver:
     def _compact_states(self) -> None:
         """Python path: forget interned states no longer referenced by the tree."""
         t = self._t
-        ne = int(t.meta[core.N_ENTRIES])
+        ne = int(t.meta[tree.N_ENTRIES])
         if len(self._adapter.states) <= 2 * max(ne, 1024):
             return
         used = np.unique(t.e_state[:ne])
@@ -407,7 +407,7 @@ class ABTSolver:
     def _keys(self, states: Iterable[Hashable] | None, predicate: Callable[[Any], bool] | None) -> np.ndarray:
         """Sorted int64 ids of tree states that are in ``states`` or satisfy ``predicate``."""
         t = self._t
-        ne = int(t.meta[core.N_ENTRIES])
+        ne = int(t.meta[tree.N_ENTRIES])
         keys: list[int] = []
         if states is not None:
             if self._adapter is None:
@@ -466,14 +466,14 @@ class ABTSolver:
         t0 = time.perf_counter()
         step, heur, legal = self._fns
         t = self._t
-        steps0 = int(t.meta[core.N_STEPS])
+        steps0 = int(t.meta[tree.N_STEPS])
         aff = core.entry_flags(t, self._keys(states, predicate))
         hz = core.entry_flags(t, self._keys(heuristic_states, heuristic_predicate))
         dl = core.entry_flags(t, self._keys(deleted_states, deleted_predicate))
         if refresh_legal:
             self._k("recompute_legal")(t, aff | dl, legal, self._data)
-        total = int(np.count_nonzero(t.s_len[: int(t.meta[core.N_SEQS])]))
-        seq, end = 0, int(t.meta[core.N_SEQS])
+        total = int(np.count_nonzero(t.s_len[: int(t.meta[tree.N_SEQS])]))
+        seq, end = 0, int(t.meta[tree.N_SEQS])
         repaired = 0
         seed = self._next_seed()
         while seq < end:
@@ -484,13 +484,13 @@ class ABTSolver:
             if status == core.NEED_GROW:
                 longest = int(self._t.s_len[:end].max(initial=1))
                 self._ensure(entries=max(longest, 1) * 64, seqs=1, nodes=64)
-        self.belief_lost = int(self._t.meta[core.N_ROOT]) == 0
+        self.belief_lost = int(self._t.meta[tree.N_ROOT]) == 0
         return ChangeReport(
             affected_entries=int(aff.sum() + dl.sum()),
             heuristic_entries=int(hz.sum()),
             repaired_histories=repaired,
             total_histories=total,
-            model_steps=int(self._t.meta[core.N_STEPS]) - steps0,
+            model_steps=int(self._t.meta[tree.N_STEPS]) - steps0,
             seconds=time.perf_counter() - t0,
         )
 
@@ -499,8 +499,8 @@ class ABTSolver:
     # ------------------------------------------------------------------------------------------------
     def memory_bytes(self) -> int:
         """Bytes in the tree's used rows: the memory it occupies (spare capacity costs address space only,
-        and a re-root returns the pages it no longer uses, see :func:`.core.release_unused`)."""
-        return core.used_bytes(self._t)
+        and a re-root returns the pages it no longer uses, see :func:`.tree.release_unused`)."""
+        return tree.used_bytes(self._t)
 
     def statistics(self) -> dict[str, float]:
         """Search statistics.
@@ -514,15 +514,15 @@ class ABTSolver:
         """
         m = self._t.meta
         return {
-            "episodes": int(m[core.N_EPISODES]),
+            "episodes": int(m[tree.N_EPISODES]),
             "last_episodes": self._last_eps,
             "last_seconds": self._last_secs,
             "episodes_per_s": self._last_eps / self._last_secs if self._last_secs > 0 else 0.0,
-            "nodes": int(m[core.N_NODES]),
-            "entries": int(m[core.N_ENTRIES]),
-            "sequences": int(m[core.N_SEQS]),
-            "particles": int(m[core.N_ROOT]),
-            "model_steps": int(m[core.N_STEPS]),
+            "nodes": int(m[tree.N_NODES]),
+            "entries": int(m[tree.N_ENTRIES]),
+            "sequences": int(m[tree.N_SEQS]),
+            "particles": int(m[tree.N_ROOT]),
+            "model_steps": int(m[tree.N_STEPS]),
             "tree_bytes": self.memory_bytes(),
             "peak_rss_bytes": peak_rss_bytes(),
             "real_steps": self._steps_taken,
@@ -530,6 +530,6 @@ class ABTSolver:
         }
 
     @property
-    def tree(self) -> core.Tree:
+    def tree(self) -> tree.Tree:
         """The underlying struct-of-arrays tree (read-only use)."""
         return self._t

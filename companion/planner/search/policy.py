@@ -36,7 +36,7 @@ import numpy as np
 
 from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, Pose, apply_action, braked_end_m
 from companion.planner.abt import ABTSolver
-from companion.planner.abt import core as abt_core
+from companion.planner.abt import tree as abt_tree
 from companion.strategy import STRATEGIES, Strategy
 from companion.world import ExplorationGrid, KnownMap, LevelClearance
 
@@ -335,7 +335,7 @@ class AbtPolicy:
 def _tree_depth(solver: ABTSolver) -> int:
     """Depth of the deepest belief node (root = 0)."""
     t = solver.tree
-    n = int(t.meta[abt_core.N_NODES])
+    n = int(t.meta[abt_tree.N_NODES])
     if n == 0:
         return 0
     depth = np.zeros(n, np.int64)
