@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.bench_ekf import CHI2_2D_2SIGMA, FlightConfig, fly
+from benchmarks.ekf_flight import CHI2_2D_2SIGMA, FlightConfig, fly
 
 
 def test_short_closed_loop_flights_track_truth() -> None:
