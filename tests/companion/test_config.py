@@ -12,13 +12,13 @@ import pytest
 
 from companion.assembly import load_scenario, start_pose, target_tag_ids
 from companion.config import (
-    _SECTIONS,
     CompanionConfig,
     ConfigError,
     config_reference_markdown,
     dump_config,
     load_config,
 )
+from companion.config.sections import SECTIONS
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "deploy" / "config"
@@ -218,18 +218,18 @@ def test_with_overrides(tmp_path: Path) -> None:
 def test_to_dict_and_flat() -> None:
     cfg = load_config(CONFIGS / "sim-uav1.toml")
     d = cfg.to_dict()
-    assert set(d) == set(_SECTIONS)
+    assert set(d) == set(SECTIONS)
     assert d["mission"]["d_c_m"] == [0.3, 0.3, 0.3] and d["scenario"]["path"] == str(SCENARIO_ONE.resolve())
     flat = cfg.flat()
     assert flat["uav.index"] == "1" and flat["autopilot.url"] == "udpin://127.0.0.1:14541"
     assert flat["mission.target_tag_ids"] == ""
     assert all(isinstance(v, str) for v in flat.values())
-    assert len(flat) == sum(len(dataclasses.fields(c)) for c in _SECTIONS.values())
+    assert len(flat) == sum(len(dataclasses.fields(c)) for c in SECTIONS.values())
 
 
 def test_reference_mentions_every_key() -> None:
     md = config_reference_markdown()
-    for name, cls in _SECTIONS.items():
+    for name, cls in SECTIONS.items():
         assert f"## [{name}]" in md
         for f in dataclasses.fields(cls):
             row = next(line for line in md.splitlines() if line.startswith(f"| `{name}.{f.name}` |"))
@@ -246,7 +246,7 @@ def test_every_field_has_a_unit_or_is_dimensionless() -> None:
                      "device", "policy", "reward_option", "strategy", "episodes_per_step", "discount", "ucb_c",
                      "max_depth", "share_confidence", "enabled", "team_size", "peers", "key_file", "dir", "keep_n",
                      "level", "mission_id", "method", "particles", "result_file"}
-    for cls in _SECTIONS.values():
+    for cls in SECTIONS.values():
         for f in dataclasses.fields(cls):
             assert f.name in dimensionless or f.name.endswith(units), f.name
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-import companion.config
+import companion.config.sections
 from companion.config import CompanionConfig, ConfigError, MeshConfig, load_config
 from companion.outcome import MissionReport, MissionResult, Outcome
 from sitl_harness.run import NO_REPORT, MissionSpec, UavOutcome, _companion_config, _companions, result_file
@@ -53,7 +53,7 @@ def test_a_key_the_companion_no_longer_knows_fails_at_the_harness(tmp_path: Path
     fields = [(f.name if f.name != "key_file" else "key_path", f.type,  # new Field objects: a dataclass renames its own
                dataclasses.field(default=f.default, metadata=f.metadata)) for f in dataclasses.fields(MeshConfig)]
     renamed = dataclasses.make_dataclass("MeshConfig", fields, frozen=True)
-    monkeypatch.setitem(companion.config._SECTIONS, "mesh", renamed)
+    monkeypatch.setitem(companion.config.sections.SECTIONS, "mesh", renamed)
     with pytest.raises(ConfigError, match=r"^<dump>: mesh\.key_file = .*: unknown key \(known: .*key_path"):
         _write(tmp_path)
     assert not (tmp_path / "uav1.toml").exists()
