@@ -25,7 +25,7 @@ from typing import Any
 
 from companion.errors import FileKeyError
 from companion.world import Scenario
-from companion.world.scenario import TableReader
+from companion.world.scenario_tables import TableReader
 
 __all__ = ["NETWORK_NON_NEGATIVE", "NETWORK_PROBABILITIES", "NetworkSpec", "NetworkSpecError", "Partition",
            "scenario_network"]

@@ -19,8 +19,8 @@ from companion.world.scenario import (
     StartPose,
     Target,
     Wall,
-    load_scenario,
 )
+from companion.world.scenario_file import load_scenario
 
 __all__ = [
     "Box",

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from companion.world import ExplorationGrid, KnownMap, Scenario, ScenarioError, load_scenario
-from companion.world.scenario import MAX_VOXELS
+from companion.world.scenario_file import MAX_VOXELS
 from tests.world.conftest import to_toml
 
 PAPER = {
