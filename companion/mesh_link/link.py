@@ -1,22 +1,12 @@
-"""The observation-sharing transport: one UDP socket, the team's peer table and the paper's double-check.
+"""The observation-sharing endpoint: the team's peer table, the paper's double-check and the detection's repeat.
 
-A :class:`MeshLink` binds a UDP socket on ``(host, port)`` and sends every published message to each
-destination of its peer list: unicast addresses (``mode="unicast"``), broadcast addresses
-(``"broadcast"``, ``SO_BROADCAST`` set) or multicast groups (``"multicast"``: the socket joins every
-group of the list and sends with TTL 1). IPv4 only. :meth:`MeshLink.poll` passes every datagram waiting
-through :func:`~companion.mesh_link.codec.decode` (with the mission's identity: a message of another mission
-under the same key is ``other_mission``), the sender check and the
-:class:`~companion.mesh_link.guard.ReplayGuard`; a rejected datagram is counted in
-:class:`MeshCounters` and dropped, never raised.
-
-Junk cannot crowd out a peer
-    The kernel's receive buffer holds about 256 small datagrams, and the mission polls once per step: 300
-    junk datagrams between two polls used to push a genuine one out. A reader thread (``reader=True``, the
-    default) empties the socket as datagrams arrive into one bounded queue per source address
-    (``source_queue`` datagrams, the oldest dropped first, counted as ``flooded``; at most ``max_sources``
-    addresses, the least recently heard forgotten first); :meth:`MeshLink.poll` takes the queues in turn,
-    so a flood from one address costs the others nothing but CPU: at most ``source_queue`` authentications
-    per address and poll.
+A :class:`MeshLink` binds a UDP socket on ``(host, port)`` (a :class:`~companion.mesh_link.transport.MeshSocket`,
+with the reader thread that keeps junk from crowding out a peer) and sends every published message to each
+destination of its peer list: unicast addresses (``mode="unicast"``), broadcast addresses (``"broadcast"``)
+or multicast groups (``"multicast"``). IPv4 only. :meth:`MeshLink.poll` passes every datagram waiting through
+:func:`~companion.mesh_link.codec.decode` (with the mission's identity: a message of another mission under
+the same key is ``other_mission``), the sender check and the :class:`~companion.mesh_link.guard.ReplayGuard`;
+a rejected datagram is counted in :class:`~companion.mesh_link.peers.MeshCounters` and dropped, never raised.
 
 Peer table
     Keyed by the authenticated sender id: last-heard time on the injected clock, live while heard
@@ -39,22 +29,16 @@ Detection repeat and acknowledgement
     or :meth:`MeshLink.close`.
 
 A link is not thread-safe: use it from one thread (or one asyncio loop).
+
+The counters and the peer table's records are in :mod:`companion.mesh_link.peers`.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import ipaddress
 import logging
-import select
-import socket
-import struct
-import threading
 import time
-from collections import OrderedDict, deque
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -69,186 +53,25 @@ from companion.mesh_link.codec import (
     mission_tag,
 )
 from companion.mesh_link.guard import ReplayGuard
+from companion.mesh_link.peers import MeshCounters, PeerInfo, PeerRecord, PeerStatus
+from companion.mesh_link.transport import MeshSocket, parse_peer
 
 if TYPE_CHECKING:  # pragma: no cover
     from companion.config import CompanionConfig
 
+# MeshCounters, PeerInfo and parse_peer live in peers and transport; the package imports them from here
 __all__ = ["MeshCounters", "MeshLink", "PeerInfo", "parse_peer"]
 
 log = logging.getLogger(__name__)
 
 Mode = Literal["unicast", "broadcast", "multicast"]
-PeerStatus = Literal["live", "lost", "unknown"]
-#: Receive buffer per datagram, bytes (larger than any datagram, so oversized ones are seen whole).
-_RECV_BYTES = 65536
-#: Socket receive buffer asked for, bytes (the kernel caps it at net.core.rmem_max).
-_SOCKET_BUFFER_BYTES = 1 << 20
 _U64_MASK = 2**64 - 1
-
-_MALFORMED_REASONS = {
-    DecodeReason.TRUNCATED, DecodeReason.OVERSIZED, DecodeReason.BAD_VERSION, DecodeReason.MALFORMED,
-    DecodeReason.GRID_MISMATCH, DecodeReason.UNKNOWN_SENDER,
-}
-
-
-@dataclass
-class MeshCounters:
-    """Datagram counters of a :class:`MeshLink`.
-
-    Attributes
-    ----------
-    received : int
-        Datagrams read from the socket (or given to :meth:`MeshLink.receive_datagram`).
-    applied : int
-        Messages accepted and applied to the peer table.
-    dropped : int
-        Datagrams rejected, whatever the reason (``received = applied + dropped``; ``flooded`` ones were never read).
-    forged : int
-        Rejected: the tag does not match (wrong key or altered bytes).
-    duplicate : int
-        Rejected: sequence already received within the replay window.
-    late : int
-        Rejected: stale timestamp, or one too far ahead of the receiver's clock.
-    replayed : int
-        Rejected: sequence below the replay window.
-    malformed : int
-        Rejected: truncated, oversized, bad version, malformed content, grid mismatch or unknown sender.
-    own : int
-        Rejected: this link's own messages heard back (broadcast / multicast loop).
-    other_mission : int
-        Rejected: authentic, of another mission under the same key (a recording replayed).
-    flooded : int
-        Dropped unread: the oldest of a source address's full queue (a flood from that address).
-    sent : int
-        Datagrams sent (one per destination and message).
-    resent : int
-        Detection repeats and acknowledgements published (each also counted in ``sent``).
-    send_errors : int
-        Datagrams that could not be sent (unresolvable host, unreachable network ...).
-    by_reason : dict of str to int
-        Rejections by :class:`~companion.mesh_link.codec.DecodeReason` value (and ``"own"``).
-    """
-
-    received: int = 0
-    applied: int = 0
-    dropped: int = 0
-    forged: int = 0
-    duplicate: int = 0
-    late: int = 0
-    replayed: int = 0
-    malformed: int = 0
-    own: int = 0
-    other_mission: int = 0
-    flooded: int = 0
-    sent: int = 0
-    resent: int = 0
-    send_errors: int = 0
-    by_reason: dict[str, int] = field(default_factory=dict)
-
-    def as_dict(self) -> dict[str, Any]:
-        """The counters as a plain dict (for logs)."""
-        return dataclasses.asdict(self)
-
-
-@dataclass(frozen=True)
-class PeerInfo:
-    """A snapshot of one peer of the table.
-
-    Attributes
-    ----------
-    peer_id : int
-        The peer's UAV index.
-    address : tuple of (str, int)
-        Source address of its latest message.
-    first_heard_s, last_heard_s : float
-        Receiver clock at its first and latest accepted message, s.
-    live : bool
-        Heard within the peer timeout.
-    messages : int
-        Messages accepted from it.
-    latest : ShareMessage
-        Its latest message (highest sequence).
-    acked_detection : bool
-        It has sent a message with ``target_detected`` set.
-    """
-
-    peer_id: int
-    address: tuple[str, int]
-    first_heard_s: float
-    last_heard_s: float
-    live: bool
-    messages: int
-    latest: ShareMessage
-    acked_detection: bool
-
-
-@dataclass
-class _Peer:
-    address: tuple[str, int]
-    first_heard_s: float
-    last_heard_s: float
-    latest: ShareMessage
-    previous: ShareMessage | None = None
-    messages: int = 1
-    acked_detection: bool = False
-    delivered: set[int] = field(default_factory=set)
-
-
-def parse_peer(peer: str) -> tuple[str, int]:
-    """Split ``"host:port"`` (``"[v6]:port"`` tolerated for the host syntax) into ``(host, port)``.
-
-    Raises
-    ------
-    ValueError
-        Without a port in 1 .. 65535.
-    """
-    host, sep, port = peer.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f'peer must read "host:port", got {peer!r}')
-    return host.strip("[]"), int(port)
 
 
 def _default_first_sequence() -> int:
     # microseconds of wall time: a restarted sender starts above what it sent before (at < 10**6 msg/s), and 64
     # bits do not wrap for 584,000 years
     return (time.time_ns() // 1000) & _U64_MASK
-
-
-class _Inbox:
-    """Datagrams read off the socket, queued per source address (thread-safe): see the module docstring."""
-
-    def __init__(self, source_queue: int, max_sources: int) -> None:
-        self.source_queue = source_queue
-        self.max_sources = max_sources
-        self.flooded = 0
-        self._queues: OrderedDict[tuple[str, int], deque[bytes]] = OrderedDict()
-        self._lock = threading.Lock()
-
-    def put(self, data: bytes, address: tuple[str, int]) -> None:
-        with self._lock:
-            q = self._queues.get(address)
-            if q is None:
-                if len(self._queues) >= self.max_sources:
-                    _, old = self._queues.popitem(last=False)
-                    self.flooded += len(old)
-                q = self._queues[address] = deque()
-            else:
-                self._queues.move_to_end(address)
-            if len(q) >= self.source_queue:
-                q.popleft()
-                self.flooded += 1
-            q.append(data)
-
-    def take(self) -> list[tuple[bytes, tuple[str, int]]]:
-        """Every queued datagram, the sources taken in turn (one from each, then the next from each ...)."""
-        with self._lock:
-            queues = [(a, list(q)) for a, q in self._queues.items() if q]
-            for q in self._queues.values():
-                q.clear()
-        out: list[tuple[bytes, tuple[str, int]]] = []
-        for k in range(max((len(q) for _, q in queues), default=0)):
-            out.extend((q[k], a) for a, q in queues if k < len(q))
-        return out
 
 
 class MeshLink:
@@ -300,8 +123,8 @@ class MeshLink:
     max_ahead_s : float or None
         Messages stamped more than this ahead of ``clock`` are rejected, s (the team's clock skew).
     reader : bool
-        Empty the socket from a reader thread as datagrams arrive (see the module docstring); without it
-        only :meth:`poll` reads the socket.
+        Empty the socket from a reader thread as datagrams arrive (see :mod:`companion.mesh_link.transport`);
+        without it only :meth:`poll` reads the socket.
     source_queue, max_sources : int
         Datagrams queued per source address between two polls, and addresses tracked.
 
@@ -363,52 +186,19 @@ class MeshLink:
             clock = lambda: time.monotonic() - t0  # noqa: E731
         self._clock = clock
         self._sequence = _default_first_sequence() if first_sequence is None else int(first_sequence) & _U64_MASK
-        self._peers: dict[int, _Peer] = {}
+        self._peers: dict[int, PeerRecord] = {}
         self._status: dict[int, PeerStatus] = {}
         self._pending: dict[int, set[int]] = {}
-        self._resolved: dict[tuple[str, int], tuple[str, int]] = {}
         self._last_published: ShareMessage | None = None
         self._last_send_s: float | None = None
         self._team_detection: tuple[int, float, float] | None = None
         self._detection_published = False
         self._ended = False
-        self._inbox = _Inbox(source_queue, max_sources)
-        self._sock = self._open(host, port, multicast_interface)
-        self._stop = threading.Event()
-        self._draining = threading.Lock()  # one reader of the socket at a time: the arrival order is kept
-        self._reader: threading.Thread | None = None
-        # readable while the inbox holds datagrams: what fileno() serves to select (the reader empties the socket)
-        self._wake_r, self._wake_w = socket.socketpair()
-        for end in (self._wake_r, self._wake_w):
-            end.setblocking(False)
-        if reader:
-            self._reader = threading.Thread(target=self._read_forever, name=f"mesh-reader-{node_id}", daemon=True)
-            self._reader.start()
+        self._udp = MeshSocket(host, port, mode, self.destinations, multicast_interface, reader=reader,
+                               source_queue=source_queue, max_sources=max_sources, name=f"mesh-reader-{node_id}")
 
     # -----------------------------------------------------------------------------------------------------
     # lifecycle
-
-    def _open(self, host: str, port: int, multicast_interface: str) -> socket.socket:
-        with contextlib.ExitStack() as stack:
-            sock = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
-            if self.mode == "broadcast":
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
-            if self.mode == "multicast":
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            with contextlib.suppress(OSError):
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, _SOCKET_BUFFER_BYTES)
-            sock.bind((host, port))
-            if self.mode == "multicast":
-                sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
-                iface = socket.inet_aton(multicast_interface)
-                for group in sorted({h for h, _ in self.destinations}):
-                    if not ipaddress.ip_address(group).is_multicast:
-                        raise ValueError(f"multicast mode: {group} is not a multicast group")
-                    mreq = struct.pack("4s4s", socket.inet_aton(group), iface)
-                    sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, mreq)
-            sock.setblocking(False)
-            stack.pop_all()  # keep it open: the link owns it from here
-            return sock
 
     @classmethod
     def from_config(
@@ -457,60 +247,22 @@ class MeshLink:
     def close(self) -> None:
         """Stop repeating, stop the reader and close the socket (idempotent)."""
         self._ended = True
-        self._stop.set()
-        if self._reader is not None and self._reader is not threading.current_thread():
-            self._reader.join()
-        self._sock.close()
-        self._wake_r.close()
-        self._wake_w.close()
-
-    def _read_forever(self) -> None:
-        """The reader thread: wait for the socket, then empty it into the inbox, until :meth:`close`."""
-        while not self._stop.is_set():
-            try:
-                ready, _, _ = select.select([self._sock], [], [], 0.05)
-            except (OSError, ValueError):  # closed under us
-                return
-            if ready:
-                self._drain()
-
-    def _drain(self) -> None:
-        """Read every datagram waiting on the socket into the inbox (never blocks); one wake-up for the lot."""
-        with self._draining:
-            if self._drain_locked():
-                with contextlib.suppress(OSError):  # full (a wake-up is pending anyway) or closed
-                    self._wake_w.send(b"\0")
-
-    def _drain_locked(self) -> bool:
-        """Move every waiting datagram into the inbox; True when there was any."""
-        got = False
-        while True:
-            try:
-                data, addr = self._sock.recvfrom(_RECV_BYTES)
-            except (BlockingIOError, InterruptedError):
-                return got
-            except (ConnectionResetError, ConnectionRefusedError):  # ICMP echo of an earlier send
-                continue
-            except OSError:  # closed
-                return got
-            self._inbox.put(data, (str(addr[0]), int(addr[1])))
-            got = True
+        self._udp.close()
 
     @property
     def closed(self) -> bool:
         """The socket is closed."""
-        return self._sock.fileno() < 0
+        return self._udp.closed
 
     @property
     def address(self) -> tuple[str, int]:
         """The bound ``(host, port)``."""
-        host, port = self._sock.getsockname()[:2]
-        return str(host), int(port)
+        return self._udp.address
 
     def fileno(self) -> int:
         """A file descriptor readable when :meth:`poll` has datagrams to check (for ``select`` /
         ``loop.add_reader``): the reader's wake-up, or the socket without a reader."""
-        return self._wake_r.fileno() if self._reader is not None else self._sock.fileno()
+        return self._udp.fileno()
 
     def end_mission(self) -> None:
         """Stop repeating the detection (the mission is over); the link keeps sending and receiving."""
@@ -564,7 +316,7 @@ class MeshLink:
         data = encode(message, self._key)
         for dest in self.destinations:
             try:
-                self._sock.sendto(data, self._resolve(dest))
+                self._udp.send(data, dest)
                 self.counters.sent += 1
             except OSError as e:
                 self.counters.send_errors += 1
@@ -574,13 +326,6 @@ class MeshLink:
         if message.target_detected:
             self._detection_published = True
         return message
-
-    def _resolve(self, dest: tuple[str, int]) -> tuple[str, int]:
-        addr = self._resolved.get(dest)
-        if addr is None:
-            info = socket.getaddrinfo(dest[0], dest[1], socket.AF_INET, socket.SOCK_DGRAM)
-            addr = self._resolved[dest] = info[0][4][:2]
-        return addr
 
     def _repeat(self, now: float) -> None:
         if self._ended or not self._detection_published or self._last_published is None:
@@ -611,15 +356,11 @@ class MeshLink:
         accepted: list[ShareMessage] = []
         if self.closed:
             return accepted
-        with contextlib.suppress(OSError):
-            while self._wake_r.recv(4096):
-                pass
-        self._drain()
-        for data, addr in self._inbox.take():
+        for data, addr in self._udp.take():
             m = self.receive_datagram(data, addr)
             if m is not None:
                 accepted.append(m)
-        self.counters.flooded = self._inbox.flooded
+        self.counters.flooded = self._udp.flooded
         now = self._clock()
         self._update_status(now)
         if repeat:
@@ -655,34 +396,17 @@ class MeshLink:
                 raise MeshDecodeError(DecodeReason.UNKNOWN_SENDER, f"sender {m.sender_id} >= team {self.team_size}")
             self._guard.accept(m, now)
         except MeshDecodeError as e:
-            self._count_rejection(e.reason)
+            c.count_rejection(e.reason)
             log.debug("mesh: dropped a datagram from %s: %s", address, e)
             return None
         self._apply(m, (str(address[0]), int(address[1])), now)
         c.applied += 1
         return m
 
-    def _count_rejection(self, reason: DecodeReason) -> None:
-        c = self.counters
-        c.dropped += 1
-        c.by_reason[reason.value] = c.by_reason.get(reason.value, 0) + 1
-        if reason == DecodeReason.FORGED:
-            c.forged += 1
-        elif reason == DecodeReason.DUPLICATE:
-            c.duplicate += 1
-        elif reason == DecodeReason.REPLAYED:
-            c.replayed += 1
-        elif reason in (DecodeReason.STALE, DecodeReason.FUTURE):
-            c.late += 1
-        elif reason == DecodeReason.OTHER_MISSION:
-            c.other_mission += 1
-        elif reason in _MALFORMED_REASONS:
-            c.malformed += 1
-
     def _apply(self, m: ShareMessage, address: tuple[str, int], now: float) -> None:
         p = self._peers.get(m.sender_id)
         if p is None:
-            p = self._peers[m.sender_id] = _Peer(address, now, now, m)
+            p = self._peers[m.sender_id] = PeerRecord(address, now, now, m)
         else:
             p.messages += 1
             p.last_heard_s = now

@@ -34,7 +34,7 @@ def _reader_settled(link: MeshLink, quiet_s: float = 0.3, timeout_s: float = 10.
     deadline = time.monotonic() + timeout_s
     seen, since = -1, time.monotonic()
     while time.monotonic() < deadline:
-        n = link._inbox.flooded  # grows with every junk datagram read once its queue is full
+        n = link._udp.flooded  # grows with every junk datagram read once its queue is full
         if n != seen:
             seen, since = n, time.monotonic()
         elif time.monotonic() - since >= quiet_s:

@@ -257,7 +257,7 @@ def test_closed_link(clock: FakeClock) -> None:
 
 def test_broadcast_mode_sets_the_socket_option() -> None:
     with MeshLink(0, KEY, grid_cells=N_CELLS, host=HOST, mode="broadcast", peers=["127.255.255.255:9"]) as link:
-        sock = socket.socket(fileno=socket.dup(link._sock.fileno()))
+        sock = socket.socket(fileno=socket.dup(link._udp.sock.fileno()))
         with sock:
             assert sock.getsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST) == 1
     with pytest.raises(ValueError, match="not a multicast group"):
