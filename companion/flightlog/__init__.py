@@ -37,12 +37,14 @@ they are counted in :attr:`FlightLog.faults` (keys ``open``, ``write``, ``encode
 through :mod:`logging`; the log then drops what it is given (counted in :attr:`FlightLog.dropped`).
 
 Modules: :mod:`~companion.flightlog.schema` (the JSON schemas, phases and fault kinds),
-:mod:`~companion.flightlog.writer`, :mod:`~companion.flightlog.reader` (also crashed files) and
+:mod:`~companion.flightlog.writer` (on :mod:`~companion.flightlog.mcap_file`, with the messages of
+:mod:`~companion.flightlog.messages`), :mod:`~companion.flightlog.reader` (also crashed files) and
 :mod:`~companion.flightlog.retention`.
 """
 
 from __future__ import annotations
 
+from companion.flightlog.messages import log_time_ns, quaternion, stamp
 from companion.flightlog.reader import FlightLogContents, LoggedMessage, read_flight_log, recover_flight_log
 from companion.flightlog.retention import prune_logs
 from companion.flightlog.schema import (
@@ -58,7 +60,7 @@ from companion.flightlog.schema import (
     PLANNER_SCHEMA,
     RANGER_ORIENTATIONS,
 )
-from companion.flightlog.writer import FlightLog, FlightLogHandler, log_time_ns, quaternion, stamp
+from companion.flightlog.writer import FlightLog, FlightLogHandler
 
 __all__ = [
     "ACTION_SCHEMA",
