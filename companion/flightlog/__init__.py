@@ -37,17 +37,19 @@ they are counted in :attr:`FlightLog.faults` (keys ``open``, ``write``, ``encode
 through :mod:`logging`; the log then drops what it is given (counted in :attr:`FlightLog.dropped`).
 
 Modules: :mod:`~companion.flightlog.schema` (the JSON schemas, phases and fault kinds),
-:mod:`~companion.flightlog.writer`, :mod:`~companion.flightlog.reader` (also crashed files) and
+:mod:`~companion.flightlog.writer` (on :mod:`~companion.flightlog.mcap_file`, with the messages of
+:mod:`~companion.flightlog.messages`), :mod:`~companion.flightlog.reader` (also crashed files) and
 :mod:`~companion.flightlog.retention`.
 """
 
 from __future__ import annotations
 
 from companion.flightlog import schema
+from companion.flightlog.messages import log_time_ns, quaternion, stamp
 from companion.flightlog.reader import FlightLogContents, LoggedMessage, read_flight_log, recover_flight_log
 from companion.flightlog.retention import prune_logs
 from companion.flightlog.schema import *  # noqa: F403 (the schema's names: its __all__)
-from companion.flightlog.writer import FlightLog, FlightLogHandler, log_time_ns, quaternion, stamp
+from companion.flightlog.writer import FlightLog, FlightLogHandler
 
 __all__ = [
     *schema.__all__,
