@@ -15,6 +15,7 @@ from pathlib import Path
 
 from companion.config.options import opt
 from companion.strategy import STRATEGIES
+from companion.tags import TAG36H11_COUNT
 
 __all__ = [
     "SECTIONS",
@@ -30,8 +31,6 @@ __all__ = [
     "UavConfig",
 ]
 
-#: Number of tags in the AprilTag 36h11 family (valid ids 0 .. 586).
-_TAG36H11_COUNT = 587
 #: MAVSDK connection URL schemes accepted in ``autopilot.url``.
 AUTOPILOT_SCHEMES = ("udpin", "udpout", "udp", "tcpin", "tcpout", "tcp", "serial")
 _HOST_PORT = re.compile(r"^(?P<host>[A-Za-z0-9_.\-]+|\[[0-9A-Fa-f:]+\]):(?P<port>\d{1,5})$")
@@ -172,7 +171,7 @@ class MissionConfig:
     min_altitude_m: float = opt(0.5, "lowest altitude the planner may choose, m", gt=0.0)
     max_altitude_m: float = opt(2.5, "highest altitude the planner may choose, m", gt=0.0)
     target_tag_ids: tuple[int, ...] | None = opt(None, "AprilTag 36h11 ids that count as the target",
-                                                  ge=0, le=_TAG36H11_COUNT - 1, auto="the scenario's targets")
+                                                  ge=0, le=TAG36H11_COUNT - 1, auto="the scenario's targets")
     seed: int = opt(0, "random seed of the planner and every stochastic choice", ge=0, le=2**63 - 1)
 
 

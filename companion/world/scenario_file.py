@@ -51,13 +51,12 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from companion.tags import TAG36H11_COUNT
 from companion.world.scenario import _EPS, Box, Door, Hall, Scenario, ScenarioError, StartPose, Target, Wall
 from companion.world.scenario_tables import TableReader
 
-__all__ = ["MAX_VOXELS", "START_OBSTACLE_MIN_M", "START_SEPARATION_MIN_M", "TAG36H11_COUNT", "load_scenario"]
+__all__ = ["MAX_VOXELS", "START_OBSTACLE_MIN_M", "START_SEPARATION_MIN_M", "load_scenario"]
 
-#: Number of tags in the AprilTag 36h11 family (valid ids are 0 .. 586).
-TAG36H11_COUNT = 587
 #: A start closer than this to an obstacle (3-D point-to-box distance) is rejected by the loader.
 START_OBSTACLE_MIN_M = 0.15
 #: Two starts closer than this (3-D distance) are rejected by the loader.
