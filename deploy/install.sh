@@ -218,6 +218,7 @@ do_install() {
             chmod 0755 "$OPT/hil/$(basename "$script")"
         fi
     done
+    run install -m 0644 "$SCRIPT_DIR/hil/_common.py" "$OPT/hil/_common.py"  # what the checks share
     run install -m 0644 "$CHECKOUT/docs/DEPLOY.md" "$OPT/docs/DEPLOY.md"
     install_new "$CHECKOUT/scenarios/scenario_one.toml" "$ETC/scenario.toml" 0640
     if [[ -n "$UAV" ]]; then

@@ -14,7 +14,6 @@ detected), else 1 and ``FAIL: <what>``.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -22,8 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from companion.assembly import load_scenario, target_tag_ids
-from companion.config import CompanionConfig, ConfigError, load_config
+from companion.config import CompanionConfig, load_config
 from companion.vision import Camera, CameraIntrinsics, SimCameraSource, TagDetector, VideoCaptureSource
+
+from _common import config_parser, exit_status, verdict
 
 
 def open_camera(cfg: CompanionConfig) -> Camera:
@@ -89,25 +90,18 @@ def check(config_path: Path, seconds: float, tag_ids: list[int] | None, expect_t
         problems.append(f"the image is {'black' if mean < 5 else 'white'} (mean grey {mean:.0f}): lens cap, exposure?")
     if expect_tag and not seen:
         problems.append("no target tag detected")
-    print("PASS" if not problems else "FAIL: " + "; ".join(problems))
-    return not problems
+    return verdict(problems)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Command line; exit status 0 on PASS, 1 on FAIL, 2 for a bad configuration."""
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--config", required=True, type=Path, help="companion configuration (TOML)")
+    p = config_parser(__doc__)
     p.add_argument("--seconds", type=float, default=3.0, help="measuring window, s (default 3)")
     p.add_argument("--tag-id", type=int, action="append", help="accept this 36h11 id (repeatable; "
                    "default: the configured targets)")
     p.add_argument("--expect-tag", action="store_true", help="fail unless a target tag is detected")
     args = p.parse_args(argv)
-    try:
-        ok = check(args.config, args.seconds, args.tag_id, args.expect_tag)
-    except ConfigError as err:
-        print(f"FAIL: {err}")
-        return 2
-    return 0 if ok else 1
+    return exit_status(lambda: check(args.config, args.seconds, args.tag_id, args.expect_tag))
 
 
 if __name__ == "__main__":

@@ -14,7 +14,6 @@ is there, else 1 and ``FAIL: <what>``.
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import json
 import math
@@ -23,15 +22,19 @@ import time
 from collections import defaultdict
 from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 from mavsdk.asyncio.plugins.telemetry import FlightMode
 from mavsdk.logging import LogLevel, log_subscribe
 
-from companion.config import ConfigError, load_config
-from companion.link import LinkError, MavsdkLink, RangerSample
+from companion.config import load_config
+from companion.link import AttitudeSample, LinkError, MavsdkLink, OdometrySample, RangerSample
 from companion.localisation import RANGER_GEOMETRY
 
+from _common import config_parser, exit_status, verdict
+
 NAME_BY_ORIENTATION = {g.orientation: g.name for g in RANGER_GEOMETRY}
+Sample = TypeVar("Sample", OdometrySample, AttitudeSample)
 
 
 async def wait_until(done: Callable[[], bool], timeout_s: float) -> bool:
@@ -53,6 +56,14 @@ async def count_heartbeats(link: MavsdkLink, stamps: list[float]) -> None:
     async for msg in link.direct.subscribe_message("HEARTBEAT"):
         if msg.component_id == 1 and json.loads(msg.fields_json).get("autopilot") == 12:  # MAV_AUTOPILOT_PX4
             stamps.append(time.monotonic())
+
+
+def report_latest(name: str, samples: list[Sample], describe: Callable[[Sample], str]) -> list[str]:
+    """Print the last of the ``name`` messages, as ``describe`` puts it, and their rate; a problem if none came."""
+    if not samples:
+        return [f"no {name} in the window"]
+    print(f"  {name}: {describe(samples[-1])}, {rate_hz([s.t_s for s in samples]):.1f} Hz")
+    return []
 
 
 def report_rangers(rangers: list[RangerSample], min_hz: float) -> list[str]:
@@ -129,18 +140,11 @@ async def inspect(link: MavsdkLink, seconds: float, min_ranger_hz: float) -> lis
           f"armed {link.armed}, landed state {link.landed_state.name}")
     if len(heartbeats) < max(1, math.floor(seconds * 0.5)):
         problems.append(f"only {len(heartbeats)} heartbeats in {seconds:g} s")
-    if odometry:
-        o = odometry[-1]
-        print(f"  LOCAL_POSITION_NED: n {o.n_m:.2f} e {o.e_m:.2f} d {o.d_m:.2f} m, "
-              f"v ({o.vn_m_s:.2f}, {o.ve_m_s:.2f}, {o.vd_m_s:.2f}) m/s, {rate_hz([s.t_s for s in odometry]):.1f} Hz")
-    else:
-        problems.append("no LOCAL_POSITION_NED in the window")
-    if attitude:
-        a = attitude[-1]
-        print(f"  ATTITUDE: roll {math.degrees(a.roll_rad):.1f} pitch {math.degrees(a.pitch_rad):.1f} "
-              f"yaw {math.degrees(a.yaw_ned_rad):.1f} deg, {rate_hz([s.t_s for s in attitude]):.1f} Hz")
-    else:
-        problems.append("no ATTITUDE in the window")
+    problems += report_latest("LOCAL_POSITION_NED", odometry, lambda o: (
+        f"n {o.n_m:.2f} e {o.e_m:.2f} d {o.d_m:.2f} m, v ({o.vn_m_s:.2f}, {o.ve_m_s:.2f}, {o.vd_m_s:.2f}) m/s"))
+    problems += report_latest("ATTITUDE", attitude, lambda a: (
+        f"roll {math.degrees(a.roll_rad):.1f} pitch {math.degrees(a.pitch_rad):.1f} "
+        f"yaw {math.degrees(a.yaw_ned_rad):.1f} deg"))
     return problems + report_rangers(rangers, min_ranger_hz)
 
 
@@ -157,26 +161,20 @@ async def check(config_path: Path, url: str | None, seconds: float, min_ranger_h
                 problems += await check_offboard(link, ap.setpoint_stream_lead_s)
     except LinkError as err:
         problems = [str(err)]
-    print("PASS" if not problems else "FAIL: " + "; ".join(problems))
-    return not problems
+    return verdict(problems)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Command line; exit status 0 on PASS, 1 on FAIL, 2 for a bad configuration."""
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--config", required=True, type=Path, help="companion configuration (TOML)")
+    p = config_parser(__doc__)
     p.add_argument("--url", help="MAVSDK connection URL instead of the configuration's autopilot.url")
     p.add_argument("--seconds", type=float, default=3.0, help="measuring window, s (default 3)")
     p.add_argument("--min-ranger-hz", type=float, default=5.0, help="slowest acceptable ranger rate (default 5)")
     p.add_argument("--no-offboard", action="store_true", help="skip the offboard check")
     args = p.parse_args(argv)
     log_subscribe(lambda level, *_: level < LogLevel.WARN)  # MAVSDK's own chatter: warnings and errors only
-    try:
-        ok = asyncio.run(check(args.config, args.url, args.seconds, args.min_ranger_hz, not args.no_offboard))
-    except ConfigError as err:
-        print(f"FAIL: {err}")
-        return 2
-    return 0 if ok else 1
+    return exit_status(lambda: asyncio.run(check(args.config, args.url, args.seconds, args.min_ranger_hz,
+                                                 not args.no_offboard)))
 
 
 if __name__ == "__main__":

@@ -15,7 +15,6 @@ heard with at most ``--max-loss`` lost, else 1 and ``FAIL: <what>``.
 
 from __future__ import annotations
 
-import argparse
 import select
 import sys
 import time
@@ -26,10 +25,12 @@ from pathlib import Path
 import numpy as np
 
 from companion.assembly import load_scenario
-from companion.config import ConfigError, load_config
+from companion.config import load_config
 from companion.mesh_link import MeshLink
 from companion.mesh_link.codec import MeshKeyError, ShareMessage, encoded_size
 from companion.world import ExplorationGrid
+
+from _common import config_parser, exit_status, verdict
 
 
 def wall_clock_s() -> float:
@@ -111,14 +112,12 @@ def check(config_path: Path, bind: str, seconds: float, rate_hz: float, expect: 
         print("  stale datagrams: a peer's clock is more than 5 s off this board's (synchronise the clocks)")
     if len(stats) < expect:
         problems.append(f"heard {len(stats)} of {expect} peer(s) in the window")
-    print("PASS" if not problems else "FAIL: " + "; ".join(problems))
-    return not problems
+    return verdict(problems)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Command line; exit status 0 on PASS, 1 on FAIL, 2 for a bad configuration."""
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--config", required=True, type=Path, help="companion configuration (TOML)")
+    p = config_parser(__doc__)
     p.add_argument("--bind", default="0.0.0.0", help="address to bind mesh.port on (default: all interfaces)")
     p.add_argument("--seconds", type=float, default=10.0, help="measuring window, s (default 10)")
     p.add_argument("--rate-hz", type=float, default=10.0, help="messages per second (default 10)")
@@ -126,12 +125,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--wait-s", type=float, default=30.0, help="wait this long for the peers to start (default 30)")
     p.add_argument("--max-loss", type=float, default=0.2, help="largest acceptable loss fraction (default 0.2)")
     args = p.parse_args(argv)
-    try:
-        ok = check(args.config, args.bind, args.seconds, args.rate_hz, args.expect_peers, args.wait_s, args.max_loss)
-    except ConfigError as err:
-        print(f"FAIL: {err}")
-        return 2
-    return 0 if ok else 1
+    return exit_status(lambda: check(args.config, args.bind, args.seconds, args.rate_hz, args.expect_peers,
+                                     args.wait_s, args.max_loss))
 
 
 if __name__ == "__main__":

@@ -14,7 +14,6 @@ least ``--min-episodes`` episodes, else 1 and ``FAIL: <what>``.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -22,8 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from companion.actions import Pose
-from companion.config import ConfigError, load_config
+from companion.config import load_config
 from companion.mission import Mission
+
+from _common import config_parser, exit_status, verdict
 
 
 def check(config_path: Path, decisions: int, episodes: bool, min_episodes: int) -> bool:
@@ -62,26 +63,19 @@ def check(config_path: Path, decisions: int, episodes: bool, min_episodes: int) 
         problems.append(f"a decision took {later.max():.2f} s > mission.t_f_s = {cfg.mission.t_f_s:g} s")
     if pl.policy == "abt" and eps.min() < min_episodes:
         problems.append(f"a decision planned {eps.min()} episodes < {min_episodes}")
-    print("PASS" if not problems else "FAIL: " + "; ".join(problems))
-    return not problems
+    return verdict(problems)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Command line; exit status 0 on PASS, 1 on FAIL, 2 for a bad configuration."""
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--config", required=True, type=Path, help="companion configuration (TOML)")
+    p = config_parser(__doc__)
     p.add_argument("--decisions", type=int, default=10, help="decisions timed after the first (default 10)")
     p.add_argument("--episodes", action="store_true", help="plan planner.episodes_per_step episodes per decision "
                    "(the lockstep budget) instead of planner.time_budget_s")
     p.add_argument("--min-episodes", type=int, default=100, help="fewest acceptable ABT episodes per decision "
                    "(default 100)")
     args = p.parse_args(argv)
-    try:
-        ok = check(args.config, max(1, args.decisions), args.episodes, args.min_episodes)
-    except ConfigError as err:
-        print(f"FAIL: {err}")
-        return 2
-    return 0 if ok else 1
+    return exit_status(lambda: check(args.config, max(1, args.decisions), args.episodes, args.min_episodes))
 
 
 if __name__ == "__main__":

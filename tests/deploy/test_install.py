@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -65,6 +66,9 @@ def test_install_lays_out_the_board(staged: Path) -> None:
     for name in ("check_link.py", "check_camera.py", "check_mesh.py", "check_planner.py"):
         script = staged / "opt/uav-search/hil" / name
         assert script.read_text().startswith("#!/opt/uav-search/venv/bin/python\n") and script.stat().st_mode & 0o111
+        # it finds what the checks share (deploy/hil/_common.py) beside it: run by this interpreter, it parses
+        r = subprocess.run([sys.executable, str(script), "--help"], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0 and "--config" in r.stdout, r.stderr
     assert (staged / "opt/uav-search/docs/DEPLOY.md").is_file()
 
 
