@@ -86,17 +86,21 @@ def harness_process(tmp_path: Path, *args: str, uavs: int = 1, scenario: Path = 
         banner.append(line)
         if line.strip() == "ready":
             break
-    hp = HarnessProcess(proc, base, log_dir, banner)
     try:
-        yield hp
+        yield HarnessProcess(proc, base, log_dir, banner)
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.communicate(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.communicate()
+        interrupt(proc, timeout_s=20.0)
+
+
+def interrupt(proc: subprocess.Popen[str], timeout_s: float) -> None:
+    """SIGINT ``proc`` if it still runs and wait ``timeout_s`` for it to end; kill it if it does not."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.communicate(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
 
 
 @pytest.fixture

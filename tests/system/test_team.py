@@ -18,7 +18,7 @@ from companion.config import load_config
 from companion.flightlog import read_flight_log
 from companion.mesh_link import ShareMessage, encode, load_key, mission_tag
 from companion.world import ExplorationGrid, load_scenario
-from tests.conftest import SCENARIO_ONE, pid_of_companion
+from tests.conftest import SCENARIO_ONE, interrupt, pid_of_companion
 
 MISSION_WALL_S = 600  # a hung mission fails the test instead of hanging CI
 #: P2, 90 s: no collision without the kill (seed 5, used before, lost uav2 to a wall at 17 s whatever the kill)
@@ -34,12 +34,7 @@ def mission(out: Path, *args: str, seed: int = 3, target: str = "P1") -> Iterato
     try:
         yield proc
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        interrupt(proc, timeout_s=30.0)
 
 
 def finish(proc: subprocess.Popen[str], out: Path, status: int = 0) -> dict:
