@@ -47,6 +47,17 @@ def _companion(config: Path) -> subprocess.Popen[str]:
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
 
 
+def _read_until(proc: subprocess.Popen[str], text: str) -> list[str]:
+    """The lines ``proc`` prints up to the first that holds ``text`` (all of them if none does)."""
+    assert proc.stdout is not None
+    lines: list[str] = []
+    for line in proc.stdout:
+        lines.append(line)
+        if text in line:
+            break
+    return lines
+
+
 def test_companion_flies_a_lockstep_mission_and_logs_it(tmp_path: Path) -> None:
     cam = free_tcp_base(1)
     with harness_process(tmp_path, "--clock", "lockstep", "--seed", "3", camera_base_port=cam) as hp:
@@ -250,12 +261,7 @@ def test_killing_the_harness_mid_flight_is_a_reported_link_loss(tmp_path: Path, 
         config = _config(tmp_path, hp.base_port, cam, autopilot__on_link_loss=f'"{on_link_loss}"',
                          autopilot__reconnect_wait_s="3", mission__t_max_s="600")
         proc = _companion(config)
-        assert proc.stdout is not None
-        lines = []
-        for line in proc.stdout:
-            lines.append(line)
-            if "offboard started" in line:
-                break
+        lines = _read_until(proc, "offboard started")
         hp.proc.send_signal(signal.SIGKILL)  # mid-flight: the companion is flying its first manoeuvres
         hp.proc.wait(timeout=10)
         rest, _ = proc.communicate(timeout=60)
@@ -274,17 +280,9 @@ def test_companion_waits_for_a_link_that_comes_back(tmp_path: Path) -> None:
         config = _config(tmp_path, hp.base_port, cam, clock__mode='"realtime"', mission__t_max_s="20",
                          mission__hover_init_s="1", autopilot__on_link_loss='"wait"', autopilot__reconnect_wait_s="30")
         proc = _companion(config)
-        assert proc.stdout is not None
-        lines = []
-        for line in proc.stdout:
-            lines.append(line)
-            if "offboard started" in line:
-                break
+        lines = _read_until(proc, "offboard started")
         hp.proc.send_signal(signal.SIGSTOP)  # the autopilot goes silent ...
-        for line in proc.stdout:
-            lines.append(line)
-            if "link lost" in line:
-                break
+        lines += _read_until(proc, "link lost")
         hp.proc.send_signal(signal.SIGCONT)  # ... and comes back
         rest, _ = proc.communicate(timeout=90)
     out = "".join(lines) + rest
