@@ -10,18 +10,19 @@ from pathlib import Path
 
 import pytest
 
-from companion.mesh_link import (
+from companion.mesh_link import DecodeReason, MeshDecodeError, MeshKeyError, ShareMessage
+from companion.mesh_link.codec import (
+    HEADER_BYTES,
+    MAX_CELLS,
     MAX_DATAGRAM_BYTES,
-    DecodeReason,
-    MeshDecodeError,
-    MeshKeyError,
-    ShareMessage,
+    MIN_DATAGRAM_BYTES,
+    TAG_BYTES,
+    VERSION,
     decode,
     encode,
     encoded_size,
     load_key,
 )
-from companion.mesh_link.codec import HEADER_BYTES, MAX_CELLS, MIN_DATAGRAM_BYTES, TAG_BYTES, VERSION
 from tests.mesh.conftest import KEY
 
 
