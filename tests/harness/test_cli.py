@@ -52,6 +52,14 @@ def test_map_renders_a_png(tmp_path: Path) -> None:
 
 S1 = str(SCENARIO_ONE)
 SERVE = ("serve", "--scenario", S1, "--gcs-port", "0", "--camera-base-port", "0")
+
+
+def refused(option: str, value: str, rule: str) -> tuple[str, tuple[str, ...], str]:
+    """The row of BAD_INPUTS for a `serve` option whose value argparse refuses by ``rule``."""
+    return (f"serve {option.removeprefix('--')} {value}", (*SERVE, option, value),
+            f"sitl-harness serve: error: argument {option}: '{value}': {rule}")
+
+
 BAD_INPUTS = [
     # (id, command line ({tmp}: the test's folder), what the last line of stderr says)
     ("serve scenario folder", ("serve", "--scenario", "{tmp}/folder"),
@@ -69,28 +77,21 @@ BAD_INPUTS = [
      "sitl-harness map: error: argument --png: '{tmp}/out': not an image file name (give an extension such as .png)"),
     ("map png under a file", ("map", S1, "--png", "{tmp}/afile/out.png"),
      "sitl-harness map: error: argument --png: '{tmp}/afile/out.png': {tmp}/afile is a file, not a folder"),
-    ("serve seed -1", (*SERVE, "--seed", "-1"), "sitl-harness serve: error: argument --seed: '-1': must be >= 0"),
-    ("serve speed 0", (*SERVE, "--speed", "0"), "sitl-harness serve: error: argument --speed: '0': must be > 0"),
-    ("serve speed -1", (*SERVE, "--speed", "-1"), "sitl-harness serve: error: argument --speed: '-1': must be > 0"),
-    ("serve speed nan", (*SERVE, "--speed", "nan"),
-     "sitl-harness serve: error: argument --speed: 'nan': must be a finite number"),
-    ("serve camera-hz 0", (*SERVE, "--camera-hz", "0"),
-     "sitl-harness serve: error: argument --camera-hz: '0': must be > 0"),
+    refused("--seed", "-1", "must be >= 0"),
+    refused("--speed", "0", "must be > 0"),
+    refused("--speed", "-1", "must be > 0"),
+    refused("--speed", "nan", "must be a finite number"),
+    refused("--camera-hz", "0", "must be > 0"),
+    refused("--ranger-max-m", "-1", "must be > 0"),
+    refused("--duration-s", "-1", "must be >= 0"),
+    refused("--odom-init-sigma-m", "-1", "must be >= 0"),
+    refused("--uavs", "0", "must be >= 1"),
+    refused("--base-port", "0", "must be >= 1"),
+    refused("--mesh-base-port", "0", "must be >= 1"),
     ("serve camera-frames some", (*SERVE, "--camera-frames", "some"),
      "sitl-harness serve: error: argument --camera-frames: invalid choice: 'some' (choose from 'tags', 'full')"),
-    ("serve ranger-max-m -1", (*SERVE, "--ranger-max-m", "-1"),
-     "sitl-harness serve: error: argument --ranger-max-m: '-1': must be > 0"),
-    ("serve duration-s -1", (*SERVE, "--duration-s", "-1"),
-     "sitl-harness serve: error: argument --duration-s: '-1': must be >= 0"),
-    ("serve odom-init-sigma-m -1", (*SERVE, "--odom-init-sigma-m", "-1"),
-     "sitl-harness serve: error: argument --odom-init-sigma-m: '-1': must be >= 0"),
-    ("serve uavs 0", (*SERVE, "--uavs", "0"), "sitl-harness serve: error: argument --uavs: '0': must be >= 1"),
-    ("serve base-port 0", (*SERVE, "--base-port", "0"),
-     "sitl-harness serve: error: argument --base-port: '0': must be >= 1"),
     ("serve base-port 65535", (*SERVE, "--base-port", "65535"),
      "sitl-harness: --base-port 65535: UAV 2 would need port 65537 (ports end at 65535)"),
-    ("serve mesh-base-port 0", (*SERVE, "--mesh-base-port", "0"),
-     "sitl-harness serve: error: argument --mesh-base-port: '0': must be >= 1"),
     ("serve partition beyond the team", (*SERVE, "--net-partition", "0:10:0,1/7"),
      "sitl-harness: --net-partition 0:10:0,1/7: the team has no UAV 7 (--uavs 3: UAVs 0 .. 2)"),
     ("run t-max-s -5", ("run", "--scenario", S1, "--t-max-s", "-5", "--out", "{tmp}/out"),
