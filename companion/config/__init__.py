@@ -37,36 +37,17 @@ describing one), :mod:`~companion.config.sections` (the sections and their keys)
 (:func:`config_reference_markdown`).
 """
 
+from companion.config import sections
 from companion.config.dump import dump_config
 from companion.config.loading import CompanionConfig, load_config
 from companion.config.options import ConfigError
 from companion.config.reference import config_reference_markdown
-from companion.config.sections import (
-    AutopilotConfig,
-    CameraConfig,
-    ClockConfig,
-    LocalisationConfig,
-    LogConfig,
-    MeshConfig,
-    MissionConfig,
-    PlannerConfig,
-    ScenarioConfig,
-    UavConfig,
-)
+from companion.config.sections import *  # noqa: F403 (the sections' dataclasses: its __all__)
 
 __all__ = [
-    "AutopilotConfig",
-    "CameraConfig",
-    "ClockConfig",
+    *sections.__all__,
     "CompanionConfig",
     "ConfigError",
-    "LocalisationConfig",
-    "LogConfig",
-    "MeshConfig",
-    "MissionConfig",
-    "PlannerConfig",
-    "ScenarioConfig",
-    "UavConfig",
     "config_reference_markdown",
     "dump_config",
     "load_config",

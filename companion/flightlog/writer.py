@@ -81,14 +81,9 @@ class FlightLog(McapFile):
 
     Attributes
     ----------
-    path : Path or None
-        The file (``None`` until resolved when the folder could not be created).
-    faults : collections.Counter
-        Write faults by kind: ``open``, ``write``, ``encode``.
-    dropped : int
-        Messages dropped because the writer had failed.
     counts : collections.Counter
-        Messages logged per topic.
+        Messages logged per topic (and those of :class:`~companion.flightlog.mcap_file.McapFile`: ``path``,
+        ``faults``, ``dropped``).
     """
 
     def __init__(
@@ -257,21 +252,7 @@ class FlightLog(McapFile):
         origin_xy: tuple[float, float],
         explored_ids: Iterable[int],
     ) -> None:
-        """Log the exploration grid as a foxglove Grid (uint8 field ``explored``: 1 explored, 0 not).
-
-        Parameters
-        ----------
-        t_s : float
-            Mission time, s.
-        grid_shape : (int, int)
-            (n_rows, n_cols) of the exploration grid; cell id = row * n_cols + col, rows along +y.
-        cell_size_m : float
-            Cell edge, m.
-        origin_xy : (float, float)
-            World (x, y) of the grid's south-west corner, m.
-        explored_ids : iterable of int
-            Explored cell ids.
-        """
+        """Log the exploration grid (:func:`~companion.flightlog.messages.explored_grid` of these arguments)."""
         if not self._begin(t_s):
             return
 
