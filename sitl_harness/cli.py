@@ -28,7 +28,7 @@ from sitl_harness.options import (
 from sitl_harness.sensors import OdometryNoise
 
 if TYPE_CHECKING:
-    from sitl_harness.live import LiveOptions, LiveServer
+    from sitl_harness.live_sinks import LiveOptions, LiveServer
     from sitl_harness.server import HarnessConfig
 
 __all__ = ["OptionError", "build_parser", "check_run_options", "main"]
@@ -90,7 +90,7 @@ def _checked_config(args: argparse.Namespace) -> HarnessConfig | int:
 def _live(args: argparse.Namespace) -> LiveOptions | None:
     """``--live [PORT]`` / ``--live-host`` -> the live view's options (None: no live view; a host that is not
     loopback is warned about when the server starts)."""
-    from sitl_harness.live import LiveOptions
+    from sitl_harness.live_sinks import LiveOptions
 
     if args.live is None:
         return None
@@ -159,7 +159,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from sitl_harness.live import render_scene, replay
+    from sitl_harness.replay import render_scene, replay
 
     if args.mcap:
         try:

@@ -47,7 +47,8 @@ from companion.flightlog import FAULT_AUTOPILOT, FAULT_COMPILED_IN_FLIGHT, FAULT
 from companion.mesh_link import MeshDecodeError, decode, mission_tag
 from companion.outcome import MissionReport, ResultFileError
 from companion.world import ExplorationGrid
-from sitl_harness.live import LiveMission, LiveOptions
+from sitl_harness.live import LiveMission
+from sitl_harness.live_sinks import LiveOptions
 from sitl_harness.ports import free_tcp_base, free_udp_base
 from sitl_harness.report import FlightTrack, MissionLogs, collision_details, is_collision, plot_trajectories
 from sitl_harness.server import Harness, HarnessConfig

@@ -1,4 +1,4 @@
-"""The live view's parts (sitl_harness.live): reading a growing MCAP file, and a harness streamed to a client."""
+"""The live view (sitl_harness.live and its parts): reading a growing MCAP file, a harness streamed to a client."""
 
 from __future__ import annotations
 
@@ -9,7 +9,9 @@ from pathlib import Path
 import foxglove
 import pytest
 
-from sitl_harness.live import LiveMission, LiveOptions, McapTail, is_loopback
+from sitl_harness.live import LiveMission
+from sitl_harness.live_sinks import LiveOptions, is_loopback
+from sitl_harness.mcap_tail import McapTail
 from sitl_harness.server import Harness, HarnessConfig
 from sitl_harness.sim import SimConfig
 from tests.conftest import SCENARIO_ONE, free_udp_base
