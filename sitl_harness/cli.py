@@ -135,7 +135,9 @@ def _serve(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from sitl_harness.run import NO_REPORT, MissionSpec, print_summary, run_mission
+    from sitl_harness.companions import NO_REPORT, MissionSpec
+    from sitl_harness.run import run_mission
+    from sitl_harness.summary import print_summary
 
     config = _checked_config(args)
     if isinstance(config, int):

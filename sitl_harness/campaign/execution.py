@@ -18,10 +18,10 @@ A mission that exits non-zero, ends without a readable ``summary.json``, or outl
 whole process group is then killed) is recorded as ``failed`` or ``timeout`` with its reason; the other
 missions go on. A mission whose summary says it is not valid (``valid`` false: a companion dropped from the
 lockstep and back, a step past its telemetry wait, code compiled once the clock ran; see
-:func:`sitl_harness.run.invalid_reasons`) is recorded as ``invalid`` with those reasons: not a measurement,
+:func:`sitl_harness.summary.invalid_reasons`) is recorded as ``invalid`` with those reasons: not a measurement,
 it is counted apart from the failures and never in a success rate or a time.
 
-The compiled code (numba) is built once before the first mission (:func:`sitl_harness.run.warm_up`, with
+The compiled code (numba) is built once before the first mission (:func:`sitl_harness.companions.warm_up`, with
 its progress line), and the missions skip their own warm-up; on a Dask cluster each mission builds it on its
 machine.
 """
@@ -386,7 +386,7 @@ def run_campaign(config: CampaignConfig, progress: IO[str] | None = None) -> Cam
 
 
 def _warm_up(spec: CampaignRun, config: CampaignConfig, stream: IO[str]) -> None:
-    """Build the compiled code of the missions once (:func:`sitl_harness.run.warm_up`): their code does not
+    """Build the compiled code of the missions once (:func:`sitl_harness.companions.warm_up`): their code does not
     depend on the configuration, so the first mission's stands for all.
 
     Raises
@@ -394,14 +394,14 @@ def _warm_up(spec: CampaignRun, config: CampaignConfig, stream: IO[str]) -> None
     CampaignError
         When the warm-up fails.
     """
-    from sitl_harness import run
+    from sitl_harness.companions import MissionSpec, warm_up
     from sitl_harness.server import HarnessConfig
 
     c = spec.config
     folder = config.out / "warm-up"
     folder.mkdir(exist_ok=True)
     try:
-        run.warm_up(HarnessConfig(Path(spec.scenario_path), c.uavs, clock=config.clock),
-                    run.MissionSpec(c.strategy, c.reward, t_max_s=config.t_max_s), folder, stream)
+        warm_up(HarnessConfig(Path(spec.scenario_path), c.uavs, clock=config.clock),
+                MissionSpec(c.strategy, c.reward, t_max_s=config.t_max_s), folder, stream)
     except RuntimeError as err:
         raise CampaignError(str(err)) from err

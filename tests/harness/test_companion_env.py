@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from sitl_harness.run import THREAD_ENV, companion_env
+from sitl_harness.companions import THREAD_ENV, companion_env
 
 
 def test_three_companions_on_two_cores_get_one_thread_each(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -150,7 +150,7 @@ def test_a_failing_figure_is_reported_and_does_not_fail_the_mission(logs: Missio
 
 
 def test_the_printed_summary_has_a_line_per_collision(logs: MissionLogs) -> None:
-    from sitl_harness.run import _explain
+    from sitl_harness.summary import _explain
 
     wall = collision_details(logs.events, logs.truth, logs.tracks)[0]
     assert _explain(wall) == ("uav0 hit pillar_sw at 12.0 s in search, estimate 0.30 m off, sigma 0.31 m, "

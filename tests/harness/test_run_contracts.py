@@ -11,7 +11,14 @@ import pytest
 import companion.config
 from companion.config import CompanionConfig, ConfigError, MeshConfig, load_config
 from companion.outcome import MissionReport, MissionResult, Outcome
-from sitl_harness.run import NO_REPORT, MissionSpec, UavOutcome, _companion_config, _companions, result_file
+from sitl_harness.companions import (
+    NO_REPORT,
+    MissionSpec,
+    UavOutcome,
+    companion_config,
+    result_file,
+    running_companions,
+)
 from sitl_harness.server import HarnessConfig
 from tests.conftest import SCENARIO_ONE
 
@@ -22,7 +29,7 @@ def _write(tmp_path: Path, uav: int = 1) -> Path:
     spec = MissionSpec(strategy="divided", reward="B", policy="abt", t_max_s=120)
     key = tmp_path / "mesh.key"
     key.write_text("00" * 32)
-    return _companion_config(cfg, spec, uav, tmp_path, key, "m1")
+    return companion_config(cfg, spec, uav, tmp_path, key, "m1")
 
 
 def _flat(config: CompanionConfig) -> dict[str, object]:
@@ -89,7 +96,7 @@ def test_a_companion_that_dies_without_a_result_file_has_no_report_not_an_earlie
                       f'result_file = "{result_file(tmp_path, 0)}"\n')
     MissionReport("uav0", MissionResult(Outcome.FOUND, t_s=3.0)).write(result_file(tmp_path, 0))
     outcomes, ended = [UavOutcome(0)], []
-    with _companions([config], tmp_path, outcomes, echo=False, on_exit=ended.append) as followers:
+    with running_companions([config], tmp_path, outcomes, echo=False, on_exit=ended.append) as followers:
         for f in followers:
             f.join(timeout=120.0)
     assert ended == [0]

@@ -1,11 +1,11 @@
-"""A mission's validity verdict (sitl_harness.run.invalid_reasons) from its harness and its companions' faults."""
+"""A mission's validity verdict (sitl_harness.summary.invalid_reasons) from its harness and its companions' faults."""
 
 from __future__ import annotations
 
 from types import SimpleNamespace
 
 from companion.flightlog import FAULT_AUTOPILOT, FAULT_LOCKSTEP_WAIT
-from sitl_harness.run import invalid_reasons
+from sitl_harness.summary import invalid_reasons
 
 
 def _harness(lockstep: bool, drops: list[tuple[int, float, str]] | None = None) -> SimpleNamespace:
