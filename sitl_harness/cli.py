@@ -47,7 +47,7 @@ def _harness_config(args: argparse.Namespace) -> HarnessConfig:
     """
     from companion.world import load_scenario
     from sitl_harness.camera import CameraModel
-    from sitl_harness.netem import net_config_from_args
+    from sitl_harness.net_options import net_config_from_args
     from sitl_harness.netspec import scenario_network
     from sitl_harness.server import HarnessConfig
     from sitl_harness.sim import SimConfig
@@ -236,7 +236,7 @@ def _map(args: argparse.Namespace) -> int:
 
 def _world_options(s: argparse.ArgumentParser, clock: str, ports: int | None = None) -> None:
     """Options shared by `serve` and `run` (``ports=0``: free ports chosen for each mission, no GCS link)."""
-    from sitl_harness.netem import add_net_arguments
+    from sitl_harness.net_options import add_net_arguments
 
     s.add_argument("--scenario", required=True, help="scenario file (TOML)")
     s.add_argument("--uavs", type=TEAM_SIZE, default=3, help="team size, 1 .. 255 (default 3)")

@@ -17,7 +17,8 @@ import pytest
 
 from companion.protocol import LOCKSTEP_COMMIT_CMD
 from companion.world import KnownMap, ScenarioError, load_scenario
-from sitl_harness.netem import Delivery, NetworkModel, add_net_arguments, net_config_from_args, obstacles_crossed
+from sitl_harness.net_options import add_net_arguments, net_config_from_args
+from sitl_harness.netem import Delivery, NetworkModel, obstacles_crossed
 from sitl_harness.netspec import NetworkSpec, NetworkSpecError, Partition, scenario_network
 from sitl_harness.truthlog import read_network_stats
 from tests.conftest import ROOT, SCENARIO_ONE, free_udp_base, harness_process
