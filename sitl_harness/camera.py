@@ -35,17 +35,21 @@ What is drawn, back to front
    and a wall's side hides the floor behind it. The ordering is exact whenever the boxes' footprints
    do not interleave along a viewing direction, which holds for the shipped scenarios' layouts
    except at rare grazing views. Most faces are behind the camera or beyond the image: one vectorised,
-   conservative pass (:func:`_may_reach_image`) drops those first, and the rest are clipped and drawn one
-   by one, so the frame is the one drawing every face gives (``CameraRenderer(cull=False)``, tested).
+   conservative pass (:func:`~sitl_harness.camera_faces.may_reach_image`) drops those first, and the rest are
+   clipped and drawn one by one, so the frame is the one drawing every face gives (``CameraRenderer(cull=False)``,
+   tested).
 
 Imaging: exposure gain (saturating), Gaussian blur (``blur_sigma_px``) and additive Gaussian noise
 (``noise_sigma``, from a seeded bank of pre-drawn noise images at random offsets: a fresh draw per
 frame would cost 3 ms). A camera inside an obstacle sees a black frame.
+
+This module is the camera model and the renderer, which composes a frame; the textures it warps are
+:mod:`sitl_harness.camera_textures`, the faces' geometry (the boxes' faces, the clip, the cull)
+:mod:`sitl_harness.camera_faces`.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 
@@ -54,16 +58,11 @@ import numpy as np
 
 from companion.vision.geometry import CameraIntrinsics, Pose, camera_rotation, project_points
 from companion.world import KnownMap, Scenario, Target
+from sitl_harness.camera_faces import NEAR_M, box_faces, clip_near, may_reach_image
+from sitl_harness.camera_textures import TAG_MARGIN_CELLS, floor_pyramid, tag_texture
 
 __all__ = ["NEAR_M", "TAG_MARGIN_CELLS", "CameraModel", "CameraRenderer", "random_pose_seeing", "tag_corners_world"]
 
-#: Near clipping plane along the optical axis, metres.
-NEAR_M = 0.02
-#: White margin around the tag's black square, in tag cells (a 36h11 black square is 8 cells).
-TAG_MARGIN_CELLS = 2
-_TAG_BLACK = 28
-_TAG_WHITE = 228
-_TAG_PX_PER_CELL = 16
 _NOISE_BANK = 6
 _NOISE_PAD = 64
 
@@ -115,130 +114,6 @@ def tag_corners_world(target: Target, margin_cells: float = 0.0) -> np.ndarray:
     return np.array([[x - h, y + h, 0.0], [x + h, y + h, 0.0], [x + h, y - h, 0.0], [x - h, y - h, 0.0]])
 
 
-@functools.lru_cache(maxsize=8)
-def _floor_pyramid(
-    x_min_m: float, y_min_m: float, width_m: float, depth_m: float, texel_m: float, seed: int
-) -> tuple[np.ndarray, ...]:
-    """Procedural floor texture and its mip levels (row j <-> y = y_min + (j + 1/2) texel)."""
-    rng = np.random.default_rng(seed)
-    nx = math.ceil(width_m / texel_m)
-    ny = math.ceil(depth_m / texel_m)
-    tile_m = 0.6
-    grout_m = 0.008
-    xs = (np.arange(nx) + 0.5) * texel_m
-    ys = (np.arange(ny) + 0.5) * texel_m
-    tx = (xs // tile_m).astype(np.int64)
-    ty = (ys // tile_m).astype(np.int64)
-    shades = rng.normal(128.0, 10.0, size=(ty.max() + 1, tx.max() + 1)).astype(np.float32)
-    tex = shades[ty[:, None], tx[None, :]]
-    grout_x = (xs % tile_m) < grout_m
-    grout_y = (ys % tile_m) < grout_m
-    tex[:, grout_x] = 92.0
-    tex[grout_y, :] = 92.0
-
-    def mottle(cell_m: float, amp: float) -> np.ndarray:
-        small = rng.normal(0.0, amp, size=(max(2, int(depth_m / cell_m) + 2), max(2, int(width_m / cell_m) + 2)))
-        return cv2.resize(small.astype(np.float32), (nx, ny), interpolation=cv2.INTER_CUBIC)
-
-    tex += mottle(2.0, 9.0)
-    tex += mottle(0.25, 5.0)
-    tex += rng.normal(0.0, 4.0, size=tex.shape).astype(np.float32)
-    levels = [np.clip(tex, 0, 255).astype(np.uint8)]
-    while texel_m * 2 ** len(levels) <= 0.08 and min(levels[-1].shape) > 8:
-        levels.append(cv2.pyrDown(levels[-1]))
-    return tuple(levels)
-
-
-@functools.lru_cache(maxsize=64)
-def _tag_texture(tag_id: int) -> np.ndarray:
-    """The tag with its white margin, (12 * 16, 12 * 16) uint8 at 16 px per cell."""
-    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
-    n_in = 8 * _TAG_PX_PER_CELL
-    marker = cv2.aruco.generateImageMarker(dictionary, int(tag_id), n_in, borderBits=1)
-    pad = TAG_MARGIN_CELLS * _TAG_PX_PER_CELL
-    marker = cv2.copyMakeBorder(marker, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=255)
-    return np.where(marker > 127, _TAG_WHITE, _TAG_BLACK).astype(np.uint8)
-
-
-def _clip_near(poly_c: np.ndarray, near_m: float) -> np.ndarray:
-    """Sutherland-Hodgman clip of a camera-frame polygon (K, 3) to the half-space z >= near."""
-    out: list[np.ndarray] = []
-    k = poly_c.shape[0]
-    for i in range(k):
-        a, b = poly_c[i], poly_c[(i + 1) % k]
-        ina, inb = a[2] >= near_m, b[2] >= near_m
-        if ina:
-            out.append(a)
-        if ina != inb:
-            s = (near_m - a[2]) / (b[2] - a[2])  # a + s (b - a) lies on z = near
-            out.append(a + s * (b - a))
-    return np.array(out).reshape(-1, 3)
-
-
-def _box_faces(box_min: np.ndarray, box_max: np.ndarray, box_shade: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Every box's six faces as :meth:`CameraRenderer._draw_box` builds them, shape (B, 6, 4, 3), and their shades
-    (B, 6): faces -x, +x, -y, +y, bottom (z min), top (z max), so face 2 a (the camera below the box's min along
-    axis a) or 2 a + 1 (above its max) is the face of axis a it sees."""
-    n = box_min.shape[0]
-    x0, y0, z0 = box_min[:, 0], box_min[:, 1], box_min[:, 2]
-    x1, y1, z1 = box_max[:, 0], box_max[:, 1], box_max[:, 2]
-
-    def quad(*corners: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
-        return np.stack([np.stack(p, axis=-1) for p in corners], axis=1)  # (B, 4, 3)
-
-    faces = np.stack([
-        quad((x0, y0, z0), (x0, y1, z0), (x0, y1, z1), (x0, y0, z1)),
-        quad((x1, y0, z0), (x1, y1, z0), (x1, y1, z1), (x1, y0, z1)),
-        quad((x0, y0, z0), (x1, y0, z0), (x1, y0, z1), (x0, y0, z1)),
-        quad((x0, y1, z0), (x1, y1, z0), (x1, y1, z1), (x0, y1, z1)),
-        quad((x0, y0, z0), (x1, y0, z0), (x1, y1, z0), (x0, y1, z0)),
-        quad((x0, y0, z1), (x1, y0, z1), (x1, y1, z1), (x0, y1, z1)),
-    ], axis=1).reshape(n, 6, 4, 3)
-    top, side_x, side_y, bottom = (box_shade[:, i] for i in range(4))
-    shade = np.stack([side_x, side_x, side_y, side_y, bottom, top], axis=1).reshape(n, 6)
-    return faces, shade
-
-
-#: :func:`_may_reach_image`'s safety margins: a vertex this close to the near plane (m), a face this close to the
-#: image (px), is left to the exact test. Rounding differs between the batched and the per-face arithmetic by far
-#: less (ulps: at most ~1e-2 px at the near plane).
-_CULL_NEAR_TOL_M = 1e-7
-_CULL_MARGIN_PX = 2.0
-
-
-def _may_reach_image(polys_w: np.ndarray, c: np.ndarray, r_wc: np.ndarray, k: np.ndarray, w: int, h: int) -> np.ndarray:
-    """Which world quads (F, 4, 3) :meth:`CameraRenderer._fill_face` might draw, shape (F,) bool; False only
-    where it certainly draws nothing.
-
-    The same computation as ``_fill_face`` for all faces at once: the near-plane clip's vertices are the quad's
-    vertices in front of the plane and the crossings of the edges that cross it (Sutherland-Hodgman), and a face is
-    drawn unless its clipped polygon is empty or its projection lies wholly beyond one edge of the image. The test
-    here is conservative by :data:`_CULL_NEAR_TOL_M` and :data:`_CULL_MARGIN_PX`, so the faces it keeps are
-    decided by ``_fill_face`` itself and the image is the same as drawing every face.
-    """
-    if polys_w.shape[0] == 0:
-        return np.zeros(0, dtype=bool)
-    pc = np.einsum("fkj,ji->fki", polys_w - c, r_wc)
-    z = pc[..., 2]
-    undecided = (np.abs(z - NEAR_M) <= _CULL_NEAR_TOL_M).any(axis=1)
-    front = z >= NEAR_M
-    a, b = pc, np.roll(pc, -1, axis=1)
-    cross = front != np.roll(front, -1, axis=1)
-    dz = np.where(cross, b[..., 2] - a[..., 2], 1.0)
-    s = np.where(cross, (NEAR_M - a[..., 2]) / dz, 0.0)
-    pts = np.concatenate([pc, a + s[..., None] * (b - a)], axis=1)  # (F, 8, 3)
-    use = np.concatenate([front, cross], axis=1)
-    zp = np.where(use, np.maximum(pts[..., 2], NEAR_M), 1.0)
-    u = k[0, 0] * pts[..., 0] / zp + k[0, 2]
-    v = k[1, 1] * pts[..., 1] / zp + k[1, 2]
-    m = _CULL_MARGIN_PX
-    beyond = (
-        np.where(use, u, -np.inf).max(axis=1) < -m
-    ) | (np.where(use, u, np.inf).min(axis=1) > w + m) | (
-        np.where(use, v, -np.inf).max(axis=1) < -m
-    ) | (np.where(use, v, np.inf).min(axis=1) > h + m)
-    return undecided | (use.any(axis=1) & ~beyond)
-
 
 class CameraRenderer:
     """Renders a UAV's downward camera from the true pose.
@@ -279,7 +154,7 @@ class CameraRenderer:
         self.K = self.intrinsics.K
         hall = scenario.hall
         self.texel_m = float(texel_m)
-        self._levels = _floor_pyramid(hall.x_min_m, hall.y_min_m, hall.width_m, hall.depth_m, self.texel_m, seed)
+        self._levels = floor_pyramid(hall.x_min_m, hall.y_min_m, hall.width_m, hall.depth_m, self.texel_m, seed)
         world_rng = np.random.default_rng(seed + 7_919)
         self._noise_seed = seed if noise_seed is None else noise_seed
         self._rng = np.random.default_rng([self._noise_seed, 104_729])
@@ -306,7 +181,7 @@ class CameraRenderer:
             corners.append([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
         self._box_corners = np.array(corners, dtype=float).reshape(-1, 8, 3)
         self.cull = bool(cull)
-        self._box_faces, self._box_face_shade = _box_faces(self._box_min, self._box_max, self._box_shade)
+        self._box_faces, self._box_face_shade = box_faces(self._box_min, self._box_max, self._box_shade)
         x0, x1, y0, y1, zc = hall.x_min_m, hall.x_max_m, hall.y_min_m, hall.y_max_m, hall.ceiling_m
         self._shell = [
             (np.array([[x0, y0, 0], [x0, y1, 0], [x0, y1, zc], [x0, y0, zc]], float), 150.0),
@@ -460,7 +335,7 @@ class CameraRenderer:
         if roi is None:
             return
         x0, y0, x1, y1 = roi
-        tex = _tag_texture(target.tag_id)
+        tex = tag_texture(target.tag_id)
         n = tex.shape[0]
         side_m = target.tag_size_m * (8 + 2 * TAG_MARGIN_CELLS) / 8.0
         e = side_m / n
@@ -501,7 +376,7 @@ class CameraRenderer:
         fb, ff = b[rows], pick[rows, cols]
         polys = np.concatenate([self._shell_faces, self._box_faces[fb, ff]])
         shades = np.concatenate([self._shell_shade, self._box_face_shade[fb, ff]])
-        for i in np.flatnonzero(_may_reach_image(polys, c, r_wc, self.K, w, h)):
+        for i in np.flatnonzero(may_reach_image(polys, c, r_wc, self.K, w, h)):
             self._fill_face(img, polys[i], shades[i], c, r_wc)
 
     def _box_order(self, c: np.ndarray, r_wc: np.ndarray, w: int, h: int) -> np.ndarray:
@@ -546,7 +421,7 @@ class CameraRenderer:
             self._fill_face(img, poly, shade, c, r_wc)
 
     def _fill_face(self, img: np.ndarray, poly_w: np.ndarray, shade: float, c: np.ndarray, r_wc: np.ndarray) -> None:
-        poly_c = _clip_near((poly_w - c) @ r_wc, NEAR_M)
+        poly_c = clip_near((poly_w - c) @ r_wc, NEAR_M)
         if poly_c.shape[0] < 3:
             return
         k = self.K
