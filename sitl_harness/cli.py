@@ -28,7 +28,7 @@ from sitl_harness.options import (
 from sitl_harness.sensors import OdometryNoise
 
 if TYPE_CHECKING:
-    from sitl_harness.live import LiveOptions, LiveServer
+    from sitl_harness.live_sinks import LiveOptions, LiveServer
     from sitl_harness.server import HarnessConfig
 
 __all__ = ["OptionError", "build_parser", "check_run_options", "main"]
@@ -47,7 +47,7 @@ def _harness_config(args: argparse.Namespace) -> HarnessConfig:
     """
     from companion.world import load_scenario
     from sitl_harness.camera import CameraModel
-    from sitl_harness.netem import net_config_from_args
+    from sitl_harness.net_options import net_config_from_args
     from sitl_harness.netspec import scenario_network
     from sitl_harness.server import HarnessConfig
     from sitl_harness.sim import SimConfig
@@ -90,7 +90,7 @@ def _checked_config(args: argparse.Namespace) -> HarnessConfig | int:
 def _live(args: argparse.Namespace) -> LiveOptions | None:
     """``--live [PORT]`` / ``--live-host`` -> the live view's options (None: no live view; a host that is not
     loopback is warned about when the server starts)."""
-    from sitl_harness.live import LiveOptions
+    from sitl_harness.live_sinks import LiveOptions
 
     if args.live is None:
         return None
@@ -135,7 +135,9 @@ def _serve(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from sitl_harness.run import NO_REPORT, MissionSpec, print_summary, run_mission
+    from sitl_harness.companions import NO_REPORT, MissionSpec
+    from sitl_harness.run import run_mission
+    from sitl_harness.summary import print_summary
 
     config = _checked_config(args)
     if isinstance(config, int):
@@ -159,7 +161,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from sitl_harness.live import render_scene, replay
+    from sitl_harness.replay import render_scene, replay
 
     if args.mcap:
         try:
@@ -234,7 +236,7 @@ def _map(args: argparse.Namespace) -> int:
 
 def _world_options(s: argparse.ArgumentParser, clock: str, ports: int | None = None) -> None:
     """Options shared by `serve` and `run` (``ports=0``: free ports chosen for each mission, no GCS link)."""
-    from sitl_harness.netem import add_net_arguments
+    from sitl_harness.net_options import add_net_arguments
 
     s.add_argument("--scenario", required=True, help="scenario file (TOML)")
     s.add_argument("--uavs", type=TEAM_SIZE, default=3, help="team size, 1 .. 255 (default 3)")
