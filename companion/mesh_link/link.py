@@ -88,12 +88,9 @@ class MeshLink:
     peers : sequence of str or (str, int)
         Destinations, ``"host:port"`` or ``(host, port)``: the peers (unicast), broadcast addresses or
         multicast groups (see ``mode``).
-    host : str
-        Address to bind, e.g. ``"0.0.0.0"`` (all interfaces) or ``"127.0.0.1"``.
-    port : int
-        UDP port to bind (0: any free port, see :attr:`address`).
-    mode : {"unicast", "broadcast", "multicast"}
-        How the destinations are addressed.
+    host, port, mode
+        The socket's bind address (port 0: any free port, see :attr:`address`) and how the destinations are
+        addressed: ``"unicast"``, ``"broadcast"`` or ``"multicast"`` (:class:`~.transport.MeshSocket`).
     team_size : int
         UAV ids ``0 .. team_size - 1`` are accepted; others are rejected as ``unknown_sender``.
     clock : callable, optional
