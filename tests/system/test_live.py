@@ -51,6 +51,8 @@ def test_a_client_watches_every_uav_live_and_the_mission_is_the_one_flown_unwatc
     assert seen.times_ns == sorted(seen.times_ns) and seen.times_ns[-1] > 10e9  # simulated time
 
     unwatched = run(tmp_path / "plain", seed=2)
+    for summary in (watched, unwatched):  # a mission out of the lockstep (a loaded machine) says why it differs
+        assert summary["valid"], summary["invalid_reasons"]
     assert {k: watched[k] for k in SAME} == {k: unwatched[k] for k in SAME}
     assert watched["found"]
 
