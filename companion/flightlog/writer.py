@@ -152,19 +152,8 @@ class FlightLog(McapFile):
     # -- messages -----------------------------------------------------------------------------------------
 
     def pose(self, t_s: float, x_m: float, y_m: float, z_m: float, yaw_rad: float, cov: Any = None) -> None:
-        """Log the estimated pose: PoseInFrame, Odometry (with covariance) and the world -> body transform.
-
-        Parameters
-        ----------
-        t_s : float
-            Mission time, s.
-        x_m, y_m, z_m : float
-            Position in world ENU, m.
-        yaw_rad : float
-            ENU yaw (0 = +x, counter-clockwise), rad.
-        cov : array_like, shape (3, 3), optional
-            Covariance of (x, y, yaw) in m^2, m rad, rad^2 (zeros if unknown).
-        """
+        """Log the estimated pose (:func:`~companion.flightlog.messages.pose_messages`: PoseInFrame, Odometry with
+        the covariance ``cov`` of (x, y, yaw) or zeros, the world -> body transform)."""
         if not self._begin(t_s):
             return
 
