@@ -24,6 +24,7 @@ import argparse
 import json
 import os
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -108,6 +109,11 @@ def main(argv: list[str] | None = None) -> None:
               "summaries: identical apart from " + ", ".join(VOLATILE))
         for k in differ:
             print(f"  {k}: this {str(a.get(k))[:300]}\n  {' ' * len(k)}  baseline {str(b.get(k))[:300]}")
+        if differ and args.out is None:  # the folders say why: keep them
+            kept = Path(tempfile.mkdtemp(prefix="bench_mission-differ-"))
+            for name in ("this", "baseline"):
+                shutil.copytree(Path(tmp) / name, kept / name)
+            print(f"both missions' folders kept in {kept}")
 
 
 if __name__ == "__main__":
