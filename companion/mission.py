@@ -53,7 +53,7 @@ from companion.assembly import (
 )
 from companion.assembly import default_localiser as _default_localiser  # the name the tests import from here
 from companion.clock import MissionClock
-from companion.config import CompanionConfig
+from companion.config import CompanionConfig, MissionConfig
 from companion.flightlog import FAULT_AUTOPILOT, FAULT_COMPILED_IN_FLIGHT, FlightLog
 from companion.jit import CompileWatch
 from companion.landing import Landing
@@ -71,12 +71,28 @@ from companion.tracking import PlanTracker, shifted
 from companion.vision import CameraIntrinsics
 from companion.world import KnownMap, StartPose
 
-__all__ = ["Mission", "MissionResult"]
+__all__ = ["Mission", "MissionResult", "takeoff_slot"]
 #: During the autopilot's own take-off and landing the reflex is armed above this altitude (odometry), m.
 REFLEX_MIN_ALTITUDE_M = 0.1
 #: The autopilot's landing is commanded again after the reflex interrupted it, at most this often.
 LAND_ATTEMPTS = 3
 log = logging.getLogger("companion.mission")
+
+
+def takeoff_slot(index: int, team_size: int, m: MissionConfig) -> tuple[float, float]:
+    r"""When UAV ``index`` of a team of ``team_size`` takes off after the first, and to which altitude, ``(s, m)``.
+
+    The team leaves the start line one at a time and climbs to altitudes one step ``h`` apart, the first highest::
+
+        delay_i = i * takeoff_stagger_s,    z_i = clip(z_s + h ((n - 1) / 2 - i), z_min, z_max)
+
+    with ``z_s`` = ``search_altitude_m`` and the planner's band ``[z_min, z_max]``. A climbing UAV then passes only
+    below the peers already hovering, and the init hovers are vertically parted while the estimates are still off
+    by the start's N(0, 0.5 m), too far off for the peers' shared positions to part them (seen: two UAVs spawned
+    1.25 m apart drifted together by 0.9 m during a common climb to 1.5 m and met at its top).
+    """
+    z = m.search_altitude_m + m.takeoff_altitude_step_m * ((team_size - 1) / 2.0 - index)
+    return index * m.takeoff_stagger_s, min(max(z, m.min_altitude_m), m.max_altitude_m)
 
 
 class Mission:
@@ -226,8 +242,10 @@ class Mission:
         self.policy = self.make_policy()
         if self.sharing.team_cells:
             self.policy.apply_peer_cells(self.sharing.team_cells)
-        altitude = cfg.mission.search_altitude_m
+        delay_s, altitude = takeoff_slot(cfg.uav.index, cfg.mesh.team_size, cfg.mission)
         self._enter("take-off")
+        if delay_s > 0.0:  # on the ground, in the lockstep, while the team's earlier UAVs climb
+            await self._wait_state(lambda: False, delay_s, None)
         await link.arm_and_take_off(altitude)
         climbed = lambda: self.telemetry.odom_alt_m() > altitude - 0.15  # noqa: E731
         if await self._wait_state(climbed, 30.0, "take-off", guarded=True):

@@ -151,6 +151,12 @@ class MissionConfig:
     t_max_s: float = opt(600.0, "mission time limit t_max (failure when the target is not found), s", gt=0.0)
     search_altitude_m: float = opt(1.5, "take-off and search altitude above the floor, m", gt=0.0)
     hover_init_s: float = opt(5.0, "hover after take-off to initialise localisation and the mesh, s", ge=0.0)
+    takeoff_stagger_s: float = opt(2.0, "UAV i of the team takes off i times this after the first, s (each climb done "
+                                   "before the next starts: the estimates are still off by the start's N(0, 0.5 m) "
+                                   "and the peers' shared positions with them)", ge=0.0, le=60.0)
+    takeoff_altitude_step_m: float = opt(0.5, "the team's take-off altitudes, one step apart around "
+                                         "search_altitude_m, the first UAV highest (inside the planner's band), m",
+                                         ge=0.0, le=2.0)
     setpoint_hz: float = opt(10.0, "send the reference and check the avoidance reflex this often, in every phase "
                               "of flight, Hz", gt=0.0, le=50.0)
     brake_m_s2: float = opt(1.5, "deceleration of the reference when an action stops the UAV (a turn or hover "
