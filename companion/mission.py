@@ -54,7 +54,7 @@ from companion.assembly import (
 from companion.assembly import default_localiser as _default_localiser  # the name the tests import from here
 from companion.clock import MissionClock
 from companion.config import CompanionConfig, MissionConfig
-from companion.flightlog import FAULT_AUTOPILOT, FAULT_COMPILED_IN_FLIGHT, FlightLog
+from companion.flightlog import FAULT_AUTOPILOT, FAULT_CAMERA, FAULT_COMPILED_IN_FLIGHT, FAULT_MESH, FlightLog
 from companion.jit import CompileWatch
 from companion.landing import Landing
 from companion.link import LinkError, LinkLost, MavsdkLink
@@ -187,12 +187,12 @@ class Mission:
             try:
                 camera = self._camera_factory(self.cfg, self.intrinsics)
             except Exception as err:  # a missing camera is a fault, not a crash
-                self.fault("camera", str(err))
+                self.fault(FAULT_CAMERA, str(err))
                 camera = None
             try:
                 self.sharing.mesh = self._mesh_factory(self.cfg, self.world.grid.n_cells, lambda: self.t_s)
             except (OSError, ValueError) as err:  # no mesh: the UAV searches alone
-                self.fault("mesh", f"cannot open the mesh link: {err}")
+                self.fault(FAULT_MESH, f"cannot open the mesh link: {err}")
             try:
                 async with self._link_factory(self.cfg) as link, contextlib.nullcontext(self.sharing.mesh):
                     self.link = link

@@ -18,7 +18,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from companion.flightlog import FAULT_AUTOPILOT, FAULT_COMPILED_IN_FLIGHT, FAULT_LOCKSTEP_WAIT
+from companion.flightlog import FAULT_AUTOPILOT, FAULT_CAMERA, FAULT_COMPILED_IN_FLIGHT, FAULT_LOCKSTEP_WAIT, FAULT_MESH
 from companion.mesh_link import MeshDecodeError, decode
 from companion.world import ExplorationGrid
 from sitl_harness.companions import MissionSpec, UavOutcome
@@ -127,8 +127,11 @@ def invalid_reasons(harness: Harness, tracks: Sequence[FlightTrack | None]) -> l
     companions' :data:`~companion.flightlog.FAULT_COMPILED_IN_FLIGHT` faults, and the harness's own), and, in
     lockstep, no autopilot command failed unexpectedly (:data:`~companion.flightlog.FAULT_AUTOPILOT`: MAVSDK
     retries a command on wall time, so a harness starved of CPU for a few seconds fails it; seen at a load of 16
-    on 2 cores: a take-off altitude set five times without an answer, and every UAV "failed" at t = 1 s). Each
-    companion's faults of one kind are one reason: the first, with how many there were.
+    on 2 cores: a take-off altitude set five times without an answer, and every UAV "failed" at t = 1 s), and
+    every companion opened its camera and its mesh link (:data:`~companion.flightlog.FAULT_CAMERA`,
+    :data:`~companion.flightlog.FAULT_MESH`: seen, a mesh port another process on the machine took between the
+    mission's choice of free ports and the companion's bind, and a UAV that searched alone). Each companion's
+    faults of one kind are one reason: the first, with how many there were.
 
     Parameters
     ----------
@@ -154,7 +157,8 @@ def invalid_reasons(harness: Harness, tracks: Sequence[FlightTrack | None]) -> l
             if why != "ended" and uav not in back:
                 reasons.append(f"uav{uav} dropped from the lockstep at t={t_s:.1f} s while its process ran ({why})")
     for uav, track in enumerate(tracks):
-        kinds = (FAULT_LOCKSTEP_WAIT, FAULT_COMPILED_IN_FLIGHT) + ((FAULT_AUTOPILOT,) if lockstep is not None else ())
+        kinds = (FAULT_LOCKSTEP_WAIT, FAULT_COMPILED_IN_FLIGHT, FAULT_CAMERA, FAULT_MESH) + (
+            (FAULT_AUTOPILOT,) if lockstep is not None else ())
         for kind in kinds:
             details = [d for _, k, d in track.faults if k == kind] if track is not None else []
             if details:

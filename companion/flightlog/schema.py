@@ -12,8 +12,10 @@ __all__ = [
     "ACTION_SCHEMA",
     "EKF_SCHEMA",
     "FAULT_AUTOPILOT",
+    "FAULT_CAMERA",
     "FAULT_COMPILED_IN_FLIGHT",
     "FAULT_LOCKSTEP_WAIT",
+    "FAULT_MESH",
     "FAULT_SCHEMA",
     "MESH_SCHEMA",
     "PHASES",
@@ -80,6 +82,9 @@ FAULT_COMPILED_IN_FLIGHT = "compiled in flight"
 #: Fault kind of an autopilot command that failed in a way the mission does not expect (MAVSDK's errors: e.g. a
 #: parameter it set again and again within its wall-time retries without an answer).
 FAULT_AUTOPILOT = "autopilot"
+#: Fault kinds of a camera and a mesh link that could not be opened: the UAV flies without them.
+FAULT_CAMERA = "camera"
+FAULT_MESH = "mesh"
 #: JSON schema of ``p/planner``.
 PLANNER_SCHEMA: dict[str, Any] = {
     "title": "uav_search.PlannerStep",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-from companion.flightlog import FAULT_AUTOPILOT, FAULT_LOCKSTEP_WAIT
+from companion.flightlog import FAULT_AUTOPILOT, FAULT_CAMERA, FAULT_LOCKSTEP_WAIT, FAULT_MESH
 from sitl_harness.summary import invalid_reasons
 
 
@@ -40,3 +40,15 @@ def test_waits_past_their_limit_are_one_reason_per_companion() -> None:
                                    for t in (2.0, 2.1, 2.2)])
     assert invalid_reasons(_harness(lockstep=True), [None, late]) == [
         "uav1: step ending at t=2.00 s ran past its wait (3 such steps)"]
+
+
+def test_a_companion_without_its_mesh_or_camera_makes_the_mission_invalid() -> None:
+    """Seen with a test suite on the machine beside a campaign: another process took uav2's mesh port between the
+    mission's choice of free ports and the companion's bind; uav2 searched alone for 374 s, never heard the
+    detection and hit a pillar. That was not the 3-UAV team the run claims to measure."""
+    error = "cannot open the mesh link: [Errno 98] Address already in use"
+    alone = SimpleNamespace(faults=[(0.0, FAULT_MESH, error)])
+    blind = SimpleNamespace(faults=[(0.0, FAULT_CAMERA, "no frame source")])
+    assert invalid_reasons(_harness(lockstep=True), [None, blind, alone]) == [
+        "uav1: no frame source", f"uav2: {error}"]
+    assert invalid_reasons(_harness(lockstep=False), [alone]) == [f"uav0: {error}"]  # in realtime too
