@@ -242,8 +242,8 @@ class Mission:
         self.policy = self.make_policy()
         if self.sharing.team_cells:
             self.policy.apply_peer_cells(self.sharing.team_cells)
-        team_size = cfg.mesh.team_size if cfg.mesh.enabled else 1  # without the mesh it flies alone
-        delay_s, altitude = takeoff_slot(cfg.uav.index if cfg.mesh.enabled else 0, team_size, cfg.mission)
+        index, team_size = (cfg.uav.index, cfg.mesh.team_size) if cfg.mesh.enabled else (0, 1)  # no mesh: alone
+        delay_s, altitude = takeoff_slot(index, team_size, cfg.mission)
         self._enter("take-off")
         if delay_s > 0.0:  # on the ground, in the lockstep, while the team's earlier UAVs climb
             await self._wait_state(lambda: False, delay_s, None)
