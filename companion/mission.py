@@ -302,10 +302,10 @@ class Mission:
             action = self.policy.decide(self.pose(), pose_sigma_m=self.sigma_max_m())
             self.flog.planner(self.t_s, self.policy.statistics())
             mesh = self.sharing.mesh
-            why = (self.reflex.vertical_onto_peer(self.pose(), action, mesh.peers(), self.t_s)
-                   if mesh is not None else None)
-            if why is not None:  # a peer's altitude below or above: hold, and leave the gap the parting opened
-                reflex = Avoidance(Action.HOVER, why, True)
+            room = (self.reflex.make_room(self.pose(), action, mesh.peers(), self.sigma_max_m(), self.t_s)
+                    if mesh is not None else None)
+            if room is not None:  # a peer's altitude below or above: keep the gap, move apart to make room
+                reflex = room
                 action = reflex.action
 
         def look() -> bool:

@@ -13,7 +13,8 @@ the floor is meant to be near at take-off and landing, furniture under a descent
 Peers: two UAVs closer than ``mesh.peer_safety_m`` resolve it by one rule both apply
 (:func:`~companion.planner.avoidance.peer_avoidance_action`): they part vertically, the higher index up and the
 lower down; a parting held by the band's edge or a third peer's altitude becomes a move apart on the body axis
-away from the peer, and a move that would meet the map a hover. A shared position is up to
+away from the peer, and a move that would meet the map a hover. The policy's climb or descent onto a peer's altitude
+becomes the same move apart (:meth:`Reflex.make_room`): the UAV makes room for it instead of waiting. A shared position is up to
 a t_f old: each live peer's zone and altitude band grow by how far it may have flown since (its age times v_x and
 v_z), for the parting and for the policy's climbs and descents; the zone also grows with the UAV's own estimate's
 uncertainty (twice its sigma). A lost peer is avoided at its last position (its
@@ -135,7 +136,7 @@ class Reflex:
         others = {pid: p for pid, p in peer_table.items() if pid != hit[1]}
         meets = self.vertical_onto_peer(pose, action, others, now_s)
         if meets is not None or action is Action.HOVER:
-            why = f"{why}; {meets or 'no room to part vertically'}"
+            why = f"{why}; {_onto(action, meets) if meets is not None else 'no room to part vertically'}"
             return self._apart(pose, (px, py), sigma_max_m, why)
         if self._move_clear(pose, action, sigma_max_m):
             return Avoidance(action, why, True)
@@ -143,31 +144,47 @@ class Reflex:
 
     def _apart(self, pose: Pose, peer_xy_m: tuple[float, float], sigma_max_m: float, why: str) -> Avoidance:
         """When the vertical parting is held (the band's edge, a third peer's altitude) and the peer is inside the
-        mesh's safety zone itself: the move along the body axis that points most nearly away from it, when its path
-        keeps clear of the map (:meth:`_move_clear`), else a hover. Both UAVs of a held parting move apart so (seen:
-        two UAVs, the higher at the band's top and the lower above a third, both hovered 0.3 m apart and met)."""
+        mesh's safety zone itself: :meth:`_away` from it, else a hover. Both UAVs of a held parting move apart so
+        (seen: two UAVs, the higher at the band's top and the lower above a third, both hovered 0.3 m apart and
+        met)."""
         px, py = peer_xy_m
         if math.hypot(px - pose.x_m, py - pose.y_m) < self._mesh.peer_safety_m:
-            # without own_id the rule is the body-axis one, away from the one peer given (any id, at this altitude)
-            away = peer_avoidance_action(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, {-1: (px, py, pose.z_m)},
-                                         self._mesh.peer_safety_m, math.inf)
-            action = None if away is None else Action(away[0].lower())
-            if action is not None and self._move_clear(pose, action, sigma_max_m):
-                return Avoidance(action, f"{why}: moving apart", True)
+            return self._away(pose, peer_xy_m, sigma_max_m, f"{why}: moving apart")
+        return Avoidance(Action.HOVER, why, True)
+
+    def _away(self, pose: Pose, peer_xy_m: tuple[float, float], sigma_max_m: float, why: str) -> Avoidance:
+        """The move along the body axis that points most nearly away from the peer at ``peer_xy_m``, when its path
+        keeps clear of the map (:meth:`_move_clear`), else a hover."""
+        px, py = peer_xy_m
+        # without own_id the rule is the body-axis one, away from the one peer given (any id, at this altitude)
+        away = peer_avoidance_action(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, {-1: (px, py, pose.z_m)},
+                                     math.inf, math.inf)
+        action = None if away is None else Action(away[0].lower())
+        if action is not None and self._move_clear(pose, action, sigma_max_m):
+            return Avoidance(action, why, True)
         return Avoidance(Action.HOVER, why, True)
 
     def vertical_onto_peer(self, pose: Pose, action: Action, peer_table: dict[int, PeerInfo],
-                           now_s: float | None = None) -> str | None:
-        """Why ``action`` may not be flown, when it climbs or descends onto a peer nearby
+                           now_s: float | None = None) -> int | None:
+        """The peer nearby that ``action`` would climb or descend onto
         (:func:`~companion.planner.avoidance.vertical_move_meets_peer`, each peer's band and zone grown by how far
-        it may have flown since its shared position, :func:`_ages`); None when it may."""
+        it may have flown since its shared position, :func:`_ages`); None when it may be flown."""
         climb_m = apply_action(pose, action, self._speeds).z_m - pose.z_m
-        peers = _shared_positions(peer_table)
-        if vertical_move_meets_peer(pose.x_m, pose.y_m, pose.z_m, climb_m, peers, self._mesh.peer_safety_m,
-                                    self._mesh.peer_altitude_band_m, _ages(peer_table, now_s), self._speeds.v_z_m_s,
-                                    self._speeds.v_x_m_s):
-            return f"{action.value} would meet a peer's altitude within {self._mesh.peer_safety_m:.1f} m"
-        return None
+        return vertical_move_meets_peer(pose.x_m, pose.y_m, pose.z_m, climb_m, _shared_positions(peer_table),
+                                        self._mesh.peer_safety_m, self._mesh.peer_altitude_band_m,
+                                        _ages(peer_table, now_s), self._speeds.v_z_m_s, self._speeds.v_x_m_s)
+
+    def make_room(self, pose: Pose, action: Action, peer_table: dict[int, PeerInfo], sigma_max_m: float,
+                  now_s: float | None = None) -> Avoidance | None:
+        """What the UAV flies instead of the policy's ``action`` when it would climb or descend onto a peer nearby
+        (:meth:`vertical_onto_peer`): :meth:`_away` from that peer, which makes room for the move; None when
+        ``action`` may be flown. A hover instead left two UAVs stacked 1 m apart for 400 s, the lower refused its
+        Go-up and the upper its Go-down on every step (scenario two, seed 9017)."""
+        pid = self.vertical_onto_peer(pose, action, peer_table, now_s)
+        if pid is None:
+            return None
+        peer = peer_table[pid].latest
+        return self._away(pose, (peer.x_m, peer.y_m), sigma_max_m, f"{_onto(action, pid)}: making room")
 
     def _move_clear(self, pose: Pose, action: Action, sigma_max_m: float) -> bool:
         """Whether ``action``'s straight path from ``pose``, and on by its braking distance ``v^2 / (2 a)``, keeps
@@ -177,6 +194,11 @@ class Reflex:
             return True
         a = np.array([pose.x_m, pose.y_m, pose.z_m])
         return self._clearance.segment_free(a, end, min(PEER_MOVE_RADIUS_M + 2.0 * sigma_max_m, PEER_MOVE_MAX_M))
+
+
+def _onto(action: Action, peer_id: int) -> str:
+    """Why ``action`` is not flown: it would climb or descend onto peer ``peer_id``'s altitude."""
+    return f"{action.value} would meet uav {peer_id}'s altitude"
 
 
 def _shared_positions(peer_table: dict[int, PeerInfo]) -> dict[int, tuple[float, float, float]]:

@@ -274,9 +274,9 @@ def peer_avoidance_action(x_m: float, y_m: float, altitude_m: float, yaw_rad: fl
 def vertical_move_meets_peer(x_m: float, y_m: float, altitude_m: float, climb_m: float,
                              peers_m: dict[int, tuple[float, float, float]], safety_m: float, band_m: float,
                              ages_s: dict[int, float] | None = None, v_z_m_s: float = 0.0,
-                             v_h_m_s: float = 0.0) -> bool:
-    r"""Whether a climb (``climb_m`` > 0) or descent (< 0) would bring the UAV within ``band_m`` in altitude of a peer
-    that is within ``safety_m`` horizontally, towards it.
+                             v_h_m_s: float = 0.0) -> int | None:
+    r"""The peer (the nearest horizontally) that a climb (``climb_m`` > 0) or descent (< 0) would bring the UAV within
+    ``band_m`` of in altitude, towards it, while it is within ``safety_m`` horizontally; None when there is none.
 
     Two UAVs parted vertically (:func:`peer_avoidance_action`) or passing at different altitudes are outside each
     other's band; a planner's Go-down onto a peer below (or Go-up under one above) closes the altitude gap the
@@ -305,9 +305,10 @@ def vertical_move_meets_peer(x_m: float, y_m: float, altitude_m: float, climb_m:
         The peers' vertical and horizontal speeds, m/s.
     """
     if climb_m == 0.0:
-        return False
+        return None
     end = altitude_m + climb_m
     ages = ages_s or {}
-    return any(math.hypot(px - x_m, py - y_m) < safety_m + v_h_m_s * ages.get(pid, 0.0)
-               and abs(pz - end) < min(band_m + v_z_m_s * ages.get(pid, 0.0), abs(pz - altitude_m))
-               for pid, (px, py, pz) in peers_m.items())
+    met = {pid: math.hypot(px - x_m, py - y_m) for pid, (px, py, pz) in peers_m.items()
+           if math.hypot(px - x_m, py - y_m) < safety_m + v_h_m_s * ages.get(pid, 0.0)
+           and abs(pz - end) < min(band_m + v_z_m_s * ages.get(pid, 0.0), abs(pz - altitude_m))}
+    return min(met, key=met.__getitem__) if met else None

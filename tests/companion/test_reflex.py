@@ -59,3 +59,30 @@ def test_an_uncertain_estimate_parts_from_a_peer_farther_away(map_one: KnownMap)
     peer = {2: _peer(2, 2.0, 2.0, 1.5, 10.0)}
     assert _reflex(map_one, 1).from_peers(here, peer, 0.1, 10.0) is None
     assert _reflex(map_one, 1).from_peers(here, peer, 0.6, 10.0).action is Action.GO_DOWN
+
+
+def test_a_climb_onto_a_peer_above_becomes_a_move_that_makes_room(map_one: KnownMap) -> None:
+    """uav0 0.9 m below uav2 and 0.2 m behind it wants to climb: it does not (their gap stays) but backs away from
+    uav2, and the climb is flown once they are apart. Seen (scenario two, seed 9017): a hover instead left the two
+    stacked for 400 s, uav0 refused its Go-up and uav2 its Go-down on every step, and the target was never found."""
+    low = Pose(0.0, 2.0, 1.5, 0.0)
+    above = {2: _peer(2, 0.2, 2.0, 2.4, 10.0)}
+    room = _reflex(map_one, 0).make_room(low, Action.GO_UP, above, 0.1, 10.0)
+    assert room.action is Action.BACKWARD and "uav 2" in room.reason and room.from_peer
+    high = Pose(0.2, 2.0, 2.4, 0.0)  # and uav2's descent onto uav0 makes room the other way
+    assert _reflex(map_one, 2).make_room(high, Action.GO_DOWN, {0: _peer(0, 0.0, 2.0, 1.5, 10.0)}, 0.1, 10.0) \
+        .action is Action.FORWARD
+    assert _reflex(map_one, 0).make_room(low, Action.GO_DOWN, above, 0.1, 10.0) is None  # away from it
+    assert _reflex(map_one, 0).make_room(low, Action.FORWARD, above, 0.1, 10.0) is None  # not vertical
+    apart = {2: _peer(2, 1.2, 2.0, 2.4, 10.0)}
+    assert _reflex(map_one, 0).make_room(low, Action.GO_UP, apart, 0.1, 10.0) is None
+
+
+def test_a_move_that_makes_room_never_heads_into_the_map(map_one: KnownMap) -> None:
+    """Backing away from the peer ahead would take uav0 into the pillar 0.35 m behind it (pillar_sw, x -2.25..-1.75):
+    it hovers instead. In the open the same pair backs away."""
+    beside = Pose(-1.4, 2.5, 1.5, 0.0)
+    room = _reflex(map_one, 0).make_room(beside, Action.GO_UP, {2: _peer(2, -1.2, 2.5, 2.4, 10.0)}, 0.1, 10.0)
+    assert room.action is Action.HOVER and "making room" in room.reason
+    assert _reflex(map_one, 0).make_room(Pose(0.0, 2.5, 1.5, 0.0), Action.GO_UP, {2: _peer(2, 0.2, 2.5, 2.4, 10.0)},
+                                         0.1, 10.0).action is Action.BACKWARD

@@ -95,13 +95,15 @@ def test_two_peers_that_see_each_other_resolve_it_by_one_rule() -> None:
 def test_a_vertical_move_onto_a_nearby_peer_is_refused() -> None:
     """Seen: two UAVs parted vertically, then one descended onto the other (stacked 0.28 m apart, they met)."""
     below = {2: (0.3, 0.0, 1.5)}  # a peer 0.3 m away horizontally, 0.7 m below
-    assert vertical_move_meets_peer(0.0, 0.0, 2.2, -0.5, below, safety_m=1.0, band_m=0.5)
-    assert not vertical_move_meets_peer(0.0, 0.0, 2.2, 0.5, below, safety_m=1.0, band_m=0.5)  # away from it
-    assert not vertical_move_meets_peer(0.0, 0.0, 2.2, 0.0, below, safety_m=1.0, band_m=0.5)  # not vertical
+    assert vertical_move_meets_peer(0.0, 0.0, 2.2, -0.5, below, safety_m=1.0, band_m=0.5) == 2
+    assert vertical_move_meets_peer(0.0, 0.0, 2.2, 0.5, below, safety_m=1.0, band_m=0.5) is None  # away from it
+    assert vertical_move_meets_peer(0.0, 0.0, 2.2, 0.0, below, safety_m=1.0, band_m=0.5) is None  # not vertical
     far = {2: (1.5, 0.0, 1.5)}
-    assert not vertical_move_meets_peer(0.0, 0.0, 2.2, -0.5, far, safety_m=1.0, band_m=0.5)
-    above = {1: (0.0, 0.2, 2.9)}
-    assert vertical_move_meets_peer(0.0, 0.0, 2.2, 0.5, above, safety_m=1.0, band_m=0.5)
+    assert vertical_move_meets_peer(0.0, 0.0, 2.2, -0.5, far, safety_m=1.0, band_m=0.5) is None
+    above = {0: (0.0, 0.2, 2.9)}
+    assert vertical_move_meets_peer(0.0, 0.0, 2.2, 0.5, above, safety_m=1.0, band_m=0.5) == 0
+    two_below = {1: (0.6, 0.0, 1.5), 3: (0.0, -0.4, 1.6)}  # the nearer one is named
+    assert vertical_move_meets_peer(0.0, 0.0, 2.2, -0.5, two_below, safety_m=1.0, band_m=0.5) == 3
 
 
 def test_a_stale_peer_altitude_counts_as_it_may_have_moved_since() -> None:
@@ -109,10 +111,10 @@ def test_a_stale_peer_altitude_counts_as_it_may_have_moved_since() -> None:
     UAV climbed back into a peer that was descending, parted from a third one): the climb is refused. The same
     message just sent does not refuse it."""
     above = {1: (0.2, 0.0, 2.1)}
-    assert not vertical_move_meets_peer(0.0, 0.0, 1.0, 0.5, above, safety_m=1.0, band_m=0.5, ages_s={1: 0.0},
-                                        v_z_m_s=0.5)
+    assert vertical_move_meets_peer(0.0, 0.0, 1.0, 0.5, above, safety_m=1.0, band_m=0.5, ages_s={1: 0.0},
+                                    v_z_m_s=0.5) is None
     assert vertical_move_meets_peer(0.0, 0.0, 1.0, 0.5, above, safety_m=1.0, band_m=0.5, ages_s={1: 1.0},
-                                    v_z_m_s=0.5)
+                                    v_z_m_s=0.5) == 1
 
 
 def test_an_oblique_wall_fires_on_its_distance_not_on_the_beams_ranges() -> None:
