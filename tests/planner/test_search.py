@@ -280,6 +280,23 @@ def test_legal_forward_not_into_a_wall(model_a: SearchModel) -> None:
     assert away[sk.FORWARD]
 
 
+def test_the_tree_refuses_the_forwards_the_root_would_refuse(world) -> None:
+    """Issue 12: facing the south wall (y = -2.5) from y = -1.0, Forward ends 0.7 m from it and its braking 0.49 m.
+    The tree's own rule (r_hit 0.2 m, no braking) calls it legal; with the root's rule under sigma 0.2 m (0.7 m over
+    the braked move, :meth:`AbtPolicy.uncertain_moves`) it is not, in every node, so the tree plans a turn instead of
+    a Forward the next root refuses (seen: UAVs turning left and right in front of walls). Along the wall it stays
+    legal, and the default comes back for a sure estimate."""
+    pol = _policy(world, seed=3)
+    m = pol.model
+    facing_wall = m.encode(0.0, -1.0, 1.5, math.radians(-90), _far_cell(m))
+    along = m.encode(0.0, -1.0, 1.5, 0.0, _far_cell(m))
+    assert m.legal_actions(facing_wall)[sk.FORWARD]
+    pol._tree_forward_margin(0.2)
+    assert not m.legal_actions(facing_wall)[sk.FORWARD] and m.legal_actions(along)[sk.FORWARD]
+    pol.decide(Pose(0.0, -1.0, 1.5, math.radians(-90)), pose_sigma_m=0.0)
+    assert m.legal_actions(facing_wall)[sk.FORWARD]
+
+
 def _lattice_index(m: SearchModel, x: float, y: float, z: float) -> tuple[int, int, int]:
     d = m.decode(m.encode(x, y, z, 0.0, _far_cell(m)))
     return (round((d["x_m"] - m.x0) / m.lattice_m), round((d["y_m"] - m.y0) / m.lattice_m),

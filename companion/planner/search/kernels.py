@@ -29,7 +29,7 @@ _RANGE_BINS = 4
  _ALIAS_A, _ALIAS_B, _NT, _HX, _HY, _HF) = range(21)
 # fl layout
 (_X0, _Y0, _Q, _GX0, _GY0, _CELL, _VX, _VPSI, _VZ, _SXY, _SPSI, _TANH, _TANV, _PD0, _ZGOOD, _ZMIN, _DYAW,
- _R_DET, _R_NEW, _R_HIT, _R_OUT, _GAMMA, _RHIT, _KSTEP) = range(24)
+ _R_DET, _R_NEW, _R_HIT, _R_OUT, _GAMMA, _RHIT, _KSTEP, _RFWD, _LFWD) = range(26)
 
 
 
@@ -70,13 +70,13 @@ def _p_detect(fl, z):
 
 
 @numba.njit(cache=True)
-def _first_hit(fl, clear, ix, iy, iz, jx, jy, iz2):
+def _first_hit(r_cm, clear, ix, iy, iz, jx, jy, iz2):
     """First lattice point ``k`` of the move ``(ix, iy, iz) -> (jx, jy, iz2)`` that is a hit, -1 if none.
 
     The points ``p_k`` are sampled every lattice step at the new altitude; ``p_k`` is a hit when
-    ``c(p_k) < min(r_hit, c(p_0))`` (module docstring).
+    ``c(p_k) < min(r, c(p_0))``, ``r`` = ``r_cm`` (``r_hit`` for a hit, module docstring).
     """
-    lim = min(fl[_RHIT], float(clear[ix, iy, iz]))
+    lim = min(r_cm, float(clear[ix, iy, iz]))
     n = max(abs(jx - ix), abs(jy - iy))
     for k in range(n + 1):
         kx = ix + round((jx - ix) * k / max(n, 1))
@@ -157,7 +157,7 @@ def jit_step(data, s, a):
     if jx < 0 or jy < 0 or jx >= ints[_NX] or jy >= ints[_NY] or zone[jx, jy] == 0:
         return np.int64(s), np.int64(4), r + fl[_R_OUT], False
     # collision: every lattice point along the move at the new altitude, O(1) lookups (module docstring)
-    k = _first_hit(fl, clear, ix, iy, iz, jx, jy, iz2)
+    k = _first_hit(fl[_RHIT], clear, ix, iy, iz, jx, jy, iz2)
     if k >= 0:
         n = max(abs(jx - ix), abs(jy - iy), 1)
         s2 = _pack(ints, ix + round((jx - ix) * k / n), iy + round((jy - iy) * k / n), iyaw2, iz2, it, 1, seen)
@@ -235,25 +235,28 @@ def jit_heuristic(data, s):
 def jit_legal(data, s, out):
     """Legal mask: the search actions whose noise-free move is not a hit and stays in the altitude band and zone.
 
-    The nominal move of Forward (``v_x t_f`` along the heading), Go-up and Go-down (``+-v_z t_f``, tested at
-    the new altitude as :func:`jit_step` does) is checked with :func:`_first_hit`; the turns and Hover have no
-    nominal translation. The belief node takes its mask from the state that created it (the real pose at the
-    root), so this prunes the search, as TAPIR's RockSample prunes by its legal actions; the other particles
-    of a node still pay the hit penalty of :func:`jit_step` when their noisy move hits.
+    The nominal move of Go-up and Go-down (``+-v_z t_f``, tested at the new altitude as :func:`jit_step` does) is
+    checked with :func:`_first_hit`; Forward's along the heading, ``l_F`` long with the clearance ``r_F`` (the
+    policy's root rule, :meth:`SearchModel.set_forward_margin`; by default ``v_x t_f`` and ``r_hit``); the turns
+    and Hover have no nominal translation. The belief node takes its mask from the state that created it (the real
+    pose at the root), so this prunes the search, as TAPIR's RockSample prunes by its legal actions; the other
+    particles of a node still pay the hit penalty of :func:`jit_step` when their noisy move hits.
     """
     ints, fl, _cost, clear, zone = data[0], data[1], data[2], data[3], data[4]
     ix, iy, iyaw, iz, _it, done, _seen = _fields(ints, s)
     out[:] = done == 0
     if done == 1:
         return
-    out[GO_UP] = iz < ints[_NZ] - 1 and _first_hit(fl, clear, ix, iy, iz, ix, iy, iz + 1) < 0
-    out[GO_DOWN] = iz > 0 and _first_hit(fl, clear, ix, iy, iz, ix, iy, iz - 1) < 0
+    out[GO_UP] = iz < ints[_NZ] - 1 and _first_hit(fl[_RHIT], clear, ix, iy, iz, ix, iy, iz + 1) < 0
+    out[GO_DOWN] = iz > 0 and _first_hit(fl[_RHIT], clear, ix, iy, iz, ix, iy, iz - 1) < 0
     psi = iyaw * fl[_DYAW]
     q = fl[_Q]
     jx = ix + round(fl[_VX] * math.cos(psi) / q)
     jy = iy + round(fl[_VX] * math.sin(psi) / q)
     inside = 0 <= jx < ints[_NX] and 0 <= jy < ints[_NY]
-    out[FORWARD] = inside and zone[jx, jy] != 0 and _first_hit(fl, clear, ix, iy, iz, jx, jy, iz) < 0
+    lx = min(max(ix + round(fl[_LFWD] * math.cos(psi) / q), 0), ints[_NX] - 1)  # the checked length's end
+    ly = min(max(iy + round(fl[_LFWD] * math.sin(psi) / q), 0), ints[_NY] - 1)
+    out[FORWARD] = inside and zone[jx, jy] != 0 and _first_hit(fl[_RFWD], clear, ix, iy, iz, lx, ly, iz) < 0
 
 
 @numba.njit(cache=True)

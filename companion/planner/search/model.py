@@ -133,7 +133,9 @@ entering the north-east room (P2 found in 6 of 10 runs; 9 of 10 with the term).
 Legal actions
 -------------
 Forward, Go-up and Go-down are illegal where their noise-free move is a hit (:func:`jit_legal`), so the
-search does not spend the first visits of every new node near a wall on sure collisions.
+search does not spend the first visits of every new node near a wall on sure collisions. The policy widens Forward's
+check to its own root rule under the estimate's uncertainty (:meth:`SearchModel.set_forward_margin`: the clearance
+``d_c + 2 sigma`` over the move and its braking), so that no node plans on a Forward the next root would refuse.
 """
 
 from __future__ import annotations
@@ -148,9 +150,11 @@ from companion.world import ExplorationGrid, KnownMap, LevelClearance, exact_cap
 
 from .kernels import (
     _BT,
+    _LFWD,
     _NX,
     _NY,
     _NYAW,
+    _RFWD,
     _SH_T,
     _VX,
     N_ACTIONS,
@@ -340,7 +344,8 @@ class SearchModel:
                             sp.turn_rad, dz, pa.sigma_xy_m, math.radians(pa.sigma_yaw_deg), self.tan_h, self.tan_v,
                             pa.p_detect, pa.z_good_m, pa.min_altitude_m, self.dyaw, r["detect"], r["new_cell"],
                             r["hit"], r["out_of_zone"], self.discount, 100.0 * self.uav_radius_m,
-                            r["forward"] / (1.0 - self.discount)], np.float64)  # last: K = c_F / (1 - gamma)
+                            r["forward"] / (1.0 - self.discount),  # K = c_F / (1 - gamma)
+                            100.0 * self.uav_radius_m, sp.forward_m], np.float64)  # Forward's legality (r_F, l_F)
         self.cost = cost
         self.jit_data = (self.ints, self.fl, self.cost, self.clear_cm, self.zone, self.explored, self.searchable,
                          self.target_cells, self.alias, self.hfield, self.hdir)
@@ -383,6 +388,14 @@ class SearchModel:
         idx = np.fromiter((int(c) for c in cells), np.int64)
         if idx.size:
             self.explored[idx] = 1
+
+    def set_forward_margin(self, radius_m: float | None = None, length_m: float | None = None) -> None:
+        """Forward is legal from a node (:func:`jit_legal`) only when its path along the heading, ``length_m`` long,
+        keeps ``radius_m`` from the map, or does not get closer than its start: the policy's rule at the root under
+        the estimate's uncertainty, with the braking (:meth:`AbtPolicy.uncertain_moves`), so that the tree does not
+        plan on Forwards the next root will refuse. None: ``r_hit`` and the nominal ``v_x t_f``."""
+        self.fl[_RFWD] = 100.0 * (self.uav_radius_m if radius_m is None else max(radius_m, self.uav_radius_m))
+        self.fl[_LFWD] = self.speeds.forward_m if length_m is None else max(length_m, self.speeds.forward_m)
 
     def refresh(self, belief: np.ndarray | None = None) -> None:
         """Recompute the heuristic field from the explored set and a target belief over cells.

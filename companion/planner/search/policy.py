@@ -162,7 +162,7 @@ class AbtPolicy:
         v = clearance.voxel_m
         a = np.array([pose.x_m, pose.y_m, pose.z_m])
         c0 = float(clearance.at(a[None, :])[0])
-        reach_m = min(self.safety_m + POSE_SIGMAS * pose_sigma_m, clearance.cap_m)
+        reach_m = self._reach_m(pose_sigma_m)
         for i, action in enumerate(SEARCH_ACTIONS):
             if action not in _MOVES:
                 continue
@@ -174,6 +174,24 @@ class AbtPolicy:
             else:
                 out[i] = self._disc_meets_new_layer(a, float(end[2]), reach_m)
         return out
+
+    def _reach_m(self, pose_sigma_m: float) -> float:
+        """The clearance a move must keep under the estimate's uncertainty, ``min(d_c + k sigma, c_cap)``, m."""
+        return min(self.safety_m + POSE_SIGMAS * pose_sigma_m, self.model.clearance.cap_m)
+
+    def _tree_forward_margin(self, pose_sigma_m: float) -> None:
+        """Hand the root's Forward rule to the tree (:meth:`SearchModel.set_forward_margin`): the clearance
+        ``min(d_c + k sigma, c_cap) - v / 2`` over the move and its braking ``u^2 / (2 a)``. With the tree's own
+        ``r_hit`` (0.2 m) and no braking, the tree planned on Forwards the next root refused, and the UAV turned
+        left and right in front of a wall (scenario two: 15 % of all steps were such turn reversals, 62 % of them
+        with Forward refused)."""
+        m = self.model
+        if pose_sigma_m <= 0.0 or self.safety_m <= 0.0:
+            m.set_forward_margin()
+            return
+        u_m_s = self.speeds.forward_m / self.speeds.t_f_s
+        m.set_forward_margin(self._reach_m(pose_sigma_m) - m.clearance.voxel_m / 2.0,
+                             self.speeds.forward_m + u_m_s * u_m_s / (2.0 * self.brake_m_s2))
 
     def _disc_meets_new_layer(self, p_m: np.ndarray, z_end_m: float, radius_m: float) -> bool:
         """Whether the horizontal disc of ``radius_m`` around ``p_m`` (shape (3,)) meets the map at some altitude
@@ -219,6 +237,7 @@ class AbtPolicy:
         capacity = {"capacity": TIMED_CAPACITY_NODES} if self.time_budget_s is not None else {}
         solver = ABTSolver(m, seed=seed, ucb_c=self.ucb_c, max_depth=self.max_depth,
                            min_particles=self.n_particles, estimator=self.estimator, **capacity)
+        self._tree_forward_margin(pose_sigma_m)
         unsafe = self.uncertain_moves(pose, pose_sigma_m)
         if unsafe.any():
             solver.forbid_root_actions(unsafe)
