@@ -7,7 +7,7 @@ ranger set are kept for the reflex, the reference and the landing; the *odometry
 NED pose written as ENU, the frame every reference is flown in (:mod:`companion.reference`).
 
 :class:`Lookout`: each camera frame marks the searchable cells of its footprint explored and is searched for the
-target's tag, placed on the floor through the estimate; a tag placed off the searchable floor betrays a lost
+target's tag, placed on the floor through the estimate; a tag placed off the free floor betrays a lost
 estimate and is not reported.
 """
 
@@ -167,7 +167,7 @@ class Lookout:
     tag_ids : iterable of int
         The target tags.
     fault : callable(kind, detail)
-        Reports a tag placed off the searchable floor.
+        Reports a tag placed off the free floor.
 
     Attributes
     ----------
@@ -189,7 +189,7 @@ class Lookout:
              covariance: np.ndarray, flog: FlightLog, t_s: float) -> Sighting | None:
         """Mark the cells ``frame`` really saw and look for the target's tag in it, the camera at the estimate
         ``pose`` (x, y, z over the floor, yaw) of ``covariance`` (x, y, yaw) and the ``attitude``'s roll and pitch;
-        the first tag placed on the searchable floor, or None."""
+        the first tag placed on the free floor, or None."""
         grid = self._grid
         x, y, z, yaw = pose
         cam_pose = CameraPose(x, y, z, attitude[0], attitude[1], yaw)
@@ -206,14 +206,20 @@ class Lookout:
             if fix is None:
                 continue
             tx, ty = float(fix.xy_m[0]), float(fix.xy_m[1])
-            cell = grid.cell_id(tx, ty)
-            if cell < 0 or not grid.searchable[cell]:  # the tag lies on searchable floor: a lost estimate
-                self._fault("detection", f"tag {det.tag_id} placed at ({tx:.2f}, {ty:.2f}) m, off the searchable "
+            if not self._on_free_floor(tx, ty):  # a tag under a wall or a box, or outside: a lost estimate
+                self._fault("detection", f"tag {det.tag_id} placed at ({tx:.2f}, {ty:.2f}) m, off the free "
                             "floor: the pose estimate is off, not reported")
                 continue
             flog.detection(t_s, det.tag_id, tx, ty, fix.cov_xy_m2)
             return Sighting(det.tag_id, (tx, ty))
         return None
+
+
+    def _on_free_floor(self, x_m: float, y_m: float) -> bool:
+        """Whether the floor point is in the hall and not under a wall, a pillar or a box."""
+        if self._grid.cell_id(x_m, y_m) < 0:
+            return False
+        return not bool(self._known_map.is_occupied(np.array([[x_m, y_m, 0.5 * self._known_map.voxel_m]]))[0])
 
 
 def _innovation(i: object) -> dict[str, object]:

@@ -8,9 +8,13 @@ with c the cell size; the last column / row is clipped to the hall when its exte
 multiple of c. Points outside the hall have id -1.
 
 A cell is *searchable* (a target could lie there) when at least ``min_free_fraction`` (default
-50 %) of its floor is free: the floor is sampled on the scenario's voxel lattice (sample centres
-x_min + (i + 1/2) v, y_min + (j + 1/2) v), and a sample is blocked when it lies in the footprint
-of a box standing on the floor (walls, pillars, furniture; lintels do not block the floor).
+50 %) of its floor is free and its centre is: the floor is sampled on the scenario's voxel lattice (sample
+centres x_min + (i + 1/2) v, y_min + (j + 1/2) v), and a sample, or the centre, is blocked when it lies in
+the footprint of a box standing on the floor (walls, pillars, furniture; lintels do not block the floor).
+The camera explores a cell only when it sees the floor at its centre (:func:`companion.vision.footprint_cells`),
+so a cell whose centre lies under a wall or a box could never be explored: its share of the target belief
+stayed, and drew the team to it for the rest of the mission (scenario two has 24 such cells, along the room walls
+and the office wall and under a cabinet; UAVs hovered beside them for hundreds of seconds).
 """
 
 from __future__ import annotations
@@ -43,7 +47,7 @@ class ExplorationGrid:
     free_fraction : ndarray of float, shape (n_cells,)
         Free fraction of each cell's floor.
     searchable : ndarray of bool, shape (n_cells,)
-        ``free_fraction >= min_free_fraction``.
+        ``free_fraction >= min_free_fraction`` and the centre free.
     centers_m : ndarray of float, shape (n_cells, 2)
         Cell centres (of the clipped cell), metres.
     """
@@ -79,18 +83,20 @@ class ExplorationGrid:
         xs = xs[xs < self.x_max_m]
         ys = ys[ys < self.y_max_m]
         blocked = np.zeros((xs.size, ys.size), dtype=bool)
+        centre_free = np.ones(self.n_cells, dtype=bool)
         for b in scenario.boxes:
             if not b.on_floor:
                 continue
             ix = (xs >= b.min_m[0]) & (xs < b.max_m[0])
             iy = (ys >= b.min_m[1]) & (ys < b.max_m[1])
             blocked[np.ix_(ix, iy)] = True
+            centre_free &= ~np.all((self.centers_m >= b.min_m[:2]) & (self.centers_m < b.max_m[:2]), axis=1)
         gx, gy = np.meshgrid(xs, ys, indexing="ij")
         sample_ids = self.cell_ids(np.column_stack([gx.ravel(), gy.ravel()]))
         total = np.bincount(sample_ids, minlength=self.n_cells)
         free = np.bincount(sample_ids, weights=(~blocked).ravel().astype(float), minlength=self.n_cells)
         self.free_fraction = np.where(total > 0, free / np.maximum(total, 1), 0.0)
-        self.searchable = self.free_fraction >= self.min_free_fraction
+        self.searchable = (self.free_fraction >= self.min_free_fraction) & centre_free
 
     @property
     def n_cells(self) -> int:

@@ -357,7 +357,7 @@ def test_policy_not_stuck_in_front_of_a_wall(world) -> None:
     q = [v for v in pol.statistics()["q"] if v is not None]
     assert a is not Action.FORWARD and max(q) > REWARDS["A"]["hit"]
     sim = AbstractSearchSim(pol.model, pose, (4.5, 8.0), seed=9)
-    for _ in range(12):
+    for _ in range(20):
         sim.step(pol.decide(sim.pose))
         pol.observe(sim.explored, False)
     assert sim.blocked <= 1

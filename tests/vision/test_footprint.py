@@ -58,3 +58,16 @@ def test_box_top_hides_its_cells_and_bad_poses(tall_one: Scenario, tall_map: Kno
     assert cell not in footprint_cells(Pose(cx, cy, 3.5), INTR, tall_grid, tall_map, only_searchable=False)
     assert footprint_cells(Pose(0.0, 0.0, -0.5), INTR, tall_grid, tall_map).size == 0
     assert footprint_cells(Pose(0.0, 0.0, 2.0, math.pi, 0.0, 0.0), INTR, tall_grid, tall_map).size == 0
+
+
+def test_every_searchable_cell_can_be_explored(scenario_one: Scenario, scenario_two: Scenario) -> None:
+    """A camera 1 m above a searchable cell's centre, level, explores it, in both scenarios: no cell holds its share of
+    the target belief for ever. Seen: the 24 cells of scenario two whose centres lie under a room wall, the office wall
+    or a cabinet (80 % free) were searchable and never explored, and drew UAVs beside them for hundreds of seconds."""
+    for sc in (scenario_one, scenario_two):
+        grid, known_map = ExplorationGrid(sc), KnownMap(sc)
+        for cell in np.flatnonzero(grid.searchable):
+            x, y = grid.centers_m[cell]
+            assert cell in footprint_cells(Pose(x, y, 1.0, 0.0, 0.0, 0.0), INTR, grid, known_map), (sc.name, x, y)
+    wall_cell = ExplorationGrid(scenario_two).cell_id(4.5, 7.5)  # on the east room wall, x 4.4 .. 4.6
+    assert not ExplorationGrid(scenario_two).searchable[wall_cell]
