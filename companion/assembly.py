@@ -26,12 +26,12 @@ from companion.localisation import EkfConfig, Localiser, RangerEkf
 from companion.localisation.mcl import MclConfig, ParticleLocaliser
 from companion.mesh_link import MeshLink
 from companion.planner.lawnmower import lawnmower_path
-from companion.planner.search import AbtPolicy, SearchParams, divided_zone
+from companion.planner.search import UNCERTAIN_REACH_MAX_M, AbtPolicy, SearchParams, divided_zone
 from companion.policy import LawnmowerPolicy, Policy
 from companion.reflex import PEER_MOVE_MAX_M
 from companion.strategy import Strategy
 from companion.vision import CameraIntrinsics, SimCameraSource, VideoCaptureSource
-from companion.world import ExplorationGrid, KnownMap, LevelClearance, Scenario, StartPose
+from companion.world import HORIZONTAL_SLAB_M, ExplorationGrid, KnownMap, LevelClearance, Scenario, StartPose
 from companion.world import load_scenario as load_scenario_file
 
 __all__ = [
@@ -102,6 +102,9 @@ class World:
     clearance : LevelClearance
         Every clearance test of the mission and its planner, layer by layer (never the whole 3-D field), exact up
         to the largest clearance any of them asks for.
+    horizontal : LevelClearance
+        The horizontal clearance (:data:`~companion.world.HORIZONTAL_SLAB_M`) the moves under an uncertain
+        horizontal position are tested on: the planner's root rule and the peers' avoidance moves.
     grid : ExplorationGrid
     start : StartPose
         The configured start (:func:`start_pose`).
@@ -112,6 +115,7 @@ class World:
     scenario: Scenario
     known_map: KnownMap
     clearance: LevelClearance
+    horizontal: LevelClearance
     grid: ExplorationGrid
     start: StartPose
     tag_ids: frozenset[int]
@@ -123,7 +127,9 @@ class World:
         known_map = KnownMap(scenario)
         clearance = LevelClearance(known_map, cap_m=max(LAWNMOWER_CLEARANCE_M, PEER_MOVE_MAX_M,
                                                         LANDING_CLEARANCE_M / 2.0))
-        return cls(scenario, known_map, clearance, ExplorationGrid(scenario), start_pose(cfg, scenario),
+        horizontal = LevelClearance(known_map, cap_m=max(UNCERTAIN_REACH_MAX_M, PEER_MOVE_MAX_M),
+                                    slab_m=HORIZONTAL_SLAB_M)
+        return cls(scenario, known_map, clearance, horizontal, ExplorationGrid(scenario), start_pose(cfg, scenario),
                    frozenset(target_tag_ids(cfg, scenario)))
 
 
@@ -150,7 +156,8 @@ def make_policy(cfg: CompanionConfig, world: World, speeds: ActionSpeeds, lockst
         if lockstep or episodes_per_step:
             params = replace(params, episodes_per_step=episodes_per_step or params.episodes_per_step,
                              time_budget_s=None)
-        return AbtPolicy(world.known_map, world.grid, speeds, params, clearance=world.clearance)
+        return AbtPolicy(world.known_map, world.grid, speeds, params, clearance=world.clearance,
+                         horizontal=world.horizontal)
     start = world.start
     plan = lawnmower_path(world.known_map, m.search_altitude_m, clearance_m=LAWNMOWER_CLEARANCE_M,
                           start_xy_m=(start.x_m, start.y_m), clearance=world.clearance)

@@ -79,12 +79,16 @@ class Reflex:
         ``[mission]`` (safety zone, latency, braking, altitude band), ``[mesh]`` (peer safety) and ``uav.index``.
     speeds : ActionSpeeds
     clearance : LevelClearance
-        The map's clearance (a peer's avoidance move must keep clear of it).
+        The map's horizontal clearance (a peer's avoidance move must keep clear of it; the altitude band keeps its
+        climbs and descents off the floor and the ceiling): 0.4 m below scenario one's 3 m ceiling the 3-D clearance
+        never allowed one, and the UAV hovered beside its peer.
     """
 
     def __init__(self, cfg: CompanionConfig, speeds: ActionSpeeds, clearance: LevelClearance) -> None:
         self._mission, self._mesh, self._own_id = cfg.mission, cfg.mesh, cfg.uav.index
         self._speeds = speeds
+        if not clearance.horizontal:
+            raise ValueError("the reflex tests its moves on the map's horizontal clearance (slab_m)")
         self._clearance = clearance
 
     def from_rangers(self, telemetry: Telemetry, commanded_xy_m_s: tuple[float, float]) -> Avoidance | None:

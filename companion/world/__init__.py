@@ -6,7 +6,7 @@ exploration grid (:class:`ExplorationGrid`) and a top-view renderer (:func:`rend
 World frame: ENU, metres, z = 0 on the floor.
 """
 
-from companion.world.clearance import LevelClearance, exact_cap_m
+from companion.world.clearance import HORIZONTAL_SLAB_M, LevelClearance, exact_cap_m
 from companion.world.grid import ExplorationGrid
 from companion.world.known_map import KnownMap, raycast_boxes_analytic
 from companion.world.render import height_color_bgr, render_top_view, top_view_size_px
@@ -23,6 +23,7 @@ from companion.world.scenario import (
 from companion.world.scenario_file import load_scenario
 
 __all__ = [
+    "HORIZONTAL_SLAB_M",
     "Box",
     "Door",
     "ExplorationGrid",

@@ -228,9 +228,11 @@ def squared_edt(occ):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def layer_squared_edt(occ, k, kk):  # pragma: no cover
+def layer_squared_edt(occ, k, kk, horizontal):  # pragma: no cover
     """Squared distance (voxel units) from each voxel centre of layer ``k`` to the nearest occupied voxel of
     the layers ``|k' - k| <= kk``; everything outside the grid is occupied (a layer beyond it entirely).
+    ``horizontal``: the distance in x, y only (``(k' - k)^2`` left out), and the layers beyond the grid (the floor
+    below, the ceiling above) free.
 
     ``occ`` (nx, ny, nz) uint8; returns float64 (nx, ny). The slab's transform separates into each layer's
     2-D transform E_k' (two 1-D passes, y then x) and a minimum over the layers::
@@ -252,7 +254,9 @@ def layer_squared_edt(occ, k, kk):  # pragma: no cover
     out = np.full((nx, ny), _BIG)
     last = -1
     for kp in range(k - kk, k + kk + 1):
-        dz2 = float((kp - k) * (kp - k))
+        dz2 = 0.0 if horizontal else float((kp - k) * (kp - k))
+        if horizontal and (kp < 0 or kp >= nz):
+            continue
         if kp < 0 or kp >= nz:  # outside the grid: the whole layer is occupied
             for i in range(nx):
                 for j in range(ny):

@@ -26,7 +26,12 @@ import numpy as np
 from companion.world import _kernels
 from companion.world.known_map import KnownMap
 
-__all__ = ["LevelClearance", "exact_cap_m"]
+__all__ = ["HORIZONTAL_SLAB_M", "LevelClearance", "exact_cap_m"]
+
+#: The altitude band, above and below the UAV, whose obstacles a horizontal move can meet (the harness's frame
+#: touches at its altitude and 5 cm above it; two voxels of scenario two), m: the ``slab_m`` of the horizontal
+#: clearance the moves under an uncertain horizontal position are tested on.
+HORIZONTAL_SLAB_M = 0.1
 
 
 def exact_cap_m(cap_m: float, voxel_m: float) -> float:
@@ -48,6 +53,11 @@ class LevelClearance:
         Altitudes whose layers are computed now (others when first asked).
     cap_m : float
         Clearances are exact up to this and clipped to it (rounded up to ``(K - 1/2) v``).
+    slab_m : float, optional
+        Horizontal clearance instead: the distance in x, y to the nearest occupied voxel within ``slab_m`` above or
+        below the layer, the floor and the ceiling left out (the altitude is exact: the down laser). The test of a
+        horizontal move under an uncertain horizontal position; the 3-D clearance 0.4 m below a 3 m ceiling was
+        never more than 0.4 m, and a move that kept 0.4 m from a pillar counted as keeping the whole margin.
 
     Attributes
     ----------
@@ -56,11 +66,13 @@ class LevelClearance:
         occupied voxels.
     """
 
-    def __init__(self, known_map: KnownMap, z_levels_m: Sequence[float] = (), cap_m: float = 0.8) -> None:
+    def __init__(self, known_map: KnownMap, z_levels_m: Sequence[float] = (), cap_m: float = 0.8,
+                 slab_m: float | None = None) -> None:
         self.map = known_map
         v = known_map.voxel_m
         self.voxel_m = v
-        self._kk = _window(cap_m, v)
+        self.horizontal = slab_m is not None
+        self._kk = math.ceil(slab_m / v - 1e-9) if slab_m is not None else _window(cap_m, v)
         self.cap_m = exact_cap_m(cap_m, v)
         self.layers: dict[int, np.ndarray] = {}
         for z in z_levels_m:
@@ -72,7 +84,7 @@ class LevelClearance:
         lay = self.layers.get(k)
         if lay is None and 0 <= k < self.map.shape[2]:
             occ = self.map.occupancy
-            d2 = _kernels.layer_squared_edt(occ, k, self._kk).astype(np.float32)  # whole numbers: exact
+            d2 = _kernels.layer_squared_edt(occ, k, self._kk, self.horizontal).astype(np.float32)  # whole numbers
             c = (np.sqrt(d2) - np.float32(0.5)) * np.float32(self.voxel_m)  # as the full field, in float32
             c[occ[:, :, k] != 0] = 0.0
             lay = self.layers[k] = np.clip(c, 0.0, self.cap_m).astype(np.float32)

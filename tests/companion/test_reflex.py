@@ -6,7 +6,7 @@ from companion.actions import Action, ActionSpeeds, Pose
 from companion.config import CompanionConfig
 from companion.mesh_link import PeerInfo, ShareMessage
 from companion.reflex import Reflex
-from companion.world import KnownMap, LevelClearance
+from companion.world import HORIZONTAL_SLAB_M, KnownMap, LevelClearance
 
 
 def _peer(pid: int, x_m: float, y_m: float, altitude_m: float, t_s: float) -> PeerInfo:
@@ -16,7 +16,7 @@ def _peer(pid: int, x_m: float, y_m: float, altitude_m: float, t_s: float) -> Pe
 
 def _reflex(map_one: KnownMap, own_id: int) -> Reflex:
     cfg = CompanionConfig().with_overrides(uav__index=own_id)
-    return Reflex(cfg, ActionSpeeds(), LevelClearance(map_one, (1.5,)))
+    return Reflex(cfg, ActionSpeeds(), LevelClearance(map_one, (1.5,), slab_m=HORIZONTAL_SLAB_M))
 
 
 def test_two_peers_part_by_index(map_one: KnownMap) -> None:

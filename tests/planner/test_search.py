@@ -404,6 +404,18 @@ def test_moves_unsafe_under_the_estimates_uncertainty_are_illegal_at_the_root(wo
     assert pol.uncertain_moves(Pose(0.0, -2.0, 1.5, math.radians(-90)), 0.3)[forward]
 
 
+def test_a_forward_past_a_pillar_under_the_ceiling_is_illegal_when_uncertain(world) -> None:
+    """Seen (scenario one, seed 3): at 2.59 m, 0.41 m below the 3 m ceiling, an estimate 0.36 m uncertain (0.5 m
+    off) flew a Forward 0.7 m past pillar_sw's corner and met the pillar. The 3-D clearance there is the ceiling's,
+    so the root rule asked for no more than 0.4 m; on the horizontal clearance it asks for d_c + 2 sigma."""
+    pol = _policy(world, seed=3)
+    forward = SEARCH_ACTIONS.index(Action.FORWARD)
+    towards_the_pillar = Pose(-1.80, 1.20, 2.59, math.radians(41))
+    assert pol.uncertain_moves(towards_the_pillar, 0.356)[forward]
+    assert not pol.uncertain_moves(towards_the_pillar, 0.05)[forward]
+    assert not pol.uncertain_moves(Pose(-1.80, 1.20, 2.59, math.radians(-90)), 0.356)[forward]  # away from it
+
+
 def test_params_of_the_default_config_are_the_params_defaults(tmp_path: Path) -> None:
     (tmp_path / "c.toml").write_text("")
     cfg = load_config(tmp_path / "c.toml")

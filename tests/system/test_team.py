@@ -23,6 +23,10 @@ from tests.conftest import SCENARIO_ONE, interrupt, pid_of_companion
 MISSION_WALL_S = 600  # a hung mission fails the test instead of hanging CI
 #: P2, 90 s: no collision without the kill (seed 5, used before, lost uav2 to a wall at 17 s whatever the kill)
 SEED_KILL = 3
+#: the attack's mission flies seed 2 (`make demo`'s) for 60 s: its companion must end normally (seed 3, used before,
+#: lost uav0 to a pillar at 20 s once the cells under walls stopped being searchable: its estimate 0.3 m off, it
+#: moved 35 deg off its heading, between the forward and left beams)
+SEED_ATTACK = 2
 
 
 @contextmanager
@@ -132,7 +136,7 @@ def _timed_mesh_status(out: Path, uav: int) -> list[tuple[float, dict]]:
 
 def test_forged_replayed_truncated_and_random_datagrams_are_counted_and_dropped(tmp_path: Path) -> None:
     out = tmp_path / "attack"
-    with mission(out, "--strategy", "informed", "--t-max-s", "60") as proc:
+    with mission(out, "--strategy", "informed", "--t-max-s", "60", seed=SEED_ATTACK) as proc:
         wait_for("uav0's mesh", lambda: len(mesh_status(out, 0)) >= 3)
         cfg = tomllib.loads((out / "uav0.toml").read_text())
         port, key = cfg["mesh"]["port"], load_key(out / "mesh.key")

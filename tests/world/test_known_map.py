@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.world import KnownMap, Scenario, load_scenario
+from companion.world import HORIZONTAL_SLAB_M, KnownMap, LevelClearance, Scenario, load_scenario
 from companion.world._kernels import squared_edt
 from tests.world.conftest import to_toml
 
@@ -232,3 +232,16 @@ def test_warm_up_builds_the_one_kernel_signature_every_query_uses() -> None:
                           text=True, cwd=ROOT, timeout=600)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[1, 1, 1, 1, 1]"
+
+
+def test_the_horizontal_clearance_leaves_the_ceiling_and_the_floor_out(map_one: KnownMap) -> None:
+    """0.4 m below scenario one's 3 m ceiling, 0.8 m south of pillar_sw's face (y 2.25): the 3-D clearance is the
+    ceiling's 0.4 m, the horizontal one the pillar's 0.8 m; beside the pillar, mid-height, both are the pillar's."""
+    full = LevelClearance(map_one, cap_m=1.5)
+    flat = LevelClearance(map_one, cap_m=1.5, slab_m=HORIZONTAL_SLAB_M)
+    under_ceiling = np.array([[-2.0, 1.45, 2.6]])
+    assert full.at(under_ceiling)[0] == pytest.approx(0.4, abs=0.03)
+    assert flat.at(under_ceiling)[0] == pytest.approx(0.8, abs=0.03)
+    beside = np.array([[-2.0, 1.95, 1.5]])
+    assert flat.at(beside)[0] == pytest.approx(full.at(beside)[0], abs=1e-6) == pytest.approx(0.3, abs=0.03)
+    assert flat.horizontal and not full.horizontal

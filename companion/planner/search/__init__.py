@@ -10,8 +10,8 @@
 
 from .model import REWARDS, SearchModel, divided_zone
 from .params import SearchParams
-from .policy import STRATEGIES, AbtPolicy
+from .policy import STRATEGIES, UNCERTAIN_REACH_MAX_M, AbtPolicy
 from .sim import AbstractSearchSim, SimResult, run_episode
 
-__all__ = ["REWARDS", "STRATEGIES", "AbstractSearchSim", "AbtPolicy", "SearchModel", "SearchParams", "SimResult",
-           "divided_zone", "run_episode"]
+__all__ = ["REWARDS", "STRATEGIES", "UNCERTAIN_REACH_MAX_M", "AbstractSearchSim", "AbtPolicy", "SearchModel",
+           "SearchParams", "SimResult", "divided_zone", "run_episode"]

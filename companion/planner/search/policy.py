@@ -38,12 +38,12 @@ from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, Pose, apply_
 from companion.planner.abt import ABTSolver
 from companion.planner.abt import tree as abt_tree
 from companion.strategy import STRATEGIES, Strategy
-from companion.world import ExplorationGrid, KnownMap, LevelClearance
+from companion.world import HORIZONTAL_SLAB_M, ExplorationGrid, KnownMap, LevelClearance
 
 from .model import SearchModel
 from .params import SearchParams
 
-__all__ = ["STRATEGIES", "AbtPolicy"]
+__all__ = ["STRATEGIES", "UNCERTAIN_REACH_MAX_M", "AbtPolicy"]
 
 #: Tree capacity (nodes) of a decision on a wall-time budget: about one node per episode, and 0.8 s made 50-100 k
 #: episodes here (0.5 s, the default budget, about 60 % of that; more on a faster core). Unused capacity is address
@@ -54,6 +54,10 @@ TIMED_CAPACITY_NODES = 1 << 18
 #: A move is illegal at the root when, this many of the estimate's standard deviations off, its path would come
 #: within the safety distance of the map (:meth:`AbtPolicy.uncertain_moves`).
 POSE_SIGMAS = 2.0
+#: The largest clearance that rule asks of a move, m (the horizontal clearance's cap): ``d_c + 2 sigma`` up to
+#: sigma = 0.6 m (scenario one's 90th percentile of the estimate's sigma; a forward under a larger sigma still may
+#: not come closer than this).
+UNCERTAIN_REACH_MAX_M = 1.5
 #: The search actions :meth:`AbtPolicy.uncertain_moves` checks: those that move the UAV.
 _MOVES = (Action.FORWARD, Action.GO_UP, Action.GO_DOWN)
 #: The horizontal disc a climb or a descent checks (:meth:`AbtPolicy._disc_meets_new_layer`): rings at these
@@ -84,6 +88,9 @@ class AbtPolicy:
         (:meth:`uncertain_moves`); 0 turns that off.
     clearance : LevelClearance, optional
         The known map's clearance to share with the model (see :class:`SearchModel`).
+    horizontal : LevelClearance, optional
+        The known map's horizontal clearance (``slab_m`` :data:`~companion.world.HORIZONTAL_SLAB_M`, ``cap_m`` at
+        least :data:`UNCERTAIN_REACH_MAX_M`) for :meth:`uncertain_moves` (default: built here).
     """
 
     def __init__(
@@ -94,8 +101,14 @@ class AbtPolicy:
         params: SearchParams | None = None,
         *,
         clearance: LevelClearance | None = None,
+        horizontal: LevelClearance | None = None,
     ) -> None:
         pa = params or SearchParams()
+        if horizontal is None:
+            horizontal = LevelClearance(known_map, cap_m=UNCERTAIN_REACH_MAX_M, slab_m=HORIZONTAL_SLAB_M)
+        elif not horizontal.horizontal or horizontal.map is not known_map:
+            raise ValueError("horizontal must be the horizontal clearance of this known map")
+        self.horizontal = horizontal
         self.params = pa
         self.strategy = pa.strategy
         self.model = SearchModel(known_map, grid, speeds,
@@ -139,8 +152,12 @@ class AbtPolicy:
 
             min_s c(p(s)) < min(d_c + k sigma, c(p_0)) - v / 2,      k = POSE_SIGMAS
 
-        with ``c`` the map's clearance (capped), ``sigma`` = ``pose_sigma_m`` and ``v`` the voxel: a UAV ``k`` sigma
-        off its estimate would meet the reflex's zone on the way. The ``c(p_0)`` term lets a UAV that is already
+        with ``c`` the map's horizontal clearance (:attr:`horizontal`: the obstacles within
+        :data:`~companion.world.HORIZONTAL_SLAB_M` of the altitude, the ceiling and the floor left out, capped at
+        :data:`UNCERTAIN_REACH_MAX_M`), ``sigma`` = ``pose_sigma_m`` and ``v`` the voxel: a UAV ``k`` sigma off its
+        estimate would meet the reflex's zone on the way. With the 3-D clearance, 0.4 m below scenario one's 3 m
+        ceiling ``c`` was never above 0.4 m, and a UAV whose estimate was 0.36 m uncertain (0.5 m off) flew a
+        Forward 0.7 m from a pillar's corner and met the pillar. The ``c(p_0)`` term lets a UAV that is already
         that close move along or away from the map (only getting closer is refused); turns and Hover are always
         legal, so the UAV can look around until the rangers fix its pose.
 
@@ -158,7 +175,7 @@ class AbtPolicy:
         out = np.zeros(len(SEARCH_ACTIONS), bool)
         if pose_sigma_m <= 0.0 or self.safety_m <= 0.0:
             return out
-        clearance = self.model.clearance
+        clearance = self.horizontal
         v = clearance.voxel_m
         a = np.array([pose.x_m, pose.y_m, pose.z_m])
         c0 = float(clearance.at(a[None, :])[0])
@@ -177,7 +194,7 @@ class AbtPolicy:
 
     def _reach_m(self, pose_sigma_m: float) -> float:
         """The clearance a move must keep under the estimate's uncertainty, ``min(d_c + k sigma, c_cap)``, m."""
-        return min(self.safety_m + POSE_SIGMAS * pose_sigma_m, self.model.clearance.cap_m)
+        return min(self.safety_m + POSE_SIGMAS * pose_sigma_m, self.horizontal.cap_m)
 
     def _tree_forward_margin(self, pose_sigma_m: float) -> None:
         """Hand the root's Forward rule to the tree (:meth:`SearchModel.set_forward_margin`): the clearance
