@@ -11,10 +11,11 @@ down ranger fires only on something above the floor (:data:`~companion.sensing.F
 the floor is meant to be near at take-off and landing, furniture under a descent is not.
 
 Peers: two UAVs closer than ``mesh.peer_safety_m`` resolve it by one rule both apply
-(:func:`~companion.planner.avoidance.peer_avoidance_action`): they part vertically, the higher index up and the
-lower down; a parting held by the band's edge or a third peer's altitude becomes a move apart on the body axis
-away from the peer, and a move that would meet the map a hover. The policy's climb or descent onto a peer's
-altitude becomes the same move apart (:meth:`Reflex.make_room`): the UAV makes room for it instead of waiting.
+(:func:`~companion.planner.avoidance.peer_avoidance_action`): they part vertically, the higher one up and the
+lower one down (at one altitude the higher index up); a parting held by the band's edge or a third peer's
+altitude becomes a move apart on the body axis away from the peer, and a move that would meet the map a hover.
+The policy's climb or descent onto a peer's altitude becomes the same move apart (:meth:`Reflex.make_room`): the
+UAV makes room for it instead of waiting.
 A shared position is up to a t_f old: each live peer's zone and altitude band grow by how far it may have flown since
 (its age times v_x and v_z), for the parting and for the policy's climbs and descents; the zone also grows with the
 UAV's own estimate's uncertainty (twice its sigma). A lost peer is avoided at its last position (its autopilot's

@@ -45,8 +45,8 @@ from collections import deque
 
 import numpy as np
 
-__all__ = ["AVOIDANCE_ACTIONS", "MAX_CLOSING_M_S", "ClosingSpeeds", "avoidance_action", "peer_avoidance_action",
-           "vertical_move_meets_peer"]
+__all__ = ["AVOIDANCE_ACTIONS", "MAX_CLOSING_M_S", "PARTING_TIE_M", "ClosingSpeeds", "avoidance_action",
+           "peer_avoidance_action", "vertical_move_meets_peer"]
 
 #: The avoidance action for each ranger (order of RANGER_GEOMETRY), and its axis into d_c (0 x, 1 y, 2 z).
 AVOIDANCE_ACTIONS: tuple[tuple[str, int], ...] = (
@@ -65,6 +65,9 @@ _NEIGHBOUR_BEAMS: tuple[tuple[int, int], ...] = ((0, 2), (0, 3), (1, 2), (1, 3))
 MAX_CLOSING_M_S = 1.5
 #: Readings a slope needs since a beam's last jump: two steady steps (one let a turn's sweep along a wall count).
 MIN_STEADY_READINGS = 3
+#: Two peers within this of each other's altitude part by id (the higher id climbs); farther apart, the higher one
+#: climbs, m.
+PARTING_TIE_M = 0.1
 
 
 class ClosingSpeeds:
@@ -212,9 +215,12 @@ def peer_avoidance_action(x_m: float, y_m: float, altitude_m: float, yaw_rad: fl
 
     Two live UAVs that see each other resolve it by one rule both apply, whatever each believes of the other's
     motion, and away from the walls (a horizontal escape between two UAVs and a wall met the wall or the peer):
-    they part vertically. The higher id climbs ('Go-up'), the lower one descends ('Go-down'), each by ``climb_m``
-    while that stays inside ``altitude_band_m``, else it holds ('Hover'); one that holds at the band's edge
-    leaves the parting to the other, which has the room.
+    they part vertically. The higher one climbs ('Go-up'), the lower one descends ('Go-down'); within
+    :data:`PARTING_TIE_M` of each other's altitude (the down lasers' altitudes, which both share) the higher id
+    climbs. Each moves by ``climb_m`` while that stays inside ``altitude_band_m``, else it holds ('Hover'); one
+    that holds at the band's edge leaves the parting to the other, which has the room. By id alone, a higher id
+    0.16 m below its peer climbed into it when only it saw the other (its estimate 0.55 m off; seen 18 s into a
+    scenario-two mission, where the staggered take-off leaves the higher ids lower).
 
     A shared position is ``a_j`` old (up to t_f, the sharing period, plus the mesh's delay), and the peer may have
     flown towards the UAV at ``v_h`` since (seen: a peer's Forward met a UAV whose parting began 0.9 m from its
@@ -261,7 +267,8 @@ def peer_avoidance_action(x_m: float, y_m: float, altitude_m: float, yaw_rad: fl
     _, pid, dx, dy = best
     if own_id is not None and pid in live_ids:
         lo, hi = altitude_band_m
-        if pid < own_id:
+        dz = peers_m[pid][2] - altitude_m
+        if dz < -PARTING_TIE_M or (abs(dz) <= PARTING_TIE_M and pid < own_id):
             return ("Go-up" if altitude_m + climb_m <= hi + 1e-6 else "Hover"), pid
         return ("Go-down" if altitude_m - climb_m >= lo - 1e-6 else "Hover"), pid
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)

@@ -72,7 +72,8 @@ def test_peer_in_the_safety_zone_is_avoided_on_its_body_axis() -> None:
 
 def test_two_peers_that_see_each_other_resolve_it_by_one_rule() -> None:
     """Issue 12: UAVs 0 and 1 face each other 0.6 m apart; each applies the rule to what it heard of the other.
-    They part vertically, the higher id up and the lower down; at the band's edge one holds and the other parts;
+    They part vertically, the higher one up and the lower down (at one altitude, the higher id up); at the band's edge
+    one holds and the other parts;
     a lost peer is avoided horizontally whatever its index."""
     from companion.planner.avoidance import peer_avoidance_action
 
@@ -86,8 +87,11 @@ def test_two_peers_that_see_each_other_resolve_it_by_one_rule() -> None:
 
     uav0, uav1 = (0.0, 0.0, 1.5), (0.6, 0.0, 1.5)
     assert rule(0, uav0, 0.0, 1, uav1) == ("Go-down", 1) and rule(1, uav1, math.pi, 0, uav0) == ("Go-up", 0)
-    top0, top1 = (0.0, 0.0, 2.5), (0.6, 0.0, 2.4)
+    top0, top1 = (0.0, 0.0, 2.5), (0.6, 0.0, 2.45)
     assert rule(0, top0, 0.0, 1, top1) == ("Go-down", 1) and rule(1, top1, math.pi, 0, top0) == ("Hover", 0)
+    low1 = (0.6, 0.0, 1.2)  # uav1 0.3 m below uav0: the higher one climbs, whatever the ids (seen: a higher id
+    # 0.16 m below its peer climbed into it)
+    assert rule(0, uav0, 0.0, 1, low1) == ("Go-up", 1) and rule(1, low1, math.pi, 0, uav0) == ("Go-down", 0)
     assert rule(0, uav0, 0.0, 1, uav1, live=False) == ("Backward", 1)
     assert peer_avoidance_action(*uav0, 0.0, {1: uav1}, 1.0, 0.5) == ("Backward", 1)  # no rule without an id
 
