@@ -479,9 +479,12 @@ class Harness:
         if self.log is not None and v.last_setpoint is not self._last_logged_sp[uav]:
             sp = v.last_setpoint
             if sp != self._last_logged_sp[uav]:
+                nav = v.nav_now()
                 self.log.setpoint(uav, self.sim.t_s, {
                     "pos_ned_m": sp.pos_ned_m, "vel_ned_m_s": sp.vel_ned_m_s,
                     "yaw_rad": sp.yaw_rad, "yaw_rate_rad_s": sp.yaw_rate_rad_s,
+                    "odom_pos_ned_m": (nav.n_m, nav.e_m, nav.d_m),
+                    "odom_vel_ned_m_s": (nav.vn_m_s, nav.ve_m_s, nav.vd_m_s), "odom_yaw_rad": nav.yaw_rad,
                 })
             self._last_logged_sp[uav] = sp
 

@@ -99,16 +99,20 @@ class Vehicle:
     def nav(self) -> NavEstimate:
         """The autopilot's drifting estimate, local NED (cached per tick)."""
         if self._nav_tick != self.sim.ticks:
-            s = self.state
-            n, e, d = s.pos_ned_m
-            vn, ve, vd = s.vel_ned_m_s
-            pn, pe = self.drift.position(n, e)
-            qn, qe = self.drift.velocity(vn, ve)
-            yaw = wrap_pi(s.euler_rad[2] + self.drift.yaw_err_rad)
-            self._nav = NavEstimate(pn, pe, d - self.rest_d_m, qn, qe, vd, yaw)
+            self._nav = self.nav_now()
             self._nav_tick = self.sim.ticks
         assert self._nav is not None
         return self._nav
+
+    def nav_now(self) -> NavEstimate:
+        """The autopilot's drifting estimate of the vehicle's state now, local NED (not cached: for the log)."""
+        s = self.state
+        n, e, d = s.pos_ned_m
+        vn, ve, vd = s.vel_ned_m_s
+        pn, pe = self.drift.position(n, e)
+        qn, qe = self.drift.velocity(vn, ve)
+        yaw = wrap_pi(s.euler_rad[2] + self.drift.yaw_err_rad)
+        return NavEstimate(pn, pe, d - self.rest_d_m, qn, qe, vd, yaw)
 
     def read_rangers(self) -> np.ndarray:
         """This UAV's six ranges now, m (the others stand in the beams as spheres)."""

@@ -4,7 +4,9 @@ Channels (log time = simulated time):
 
 * ``/map`` (foxglove.SceneUpdate, once): the scenario's obstacles as cubes (:func:`sitl_harness.scene.map_update`).
 * ``/truth/uav{i}/pose`` (foxglove.PoseInFrame, frame ``world`` ENU): true pose at the pose rate.
-* ``/truth/uav{i}/setpoint`` (JSON): each new offboard setpoint, local NED as received.
+* ``/truth/uav{i}/setpoint`` (JSON): each new offboard setpoint, local NED as received, with the autopilot's own
+  drifting odometry at that instant (``odom_pos_ned_m``, ``odom_vel_ned_m_s``, ``odom_yaw_rad``: what its position
+  loop compares the setpoint with).
 * ``/events`` (JSON): collisions, mode changes, failsafes, lockstep drops, with the UAV index.
 * ``/mesh/deliveries`` (JSON, with a mesh relay): each datagram the relay delivered (time, sender, receiver, bytes),
   so that a replay draws the mesh as the live view did (``sitl_harness.live``).

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 import os
 import signal
@@ -11,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
@@ -52,6 +54,13 @@ def test_mavsdk_flies_body_forward_turn_hold_land(tmp_path: Path) -> None:
     assert 1.4 < peak < 1.75  # the take-off altitude (CG 0.1 m above the feet)
     texts = [e["event"] for e in events]
     assert "armed" in texts and "landed" in texts and any("disarmed" in t for t in texts)
+    # each setpoint is logged with the autopilot's own odometry at that instant: the hold's setpoint where the
+    # vehicle is, then the 2 m step ahead of it
+    with hp.log_file().open("rb") as f:
+        sps = [json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/truth/uav0/setpoint"])]
+    gaps = [math.dist(sp["pos_ned_m"][:2], sp["odom_pos_ned_m"][:2]) for sp in sps if sp["pos_ned_m"] is not None]
+    assert gaps[0] < 0.05 and max(gaps) == pytest.approx(2.0, abs=0.1)
+    assert all(len(sp["odom_vel_ned_m_s"]) == 3 and math.isfinite(sp["odom_yaw_rad"]) for sp in sps)
 
 
 def test_three_mavsdk_clients_fly_at_once_without_crosstalk(tmp_path: Path) -> None:
