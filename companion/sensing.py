@@ -214,7 +214,6 @@ class Lookout:
             return Sighting(det.tag_id, (tx, ty))
         return None
 
-
     def _on_free_floor(self, x_m: float, y_m: float) -> bool:
         """Whether the floor point is in the hall and not under a wall, a pillar or a box."""
         if self._grid.cell_id(x_m, y_m) < 0:

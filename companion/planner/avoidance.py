@@ -315,7 +315,7 @@ def vertical_move_meets_peer(x_m: float, y_m: float, altitude_m: float, climb_m:
         return None
     end = altitude_m + climb_m
     ages = ages_s or {}
-    met = {pid: math.hypot(px - x_m, py - y_m) for pid, (px, py, pz) in peers_m.items()
-           if math.hypot(px - x_m, py - y_m) < safety_m + v_h_m_s * ages.get(pid, 0.0)
-           and abs(pz - end) < min(band_m + v_z_m_s * ages.get(pid, 0.0), abs(pz - altitude_m))}
-    return min(met, key=met.__getitem__) if met else None
+    met = [(d, pid) for pid, (px, py, pz) in peers_m.items()
+           if (d := math.hypot(px - x_m, py - y_m)) < safety_m + v_h_m_s * ages.get(pid, 0.0)
+           and abs(pz - end) < min(band_m + v_z_m_s * ages.get(pid, 0.0), abs(pz - altitude_m))]
+    return min(met)[1] if met else None

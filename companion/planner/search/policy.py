@@ -206,9 +206,10 @@ class AbtPolicy:
         if pose_sigma_m <= 0.0 or self.safety_m <= 0.0:
             m.set_forward_margin()
             return
-        u_m_s = self.speeds.forward_m / self.speeds.t_f_s
-        m.set_forward_margin(self._reach_m(pose_sigma_m) - m.clearance.voxel_m / 2.0,
-                             self.speeds.forward_m + u_m_s * u_m_s / (2.0 * self.brake_m_s2))
+        origin = Pose(0.0, 0.0, 0.0, 0.0)
+        braked = braked_end_m(origin, apply_action(origin, Action.FORWARD, self.speeds), self.speeds.t_f_s,
+                              self.brake_m_s2)
+        m.set_forward_margin(self._reach_m(pose_sigma_m) - self.horizontal.voxel_m / 2.0, float(np.hypot(*braked[:2])))
 
     def _disc_meets_new_layer(self, p_m: np.ndarray, z_end_m: float, radius_m: float) -> bool:
         """Whether the horizontal disc of ``radius_m`` around ``p_m`` (shape (3,)) meets the map at some altitude
