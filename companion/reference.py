@@ -35,6 +35,9 @@ Every reference passes :meth:`ReferenceLimiter.limit`. With the previous referen
 with ``a`` = ``mission.brake_m_s2``: the reference never moves faster than the paper's speeds nor speeds up
 faster than the configured deceleration. Slowing down is not limited (stopping is always allowed). A
 clipped position is moved along the request's direction, so the reference still heads where it was told.
+A plan shift (:meth:`ReferenceLimiter.shift`: the estimate's small correction, or the odometry's drift, being
+flown out) counts in the first bound: the shift and the motion together travel at most ``v_h``. Counted apart,
+they flew at up to twice v_x (seen: a UAV moving to its landing spot at 1.6 m/s, its estimate converging).
 """
 
 from __future__ import annotations
@@ -77,6 +80,7 @@ class ReferenceLimiter:
         self.v_psi_rad_s = speeds.v_psi_rad_s
         self.accel_m_s2 = accel_m_s2
         self._last: Pose | None = None
+        self._shifted_xy = (0.0, 0.0)  # the plan shifts since the last reference, m
         self._rate_xy = (0.0, 0.0)  # the last reference's horizontal rate, m/s
         self._ff_xy = (0.0, 0.0)  # the last velocity feed-forward, m/s
 
@@ -94,14 +98,16 @@ class ReferenceLimiter:
         """Start from ``pose`` moving at ``velocity_xy_m_s`` (e.g. the odometry pose, at rest, when offboard starts;
         where the UAV is, at its speed, after it was pushed off its reference)."""
         self._last = pose
+        self._shifted_xy = (0.0, 0.0)
         self._rate_xy = self._ff_xy = _clip_norm(*velocity_xy_m_s, self.v_h_m_s)
 
     def shift(self, dx_m: float, dy_m: float) -> None:
-        """Move the last reference by (dx, dy) without counting it as motion: the plan itself moved (the
-        mission follows a small correction of the estimate at its own bounded speed)."""
+        """Move the last reference by (dx, dy): the plan itself moved (the mission follows a small correction of
+        the estimate). The next :meth:`limit` counts it with the motion against ``v_h``."""
         if self._last is not None:
             p = self._last
             self._last = Pose(p.x_m + dx_m, p.y_m + dy_m, p.z_m, p.yaw_rad)
+            self._shifted_xy = (self._shifted_xy[0] + dx_m, self._shifted_xy[1] + dy_m)
 
     def limit(self, pose: Pose, velocity_m_s: tuple[float, float, float] | None, dt_s: float) -> LimitedReference:
         """The reference ``pose`` (odometry frame) with its feed-forward, limited over ``dt_s`` (> 0) since the last.
@@ -117,11 +123,15 @@ class ReferenceLimiter:
             self._last = pose
             return LimitedReference(pose, (vx, vy, vz), False)
         clipped = False
-        dx, dy, dz = pose.x_m - last.x_m, pose.y_m - last.y_m, pose.z_m - last.z_m
+        sx, sy = self._shifted_xy
+        self._shifted_xy = (0.0, 0.0)
+        # the horizontal travel since the reference before the shifts: the motion asked for plus the shifts
+        dx, dy, dz = pose.x_m - last.x_m + sx, pose.y_m - last.y_m + sy, pose.z_m - last.z_m
         step_h = min(self.v_h_m_s, math.hypot(*self._rate_xy) + self.accel_m_s2 * dt_s) * dt_s
         d_h = math.hypot(dx, dy)
         if d_h > step_h * (1.0 + 1e-9):
             dx, dy, clipped = dx * step_h / d_h, dy * step_h / d_h, True
+        dx, dy = dx - sx, dy - sy  # from the shifted reference
         step_z = self.v_z_m_s * dt_s
         if abs(dz) > step_z * (1.0 + 1e-9):
             dz, clipped = math.copysign(step_z, dz), True
@@ -138,7 +148,7 @@ class ReferenceLimiter:
             fx, fy = self._ff_xy[0] + gx, self._ff_xy[1] + gy
         fz = max(-self.v_z_m_s, min(self.v_z_m_s, vz))
         clipped = clipped or (fx, fy, fz) != (vx, vy, vz)
-        self._rate_xy = (dx / dt_s, dy / dt_s)
+        self._rate_xy = ((dx + sx) / dt_s, (dy + sy) / dt_s)
         self._ff_xy = (fx, fy)
         self._last = out
         return LimitedReference(out, (fx, fy, fz), clipped)

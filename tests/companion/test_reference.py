@@ -51,3 +51,20 @@ def test_the_feed_forward_is_limited_in_speed_and_in_its_increase() -> None:
     assert lim.limit(Pose(0.08, 0.0, 1.5, 0.0), (0.0, 0.0, 0.0), DT).velocity_m_s[0] == 0.0  # stopping at once
     with pytest.raises(ValueError):
         ReferenceLimiter(SPEEDS, accel_m_s2=0.0)
+
+
+def test_a_plan_shift_and_the_motion_together_travel_at_most_v_x() -> None:
+    """Issue 12: flying along x at v_x while the plan shifts 0.08 m per 0.1 s along y (a correction flown out at v_x),
+    the reference travels at most v_x, not v_x on each axis (seen: a UAV moving to its landing spot at 1.6 m/s). Once
+    the shifts stop it reaches the shifted goal."""
+    lim = ReferenceLimiter(SPEEDS, accel_m_s2=1.5)
+    lim.reset(Pose(0.0, 0.0, 1.5, 0.0), (0.8, 0.0))
+    last, goal = Pose(0.0, 0.0, 1.5, 0.0), Pose(4.0, 0.0, 1.5, 0.0)
+    for k in range(10):
+        lim.shift(0.0, 0.08)
+        goal = Pose(goal.x_m, goal.y_m + 0.08, goal.z_m, goal.yaw_rad)
+        out = lim.limit(goal, None, DT).pose
+        assert math.hypot(out.x_m - last.x_m, out.y_m - last.y_m) <= 0.8 * DT + 1e-9, k
+        last = out
+    path = _run(lim, goal, 80)
+    assert (path[-1].x_m, path[-1].y_m) == pytest.approx((goal.x_m, goal.y_m))
