@@ -35,8 +35,8 @@ from companion.frames import wrap_pi
 if TYPE_CHECKING:
     from companion.config import CompanionConfig
 
-__all__ = ["AVOIDANCE_ACTIONS", "SEARCH_ACTIONS", "Action", "ActionSpeeds", "Pose", "action_reference", "apply_action",
-           "braked_end_m"]
+__all__ = ["AVOIDANCE_ACTIONS", "SEARCH_ACTIONS", "Action", "ActionSpeeds", "CarriedMotion", "Pose", "action_reference",
+           "apply_action", "braked_end_m"]
 
 
 class Action(Enum):
@@ -102,6 +102,30 @@ class Pose:
     y_m: float
     z_m: float
     yaw_rad: float
+
+
+@dataclass(frozen=True)
+class CarriedMotion:
+    """What the airframe carries into its next action, as offsets from where it is (x, y, m; in the frame of the
+    caller: the odometry's in the tracker, the world's for a policy).
+
+    Attributes
+    ----------
+    start_xy_m : tuple of float
+        Where the next action starts: the reference's lead over the airframe (a string of actions flies as one
+        reference, :meth:`companion.tracking.PlanTracker.plan_start`).
+    stop_xy_m : tuple of float
+        Where the airframe stops if the next action stops it (a turn, a hover, a climb): the start plus the
+        reference's braking from its rate ``u``, ``u |u| / (2 a)``.
+    """
+
+    start_xy_m: tuple[float, float] = (0.0, 0.0)
+    stop_xy_m: tuple[float, float] = (0.0, 0.0)
+
+    def rotated(self, angle_rad: float) -> CarriedMotion:
+        """The same offsets in a frame turned by ``angle_rad`` (counter-clockwise)."""
+        c, s = math.cos(angle_rad), math.sin(angle_rad)
+        return CarriedMotion(*((c * x - s * y, s * x + c * y) for x, y in (self.start_xy_m, self.stop_xy_m)))
 
 
 def apply_action(pose: Pose, action: Action, speeds: ActionSpeeds) -> Pose:

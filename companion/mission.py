@@ -41,7 +41,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from companion.actions import Action, ActionSpeeds, Pose, action_reference, apply_action
+from companion.actions import Action, ActionSpeeds, CarriedMotion, Pose, action_reference, apply_action
 from companion.assembly import (
     World,
     camera_intrinsics,
@@ -299,7 +299,7 @@ class Mission:
         if reflex:
             action = reflex.action
         else:
-            action = self.policy.decide(self.pose(), pose_sigma_m=self.sigma_max_m())
+            action = self.policy.decide(self.pose(), pose_sigma_m=self.sigma_max_m(), carried=self._carried())
             self.flog.planner(self.t_s, self.policy.statistics())
             mesh = self.sharing.mesh
             room = (self.reflex.make_room(self.pose(), action, mesh.peers(), self.sigma_max_m(), self.t_s)
@@ -527,6 +527,13 @@ class Mission:
         """Where the next action starts (:meth:`PlanTracker.plan_start`), from the odometry now."""
         t = self.telemetry
         return self.tracker.plan_start(t.odom_pose(), t.odom_velocity_m_s(), from_odometry)
+
+    def _carried(self) -> CarriedMotion:
+        """What the airframe carries into the next action (:meth:`PlanTracker.carried`), turned from the odometry
+        frame into the world's by the estimate's yaw less the odometry's."""
+        t = self.telemetry
+        odo = t.odom_pose()
+        return self.tracker.carried(odo, t.odom_velocity_m_s()).rotated(self.pose().yaw_rad - odo.yaw_rad)
 
     def _enter(self, phase: str) -> None:
         """Enter a flight phase (:data:`companion.flightlog.PHASES`): logged, and what the reflex reports."""

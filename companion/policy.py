@@ -13,7 +13,7 @@ from typing import Protocol
 
 import numpy as np
 
-from companion.actions import Action, ActionSpeeds, Pose
+from companion.actions import Action, ActionSpeeds, CarriedMotion, Pose
 from companion.frames import wrap_pi
 
 __all__ = ["LawnmowerPolicy", "Policy"]
@@ -22,9 +22,9 @@ __all__ = ["LawnmowerPolicy", "Policy"]
 class Policy(Protocol):
     """Chooses the next search action."""
 
-    def decide(self, pose: Pose, pose_sigma_m: float = 0.0) -> Action:
+    def decide(self, pose: Pose, pose_sigma_m: float = 0.0, carried: CarriedMotion | None = None) -> Action:
         """The action for the step that starts at ``pose`` (world ENU estimate, whose largest position standard
-        deviation is ``pose_sigma_m``, metres)."""
+        deviation is ``pose_sigma_m``, metres), the airframe carrying the motion ``carried`` (world offsets)."""
         ...
 
     @property
@@ -107,10 +107,10 @@ class LawnmowerPolicy:
             return b
         return a + (t + self.lookahead_m / length) * ab
 
-    def decide(self, pose: Pose, pose_sigma_m: float = 0.0) -> Action:
+    def decide(self, pose: Pose, pose_sigma_m: float = 0.0, carried: CarriedMotion | None = None) -> Action:
         """Turn when the bearing error to the pursuit point exceeds half a turn step, else Forward; Hover when done.
 
-        ``pose_sigma_m`` is not used: the lanes keep their own margin from the map (the mission's
+        ``pose_sigma_m`` and ``carried`` are not used: the lanes keep their own margin from the map (the mission's
         ``LAWNMOWER_CLEARANCE_M``), and the reflex guards the rest."""
         while not self.done:
             wx, wy = self.waypoints_m[self.index]

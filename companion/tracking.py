@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from companion.actions import ActionSpeeds, Pose
+from companion.actions import ActionSpeeds, CarriedMotion, Pose
 from companion.frames import wrap_pi, yaw_enu_to_ned
 from companion.reference import ReferenceLimiter
 
@@ -70,6 +70,7 @@ class PlanTracker:
 
     def __init__(self, speeds: ActionSpeeds, brake_m_s2: float) -> None:
         self.limiter = ReferenceLimiter(speeds, brake_m_s2)
+        self._brake_m_s2 = brake_m_s2
         self._v_x_m_s = speeds.v_x_m_s
         self._mapping: tuple[Pose, Pose] | None = None  # (estimate, odometry) at the last step
         self._pending_m = (0.0, 0.0)  # estimate corrections not yet flown (odometry frame)
@@ -87,11 +88,28 @@ class PlanTracker:
         as one smooth reference; else, and always for an avoidance (``from_odometry``: the reference may lie
         towards what is avoided), where the odometry is, at its velocity."""
         ref = self.limiter.last
-        near = ref is not None and math.dist((ref.x_m, ref.y_m, ref.z_m), (odo.x_m, odo.y_m, odo.z_m)) <= PLAN_TRACK_M
-        if near and not from_odometry:
+        if self._tracks(odo) and not from_odometry:
             return ref, (*self.limiter.velocity_m_s, 0.0)
         self.limiter.reset(odo, odo_velocity_m_s[:2])
         return odo, odo_velocity_m_s
+
+    def carried(self, odo: Pose, odo_velocity_m_s: tuple[float, float, float]) -> CarriedMotion:
+        """What the airframe at the odometry pose ``odo`` carries into the next policy action (odometry frame):
+        where :meth:`plan_start` starts it, and where the airframe stops if it stops (the reference's braking,
+        as :func:`companion.actions.action_reference` flies it). A Forward decided at 0.8 m/s with the reference
+        0.3 m ahead stops 0.5 m on; a Go-up chosen at 1.06 m/s towards a door met its lintel 0.5 m on."""
+        ref = self.limiter.last
+        if ref is not None and self._tracks(odo):
+            (sx, sy), (ux, uy) = (ref.x_m - odo.x_m, ref.y_m - odo.y_m), self.limiter.velocity_m_s
+        else:
+            (sx, sy), (ux, uy) = (0.0, 0.0), odo_velocity_m_s[:2]
+        k = math.hypot(ux, uy) / (2.0 * self._brake_m_s2)
+        return CarriedMotion((sx, sy), (sx + k * ux, sy + k * uy))
+
+    def _tracks(self, odo: Pose) -> bool:
+        """Whether the UAV at the odometry pose ``odo`` tracks the last reference (within :data:`PLAN_TRACK_M`)."""
+        ref = self.limiter.last
+        return ref is not None and math.dist((ref.x_m, ref.y_m, ref.z_m), (odo.x_m, odo.y_m, odo.z_m)) <= PLAN_TRACK_M
 
     def commanded_velocity_m_s(self, odo: Pose, position_gain_1_s: float) -> tuple[float, float]:
         """The horizontal velocity the autopilot commands now (odometry frame, m/s): the last reference's rate plus

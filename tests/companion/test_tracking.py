@@ -79,3 +79,19 @@ def test_the_commanded_velocity_counts_the_references_lead() -> None:
     t.limiter.reset(Pose(0.08, 0.0, 1.5, 0.0), (0.8, 0.0))
     vx, vy = t.commanded_velocity_m_s(Pose(-0.22, 0.0, 1.5, 0.0), 0.95)
     assert vx == pytest.approx(0.8 + 0.95 * 0.3) and vy == pytest.approx(0.0)
+
+
+def test_what_the_airframe_carries_into_the_next_action() -> None:
+    """Flying east at 0.8 m/s with the reference 0.2 m ahead: the next action starts 0.2 m on, and a stop ends 0.2
+    + 0.8^2 / (2 * 1.5) = 0.41 m on. Off the reference (more than PLAN_TRACK_M), the odometry's own velocity is
+    braked from where the UAV is. Turned into a frame 90 deg on, east becomes north."""
+    t = _tracker()
+    t.limiter.reset(Pose(0.0, 0.0, 1.5, 0.0), (0.8, 0.0))
+    t.setpoint(Pose(0.08, 0.0, 1.5, 0.0), (0.8, 0.0, 0.0), DT_S)
+    carried = t.carried(Pose(-0.12, 0.0, 1.5, 0.0), (0.7, 0.0, 0.0))
+    assert carried.start_xy_m == pytest.approx((0.2, 0.0))
+    assert carried.stop_xy_m == pytest.approx((0.2 + 0.8**2 / 3.0, 0.0))
+    far = t.carried(Pose(-1.0, 0.0, 1.5, 0.0), (0.6, 0.0, 0.0))
+    assert far.start_xy_m == (0.0, 0.0) and far.stop_xy_m == pytest.approx((0.6**2 / 3.0, 0.0))
+    north = carried.rotated(math.pi / 2)
+    assert north.start_xy_m == pytest.approx((0.0, 0.2)) and north.stop_xy_m == pytest.approx((0.0, 0.41333), abs=1e-4)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, Pose
+from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, CarriedMotion, Pose
 from companion.config import load_config
 from companion.planner.search import REWARDS, AbstractSearchSim, AbtPolicy, SearchModel, SearchParams, divided_zone
 from companion.planner.search import kernels as sk
@@ -453,3 +453,23 @@ def test_a_descent_onto_a_wall_top_in_the_current_voxel_layer_is_illegal() -> No
     beside = Pose(6.4, 8.15, 1.5, 0.0)  # 0.25 m from the wall's face, below its top: the wall spans the descent
     assert not pol.uncertain_moves(beside, 0.3)[down]
     assert not pol.uncertain_moves(beside, 0.3)[SEARCH_ACTIONS.index(Action.GO_UP)]
+
+
+def test_the_motion_the_uav_carries_into_a_move_counts_at_the_root(world) -> None:
+    """Seen (scenario two, seed 9105): a Go-up chosen at 2.09 m while flying north at 1.06 m/s towards door_main
+    (lintel at 2.4 m, 1.15 m ahead); 0.5 m on, at 2.5 m, the UAV met the lintel. With the stop it carries (0.45 m
+    on) the climb's disc meets the lintel and the climb is illegal. A Forward starts from the reference's lead:
+    0.3 m ahead of a UAV facing a wall, a Forward that is legal from the UAV itself is not."""
+    sc = load_scenario(ROOT / "scenarios" / "scenario_two.toml")
+    pol = AbtPolicy(KnownMap(sc), ExplorationGrid(sc), ActionSpeeds(), SearchParams(episodes_per_step=50))
+    up = SEARCH_ACTIONS.index(Action.GO_UP)
+    towards_door = Pose(0.27, 1.75, 2.09, math.radians(90))
+    assert not pol.uncertain_moves(towards_door, 0.3)[up]
+    assert not pol.uncertain_moves(towards_door, 0.3, CarriedMotion((0.0, 0.0), (0.0, 0.05)))[up]
+    assert pol.uncertain_moves(towards_door, 0.3, CarriedMotion((0.0, 0.25), (0.0, 0.45)))[up]
+    pol = _policy(world, seed=3)
+    forward = SEARCH_ACTIONS.index(Action.FORWARD)
+    facing_wall = Pose(0.0, -1.0, 1.5, math.radians(-90))  # the south wall 1.5 m ahead
+    assert not pol.uncertain_moves(facing_wall, 0.05)[forward]
+    assert pol.uncertain_moves(facing_wall, 0.05, CarriedMotion((0.0, -0.3), (0.0, -0.5)))[forward]
+    assert not pol.uncertain_moves(facing_wall, 0.05, CarriedMotion((0.0, 0.3), (0.0, 0.5)))[forward]  # behind

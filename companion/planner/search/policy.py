@@ -34,7 +34,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, Pose, apply_action, braked_end_m
+from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, CarriedMotion, Pose, apply_action, braked_end_m
 from companion.planner.abt import ABTSolver
 from companion.planner.abt import tree as abt_tree
 from companion.strategy import STRATEGIES, Strategy
@@ -141,7 +141,7 @@ class AbtPolicy:
         self.target_particles = self._rng.choice(cells, size=self.n_particles, p=w / w.sum()).astype(np.int64)
         self._sync_model()
 
-    def uncertain_moves(self, pose: Pose, pose_sigma_m: float) -> np.ndarray:
+    def uncertain_moves(self, pose: Pose, pose_sigma_m: float, carried: CarriedMotion | None = None) -> np.ndarray:
         r"""The search actions whose path, under the estimate's uncertainty, comes too close to the map.
 
         The model's states carry the pose on a lattice with a fixed manoeuvre noise; the real estimate may be far
@@ -168,6 +168,13 @@ class AbtPolicy:
         UAV 0.35 m off its estimate drifted over the 2.5 m office wall at 2.6 m and met its top when the policy
         descended 0.4 m from it).
 
+        The motion the airframe carries into the move (``carried``, world offsets from the estimate: where the move
+        starts, the reference's lead over the airframe, and where the airframe stops when the move stops it,
+        :meth:`companion.tracking.PlanTracker.carried`) counts: Forward's rule holds from the estimate to the
+        start and from there along the move shifted by the lead, and Go-up and Go-down check the disc at the stop
+        as well (seen: a Go-up chosen at 1.06 m/s towards a door; 0.5 m on, at 2.5 m, the UAV met the door's 2.4 m
+        lintel).
+
         Returns
         -------
         ndarray of bool, shape (len(SEARCH_ACTIONS),)
@@ -180,6 +187,10 @@ class AbtPolicy:
         a = np.array([pose.x_m, pose.y_m, pose.z_m])
         c0 = float(clearance.at(a[None, :])[0])
         reach_m = self._reach_m(pose_sigma_m)
+        carried = carried or CarriedMotion()
+        lead = np.array([*carried.start_xy_m, 0.0])
+        stop = a + np.array([*carried.stop_xy_m, 0.0])
+        centres = (a, stop) if float(np.hypot(*carried.stop_xy_m)) >= v / 2.0 else (a,)
         for i, action in enumerate(SEARCH_ACTIONS):
             if action not in _MOVES:
                 continue
@@ -187,9 +198,10 @@ class AbtPolicy:
             if end is None:
                 continue
             if action is Action.FORWARD:
-                out[i] = clearance.segment_min(a, end) < min(reach_m, c0) - v / 2.0
+                least = min(clearance.segment_min(a, a + lead), clearance.segment_min(a + lead, end + lead))
+                out[i] = least < min(reach_m, c0) - v / 2.0
             else:
-                out[i] = self._disc_meets_new_layer(a, float(end[2]), reach_m)
+                out[i] = any(self._disc_meets_new_layer(p, float(end[2]), reach_m) for p in centres)
         return out
 
     def _reach_m(self, pose_sigma_m: float) -> float:
@@ -241,10 +253,10 @@ class AbtPolicy:
         """True after a detection (the mission then lands)."""
         return self._found
 
-    def decide(self, pose: Pose, pose_sigma_m: float = 0.0) -> Action:
-        """Plan from ``pose`` (world ENU estimate, its largest position standard deviation ``pose_sigma_m``) and
-        the current target belief; return a search action. Moves :meth:`uncertain_moves` calls unsafe are
-        illegal at the root."""
+    def decide(self, pose: Pose, pose_sigma_m: float = 0.0, carried: CarriedMotion | None = None) -> Action:
+        """Plan from ``pose`` (world ENU estimate, its largest position standard deviation ``pose_sigma_m``, the
+        airframe carrying ``carried``) and the current target belief; return a search action. Moves
+        :meth:`uncertain_moves` calls unsafe are illegal at the root."""
         t0 = time.perf_counter()
         if self._found:
             return Action.HOVER
@@ -256,7 +268,7 @@ class AbtPolicy:
         solver = ABTSolver(m, seed=seed, ucb_c=self.ucb_c, max_depth=self.max_depth,
                            min_particles=self.n_particles, estimator=self.estimator, **capacity)
         self._tree_forward_margin(pose_sigma_m)
-        unsafe = self.uncertain_moves(pose, pose_sigma_m)
+        unsafe = self.uncertain_moves(pose, pose_sigma_m, carried)
         if unsafe.any():
             solver.forbid_root_actions(unsafe)
         if self.time_budget_s is not None:
