@@ -30,7 +30,7 @@ Every reference passes :meth:`ReferenceLimiter.limit`. With the previous referen
     |r_xy - r_-,xy| <= min(v_h, |u_-,xy| + a dt) dt        v_h = v_x    (the fastest horizontal action)
     |r_z - r_-,z|   <= v_z dt
     |wrap(psi - psi_-)| <= v_psi dt
-    |v_ff,xy| <= v_h,  |v_ff,z| <= v_z,  |v_ff,xy - p| <= a dt     (the velocity feed-forward, p below)
+    |v_ff,xy| <= v_h,  |v_ff,z| <= v_z,  |v_ff,xy - v_ff,-,xy| <= a dt     (the velocity feed-forward)
 
 with ``a`` = ``mission.brake_m_s2``: the reference never moves faster than the paper's speeds nor speeds up
 faster than the configured deceleration. Slowing down is not limited (stopping is always allowed). A
@@ -140,32 +140,18 @@ class ReferenceLimiter:
         if abs(dpsi) > step_psi * (1.0 + 1e-9):
             dpsi, clipped = math.copysign(step_psi, dpsi), True
         out = Pose(last.x_m + dx, last.y_m + dy, last.z_m + dz, wrap_pi(last.yaw_rad + dpsi))
-        fx, fy = self._feed_forward_xy(vx, vy, dt_s)
+        # feed-forward: within the speeds, and speeding up by at most a dt
+        fx, fy = _clip_norm(vx, vy, self.v_h_m_s)
+        gx, gy = fx - self._ff_xy[0], fy - self._ff_xy[1]
+        if math.hypot(gx, gy) > self.accel_m_s2 * dt_s and math.hypot(fx, fy) > math.hypot(*self._ff_xy):
+            gx, gy = _clip_norm(gx, gy, self.accel_m_s2 * dt_s)
+            fx, fy = self._ff_xy[0] + gx, self._ff_xy[1] + gy
         fz = max(-self.v_z_m_s, min(self.v_z_m_s, vz))
         clipped = clipped or (fx, fy, fz) != (vx, vy, vz)
         self._rate_xy = ((dx + sx) / dt_s, (dy + sy) / dt_s)
         self._ff_xy = (fx, fy)
         self._last = out
         return LimitedReference(out, (fx, fy, fz), clipped)
-
-    def _feed_forward_xy(self, vx: float, vy: float, dt_s: float) -> tuple[float, float]:
-        r"""The horizontal feed-forward for the request (vx, vy): within v_h, and speeding up by at most a dt from
-        the nearest point of the last one's way to a stop (slowing down is not limited)::
-
-            f = p + clip(v - p, a dt),   p = clamp((v . f_-) / |f_-|^2, 0, 1) f_-     when |v| > |f_-|
-
-        A reversal (a reflex's Backward from Forward) drops the old direction at once and speeds up the new
-        one from rest; ramped from the old feed-forward instead, it kept pushing the UAV on towards the wall
-        for 0.4 s (seen: a cross-wall hit after a reflex fired 0.74 m from it at 0.9 m/s)."""
-        fx, fy = _clip_norm(vx, vy, self.v_h_m_s)
-        ox, oy = self._ff_xy
-        n2 = ox * ox + oy * oy
-        if math.hypot(fx, fy) <= math.sqrt(n2):
-            return fx, fy
-        k = min(max((fx * ox + fy * oy) / n2, 0.0), 1.0) if n2 > 0.0 else 0.0
-        px, py = k * ox, k * oy
-        gx, gy = _clip_norm(fx - px, fy - py, self.accel_m_s2 * dt_s)
-        return px + gx, py + gy
 
 
 def _clip_norm(x: float, y: float, limit: float) -> tuple[float, float]:

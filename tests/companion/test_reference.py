@@ -68,18 +68,3 @@ def test_a_plan_shift_and_the_motion_together_travel_at_most_v_x() -> None:
         last = out
     path = _run(lim, goal, 80)
     assert (path[-1].x_m, path[-1].y_m) == pytest.approx((goal.x_m, goal.y_m))
-
-
-def test_a_reversal_drops_the_old_feed_forward_at_once_and_speeds_up_the_new_one_from_rest() -> None:
-    """A reflex's Backward while flying Forward at 0.6 m/s: the feed-forward no longer pushes forward in the first
-    setpoint (ramped down at a from 0.6, it pushed the UAV on towards the wall for 0.4 s), and it builds up
-    backward at a; a speed-up along the same way still ramps from the old value."""
-    lim = ReferenceLimiter(SPEEDS, accel_m_s2=1.5)
-    lim.reset(Pose(0.0, 0.0, 1.5, 0.0), (0.6, 0.0))
-    first = lim.limit(Pose(-0.08, 0.0, 1.5, 0.0), (-0.8, 0.0, 0.0), DT).velocity_m_s
-    assert first[0] == pytest.approx(-0.15) and first[1] == 0.0
-    assert lim.limit(Pose(-0.16, 0.0, 1.5, 0.0), (-0.8, 0.0, 0.0), DT).velocity_m_s[0] == pytest.approx(-0.3)
-    lim.reset(Pose(0.0, 0.0, 1.5, 0.0), (0.4, 0.0))
-    assert lim.limit(Pose(0.08, 0.0, 1.5, 0.0), (0.8, 0.0, 0.0), DT).velocity_m_s[0] == pytest.approx(0.55)
-    lim.reset(Pose(0.0, 0.0, 1.5, 0.0), (0.4, 0.0))  # a right angle: the old way stops, the new one ramps
-    assert lim.limit(Pose(0.0, 0.08, 1.5, 0.0), (0.0, 0.8, 0.0), DT).velocity_m_s[:2] == pytest.approx((0.0, 0.15))
