@@ -228,13 +228,17 @@ def _fly_and_land(tmp_path: Path, world: Path) -> tuple[np.ndarray, list[dict], 
 def test_landing_probes_for_clear_floor_when_furniture_is_not_on_the_map(tmp_path: Path) -> None:
     """A crate that the companion's map lacks stands where the mission lands: the down ranger sees it under the UAV,
     so the companion probes around for clear floor and lands beside it, not on it. The crate is put where the same
-    flight without it touched down (8 m east of the start: the rangers do not see it at take-off), so that the test
+    flight without it touched down (7-8 m from the start: the rangers do not see it at take-off), so that the test
     does not hang on one seed's path."""
-    truth, _, _ = _fly_and_land(tmp_path / "bare", SCENARIO_ONE)
+    chunks = re.split(r"(?m)^(?=\[\[)", SCENARIO_ONE.read_text())  # the header, then one [[table]] each
+    starts = [c for c in chunks if c.startswith("[[starts]]")]
+    bare = tmp_path / "hall.toml"  # start 0 only: the harness refuses a start inside the crate
+    bare.write_text("".join(c for c in chunks if c not in starts[1:]))
+    truth, _, _ = _fly_and_land(tmp_path / "bare", bare)
     x0, y0 = truth[-1, 1:3]
     half = (0.7, 0.7)  # a 1.4 m square crate, 0.5 m tall, centred on the bare flight's touchdown
-    world = tmp_path / "hall_with_a_crate.toml"  # the harness's world: scenario one and one more box
-    world.write_text(SCENARIO_ONE.read_text() + '\n[[furniture]]\nname = "crate"\nkind = "crate"\n'
+    world = tmp_path / "hall_with_a_crate.toml"  # the harness's world: the same and one more box
+    world.write_text(bare.read_text() + '\n[[furniture]]\nname = "crate"\nkind = "crate"\n'
                      f'center_m = [{x0:.3f}, {y0:.3f}]\nsize_m = [{2 * half[0]}, {2 * half[1]}]\nheight_m = 0.5\n')
     truth, events, out = _fly_and_land(tmp_path / "crate", world)
     assert "probing for clear floor" in out and "landing: clear floor at" in out, out
