@@ -299,11 +299,11 @@ class Mission:
         if reflex:
             action = reflex.action
         else:
-            action = self.policy.decide(self.pose(), pose_sigma_m=self.sigma_max_m(), carried=self._carried())
+            pose, sigma_m = self.pose(), self.sigma_max_m()
+            action = self.policy.decide(pose, pose_sigma_m=sigma_m, carried=self._carried(pose))
             self.flog.planner(self.t_s, self.policy.statistics())
             mesh = self.sharing.mesh
-            room = (self.reflex.make_room(self.pose(), action, mesh.peers(), self.sigma_max_m(), self.t_s)
-                    if mesh is not None else None)
+            room = (self.reflex.make_room(pose, action, mesh.peers(), sigma_m, self.t_s) if mesh is not None else None)
             if room is not None:  # a peer's altitude below or above: keep the gap, move apart to make room
                 reflex = room
                 action = reflex.action
@@ -528,12 +528,12 @@ class Mission:
         t = self.telemetry
         return self.tracker.plan_start(t.odom_pose(), t.odom_velocity_m_s(), from_odometry)
 
-    def _carried(self) -> CarriedMotion:
+    def _carried(self, pose: Pose) -> CarriedMotion:
         """What the airframe carries into the next action (:meth:`PlanTracker.carried`), turned from the odometry
-        frame into the world's by the estimate's yaw less the odometry's."""
+        frame into the world's by the estimate ``pose``'s yaw less the odometry's."""
         t = self.telemetry
         odo = t.odom_pose()
-        return self.tracker.carried(odo, t.odom_velocity_m_s()).rotated(self.pose().yaw_rad - odo.yaw_rad)
+        return self.tracker.carried(odo, t.odom_velocity_m_s()).rotated(pose.yaw_rad - odo.yaw_rad)
 
     def _enter(self, phase: str) -> None:
         """Enter a flight phase (:data:`companion.flightlog.PHASES`): logged, and what the reflex reports."""

@@ -70,7 +70,6 @@ class PlanTracker:
 
     def __init__(self, speeds: ActionSpeeds, brake_m_s2: float) -> None:
         self.limiter = ReferenceLimiter(speeds, brake_m_s2)
-        self._brake_m_s2 = brake_m_s2
         self._v_x_m_s = speeds.v_x_m_s
         self._mapping: tuple[Pose, Pose] | None = None  # (estimate, odometry) at the last step
         self._pending_m = (0.0, 0.0)  # estimate corrections not yet flown (odometry frame)
@@ -103,7 +102,7 @@ class PlanTracker:
             (sx, sy), (ux, uy) = (ref.x_m - odo.x_m, ref.y_m - odo.y_m), self.limiter.velocity_m_s
         else:
             (sx, sy), (ux, uy) = (0.0, 0.0), odo_velocity_m_s[:2]
-        k = math.hypot(ux, uy) / (2.0 * self._brake_m_s2)
+        k = math.hypot(ux, uy) / (2.0 * self.limiter.accel_m_s2)
         return CarriedMotion((sx, sy), (sx + k * ux, sy + k * uy))
 
     def _tracks(self, odo: Pose) -> bool:
