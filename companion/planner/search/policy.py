@@ -43,7 +43,7 @@ from companion.world import HORIZONTAL_SLAB_M, ExplorationGrid, KnownMap, LevelC
 from .model import SearchModel
 from .params import SearchParams
 
-__all__ = ["STRATEGIES", "UNCERTAIN_REACH_MAX_M", "AbtPolicy"]
+__all__ = ["ESCAPES", "HOLD_CREEP_M", "HOLD_SIGMA_MAX_M", "STRATEGIES", "UNCERTAIN_REACH_MAX_M", "AbtPolicy"]
 
 #: Tree capacity (nodes) of a decision on a wall-time budget: about one node per episode, and 0.8 s made 50-100 k
 #: episodes here (0.5 s, the default budget, about 60 % of that; more on a faster core). Unused capacity is address
@@ -60,6 +60,19 @@ POSE_SIGMAS = 2.0
 UNCERTAIN_REACH_MAX_M = 1.5
 #: The search actions :meth:`AbtPolicy.uncertain_moves` checks: those that move the UAV.
 _MOVES = (Action.FORWARD, Action.GO_UP, Action.GO_DOWN)
+#: The search actions that hold the UAV's horizontal position (:meth:`AbtPolicy.unsafe_hold`).
+_HOLDS = (Action.TURN_LEFT, Action.TURN_RIGHT, Action.HOVER, Action.GO_UP, Action.GO_DOWN)
+#: The hold rule applies while the estimate's sigma is at most this, m: a converged estimate knows where the map is;
+#: a less certain one may hold and look around until the rangers fix it (the tracker's ``CORRECTION_SIGMA_M``).
+HOLD_SIGMA_MAX_M = 0.3
+#: How far the airframe creeps over a hold, m, beside the estimate's uncertainty: the odometry's drift, seen by the
+#: localiser only after it moved the UAV, and flown out after that (scenario two, 1,005 holds that followed a hold,
+#: seeds 9100-9105: the true displacement over the second was 0.16 m at the median, 0.24 m at the 75th percentile
+#: and 0.32 m at the 90th; the odometry and the reference moved as much, the estimate saw it).
+HOLD_CREEP_M = 0.15
+#: The moves that take a UAV off a position it may not hold (:meth:`AbtPolicy.escape`): the reflex's horizontal
+#: avoidance moves, which the search's own actions lack.
+ESCAPES = (Action.BACKWARD, Action.GO_LEFT, Action.GO_RIGHT)
 #: The horizontal disc a climb or a descent checks (:meth:`AbtPolicy._disc_meets_new_layer`): rings at these
 #: fractions of its radius, this many points on each (0.2 m apart on a 1 m ring).
 _DISC_RINGS = (0.25, 0.5, 0.75, 1.0)
@@ -159,7 +172,8 @@ class AbtPolicy:
         ceiling ``c`` was never above 0.4 m, and a UAV whose estimate was 0.36 m uncertain (0.5 m off) flew a
         Forward 0.7 m from a pillar's corner and met the pillar. The ``c(p_0)`` term lets a UAV that is already
         that close move along or away from the map (only getting closer is refused); turns and Hover are always
-        legal, so the UAV can look around until the rangers fix its pose.
+        legal here (:meth:`unsafe_hold` has their own rule), so an uncertain UAV can look around until the rangers fix
+        its pose.
 
         Go-up and Go-down (with their braking) are unsafe when, at an altitude on the way, the horizontal disc of
         radius ``min(d_c + k sigma, c_cap)`` around the estimate meets the map where it does not at the current
@@ -203,6 +217,49 @@ class AbtPolicy:
             else:
                 out[i] = any(self._disc_meets_new_layer(p, float(end[2]), reach_m) for p in centres)
         return out
+
+    def unsafe_hold(self, pose: Pose, pose_sigma_m: float, carried: CarriedMotion | None = None) -> bool:
+        r"""Whether the UAV may not hold its horizontal position (turn, hover, climb or descend) where it is.
+
+        Forward is checked along its path (:meth:`uncertain_moves`); a hold is a manoeuvre too. For a second the
+        airframe holds its odometry, which drifts unseen (0.2 m per sqrt(s); the localiser sees it only where a
+        beam meets the map) and catches up with its reference. Seen: of 22 scenario-two collisions in the search, the
+        last policy action was a hold in every one but one, 14 of them decided where the estimate's clearance was
+        below ``d_c + 2 sigma`` (the east door's jamb 0.29 m from a converged estimate, sigma 0.05 m, during a
+        Go-up). So a hold is unsafe when, at the estimate or where the airframe stops (``carried``)::
+
+            min(c(p_0), c(p_stop)) < min(d_c + k sigma, c_cap) - v / 2,     sigma <= HOLD_SIGMA_MAX_M
+
+        with the notation of :meth:`uncertain_moves`. A less certain estimate may hold: its turns let the rangers
+        fix it, and its clearance says little.
+        """
+        if pose_sigma_m <= 0.0 or self.safety_m <= 0.0 or pose_sigma_m > HOLD_SIGMA_MAX_M:
+            return False
+        clearance = self.horizontal
+        a = np.array([pose.x_m, pose.y_m, pose.z_m])
+        stop = a + np.array([*(carried or CarriedMotion()).stop_xy_m, 0.0])
+        held = float(clearance.at(np.stack([a, stop])).min())
+        return held < min(self._reach_m(pose_sigma_m) + HOLD_CREEP_M, clearance.cap_m) - clearance.voxel_m / 2.0
+
+    def escape(self, pose: Pose, pose_sigma_m: float, carried: CarriedMotion | None = None) -> Action | None:
+        """The move off a position the UAV may not hold when no search action is legal (:meth:`unsafe_hold`): of
+        :data:`ESCAPES`, flown from where the next action starts (the reference's lead, ``carried``), the one whose
+        braked end has the most clearance, if that is more than the hold has and the path never comes closer than
+        the hold is. None when none does (the UAV then holds as before)."""
+        clearance = self.horizontal
+        v = clearance.voxel_m
+        a = np.array([pose.x_m, pose.y_m, pose.z_m])
+        lead = np.array([*(carried or CarriedMotion()).start_xy_m, 0.0])
+        stop = a + np.array([*(carried or CarriedMotion()).stop_xy_m, 0.0])
+        held = float(clearance.at(np.stack([a, stop])).min())
+        best, best_m = None, held + v
+        for action in ESCAPES:
+            end = braked_end_m(pose, apply_action(pose, action, self.speeds), self.speeds.t_f_s, self.brake_m_s2)
+            path_m = min(clearance.segment_min(a, a + lead), clearance.segment_min(a + lead, end + lead))
+            end_m = float(clearance.at((end + lead)[None, :])[0])
+            if path_m >= held - v / 2.0 and end_m > best_m:
+                best, best_m = action, end_m
+        return best
 
     def _reach_m(self, pose_sigma_m: float) -> float:
         """The clearance a move must keep under the estimate's uncertainty, ``min(d_c + k sigma, c_cap)``, m."""
@@ -255,38 +312,39 @@ class AbtPolicy:
 
     def decide(self, pose: Pose, pose_sigma_m: float = 0.0, carried: CarriedMotion | None = None) -> Action:
         """Plan from ``pose`` (world ENU estimate, its largest position standard deviation ``pose_sigma_m``, the
-        airframe carrying ``carried``) and the current target belief; return a search action. Moves
-        :meth:`uncertain_moves` calls unsafe are illegal at the root."""
+        airframe carrying ``carried``) and the current target belief; return a search action, or an escape
+        (:meth:`escape`). Moves :meth:`uncertain_moves` calls unsafe are illegal at the root, and so are the holds
+        where :meth:`unsafe_hold` says the UAV may not hold; when that leaves no legal action, the UAV escapes."""
         t0 = time.perf_counter()
         if self._found:
             return Action.HOVER
         m = self.model
         cell0 = int(m.target_particles[0])
         m.root_state = m.encode(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, cell0)
-        seed = int(np.random.SeedSequence([self.seed, self._step]).generate_state(1)[0] >> 1)
-        capacity = {"capacity": TIMED_CAPACITY_NODES} if self.time_budget_s is not None else {}
-        solver = ABTSolver(m, seed=seed, ucb_c=self.ucb_c, max_depth=self.max_depth,
-                           min_particles=self.n_particles, estimator=self.estimator, **capacity)
         self._tree_forward_margin(pose_sigma_m)
         unsafe = self.uncertain_moves(pose, pose_sigma_m, carried)
-        if unsafe.any():
-            solver.forbid_root_actions(unsafe)
-        if self.time_budget_s is not None:
-            left = self.time_budget_s - (time.perf_counter() - t0)
-            solver.improve(time_s=max(left, 1e-3))
-        else:
-            solver.improve(episodes=self.episodes_per_step)
+        moves_only = unsafe.copy()
+        if self.unsafe_hold(pose, pose_sigma_m, carried):
+            unsafe[[SEARCH_ACTIONS.index(h) for h in _HOLDS]] = True
+        solver = self._solve(unsafe, t0)
         a = solver.best_action()
+        escape = None
+        if a < 0 and not np.array_equal(unsafe, moves_only):
+            escape = self.escape(pose, pose_sigma_m, carried)
+            if escape is None:  # nowhere better to go: hold as before
+                unsafe = moves_only
+                solver = self._solve(unsafe, t0)
+                a = solver.best_action()
         a = 3 if a < 0 else a  # no belief: hover
         q = solver.action_values()
         st = solver.statistics()
         self._step += 1
         forbidden = [SEARCH_ACTIONS[i].value for i in np.flatnonzero(unsafe)]
-        self._last_action = SEARCH_ACTIONS[a]
+        self._last_action = escape or SEARCH_ACTIONS[a]
         self.last_stats = {
             "step": self._step,
             "action": self._last_action.value,
-            "value": float(q[a]) if np.isfinite(q[a]) else None,
+            "value": float(q[a]) if np.isfinite(q[a]) and escape is None else None,
             "q": [float(v) if np.isfinite(v) else None for v in q],
             "visits": [int(v) for v in solver.action_visits()],
             "episodes": int(st["last_episodes"]),
@@ -302,8 +360,25 @@ class AbtPolicy:
             "strategy": self.strategy,
             "pose_sigma_m": float(pose_sigma_m),
             "forbidden": forbidden,
+            "escape": escape is not None,
         }
         return self._last_action
+
+    def _solve(self, forbidden: np.ndarray, t0: float) -> ABTSolver:
+        """A tree from the model's root state with ``forbidden`` (shape (n_actions,)) illegal at the root, improved
+        on the budget (episodes, or the time left since ``t0``)."""
+        seed = int(np.random.SeedSequence([self.seed, self._step]).generate_state(1)[0] >> 1)
+        capacity = {"capacity": TIMED_CAPACITY_NODES} if self.time_budget_s is not None else {}
+        solver = ABTSolver(self.model, seed=seed, ucb_c=self.ucb_c, max_depth=self.max_depth,
+                           min_particles=self.n_particles, estimator=self.estimator, **capacity)
+        if forbidden.any():
+            solver.forbid_root_actions(forbidden)
+        if self.time_budget_s is not None:
+            left = self.time_budget_s - (time.perf_counter() - t0)
+            solver.improve(time_s=max(left, 1e-3))
+        else:
+            solver.improve(episodes=self.episodes_per_step)
+        return solver
 
     # ---- observations ------------------------------------------------------------------------------
     def observe(self, explored_cells_now: Iterable[int], detected: bool) -> None:
