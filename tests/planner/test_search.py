@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, CarriedMotion, Pose
+from companion.actions import SEARCH_ACTIONS, Action, ActionSpeeds, CarriedMotion, Pose, apply_action
 from companion.config import load_config
 from companion.planner.search import REWARDS, AbstractSearchSim, AbtPolicy, SearchModel, SearchParams, divided_zone
 from companion.planner.search import kernels as sk
@@ -453,6 +453,44 @@ def test_a_descent_onto_a_wall_top_in_the_current_voxel_layer_is_illegal() -> No
     beside = Pose(6.4, 8.15, 1.5, 0.0)  # 0.25 m from the wall's face, below its top: the wall spans the descent
     assert not pol.uncertain_moves(beside, 0.3)[down]
     assert not pol.uncertain_moves(beside, 0.3)[SEARCH_ACTIONS.index(Action.GO_UP)]
+
+
+@pytest.fixture(scope="module")
+def scenario_two_policy() -> AbtPolicy:
+    sc = load_scenario(ROOT / "scenarios" / "scenario_two.toml")
+    return AbtPolicy(KnownMap(sc), ExplorationGrid(sc), ActionSpeeds(), SearchParams(episodes_per_step=200))
+
+
+def test_a_uav_may_not_hold_beside_a_door_jamb(scenario_two_policy) -> None:
+    """Seen (scenario two, seed 9106, uav2): a Go-up decided 0.37 m from door_east's jamb (x = 7.8 m) by an estimate
+    0.03 m off (sigma 0.05 m); over that second and the next the airframe crept 0.3 m east and met the jamb. A hold
+    there is unsafe (d_c + 2 sigma + the creep is 0.55 m), no Forward is legal (it heads past the jamb), so the UAV
+    escapes west, away from it. In the open it holds; an estimate that has not converged may hold and look around."""
+    pol = scenario_two_policy
+    at_jamb = Pose(7.43, 2.91, 2.3, math.radians(75))
+    assert pol.unsafe_hold(at_jamb, 0.05)
+    assert not pol.unsafe_hold(at_jamb, 0.4)
+    assert not pol.unsafe_hold(Pose(0.0, 0.0, 2.0, 0.0), 0.1)
+    assert not pol.unsafe_hold(at_jamb, 0.0)  # no uncertainty given: the rule is off, as the moves' is
+    action = pol.decide(at_jamb, pose_sigma_m=0.05)
+    assert action is Action.GO_LEFT  # at 75 deg, left is west
+    st = pol.statistics()
+    assert st["escape"] and st["forbidden"] == [a.value for a in SEARCH_ACTIONS]
+    clear = pol.horizontal
+    here = float(clear.at(np.array([[at_jamb.x_m, at_jamb.y_m, at_jamb.z_m]]))[0])
+    end = apply_action(at_jamb, action, pol.speeds)
+    assert float(clear.at(np.array([[end.x_m, end.y_m, end.z_m]]))[0]) > here + 0.2
+
+
+def test_a_uav_in_a_door_opening_flies_on_through_it(scenario_two_policy) -> None:
+    """In door_west's opening, 0.3 m from its west jamb and facing north: it may not hold there, and Forward, which
+    does not get closer to the jamb, is the only legal action: the UAV flies through instead of hovering in it."""
+    pol = scenario_two_policy
+    in_door = Pose(-7.5, 2.95, 2.0, math.radians(90))
+    assert pol.unsafe_hold(in_door, 0.05)
+    assert not pol.uncertain_moves(in_door, 0.05)[SEARCH_ACTIONS.index(Action.FORWARD)]
+    assert pol.decide(in_door, pose_sigma_m=0.05) is Action.FORWARD
+    assert not pol.statistics()["escape"]
 
 
 def test_the_motion_the_uav_carries_into_a_move_counts_at_the_root(world) -> None:
