@@ -482,6 +482,27 @@ def test_a_uav_may_not_hold_beside_a_door_jamb(scenario_two_policy) -> None:
     assert float(clear.at(np.array([[end.x_m, end.y_m, end.z_m]]))[0]) > here + 0.2
 
 
+def test_the_tree_knows_where_the_uav_may_not_hold(scenario_two_policy) -> None:
+    """The hold rule in the tree (:meth:`SearchModel.set_hold_margin`): 0.3 m from door_east's jamb the turns,
+    Go-up and Go-down are illegal and, Forward being illegal there too, Hover is the node's one action; in the door's
+    opening as close to the jamb but facing through the door, Forward is the one action; in the door's middle (0.8 m
+    from each jamb) every action is legal. Off (0), the mask is the model's own."""
+    m = scenario_two_policy.model
+
+    def legal(x_m: float, y_m: float, yaw_deg: float) -> list[Action]:
+        out = np.zeros(len(SEARCH_ACTIONS), bool)
+        m.jit_legal(m.jit_data, m.encode(x_m, y_m, 2.0, math.radians(yaw_deg), int(m.target_cells[0])), out)
+        return [a for a, ok in zip(SEARCH_ACTIONS, out, strict=True) if ok]
+
+    m.set_hold_margin(0.0)
+    assert legal(7.5, 2.75, 75) == [a for a in SEARCH_ACTIONS if a is not Action.FORWARD]
+    m.set_hold_margin(0.55)
+    assert legal(7.5, 2.75, 75) == [Action.HOVER]
+    assert legal(7.5, 2.95, 90) == [Action.FORWARD]
+    assert legal(7.0, 2.95, 90) == list(SEARCH_ACTIONS)
+    m.set_hold_margin(0.0)
+
+
 def test_a_uav_in_a_door_opening_flies_on_through_it(scenario_two_policy) -> None:
     """In door_west's opening, 0.3 m from its west jamb and facing north: it may not hold there, and Forward, which
     does not get closer to the jamb, is the only legal action: the UAV flies through instead of hovering in it."""

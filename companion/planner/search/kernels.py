@@ -29,7 +29,7 @@ _RANGE_BINS = 4
  _ALIAS_A, _ALIAS_B, _NT, _HX, _HY, _HF) = range(21)
 # fl layout
 (_X0, _Y0, _Q, _GX0, _GY0, _CELL, _VX, _VPSI, _VZ, _SXY, _SPSI, _TANH, _TANV, _PD0, _ZGOOD, _ZMIN, _DYAW,
- _R_DET, _R_NEW, _R_HIT, _R_OUT, _GAMMA, _RHIT, _KSTEP, _RFWD, _LFWD) = range(26)
+ _R_DET, _R_NEW, _R_HIT, _R_OUT, _GAMMA, _RHIT, _KSTEP, _RFWD, _LFWD, _RHOLD) = range(27)
 
 
 
@@ -238,9 +238,12 @@ def jit_legal(data, s, out):
     The nominal move of Go-up and Go-down (``+-v_z t_f``, tested at the new altitude as :func:`jit_step` does) is
     checked with :func:`_first_hit`; Forward's along the heading, ``l_F`` long with the clearance ``r_F`` (the
     policy's root rule, :meth:`SearchModel.set_forward_margin`; by default ``v_x t_f`` and ``r_hit``); the turns
-    and Hover have no nominal translation. The belief node takes its mask from the state that created it (the real
-    pose at the root), so this prunes the search, as TAPIR's RockSample prunes by its legal actions; the other
-    particles of a node still pay the hit penalty of :func:`jit_step` when their noisy move hits.
+    and Hover have no nominal translation. Where the clearance is below ``r_H`` (the policy's hold rule,
+    :meth:`SearchModel.set_hold_margin`; 0 by default) the turns, Go-up and Go-down are illegal, and Hover is legal
+    only when Forward is not (so that a node keeps an action; the root then escapes instead). The belief node takes
+    its mask from the state that created it (the real pose at the root), so this prunes the search, as TAPIR's
+    RockSample prunes by its legal actions; the other particles of a node still pay the hit penalty of
+    :func:`jit_step` when their noisy move hits.
     """
     ints, fl, _cost, clear, zone = data[0], data[1], data[2], data[3], data[4]
     ix, iy, iyaw, iz, _it, done, _seen = _fields(ints, s)
@@ -257,6 +260,9 @@ def jit_legal(data, s, out):
     lx = min(max(ix + round(fl[_LFWD] * math.cos(psi) / q), 0), ints[_NX] - 1)  # the checked length's end
     ly = min(max(iy + round(fl[_LFWD] * math.sin(psi) / q), 0), ints[_NY] - 1)
     out[FORWARD] = inside and zone[jx, jy] != 0 and _first_hit(fl[_RFWD], clear, ix, iy, iz, lx, ly, iz) < 0
+    if clear[ix, iy, iz] < fl[_RHOLD]:
+        out[TURN_LEFT] = out[TURN_RIGHT] = out[GO_UP] = out[GO_DOWN] = False
+        out[HOVER] = not out[FORWARD]
 
 
 @numba.njit(cache=True)

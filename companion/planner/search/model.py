@@ -135,7 +135,9 @@ Legal actions
 Forward, Go-up and Go-down are illegal where their noise-free move is a hit (:func:`jit_legal`), so the
 search does not spend the first visits of every new node near a wall on sure collisions. The policy widens Forward's
 check to its own root rule under the estimate's uncertainty (:meth:`SearchModel.set_forward_margin`: the clearance
-``d_c + 2 sigma`` over the move and its braking), so that no node plans on a Forward the next root would refuse.
+``d_c + 2 sigma`` over the move and its braking), so that no node plans on a Forward the next root would refuse, and
+hands it its hold rule (:meth:`SearchModel.set_hold_margin`): where the clearance is below ``d_c + 2 sigma`` plus
+the hold's creep, only Forward (or, without it, Hover) is legal.
 """
 
 from __future__ import annotations
@@ -155,6 +157,7 @@ from .kernels import (
     _NY,
     _NYAW,
     _RFWD,
+    _RHOLD,
     _SH_T,
     _VX,
     N_ACTIONS,
@@ -345,7 +348,9 @@ class SearchModel:
                             pa.p_detect, pa.z_good_m, pa.min_altitude_m, self.dyaw, r["detect"], r["new_cell"],
                             r["hit"], r["out_of_zone"], self.discount, 100.0 * self.uav_radius_m,
                             r["forward"] / (1.0 - self.discount),  # K = c_F / (1 - gamma)
-                            100.0 * self.uav_radius_m, sp.forward_m], np.float64)  # Forward's legality (r_F, l_F)
+                            100.0 * self.uav_radius_m, sp.forward_m,  # Forward's legality (r_F, l_F)
+                            0.0], np.float64)  # the holds' (r_H)
+        self._clear_cap_cm = math.floor(100.0 * cap_exact_m + 1e-6)
         self.cost = cost
         self.jit_data = (self.ints, self.fl, self.cost, self.clear_cm, self.zone, self.explored, self.searchable,
                          self.target_cells, self.alias, self.hfield, self.hdir)
@@ -396,6 +401,13 @@ class SearchModel:
         plan on Forwards the next root will refuse. None: ``r_hit`` and the nominal ``v_x t_f``."""
         self.fl[_RFWD] = 100.0 * (self.uav_radius_m if radius_m is None else max(radius_m, self.uav_radius_m))
         self.fl[_LFWD] = self.speeds.forward_m if length_m is None else max(length_m, self.speeds.forward_m)
+
+    def set_hold_margin(self, radius_m: float = 0.0) -> None:
+        """Where the clearance is below ``radius_m``, the turns, Go-up and Go-down are illegal, and Hover is legal only
+        when Forward is not (:func:`jit_legal`): the policy's hold rule at the root (:meth:`AbtPolicy.unsafe_hold`),
+        so that the tree plans to turn before it reaches a door's jamb rather than beside it. 0 turns it off; the
+        margin is kept below the lattice's clearance cap (a larger one would forbid every hold)."""
+        self.fl[_RHOLD] = min(100.0 * max(radius_m, 0.0), self._clear_cap_cm - 1.0)
 
     def refresh(self, belief: np.ndarray | None = None) -> None:
         """Recompute the heuristic field from the explored set and a target belief over cells.

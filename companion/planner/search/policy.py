@@ -233,13 +233,21 @@ class AbtPolicy:
         with the notation of :meth:`uncertain_moves`. A less certain estimate may hold: its turns let the rangers
         fix it, and its clearance says little.
         """
-        if pose_sigma_m <= 0.0 or self.safety_m <= 0.0 or pose_sigma_m > HOLD_SIGMA_MAX_M:
+        reach_m = self._hold_reach_m(pose_sigma_m)
+        if reach_m <= 0.0:
             return False
-        clearance = self.horizontal
         a = np.array([pose.x_m, pose.y_m, pose.z_m])
         stop = a + np.array([*(carried or CarriedMotion()).stop_xy_m, 0.0])
-        held = float(clearance.at(np.stack([a, stop])).min())
-        return held < min(self._reach_m(pose_sigma_m) + HOLD_CREEP_M, clearance.cap_m) - clearance.voxel_m / 2.0
+        return float(self.horizontal.at(np.stack([a, stop])).min()) < reach_m
+
+    def _hold_reach_m(self, pose_sigma_m: float) -> float:
+        """The clearance a hold must have, ``min(d_c + k sigma + e, c_cap) - v / 2`` (:meth:`unsafe_hold`), m; 0 when
+        the rule does not apply (no uncertainty given, no d_c, or an estimate less certain than
+        :data:`HOLD_SIGMA_MAX_M`)."""
+        if pose_sigma_m <= 0.0 or self.safety_m <= 0.0 or pose_sigma_m > HOLD_SIGMA_MAX_M:
+            return 0.0
+        clearance = self.horizontal
+        return min(self._reach_m(pose_sigma_m) + HOLD_CREEP_M, clearance.cap_m) - clearance.voxel_m / 2.0
 
     def escape(self, pose: Pose, pose_sigma_m: float, carried: CarriedMotion | None = None) -> Action | None:
         """The move off a position the UAV may not hold when no search action is legal (:meth:`unsafe_hold`): of
@@ -322,6 +330,7 @@ class AbtPolicy:
         cell0 = int(m.target_particles[0])
         m.root_state = m.encode(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, cell0)
         self._tree_forward_margin(pose_sigma_m)
+        m.set_hold_margin(self._hold_reach_m(pose_sigma_m))
         unsafe = self.uncertain_moves(pose, pose_sigma_m, carried)
         moves_only = unsafe.copy()
         if self.unsafe_hold(pose, pose_sigma_m, carried):
