@@ -2,7 +2,7 @@
 
 One decision per step::
 
-    action = policy.decide(pose)             # EKF estimate -> one of the search actions
+    action = policy.decide(pose)             # EKF estimate -> a search action (or an escape beside the map)
     ... fly it, look ...
     policy.observe(explored_cells_now, detected)
     policy.apply_peer_cells(cells)           # strategy 'informed' only; the mesh confirms them first
@@ -234,11 +234,13 @@ class AbtPolicy:
         fix it, and its clearance says little.
         """
         reach_m = self._hold_reach_m(pose_sigma_m)
-        if reach_m <= 0.0:
-            return False
+        return reach_m > 0.0 and self._held_clearance_m(pose, carried or CarriedMotion()) < reach_m
+
+    def _held_clearance_m(self, pose: Pose, carried: CarriedMotion) -> float:
+        """The least horizontal clearance of a hold: at the estimate and at the braked stop it carries, m."""
         a = np.array([pose.x_m, pose.y_m, pose.z_m])
-        stop = a + np.array([*(carried or CarriedMotion()).stop_xy_m, 0.0])
-        return float(self.horizontal.at(np.stack([a, stop])).min()) < reach_m
+        stop = a + np.array([*carried.stop_xy_m, 0.0])
+        return float(self.horizontal.at(np.stack([a, stop])).min())
 
     def _hold_reach_m(self, pose_sigma_m: float) -> float:
         """The clearance a hold must have, ``min(d_c + k sigma + e, c_cap) - v / 2`` (:meth:`unsafe_hold`), m; 0 when
@@ -254,12 +256,12 @@ class AbtPolicy:
         :data:`ESCAPES`, flown from where the next action starts (the reference's lead, ``carried``), the one whose
         braked end has the most clearance, if that is more than the hold has and the path never comes closer than
         the hold is. None when none does (the UAV then holds as before)."""
+        carried = carried or CarriedMotion()
         clearance = self.horizontal
         v = clearance.voxel_m
         a = np.array([pose.x_m, pose.y_m, pose.z_m])
-        lead = np.array([*(carried or CarriedMotion()).start_xy_m, 0.0])
-        stop = a + np.array([*(carried or CarriedMotion()).stop_xy_m, 0.0])
-        held = float(clearance.at(np.stack([a, stop])).min())
+        lead = np.array([*carried.start_xy_m, 0.0])
+        held = self._held_clearance_m(pose, carried)
         best, best_m = None, held + v
         for action in ESCAPES:
             end = braked_end_m(pose, apply_action(pose, action, self.speeds), self.speeds.t_f_s, self.brake_m_s2)
