@@ -228,9 +228,10 @@ class AbtPolicy:
         below ``d_c + 2 sigma`` (the east door's jamb 0.29 m from a converged estimate, sigma 0.05 m, during a
         Go-up). So a hold is unsafe when, at the estimate or where the airframe stops (``carried``)::
 
-            min(c(p_0), c(p_stop)) < min(d_c + k sigma, c_cap) - v / 2,     sigma <= HOLD_SIGMA_MAX_M
+            min(c(p_0), c(p_stop)) < min(d_c + k sigma + e, c_cap) - v / 2,     sigma <= HOLD_SIGMA_MAX_M
 
-        with the notation of :meth:`uncertain_moves`. A less certain estimate may hold: its turns let the rangers
+        with the notation of :meth:`uncertain_moves` and ``e`` = :data:`HOLD_CREEP_M`, what the airframe creeps over
+        the hold. A less certain estimate may hold: its turns let the rangers
         fix it, and its clearance says little.
         """
         reach_m = self._hold_reach_m(pose_sigma_m)
@@ -262,10 +263,11 @@ class AbtPolicy:
         a = np.array([pose.x_m, pose.y_m, pose.z_m])
         lead = np.array([*carried.start_xy_m, 0.0])
         held = self._held_clearance_m(pose, carried)
+        to_lead_m = clearance.segment_min(a, a + lead)
         best, best_m = None, held + v
         for action in ESCAPES:
             end = braked_end_m(pose, apply_action(pose, action, self.speeds), self.speeds.t_f_s, self.brake_m_s2)
-            path_m = min(clearance.segment_min(a, a + lead), clearance.segment_min(a + lead, end + lead))
+            path_m = min(to_lead_m, clearance.segment_min(a + lead, end + lead))
             end_m = float(clearance.at((end + lead)[None, :])[0])
             if path_m >= held - v / 2.0 and end_m > best_m:
                 best, best_m = action, end_m
@@ -335,12 +337,13 @@ class AbtPolicy:
         m.set_hold_margin(self._hold_reach_m(pose_sigma_m))
         unsafe = self.uncertain_moves(pose, pose_sigma_m, carried)
         moves_only = unsafe.copy()
-        if self.unsafe_hold(pose, pose_sigma_m, carried):
+        holds_unsafe = self.unsafe_hold(pose, pose_sigma_m, carried)
+        if holds_unsafe:
             unsafe[[SEARCH_ACTIONS.index(h) for h in _HOLDS]] = True
         solver = self._solve(unsafe, t0)
         a = solver.best_action()
         escape = None
-        if a < 0 and not np.array_equal(unsafe, moves_only):
+        if a < 0 and holds_unsafe:
             escape = self.escape(pose, pose_sigma_m, carried)
             if escape is None:  # nowhere better to go: hold as before
                 unsafe = moves_only
