@@ -29,6 +29,7 @@ import numpy as np
 
 from sitl_harness.boxplot import Box, Panel, draw_panels
 from sitl_harness.campaign import (
+    MISLOCALISED_M,
     STRATEGIES,
     STRATEGY_COLOURS,
     Configuration,
@@ -210,10 +211,13 @@ def _configurations(entries: Sequence[tuple[Sequence[str], Sequence[ResultRow]]]
         counts = ["0", "0", "0", "0 / 0"] if s is None else [str(s.runs), str(s.failed), str(s.invalid),
                                                              f"{s.found} / {f.completed}"]
         iqr = "-" if s is None or s.iqr_s is None else f"{s.iqr_s:.1f}"
-        safety = ["-", "-"] if s is None else [str(s.collided), f"{s.uavs_lost} / {s.uav_flights}"]
+        safety = ["-", "-", "-"] if s is None else [
+            str(s.collided), f"{s.uavs_lost} / {s.uav_flights}",
+            f"{s.uavs_mislocalised} / {s.localised_flights}" if s.localised_flights else "-"]
         lines.append([*key, *counts, _rate(f), _median(f), iqr, *safety])
     return _table([*head, "runs", "failed", "invalid", "found / completed", f"success [{_CI}]",
-                   f"median time to find, s [{_CI}]", "IQR, s", "with a collision", "UAVs lost / flights"], lines)
+                   f"median time to find, s [{_CI}]", "IQR, s", "with a collision", "UAVs lost / flights",
+                   f"UAVs > {MISLOCALISED_M:g} m off / flights"], lines)
 
 
 def _reduction(baseline: Sequence[ResultRow], other: Sequence[ResultRow], seed: int) -> tuple[float, Interval] | None:

@@ -107,6 +107,7 @@ def summarise(cfg: HarnessConfig, spec: MissionSpec, harness: Harness, referee: 
         "messages_lost": int(total.get("dropped_total", 0)),
         "network": total,
         "localisation_rmse_m": [f.rmse_m for f in figures],
+        "localisation_max_error_m": [f.max_error_m for f in figures],
         "companion_peak_rss_mb": [f.peak_rss_mb for f in figures],
         "uavs": [asdict(o) for o in outcomes],
         "seed": cfg.seed,
@@ -173,10 +174,12 @@ def invalid_reasons(harness: Harness, tracks: Sequence[FlightTrack | None]) -> l
 class _LogFigures(NamedTuple):
     rmse_m: float | None  #: horizontal RMSE of the EKF against the truth at the same times
     peak_rss_mb: float | None  #: the companion's peak resident memory, from its planner statistics
+    max_error_m: float | None = None  #: the estimate's largest horizontal error at those times
 
 
 def _flight_log_figures(track: FlightTrack | None, truth: list[TruthPose]) -> _LogFigures:
-    """A companion's figures from its flight log (already read): EKF RMSE against ``truth``, peak RSS."""
+    """A companion's figures from its flight log (already read): the estimate's horizontal RMSE and largest error
+    against ``truth`` (interpolated at the estimate's times), peak RSS."""
     if track is None:
         return _LogFigures(None, None)
     peak_rss_mb = round(track.peak_rss_bytes / 2**20, 1) if track.peak_rss_bytes is not None else None
@@ -189,7 +192,8 @@ def _flight_log_figures(track: FlightTrack | None, truth: list[TruthPose]) -> _L
         return _LogFigures(None, peak_rss_mb)
     ex = x[inside] - np.interp(t[inside], tt, [p[1] for p in truth])
     ey = y[inside] - np.interp(t[inside], tt, [p[2] for p in truth])
-    return _LogFigures(round(float(np.sqrt(np.mean(ex * ex + ey * ey))), 3), peak_rss_mb)
+    e2 = ex * ex + ey * ey
+    return _LogFigures(round(float(np.sqrt(np.mean(e2))), 3), peak_rss_mb, round(float(np.sqrt(np.max(e2))), 3))
 
 
 def _per_uav(values: list[float | None], fmt: str) -> str:
@@ -226,6 +230,7 @@ def print_summary(s: dict[str, Any]) -> None:
     for d in s.get("collision_details", ()):
         print(f"  collision: {_explain(d)}")
     print(f"  localisation RMSE: {_per_uav(s['localisation_rmse_m'], '{:.2f} m')}")
+    print(f"  localisation largest error: {_per_uav(s['localisation_max_error_m'], '{:.2f} m')}")
     print(f"  companion peak RSS: {_per_uav(s['companion_peak_rss_mb'], '{:.0f} MB')}")
     for o in s["uavs"]:
         print(f"  uav{o['uav']}: {o['outcome']}, {o['cells']} cells explored, exit {o['exit_code']}")

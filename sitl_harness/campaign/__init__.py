@@ -32,9 +32,10 @@ from sitl_harness.campaign.report import (
     summarise_rows,
     write_summary,
 )
-from sitl_harness.campaign.results import ResultRow, ResultsFile
+from sitl_harness.campaign.results import MISLOCALISED_M, ResultRow, ResultsFile
 
 __all__ = [
+    "MISLOCALISED_M",
     "STRATEGIES",
     "STRATEGY_COLOURS",
     "CampaignConfig",

@@ -46,7 +46,7 @@ from typing import IO, Any
 
 from sitl_harness.campaign.grid import CampaignConfig, CampaignError, CampaignRun, plan
 from sitl_harness.campaign.report import SummaryRow, plot_boxplots, summarise_rows, write_summary
-from sitl_harness.campaign.results import ResultRow, ResultsFile, check_resume
+from sitl_harness.campaign.results import MISLOCALISED_M, ResultRow, ResultsFile, check_resume
 
 __all__ = ["CampaignResult", "MissionInterrupted", "execute_run", "run_campaign"]
 
@@ -211,6 +211,8 @@ def execute_run(spec: CampaignRun, stop: threading.Event | None = None) -> Resul
         row.localisation_rmse_m = _mean_rmse(s["localisation_rmse_m"])
         if isinstance(details := s.get("collision_details"), list):
             row.uavs_lost = len({int(d["uav"]) for d in details})
+        if isinstance(errors := s.get("localisation_max_error_m"), list):
+            row.uavs_mislocalised = sum(1 for e in errors if e is not None and float(e) > MISLOCALISED_M)
     except (ValueError, TypeError) as err:
         row.found = row.found_by = row.time_to_find_s = None
         row.reason = _exit_reason(code, log_path) if code else str(err)

@@ -19,7 +19,7 @@ import numpy as np
 
 from companion.strategy import STRATEGIES
 from sitl_harness.campaign.grid import Configuration, strategy_rank
-from sitl_harness.campaign.results import ResultRow
+from sitl_harness.campaign.results import MISLOCALISED_M, ResultRow
 
 __all__ = ["STRATEGY_COLOURS", "SummaryRow", "format_summary", "plot_boxplots", "summarise_rows", "write_summary"]
 
@@ -36,7 +36,9 @@ class SummaryRow:
     counted in ``invalid``, in neither the rate nor the times nor the safety figures. Quartiles are numpy's
     linear interpolation; they are None when no run found the target. Safety, over the completed runs:
     ``collided`` missions had a collision; ``uavs_lost`` UAVs of ``uav_flights`` (team size x completed runs
-    that know their ``uavs_lost``; runs of an older results.csv do not) had one.
+    that know their ``uavs_lost``; runs of an older results.csv do not) had one. Localisation:
+    ``uavs_mislocalised`` UAVs of ``localised_flights`` (the same, over the runs that know it) had an estimate more
+    than :data:`~sitl_harness.campaign.results.MISLOCALISED_M` off at some time.
     """
 
     config: Configuration
@@ -51,6 +53,8 @@ class SummaryRow:
     uavs_lost: int = 0
     uav_flights: int = 0
     invalid: int = 0
+    uavs_mislocalised: int = 0
+    localised_flights: int = 0
 
     @property
     def iqr_s(self) -> float | None:
@@ -84,12 +88,15 @@ def summarise_rows(rows: Iterable[ResultRow]) -> list[SummaryRow]:
             q1, median, q3 = (float(q) for q in np.percentile(times, [25, 50, 75]))
         found = sum(1 for r in completed if r.found)
         known = [r for r in completed if r.uavs_lost is not None]
+        located = [r for r in completed if r.uavs_mislocalised is not None]
         invalid = sum(1 for r in runs if r.status == "invalid")
         out.append(SummaryRow(config, len(runs), len(runs) - len(completed) - invalid, found,
                               found / len(completed) if completed else None, median, q1, q3,
                               collided=sum(1 for r in completed if r.collisions),
                               uavs_lost=sum(r.uavs_lost or 0 for r in known),
-                              uav_flights=sum(r.uavs for r in known), invalid=invalid))
+                              uav_flights=sum(r.uavs for r in known), invalid=invalid,
+                              uavs_mislocalised=sum(r.uavs_mislocalised or 0 for r in located),
+                              localised_flights=sum(r.uavs for r in located)))
     return out
 
 
@@ -111,7 +118,8 @@ def format_summary(summary: Sequence[SummaryRow]) -> str:
         The table, one line per configuration.
     """
     head = ["scenario", "UAVs", "strategy", "reward", "target", "runs", "failed", "invalid", "found", "success",
-            "median time to find (s)", "IQR (s)", "Q1-Q3 (s)", "with a collision", "UAVs lost"]
+            "median time to find (s)", "IQR (s)", "Q1-Q3 (s)", "with a collision", "UAVs lost",
+            f"UAVs > {MISLOCALISED_M:g} m off"]
     lines = [head]
     for s in summary:
         c = s.config
@@ -119,7 +127,7 @@ def format_summary(summary: Sequence[SummaryRow]) -> str:
         quartiles = "-" if s.q1_s is None else f"{s.q1_s:.1f}-{s.q3_s:.1f}"
         lines.append([c.scenario, str(c.uavs), c.strategy, c.reward, c.target, str(s.runs), str(s.failed),
                       str(s.invalid), str(s.found), rate, _fmt(s.median_s), _fmt(s.iqr_s), quartiles, str(s.collided),
-                      f"{s.uavs_lost} / {s.uav_flights}"])
+                      f"{s.uavs_lost} / {s.uav_flights}", f"{s.uavs_mislocalised} / {s.localised_flights}"])
     widths = [max(len(line[i]) for line in lines) for i in range(len(head))]
     rows = ["| " + " | ".join(cell.ljust(w) for cell, w in zip(line, widths, strict=True)) + " |" for line in lines]
     rows.insert(1, "|" + "|".join("-" * (w + 2) for w in widths) + "|")
@@ -145,7 +153,7 @@ def write_summary(summary: Sequence[SummaryRow], out: Path) -> tuple[Path, Path]
     columns = ["scenario", "uavs", "strategy", "reward", "target", "runs", "failed", "invalid", "found",
                "success_rate",
                "median_time_to_find_s", "q1_time_to_find_s", "q3_time_to_find_s", "iqr_time_to_find_s",
-               "missions_with_collision", "uavs_lost", "uav_flights"]
+               "missions_with_collision", "uavs_lost", "uav_flights", "uavs_mislocalised", "localised_flights"]
     with csv_path.open("w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(columns)
@@ -153,13 +161,15 @@ def write_summary(summary: Sequence[SummaryRow], out: Path) -> tuple[Path, Path]
             values = [s.success_rate, s.median_s, s.q1_s, s.q3_s, s.iqr_s]
             writer.writerow([*asdict(s.config).values(), s.runs, s.failed, s.invalid, s.found,
                              *("" if v is None else f"{v:.6g}" for v in values), s.collided, s.uavs_lost,
-                             s.uav_flights])
+                             s.uav_flights, s.uavs_mislocalised, s.localised_flights])
     md_path.write_text("# Campaign summary\n\nSuccess rate: runs that found the target among the runs that "
                        "completed (`failed` counts crashed and timed-out missions, `invalid` the missions that ran "
                        "but are not valid measurements, counted nowhere else). Time to find: among the "
                        "runs that found the target. With a collision: completed missions in which something was "
-                       "touched; UAVs lost: UAVs with a collision / UAV flights (team size x completed runs)."
-                       "\n\n" + format_summary(summary) + "\n")
+                       "touched; UAVs lost: UAVs with a collision / UAV flights (team size x completed runs); "
+                       f"UAVs > {MISLOCALISED_M:g} m off: UAVs whose estimate was at some time more than "
+                       f"{MISLOCALISED_M:g} m from the truth / the same UAV flights.\n\n"
+                       + format_summary(summary) + "\n")
     return csv_path, md_path
 
 

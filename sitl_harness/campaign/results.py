@@ -21,7 +21,11 @@ from typing import Any
 
 from sitl_harness.campaign.grid import CampaignConfig, CampaignError, Configuration
 
-__all__ = ["ResultRow", "ResultsFile", "check_resume"]
+__all__ = ["MISLOCALISED_M", "ResultRow", "ResultsFile", "check_resume"]
+
+#: A UAV whose estimate was ever this far from the truth, m, was mislocalised: the cells it marked explored and the
+#: positions it shared were metres off, and its own margins from the map were measured from the wrong place.
+MISLOCALISED_M = 2.0
 
 @dataclass
 class ResultRow:
@@ -34,8 +38,9 @@ class ResultRow:
     ``localisation_rmse_m`` is the mean over the UAVs of each one's RMSE. ``wall_time_s`` is the wall time
     of the mission process, start-up included. ``uavs_lost`` is the number of distinct UAVs with a collision
     (from the summary's ``collision_details``; None when the summary has none, as a mission of an older
-    version). New columns go last, so an older results.csv's
-    columns are a prefix of these (see :class:`ResultsFile`).
+    version), ``uavs_mislocalised`` the number of UAVs whose estimate was at some time more than
+    :data:`MISLOCALISED_M` from the truth (from ``localisation_max_error_m``; None likewise). New columns go
+    last, so an older results.csv's columns are a prefix of these (see :class:`ResultsFile`).
     """
 
     run_id: str
@@ -58,6 +63,7 @@ class ResultRow:
     localisation_rmse_m: float | None = None
     wall_time_s: float | None = None
     uavs_lost: int | None = None
+    uavs_mislocalised: int | None = None
 
     @property
     def configuration(self) -> Configuration:

@@ -47,6 +47,7 @@ if a.seed != a.silent_seed:
                "target_error_m": 0.25 if found else None, "coverage_fraction": 0.5, "collisions": len(hits),
                "collision_details": details,
                "messages_sent": 100, "messages_lost": 7, "localisation_rmse_m": [0.1, 0.3, None],
+               "localisation_max_error_m": [0.4, 2.6 if a.seed == a.collide_seed else 1.9, None],
                "wall_time_s": a.sleep_s, "seed": a.seed, "config": {"t_max_s": a.t_max_s, "clock": a.clock},
                "valid": a.seed != a.invalid_seed, "invalid_reasons": []}
     if a.seed == a.invalid_seed:

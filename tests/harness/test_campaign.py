@@ -25,6 +25,7 @@ import distributed
 import pytest
 
 from sitl_harness.campaign import (
+    MISLOCALISED_M,
     CampaignConfig,
     CampaignError,
     Configuration,
@@ -398,6 +399,20 @@ def test_uavs_lost_and_missions_with_a_collision_per_configuration(tmp_path: Pat
     assert "| 3 / 12 " in (cfg.out / "summary.md").read_text()
 
 
+def test_uavs_whose_estimate_was_metres_off_per_configuration(tmp_path: Path) -> None:
+    """A UAV is counted when its estimate's largest error is above MISLOCALISED_M (2.6 m; 1.9 m is not)."""
+    cfg = config(tmp_path, fake("--collide-seed", "2", "--crash-seed", "3"), runs=5)
+    result = run_campaign(cfg, progress=io.StringIO())
+    rows = {int(r["seed"]): r for r in read_results(cfg.out)}
+    assert [rows[k]["uavs_mislocalised"] for k in range(5)] == ["0", "0", "1", "", "0"]  # seed 3 crashed
+    s = result.summary[0]
+    assert (s.uavs_mislocalised, s.localised_flights) == (1, 12)
+    summary = list(csv.DictReader((cfg.out / "summary.csv").open()))
+    assert (summary[0]["uavs_mislocalised"], summary[0]["localised_flights"]) == ("1", "12")
+    head, _, line = (row.split("|")[-2].strip() for row in format_summary(result.summary).splitlines())
+    assert (head, line) == (f"UAVs > {MISLOCALISED_M:g} m off", "1 / 12")
+
+
 def test_uavs_lost_counts_distinct_uavs() -> None:
     rows = [_row("a", t=1.0), _row("b", t=2.0), _row("c", status="failed", found=None)]
     rows[0].collisions, rows[0].uavs_lost = 4, 1  # one UAV, several events: one UAV lost
@@ -407,10 +422,11 @@ def test_uavs_lost_counts_distinct_uavs() -> None:
 
 
 def test_an_older_results_csv_is_upgraded_and_resumed(tmp_path: Path) -> None:
-    """A results.csv without the uavs_lost column: its runs are kept (uavs_lost unknown), new rows line up."""
+    """A results.csv without the uavs_lost column (nor the later ones): its runs are kept (uavs_lost unknown), new
+    rows line up."""
     cfg = config(tmp_path, fake("--collide-seed", "1"), runs=2)
     cfg.out.mkdir(parents=True)
-    old_columns = [c for c in campaign_results._COLUMNS if c != "uavs_lost"]
+    old_columns = campaign_results._COLUMNS[:campaign_results._COLUMNS.index("uavs_lost")]
     old = ResultRow("s1-u3-informed-B-P1-r00", "s1", 3, "informed", "B", "P1", 0, "ok", found=True,
                     time_to_find_s=12.0, collisions=2).to_csv()
     with (cfg.out / "results.csv").open("w", newline="") as f:

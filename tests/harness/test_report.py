@@ -149,6 +149,16 @@ def test_a_failing_figure_is_reported_and_does_not_fail_the_mission(logs: Missio
     assert not (tmp_path / "trajectories.png").exists()
 
 
+def test_the_estimates_largest_error_is_measured_against_the_truth(logs: MissionLogs) -> None:
+    """uav0's estimate is 0.3 m east of its truth throughout, uav1's on it; uav2 has no flight log."""
+    from sitl_harness.summary import _flight_log_figures
+
+    figures = [_flight_log_figures(t, logs.truth.get(i, [])) for i, t in enumerate(logs.tracks)]
+    assert figures[0].max_error_m == pytest.approx(0.3, abs=1e-3) and figures[0].rmse_m == pytest.approx(0.3, abs=1e-3)
+    assert figures[1].max_error_m == pytest.approx(0.0, abs=1e-3)
+    assert figures[2].max_error_m is None and figures[2].rmse_m is None
+
+
 def test_the_printed_summary_has_a_line_per_collision(logs: MissionLogs) -> None:
     from sitl_harness.summary import _explain
 
