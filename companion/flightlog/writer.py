@@ -62,8 +62,7 @@ class FlightLog(McapFile):
     Parameters
     ----------
     path_or_dir : str or Path
-        The ``.mcap`` file to create, or a folder in which ``<uav_name>-<UTC time>-seed<seed>.mcap`` is
-        created (a path without the ``.mcap`` suffix is a folder). Folders are created.
+        The file or the folder, as :class:`~companion.flightlog.mcap_file.McapFile` takes it.
     config_dict : Mapping
         The configuration (e.g. ``CompanionConfig.to_dict()``), nested or flat; written as metadata.
     seed : int
