@@ -113,6 +113,9 @@ class TagDetector:
     def detect(self, image: np.ndarray) -> list[TagDetection]:
         """Expected tags in a frame.
 
+        A frame of one grey level (no contrast: no tag; the simulated camera's frame where no tag can show) is
+        answered without running the detector, which would find nothing in it either.
+
         Parameters
         ----------
         image : ndarray of uint8, shape (H, W) (or (H, W, 3) BGR)
@@ -123,6 +126,8 @@ class TagDetector:
             At most one per id (the largest quad if an id is seen twice), sorted by id.
         """
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        if gray.min() == gray.max():
+            return []
         corners, ids, _ = self._detector.detectMarkers(gray)
         if ids is None:
             return []

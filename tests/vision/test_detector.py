@@ -56,6 +56,19 @@ def test_no_tag_no_detection(renderer: CameraRenderer) -> None:
         assert det.detect(render(renderer, pose)) == []
 
 
+def test_a_frame_of_one_grey_level_has_no_tag_and_a_faint_tag_is_still_seen(renderer: CameraRenderer,
+                                                                             tall_one: Scenario) -> None:
+    """The harness's frame where no tag can show is one grey level; the detector's shortcut for such a frame must
+    not cost a tag seen at low contrast (a quarter of the rendered frame's)."""
+    tag = tall_one.targets["P1"]
+    det = TagDetector({tag.tag_id})
+    img = render(renderer, pose_seeing(renderer, tag, 2.0, np.random.default_rng(4)))
+    assert det.detect(np.full_like(img, 128)) == []
+    faint = (img // 4 + 96).astype(np.uint8)
+    assert int(faint.max()) - int(faint.min()) <= 64
+    assert [d.tag_id for d in det.detect(faint)] == [tag.tag_id]
+
+
 # ------------------------------------------------------------------ world position and covariance
 
 
