@@ -28,7 +28,7 @@ from typing import IO, Any
 
 from companion.config import dump_config
 from companion.outcome import MissionReport, ResultFileError
-from sitl_harness.ports import free_tcp_base, free_udp_base
+from sitl_harness.ports import free_tcp_base, free_udp_bases
 from sitl_harness.server import HarnessConfig
 
 __all__ = ["NO_REPORT", "THREAD_ENV", "MissionSpec", "UavOutcome", "companion_config", "companion_env",
@@ -186,13 +186,12 @@ def warm_up(cfg: HarnessConfig, spec: MissionSpec, out: Path, stream: IO[str] | 
 
 
 def with_free_ports(cfg: HarnessConfig) -> HarnessConfig:
-    """``cfg`` with every port that is 0 replaced by a free loopback port run (GCS stays as given)."""
+    """``cfg`` with every port that is 0 replaced by a free loopback port run (GCS stays as given); the UDP runs
+    found (MAVLink, the mesh relay, the companions' mesh) never overlap each other."""
     n = cfg.n_uavs
-    return replace(cfg,
-                   base_port=cfg.base_port or free_udp_base(n, cfg.host),
-                   camera_base_port=cfg.camera_base_port or free_tcp_base(n, cfg.host),
-                   relay_base_port=cfg.relay_base_port or free_udp_base(n, cfg.host),
-                   mesh_base_port=cfg.mesh_base_port or free_udp_base(n, cfg.host))
+    missing = [name for name in ("base_port", "relay_base_port", "mesh_base_port") if not getattr(cfg, name)]
+    found = dict(zip(missing, free_udp_bases([n] * len(missing), cfg.host), strict=True))
+    return replace(cfg, camera_base_port=cfg.camera_base_port or free_tcp_base(n, cfg.host), **found)
 
 
 #: Thread-pool sizes a companion's numba kernels and OpenCV take from the environment (the ones not set already).
