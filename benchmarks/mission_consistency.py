@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sitl_harness.report import read_flight_track
+from sitl_harness.report import estimate_errors_m, read_flight_track
 from sitl_harness.truthlog import read_truth
 
 SIGMAS = (1, 2, 3, 4, 5)
@@ -65,15 +65,16 @@ def measure(campaigns: Sequence[Path], step_s: float = 0.5, lost_m: float = 2.0)
         truth, _ = read_truth(truth_logs[-1])
         for uav in range(int(summary["config"]["uavs"])):
             track = read_flight_track(run / f"uav{uav}")
-            path = np.asarray(truth.get(uav, []), dtype=float)
-            if track is None or len(path) < 2 or not len(track.ekf):
+            if track is None or len(truth.get(uav, [])) < 2 or not len(track.ekf):
                 continue
             flights += 1
-            ekf = track.ekf[np.isfinite(track.ekf[:, 5])]
+            inside, ex, ey = estimate_errors_m(track, truth[uav])
+            keep = np.isfinite(track.ekf[inside, 5])
+            ekf, err = track.ekf[inside][keep], np.hypot(ex, ey)[keep]
+            if not len(ekf):
+                continue
             t = ekf[:, 0]
-            err = np.hypot(ekf[:, 1] - np.interp(t, path[:, 0], path[:, 1]),
-                           ekf[:, 2] - np.interp(t, path[:, 0], path[:, 2]))
-            if err.max(initial=0.0) > lost_m:
+            if err.max() > lost_m:
                 lost.append((run.name, uav, float(err.max()), uav in hit))
             starts = [s for s, phase in track.phases if phase == "search"]
             if not starts:

@@ -35,6 +35,7 @@ __all__ = [
     "FlightTrack",
     "MissionLogs",
     "collision_details",
+    "estimate_errors_m",
     "is_collision",
     "plot_trajectories",
     "read_flight_track",
@@ -171,6 +172,30 @@ def read_flight_track(log_dir: Path) -> FlightTrack | None:
     track.faults.sort(key=lambda f: f[0])
     track.peak_rss_bytes = max(rss) if rss else None
     return track
+
+
+def estimate_errors_m(track: FlightTrack, truth: Sequence[TruthPose]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The estimate's horizontal error against the truth, interpolated at the estimate's times.
+
+    Parameters
+    ----------
+    track : FlightTrack
+    truth : sequence of TruthPose
+        The UAV's truth log (at least two poses), in time order.
+
+    Returns
+    -------
+    inside : ndarray of bool, shape (n,)
+        The rows of ``track.ekf`` with a finite estimate inside the truth log's time span.
+    ex_m, ey_m : ndarray, shape (inside.sum(),)
+        Estimate minus truth at those rows, world x and y, m.
+    """
+    t, x, y = track.ekf[:, 0], track.ekf[:, 1], track.ekf[:, 2]
+    tt = np.asarray([p[0] for p in truth])
+    inside = (t >= tt[0]) & (t <= tt[-1]) & np.isfinite(x) & np.isfinite(y)  # null: a non-finite estimate
+    ex = x[inside] - np.interp(t[inside], tt, [p[1] for p in truth])
+    ey = y[inside] - np.interp(t[inside], tt, [p[2] for p in truth])
+    return inside, ex, ey
 
 
 def _by_time(rows: np.ndarray) -> np.ndarray:

@@ -22,7 +22,7 @@ from companion.flightlog import FAULT_AUTOPILOT, FAULT_CAMERA, FAULT_COMPILED_IN
 from companion.mesh_link import MeshDecodeError, decode
 from companion.world import ExplorationGrid
 from sitl_harness.companions import MissionSpec, UavOutcome
-from sitl_harness.report import FlightTrack, MissionLogs, collision_details, is_collision
+from sitl_harness.report import FlightTrack, MissionLogs, collision_details, estimate_errors_m, is_collision
 from sitl_harness.server import Harness, HarnessConfig
 from sitl_harness.truthlog import TruthPose
 
@@ -185,13 +185,9 @@ def _flight_log_figures(track: FlightTrack | None, truth: list[TruthPose]) -> _L
     peak_rss_mb = round(track.peak_rss_bytes / 2**20, 1) if track.peak_rss_bytes is not None else None
     if not len(track.ekf) or len(truth) < 2:
         return _LogFigures(None, peak_rss_mb)
-    t, x, y = track.ekf[:, 0], track.ekf[:, 1], track.ekf[:, 2]
-    tt = np.asarray([p[0] for p in truth])
-    inside = (t >= tt[0]) & (t <= tt[-1]) & np.isfinite(x) & np.isfinite(y)  # null: a non-finite estimate
+    inside, ex, ey = estimate_errors_m(track, truth)
     if not inside.any():
         return _LogFigures(None, peak_rss_mb)
-    ex = x[inside] - np.interp(t[inside], tt, [p[1] for p in truth])
-    ey = y[inside] - np.interp(t[inside], tt, [p[2] for p in truth])
     e2 = ex * ex + ey * ey
     return _LogFigures(round(float(np.sqrt(np.mean(e2))), 3), peak_rss_mb, round(float(np.sqrt(np.max(e2))), 3))
 
