@@ -36,10 +36,7 @@ def _free_bases(counts: Sequence[int], kind: int, host: str) -> list[int]:
     that bind them later report the clash (``OSError``) rather than share a port.
     """
     with contextlib.ExitStack() as held:
-        bases = []
-        for count in counts:
-            bases.append(_bind_run(count, kind, host, held))
-        return bases
+        return [_bind_run(count, kind, host, held) for count in counts]
 
 
 def _bind_run(count: int, kind: int, host: str, held: contextlib.ExitStack) -> int:
