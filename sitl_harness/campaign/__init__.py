@@ -5,7 +5,8 @@ One module per stage of a campaign:
 - :mod:`~sitl_harness.campaign.grid`: the grid of configurations and runs, seeds and run ids (:func:`plan`);
 - :mod:`~sitl_harness.campaign.execution`: each run as its own mission process, on a thread pool or a Dask
   cluster, with timeouts and the one warm-up (:func:`run_campaign`, :func:`execute_run`);
-- :mod:`~sitl_harness.campaign.results`: ``results.csv`` and ``campaign.json``, what lets a campaign resume;
+- :mod:`~sitl_harness.campaign.results`: ``results.csv`` and ``campaign.json``, what lets a campaign resume, and
+  ``collisions.csv``, every collision of its completed runs explained;
 - :mod:`~sitl_harness.campaign.report`: the summary table and the box plots.
 
 The command line is :mod:`sitl_harness.campaign_cli`. The names below are the campaign's public ones;
@@ -32,7 +33,7 @@ from sitl_harness.campaign.report import (
     summarise_rows,
     write_summary,
 )
-from sitl_harness.campaign.results import MISLOCALISED_M, ResultRow, ResultsFile
+from sitl_harness.campaign.results import MISLOCALISED_M, CollisionsFile, ResultRow, ResultsFile
 
 __all__ = [
     "MISLOCALISED_M",
@@ -42,6 +43,7 @@ __all__ = [
     "CampaignError",
     "CampaignResult",
     "CampaignRun",
+    "CollisionsFile",
     "Configuration",
     "Grid",
     "MissionInterrupted",

@@ -46,7 +46,7 @@ from typing import IO, Any
 
 from sitl_harness.campaign.grid import CampaignConfig, CampaignError, CampaignRun, plan
 from sitl_harness.campaign.report import SummaryRow, plot_boxplots, summarise_rows, write_summary
-from sitl_harness.campaign.results import MISLOCALISED_M, ResultRow, ResultsFile, check_resume
+from sitl_harness.campaign.results import MISLOCALISED_M, CollisionsFile, ResultRow, ResultsFile, check_resume
 
 __all__ = ["CampaignResult", "MissionInterrupted", "execute_run", "run_campaign"]
 
@@ -339,6 +339,7 @@ def run_campaign(config: CampaignConfig, progress: IO[str] | None = None) -> Cam
         raise CampaignError(f"--out {config.out}: {err.strerror or err}") from err
     check_resume(config)
     results = ResultsFile(config.out / "results.csv")
+    collisions = CollisionsFile(config.out / "collisions.csv")
     recorded = results.rows()
     todo = [s for s in specs if s.run_id not in recorded
             or (config.retry_failed and recorded[s.run_id].status in ("failed", "timeout"))
@@ -369,6 +370,8 @@ def run_campaign(config: CampaignConfig, progress: IO[str] | None = None) -> Cam
                         row = ResultRow(spec.run_id, c.scenario, c.uavs, c.strategy, c.reward, c.target, spec.seed,
                                         "failed", f"worker error: {type(err).__name__}: {err}")
                     results.append(row)
+                    if row.status == "ok" and row.collisions:
+                        collisions.append(row, _collision_details(Path(spec.out_dir)))
                     new.append(row)
                     bar.update(row)
             except KeyboardInterrupt:  # local missions see `stop` and are killed; Dask's are cancelled
@@ -385,6 +388,15 @@ def run_campaign(config: CampaignConfig, progress: IO[str] | None = None) -> Cam
     files = [*write_summary(summary, config.out),
              *(plot_boxplots(rows, config.out, config.t_max_s) if config.plots else ())]
     return CampaignResult(rows, new, summary, len(specs) - len(todo), interrupted, files)
+
+
+def _collision_details(out: Path) -> list[dict[str, Any]]:
+    """The ``collision_details`` of a recorded run's summary (none when it cannot be read any more)."""
+    try:
+        details = _read_summary(out / "summary.json").get("collision_details")
+    except ValueError:
+        return []
+    return [d for d in details if isinstance(d, dict)] if isinstance(details, list) else []
 
 
 def _warm_up(spec: CampaignRun, config: CampaignConfig, stream: IO[str]) -> None:

@@ -1,4 +1,5 @@
-"""A campaign's record: ``DIR/results.csv``, one row per run, and ``DIR/campaign.json``, its mission options.
+"""A campaign's record: ``DIR/results.csv``, one row per run, ``DIR/collisions.csv``, one row per collision of a
+completed run, and ``DIR/campaign.json``, its mission options.
 
 ``results.csv`` gets one :class:`ResultRow` per run as it finishes (flushed), so an interrupted campaign
 restarted with the same ``--out`` skips every run id already recorded; a failed or timed-out run is done
@@ -7,12 +8,19 @@ again only with ``--retry-failed``, an invalid one only with ``--retry-invalid``
 The mission options (clock, ``t_max``, base seed, extra mission arguments) are kept in ``DIR/campaign.json``
 and a restart with different ones is refused (:func:`check_resume`), so one ``results.csv`` never mixes
 incomparable runs.
+
+``collisions.csv`` (:class:`CollisionsFile`) lists every collision of the completed runs with its explanation
+from the run's ``summary.json`` (``collision_details``: phase, object, true and estimated pose, the estimate's
+sigma, the rangers, the last action and who chose it), so that a campaign's losses are read in one table,
+also once the runs' folders are gone. It is appended as each run is recorded; a campaign of an older version
+lists only the collisions of the runs recorded since.
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import threading
 from dataclasses import dataclass, fields
@@ -21,7 +29,8 @@ from typing import Any
 
 from sitl_harness.campaign.grid import CampaignConfig, CampaignError, Configuration
 
-__all__ = ["MISLOCALISED_M", "ResultRow", "ResultsFile", "check_resume"]
+__all__ = ["COLLISION_COLUMNS", "MISLOCALISED_M", "CollisionsFile", "ResultRow", "ResultsFile", "check_resume",
+           "collision_records"]
 
 #: A UAV whose estimate was ever this far from the truth, m, was mislocalised: the cells it marked explored and the
 #: positions it shared were metres off, and its own margins from the map were measured from the wrong place.
@@ -189,6 +198,72 @@ class ResultsFile:
                 writer.writerow(row.to_csv())
                 f.flush()
                 os.fsync(f.fileno())
+
+
+#: The columns of ``collisions.csv``: the run, then one ``collision_details`` entry flattened (poses in m and deg,
+#: the six ranges in :data:`sitl_harness.report.RANGER_ORDER`, space-separated, ``-`` for no reading).
+COLLISION_COLUMNS = ("run_id", "scenario", "uavs", "strategy", "reward", "target", "seed", "uav", "t_s", "phase",
+                     "object", "true_x_m", "true_y_m", "true_z_m", "true_yaw_deg", "est_x_m", "est_y_m", "est_z_m",
+                     "est_yaw_deg", "error_m", "sigma_m", "yaw_sigma_deg", "rangers_m", "last_action", "chosen_by",
+                     "last_action_reason")
+
+
+def _cell(value: Any) -> str:
+    return "" if value is None else str(value)
+
+
+def collision_records(row: ResultRow, details: list[dict[str, Any]]) -> list[dict[str, str]]:
+    """The ``collisions.csv`` rows of one run: its ``collision_details`` entries, flattened beside the run's key.
+
+    ``error_m`` is the horizontal distance between the true and the estimated pose (empty without an estimate).
+    Keys a detail lacks (a summary of an older version) are left empty.
+    """
+    out = []
+    for d in details:
+        rec = {k: _cell(getattr(row, k)) for k in COLLISION_COLUMNS[:7]}
+        true, est = d.get("true_pose") or {}, d.get("estimated_pose") or {}
+        for prefix, pose in (("true", true), ("est", est)):
+            for axis in ("x_m", "y_m", "z_m", "yaw_deg"):
+                rec[f"{prefix}_{axis}"] = _cell(pose.get(axis))
+        if true and est:
+            rec["error_m"] = f"{math.hypot(true['x_m'] - est['x_m'], true['y_m'] - est['y_m']):.3f}"
+        ranges = d.get("rangers_m") or ()
+        rec["rangers_m"] = " ".join("-" if r is None else f"{r:g}" for r in ranges)
+        for k in ("uav", "t_s", "phase", "object", "sigma_m", "yaw_sigma_deg", "last_action", "chosen_by",
+                  "last_action_reason"):
+            rec[k] = _cell(d.get(k))
+        out.append({k: rec.get(k, "") for k in COLLISION_COLUMNS})
+    return out
+
+
+class CollisionsFile:
+    """``collisions.csv``: every collision of the completed runs, appended one run at a time (flushed)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._lock = threading.Lock()
+
+    def append(self, row: ResultRow, details: list[dict[str, Any]]) -> None:
+        """Append the collisions of one run (see :func:`collision_records`); nothing for a run without any."""
+        records = collision_records(row, details)
+        if not records:
+            return
+        with self._lock:
+            new = not self.path.exists() or self.path.stat().st_size == 0
+            with self.path.open("a", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=COLLISION_COLUMNS)
+                if new:
+                    writer.writeheader()
+                writer.writerows(records)
+                f.flush()
+                os.fsync(f.fileno())
+
+    def records(self) -> list[dict[str, str]]:
+        """The rows recorded so far (none when there is no file)."""
+        if not self.path.exists():
+            return []
+        with self.path.open(newline="") as f:
+            return list(csv.DictReader(f))
 
 
 def check_resume(config: CampaignConfig) -> None:

@@ -28,6 +28,7 @@ from sitl_harness.campaign import (
     MISLOCALISED_M,
     CampaignConfig,
     CampaignError,
+    CollisionsFile,
     Configuration,
     Grid,
     MissionInterrupted,
@@ -397,6 +398,36 @@ def test_uavs_lost_and_missions_with_a_collision_per_configuration(tmp_path: Pat
     table = format_summary(result.summary)
     assert "with a collision" in table.splitlines()[0] and "| 3 / 12 " in table.splitlines()[2]
     assert "| 3 / 12 " in (cfg.out / "summary.md").read_text()
+
+
+def test_every_collision_of_the_completed_runs_is_listed_with_its_explanation(tmp_path: Path) -> None:
+    cfg = config(tmp_path, fake("--collide-seed", "1", "--invalid-seed", "2"), runs=3)
+    run_campaign(cfg, progress=io.StringIO())
+    # the invalid run is not a measurement: its collisions (none in the fake) would not be listed either
+    records = CollisionsFile(cfg.out / "collisions.csv").records()
+    assert [(r["run_id"], r["seed"], r["uav"], r["object"], r["phase"]) for r in records] == [
+        ("s1-u3-informed-B-P1-r01", "1", "0", "hall wall", "search"),
+        ("s1-u3-informed-B-P1-r01", "1", "1", "uav2", "search"),
+        ("s1-u3-informed-B-P1-r01", "1", "2", "uav1", "search")]
+    # resumed with nothing to do: nothing listed twice
+    run_campaign(cfg, progress=io.StringIO())
+    assert len(CollisionsFile(cfg.out / "collisions.csv").records()) == 3
+
+
+def test_a_collision_record_carries_the_poses_the_error_and_the_rangers() -> None:
+    row = ResultRow("s2-u3-informed-B-P3-r04", "s2", 3, "informed", "B", "P3", 4, "ok")
+    detail = {"uav": 2, "t_s": 61.5, "phase": "search", "object": "pillar_c",
+              "true_pose": {"x_m": 1.0, "y_m": 2.0, "z_m": 1.5, "yaw_deg": 90.0},
+              "estimated_pose": {"x_m": 1.3, "y_m": 2.4, "z_m": 1.5, "yaw_deg": 92.0}, "sigma_m": 0.2,
+              "yaw_sigma_deg": 3.0, "rangers_m": [0.25, 4.0, None, 1.5, 2.0, 1.5], "last_action": "forward",
+              "chosen_by": "policy", "last_action_reason": ""}
+    (rec,) = campaign_results.collision_records(row, [detail])
+    assert rec["run_id"] == "s2-u3-informed-B-P3-r04" and rec["target"] == "P3" and rec["uav"] == "2"
+    assert (rec["true_x_m"], rec["est_y_m"], rec["error_m"]) == ("1.0", "2.4", "0.500")
+    assert rec["rangers_m"] == "0.25 4 - 1.5 2 1.5" and rec["chosen_by"] == "policy"
+    # an older summary's entry, without poses: the columns it lacks are empty, not an error
+    (old,) = campaign_results.collision_records(row, [{"uav": 0, "t_s": 5.0, "phase": "search", "object": "x"}])
+    assert old["error_m"] == "" and old["true_x_m"] == "" and old["object"] == "x"
 
 
 def test_uavs_whose_estimate_was_metres_off_per_configuration(tmp_path: Path) -> None:
