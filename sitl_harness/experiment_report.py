@@ -19,8 +19,8 @@ from __future__ import annotations
 import itertools
 import os
 import platform
-import subprocess
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +38,7 @@ from sitl_harness.campaign import (
     summarise_rows,
 )
 from sitl_harness.experiment import ExperimentConfig, PartResults, Section, distinct_rows
+from sitl_harness.provenance import code_commit
 from sitl_harness.stats import (
     BOOTSTRAP_RESAMPLES,
     CONFIDENCE,
@@ -119,21 +120,9 @@ class ReportContext:
     def here(cls, command: str) -> ReportContext:
         """The context of this process: the project's git commit (``+ changes`` when its tree differs), this
         machine (host, OS, CPUs, Python) and the local time."""
-        root = Path(__file__).resolve().parents[1]
-
-        def git(*args: str) -> str:
-            try:
-                return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, timeout=10,
-                                      check=True).stdout.strip()
-            except (OSError, subprocess.SubprocessError):
-                return ""
-
-        commit = git("rev-parse", "HEAD") or "unknown (not a git checkout)"
-        if git("status", "--porcelain", "--untracked-files=no"):
-            commit += " + changes"
         machine = (f"{platform.node()}: {platform.platform()}, {os.cpu_count()} CPUs, "
                    f"Python {platform.python_version()}")
-        return cls(command, commit, machine, time.strftime("%Y-%m-%d %H:%M %Z"))
+        return cls(command, code_commit(), machine, time.strftime("%Y-%m-%d %H:%M %Z"))
 
 
 @dataclass(frozen=True)
@@ -404,6 +393,17 @@ _RENDERERS: dict[str, Callable[[Section, Sequence[PartResults], ExperimentConfig
 }
 
 
+def _commit_lines(rows: Sequence[ResultRow], commit: str) -> list[str]:
+    """The report's commit line: the code that wrote it, and, when its measured runs (completed or invalid: those
+    with a summary) were flown by other code (a campaign resumed after a change, or runs of a version that did not
+    record theirs), the commits of those runs with their counts."""
+    flown = Counter(r.commit for r in rows if r.status in ("ok", "invalid"))
+    if set(flown) <= {commit}:
+        return [f"- commit: {commit}"]
+    parts = [f"{c or 'not recorded'} ({n} run{'s' if n != 1 else ''})" for c, n in flown.most_common()]
+    return [f"- commit: {commit} (this report's code)", f"- **the runs were flown by**: {', '.join(parts)}"]
+
+
 def render_report(results: Sequence[tuple[Section, Sequence[PartResults]]], config: ExperimentConfig,
                   context: ReportContext) -> str:
     """``report.md``'s text.
@@ -429,7 +429,7 @@ def render_report(results: Sequence[tuple[Section, Sequence[PartResults]]], conf
         "# The paper's experiments, regenerated",
         "",
         f"- command: `{context.command}`",
-        f"- commit: {context.commit}",
+        *_commit_lines(rows, context.commit),
         f"- machine: {context.machine}",
         f"- written: {context.written}",
         f"- runs per configuration: {g.runs}, run k with seed {g.base_seed} + k in every configuration; "

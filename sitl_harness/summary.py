@@ -22,6 +22,7 @@ from companion.flightlog import FAULT_AUTOPILOT, FAULT_CAMERA, FAULT_COMPILED_IN
 from companion.mesh_link import MeshDecodeError, decode
 from companion.world import ExplorationGrid
 from sitl_harness.companions import MissionSpec, UavOutcome
+from sitl_harness.provenance import code_commit
 from sitl_harness.report import FlightTrack, MissionLogs, collision_details, estimate_errors_m, is_collision
 from sitl_harness.server import Harness, HarnessConfig
 from sitl_harness.truthlog import TruthPose
@@ -111,6 +112,7 @@ def summarise(cfg: HarnessConfig, spec: MissionSpec, harness: Harness, referee: 
         "companion_peak_rss_mb": [f.peak_rss_mb for f in figures],
         "uavs": [asdict(o) for o in outcomes],
         "seed": cfg.seed,
+        "commit": code_commit(),
         "config": {"scenario": str(cfg.scenario), "uavs": cfg.n_uavs, "target": cfg.target, "clock": cfg.clock,
                    **asdict(spec), "net": asdict(harness.relay.model.spec) if harness.relay else None},
         "truth_log": str(truth_log) if truth_log else None,

@@ -38,7 +38,8 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections import Counter
+from collections.abc import Iterable, Iterator
 from concurrent.futures import Executor, Future, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,8 +48,9 @@ from typing import IO, Any
 from sitl_harness.campaign.grid import CampaignConfig, CampaignError, CampaignRun, plan
 from sitl_harness.campaign.report import SummaryRow, plot_boxplots, summarise_rows, write_summary
 from sitl_harness.campaign.results import MISLOCALISED_M, CollisionsFile, ResultRow, ResultsFile, check_resume
+from sitl_harness.provenance import code_commit
 
-__all__ = ["CampaignResult", "MissionInterrupted", "execute_run", "run_campaign"]
+__all__ = ["CampaignResult", "MissionInterrupted", "execute_run", "other_code_warning", "run_campaign"]
 
 _SUMMARY_KEYS = ("found", "found_by", "time_to_find_s", "target_error_m", "coverage_fraction", "collisions",
                  "messages_sent", "messages_lost", "localisation_rmse_m")
@@ -211,6 +213,7 @@ def execute_run(spec: CampaignRun, stop: threading.Event | None = None) -> Resul
         row.localisation_rmse_m = _mean_rmse(s["localisation_rmse_m"])
         if isinstance(details := s.get("collision_details"), list):
             row.uavs_lost = len({int(d["uav"]) for d in details})
+        row.commit = str(s.get("commit") or "")
         if isinstance(errors := s.get("localisation_max_error_m"), list):
             row.uavs_mislocalised = sum(1 for e in errors if e is not None and float(e) > MISLOCALISED_M)
     except (ValueError, TypeError) as err:
@@ -344,6 +347,8 @@ def run_campaign(config: CampaignConfig, progress: IO[str] | None = None) -> Cam
     todo = [s for s in specs if s.run_id not in recorded
             or (config.retry_failed and recorded[s.run_id].status in ("failed", "timeout"))
             or (config.retry_invalid and recorded[s.run_id].status == "invalid")]
+    if config.warms_up_once and (warning := other_code_warning(recorded.values(), code_commit())):
+        stream.write(warning)
     where = f"Dask at {config.dask_address}" if config.dask_address else f"{config.workers} workers"
     stream.write(f"campaign: {len(specs)} runs, {len(specs) - len(todo)} already in {results.path}, "
                  f"{len(todo)} to run on {where}\n")
@@ -388,6 +393,19 @@ def run_campaign(config: CampaignConfig, progress: IO[str] | None = None) -> Cam
     files = [*write_summary(summary, config.out),
              *(plot_boxplots(rows, config.out, config.t_max_s) if config.plots else ())]
     return CampaignResult(rows, new, summary, len(specs) - len(todo), interrupted, files)
+
+
+def other_code_warning(recorded: Iterable[ResultRow], commit: str) -> str | None:
+    """The warning a campaign resumed by other code prints: how many recorded runs (with a summary) another commit,
+    or a version that did not record its commit, flew; None when this commit flew them all. The summary and the
+    experiment's report then mix the versions (the report names them), so the user may choose another ``--out``."""
+    other = Counter(r.commit or "not recorded" for r in recorded
+                    if r.status in ("ok", "invalid") and r.commit != commit)
+    if not other:
+        return None
+    flown = ", ".join(f"{c} ({n})" for c, n in other.most_common())
+    return (f"campaign: warning: {sum(other.values())} recorded runs were flown by other code ({flown}); this code "
+            f"is {commit}: the summary mixes them (use another --out to keep them apart)\n")
 
 
 def _collision_details(out: Path) -> list[dict[str, Any]]:

@@ -48,8 +48,11 @@ class ResultRow:
     of the mission process, start-up included. ``uavs_lost`` is the number of distinct UAVs with a collision
     (from the summary's ``collision_details``; None when the summary has none, as a mission of an older
     version), ``uavs_mislocalised`` the number of UAVs whose estimate was at some time more than
-    :data:`MISLOCALISED_M` from the truth (from ``localisation_max_error_m``; None likewise). New columns go
-    last, so an older results.csv's columns are a prefix of these (see :class:`ResultsFile`).
+    :data:`MISLOCALISED_M` from the truth (from ``localisation_max_error_m``; None likewise). ``commit`` is the
+    git commit of the code that flew the mission (its summary's ``commit``: :func:`sitl_harness.provenance.
+    code_commit`; empty when the summary has none, as a mission of an older version or a failed one), so that a
+    campaign resumed with other code shows it. New columns go last, so an older results.csv's columns are a
+    prefix of these (see :class:`ResultsFile`).
     """
 
     run_id: str
@@ -73,6 +76,7 @@ class ResultRow:
     wall_time_s: float | None = None
     uavs_lost: int | None = None
     uavs_mislocalised: int | None = None
+    commit: str = ""
 
     @property
     def configuration(self) -> Configuration:

@@ -8,14 +8,16 @@ import sys
 # The fake `sitl-harness run`: takes the mission's options, and before them its own: --crash-seed, --hang-seed,
 # --silent-seed (exit 0 without summary.json), --collide-seed (three collision events: uav0 with a wall, uav1 and
 # uav2 with each other), --invalid-seed (a summary with valid false and exit 3, as `run` does for an invalid
-# mission; --invalid-no-report: exit 1 instead, a companion without a report), --sleep-s, --journal (a file where
-# it appends start/end times). Options it does not know (the network emulator's) are printed, not refused.
+# mission; --invalid-no-report: exit 1 instead, a companion without a report), --commit (the summary's commit),
+# --sleep-s, --journal (a file where it appends start/end times). Options it does not know (the network
+# emulator's) are printed, not refused.
 FAKE_MISSION = r"""
 import argparse, json, os, subprocess, sys, time
 p = argparse.ArgumentParser()
 for name in ("--crash-seed", "--hang-seed", "--silent-seed", "--collide-seed", "--invalid-seed"):
     p.add_argument(name, type=int, default=-1)
 p.add_argument("--invalid-no-report", action="store_true")
+p.add_argument("--commit", default=None)
 p.add_argument("--sleep-s", type=float, default=0.0)
 p.add_argument("--journal", default=None)
 for name in ("--scenario", "--strategy", "--reward", "--target", "--out", "--clock"):
@@ -50,6 +52,8 @@ if a.seed != a.silent_seed:
                "localisation_max_error_m": [0.4, 2.6 if a.seed == a.collide_seed else 1.9, None],
                "wall_time_s": a.sleep_s, "seed": a.seed, "config": {"t_max_s": a.t_max_s, "clock": a.clock},
                "valid": a.seed != a.invalid_seed, "invalid_reasons": []}
+    if a.commit:
+        summary["commit"] = a.commit
     if a.seed == a.invalid_seed:
         summary["invalid_reasons"] = ["uav1 dropped from the lockstep at t=3.2 s (back at t=41.0 s)",
                                       "uav0: step ending at t=12.00 s ran past its telemetry wait (5 s)"]

@@ -43,6 +43,7 @@ from sitl_harness.campaign import (
     summarise_rows,
 )
 from sitl_harness.campaign import results as campaign_results
+from sitl_harness.provenance import code_commit
 from tests.conftest import ROOT, SCENARIO_ONE, SCENARIO_TWO
 from tests.harness.fake_mission import fake
 
@@ -414,6 +415,19 @@ def test_every_collision_of_the_completed_runs_is_listed_with_its_explanation(tm
     assert len(CollisionsFile(cfg.out / "collisions.csv").records()) == 3
 
 
+def test_each_row_records_the_commit_that_flew_it_and_other_code_is_warned_of(tmp_path: Path) -> None:
+    cfg = config(tmp_path, fake("--commit", "c0ffee", "--crash-seed", "1"))
+    result = run_campaign(cfg, progress=io.StringIO())
+    assert {(r.seed, r.commit) for r in result.rows} == {(0, "c0ffee"), (1, "")}  # a crash has no summary
+    assert {r["commit"] for r in read_results(cfg.out)} == {"c0ffee", ""}
+    recorded = ResultsFile(cfg.out / "results.csv").rows().values()
+    assert execution.other_code_warning(recorded, "c0ffee") is None  # the failed run is not a measurement
+    warning = execution.other_code_warning(recorded, "beef42")
+    assert warning is not None and "1 recorded runs were flown by other code (c0ffee (1))" in warning
+    old = ResultRow("r", "s1", 3, "informed", "B", "P1", 0, "ok")  # a row of a version without the column
+    assert "(not recorded (1))" in execution.other_code_warning([old], "beef42")
+
+
 def test_a_collision_record_carries_the_poses_the_error_and_the_rangers() -> None:
     row = ResultRow("s2-u3-informed-B-P3-r04", "s2", 3, "informed", "B", "P3", 4, "ok")
     detail = {"uav": 2, "t_s": 61.5, "phase": "search", "object": "pillar_c",
@@ -584,6 +598,7 @@ def test_real_campaign_two_missions_on_two_workers(tmp_path: Path) -> None:
         run_dir = out / "runs" / r["run_id"]
         summary = json.loads((run_dir / "summary.json").read_text())
         assert summary["seed"] == int(r["seed"])
+        assert summary["commit"] == r["commit"] == code_commit()  # the code that flew it, in its row too
         # the two missions ran at once: neither may have lost a port (its mesh, say) to the other
         clashes = [p.name for p in run_dir.rglob("*") if p.suffix in (".out", ".log")
                    and "Address already in use" in p.read_text(errors="replace")]

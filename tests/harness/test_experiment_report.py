@@ -17,9 +17,10 @@ def runs(config: Configuration, times: list[float | None], invalid: int = 0, fai
     c = config
     name = f"{c.scenario}-u{c.uavs}-{c.strategy}-{c.reward}-{c.target}-r"
     out = [ResultRow(f"{name}{k:02d}", c.scenario, c.uavs, c.strategy, c.reward, c.target, k, "ok", found=t is not None,
-                     time_to_find_s=t, collisions=0, uavs_lost=0) for k, t in enumerate(times)]
+                     time_to_find_s=t, collisions=0, uavs_lost=0, commit="abc123") for k, t in enumerate(times)]
     out += [ResultRow(f"{name}{40 + k}", c.scenario, c.uavs, c.strategy, c.reward, c.target, 100 + k, "invalid",
-                      reason="uav1 dropped from the lockstep", found=True, time_to_find_s=1.0) for k in range(invalid)]
+                      reason="uav1 dropped from the lockstep", found=True, time_to_find_s=1.0, commit="abc123")
+            for k in range(invalid)]
     out += [ResultRow(f"{name}{50 + k}", c.scenario, c.uavs, c.strategy, c.reward, c.target, 200 + k, "failed",
                       reason="exit 3") for k in range(failed)]
     return out
@@ -60,7 +61,8 @@ def line_of(text: str, start: str) -> str:
 def test_the_papers_success_table_beside_ours_without_invalid_runs(tmp_path: Path) -> None:
     config, results = made_up(tmp_path)
     text = render_report(results, config, CONTEXT)
-    assert "- commit: abc123" in text and "- machine: test machine" in text
+    assert "- commit: abc123\n" in text and "- machine: test machine" in text
+    assert "flown by" not in text  # every measured run is of the report's commit (failed runs record none)
     # 5 configurations of 40 completed runs but one with 38 (+ 2 invalid), which both experiments share
     assert "- runs recorded: 198 completed, 2 invalid, 3 failed, 0 timed out" in text
     head = line_of(text, "| target | independent: ours")
@@ -110,3 +112,19 @@ def test_box_plots_in_the_shape_of_the_papers_figures(tmp_path: Path) -> None:
     assert all(f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for f in files[1:])
     assert "![Experiment One: team size and reward option (scenario one)](fig3_experiment_one.png)" in \
         files[0].read_text()
+
+
+def test_runs_flown_by_other_code_are_named_with_their_counts(tmp_path: Path) -> None:
+    """A campaign resumed after a change, or partly flown by a version that did not record its commit: the report
+    says which code flew how many runs instead of claiming its own commit for all."""
+    config, results = made_up(tmp_path)
+    for _, parts in results:
+        for part in parts:
+            for k, row in enumerate(part.rows):
+                if row.status == "ok" and row.seed < 4:
+                    row.commit = "" if k % 2 else "def456"
+    text = render_report(results, config, CONTEXT)
+    assert "- commit: abc123 (this report's code)" in text
+    flown = line_of(text, "- **the runs were flown by**")
+    assert flown.startswith("- **the runs were flown by**: abc123 (")
+    assert "def456 (10 runs)" in flown and "not recorded (10 runs)" in flown
