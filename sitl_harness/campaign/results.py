@@ -23,6 +23,7 @@ import json
 import math
 import os
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -129,6 +130,18 @@ class ResultRow:
 _COLUMNS = [f.name for f in fields(ResultRow)]
 
 
+def _append_csv(path: Path, columns: Sequence[str], records: Sequence[dict[str, str]]) -> None:
+    """Append rows to a CSV file (its header first when it is new or empty), flushed to disk."""
+    new = not path.exists() or path.stat().st_size == 0
+    with path.open("a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns)
+        if new:
+            writer.writeheader()
+        writer.writerows(records)
+        f.flush()
+        os.fsync(f.fileno())
+
+
 class ResultsFile:
     """``results.csv``: read the rows recorded so far, append rows one at a time (flushed).
 
@@ -194,14 +207,7 @@ class ResultsFile:
     def append(self, row: ResultRow) -> None:
         """Append one row and flush it to disk."""
         with self._lock:
-            new = not self.path.exists() or self.path.stat().st_size == 0
-            with self.path.open("a", newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=_COLUMNS)
-                if new:
-                    writer.writeheader()
-                writer.writerow(row.to_csv())
-                f.flush()
-                os.fsync(f.fileno())
+            _append_csv(self.path, _COLUMNS, [row.to_csv()])
 
 
 #: The columns of ``collisions.csv``: the run, then one ``collision_details`` entry flattened (poses in m and deg,
@@ -253,14 +259,7 @@ class CollisionsFile:
         if not records:
             return
         with self._lock:
-            new = not self.path.exists() or self.path.stat().st_size == 0
-            with self.path.open("a", newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=COLLISION_COLUMNS)
-                if new:
-                    writer.writeheader()
-                writer.writerows(records)
-                f.flush()
-                os.fsync(f.fileno())
+            _append_csv(self.path, COLLISION_COLUMNS, records)
 
     def records(self) -> list[dict[str, str]]:
         """The rows recorded so far (none when there is no file)."""
