@@ -256,7 +256,8 @@ class Mission:
         # initialise localisation over the start, holding the odometry point where the climb ended (an estimate
         # that converges by metres must not move the airframe; module companion.reference)
         self._enter("init hover")
-        await self.hold(lambda: False, cfg.mission.hover_init_s, altitude_m=altitude)
+        await self.hold(lambda: False, cfg.mission.hover_init_s, altitude_m=altitude,
+                        sweep_rad=math.radians(cfg.mission.init_sweep_deg))
         self._enter("search")
         while not await self._manoeuvre():
             pass
@@ -391,18 +392,21 @@ class Mission:
         return True
 
     async def hold(self, done: Callable[[], bool], limit_s: float, at: Pose | None = None,
-                   altitude_m: float | None = None) -> None:
+                   altitude_m: float | None = None, sweep_rad: float = 0.0) -> None:
         """Hover, or move to the world point ``at``, until ``done()`` or ``limit_s``; the reflex guards it.
 
         A hover holds the odometry point where it began (:meth:`PlanTracker.plan_start`), at ``altitude_m`` when
         given: the estimate does not move it. A move maps ``at`` into the odometry frame through the estimate once
         per t_f (the plan) and the reference travels there within the speeds (the limiter).
         When the reflex fires, its avoidance is flown (:meth:`_fly_action`) and a hover then holds where
-        that left the UAV.
+        that left the UAV. ``sweep_rad`` turns a hover's heading out and back over ``limit_s`` from the heading
+        it began with, a triangle ``psi(t) = psi_0 + sweep (1 - |2 t / limit_s - 1|)`` (the limiter keeps it
+        within v_psi); it moves no position.
         """
         m = self.cfg.mission
-        t_end, dt = self.t_s + limit_s, 1.0 / m.setpoint_hz
-        goal, next_plan_s = None, self.t_s
+        t_start, dt = self.t_s, 1.0 / m.setpoint_hz
+        t_end = t_start + limit_s
+        goal, next_plan_s, yaw0 = None, self.t_s, None
         while not done() and self.t_s < t_end - 1e-6:
             self.offboard.check_armed()
             reflex = self._reflex()
@@ -416,6 +420,10 @@ class Mission:
             elif goal is None:
                 here = self._plan_start()[0]
                 goal = here if altitude_m is None else Pose(here.x_m, here.y_m, altitude_m, here.yaw_rad)
+                yaw0 = here.yaw_rad if yaw0 is None else yaw0
+            if sweep_rad and at is None and yaw0 is not None:
+                phase = min(max((self.t_s + dt - t_start) / limit_s, 0.0), 1.0)
+                goal = Pose(goal.x_m, goal.y_m, goal.z_m, yaw0 + sweep_rad * (1.0 - abs(2.0 * phase - 1.0)))
             await self.offboard.send(goal, self.tracker.with_shift_rate((0.0, 0.0, 0.0), dt), dt)
             await self._step(dt)
             goal = shifted(goal, self.tracker.shift_m)

@@ -151,6 +151,10 @@ class MissionConfig:
     t_max_s: float = opt(600.0, "mission time limit t_max (failure when the target is not found), s", gt=0.0)
     search_altitude_m: float = opt(1.5, "take-off and search altitude above the floor, m", gt=0.0)
     hover_init_s: float = opt(5.0, "hover after take-off to initialise localisation and the mesh, s", ge=0.0)
+    init_sweep_deg: float = opt(45.0, "during that hover the heading turns this far and back (a triangle over "
+                                "hover_init_s, within v_psi), so that the beams see the walls at several angles: "
+                                "one beam on one wall fixes neither the heading nor the distance, the range's "
+                                "change as the beam turns fixes both; 0: hold the heading, deg", ge=0.0, le=90.0)
     takeoff_stagger_s: float = opt(2.0, "UAV i of the team takes off i times this after the first, s (each climb done "
                                    "before the next starts: the estimates are still off by the start's N(0, 0.5 m) "
                                    "and the peers' shared positions with them)", ge=0.0, le=60.0)

@@ -137,9 +137,11 @@ class _Jumping:
         return x, y, z, yaw
 
 
-def _fly_with_a_jump(tmp_path: Path, jump_m: tuple[float, float], at_s: float) -> np.ndarray:
+def _fly_with_a_jump(tmp_path: Path, jump_m: tuple[float, float], at_s: float, sweep_deg: float = 0.0
+                     ) -> np.ndarray:
     """Start 0 of scenario one (the south wall 1.5 m behind, the west wall 2.5 m to the left), no odometry drift:
-    take off, hover 8 s with the estimate jumping by ``jump_m`` at ``at_s``; the truth (t, x, y, z, yaw) rows."""
+    take off, hover 8 s (sweeping the heading ``sweep_deg`` out and back) with the estimate jumping by ``jump_m``
+    at ``at_s``; the truth (t, x, y, z, yaw) rows."""
     import asyncio
 
     from companion.config import load_config
@@ -149,7 +151,8 @@ def _fly_with_a_jump(tmp_path: Path, jump_m: tuple[float, float], at_s: float) -
     with harness_process(tmp_path, "--clock", "lockstep", "--seed", "3", "--odom-init-sigma-m", "0",
                          "--odom-drift-sigma-m", "0", "--odom-drift-yaw-sigma-deg", "0") as hp:
         cfg = load_config(_config(tmp_path, hp.base_port, 5600, mission__hover_init_s="8", mission__t_max_s="1",
-                                  planner__policy='"lawnmower"', camera__source='"none"'))
+                                  mission__init_sweep_deg=str(sweep_deg), planner__policy='"lawnmower"',
+                                  camera__source='"none"'))
 
         def jumping(config: object, known_map: object, start: object) -> _Jumping:
             return _Jumping(_default_localiser(config, known_map, start), jump_m, at_s)
@@ -184,18 +187,41 @@ def test_an_estimate_jump_in_the_hover_does_not_move_the_uav(tmp_path: Path, jum
     assert speed.max() < 0.1, speed
 
 
+def test_the_initialisation_hover_sweeps_the_heading_out_and_back_in_place(tmp_path: Path) -> None:
+    """The beams must see the walls at several angles before the search (a beam square to a wall tells nothing of
+    the heading, the range's change as it turns does): the hover turns the heading 45 deg (``init_sweep_deg``) and
+    back, at most v_psi, ending where it began, and the airframe stays within d_c (0.3 m) of where it began (no
+    odometry noise here: it moves only as the particles' mean moves while the heading becomes observable, and the
+    hover follows a converged estimate's corrections; 0.23 m measured, 0.03 m with the EKF)."""
+    import math
+
+    truth = _fly_with_a_jump(tmp_path, (0.0, 0.0), at_s=math.inf, sweep_deg=45.0)
+    hover = truth[(truth[:, 0] >= 3.0) & (truth[:, 0] <= 10.4)]  # the hover runs from about 2.6 s to 10.6 s
+    yaw_deg = np.degrees(np.unwrap(hover[:, 4]))
+    swept = yaw_deg - yaw_deg[0]
+    assert 40.0 < np.abs(swept).max() < 50.0, np.abs(swept).max()
+    assert abs(swept[-1]) < 5.0, swept[-1]  # back to the heading it began with
+    rate = np.abs(np.diff(yaw_deg) / np.diff(hover[:, 0]))
+    assert np.percentile(rate, 99) < 33.0, np.percentile(rate, 99)  # v_psi = 30 deg/s, with the autopilot's lag
+    moved = np.hypot(hover[:, 1] - hover[0, 1], hover[:, 2] - hover[0, 2]).max()
+    assert moved < 0.3, moved
+
+
 def test_the_hover_flies_out_the_odometry_drift_without_chasing_the_estimate(tmp_path: Path) -> None:
     """The hover holds the odometry point where it began and follows the estimate's small corrections at most
     0.4 m/s: the autopilot alone would creep with its odometry's drift (0.2 m/sqrt(s): about 0.9 m in 20 s, into a
     wall at times). With the paper's drift, over 40 s beside the walls of start 0, the UAV stays within 1.5 m of
     where the hover began: 0.99 m measured (the EKF's error and the lag of the correction, which the rangers see a
-    second or two late), against 2.54 m for the same flight without following the corrections."""
+    second or two late), against 2.54 m for the same flight without following the corrections. A hover of the
+    search (the ack hold, a hold's step), without the initialisation's heading sweep: swept over these 40 s, the
+    particles lose the heading's drift (30 deg off at 6 sigma 27 s in, 2.37 m), which the 5 s sweep of the
+    mission does not show (issue 12's note)."""
     from sitl_harness.truthlog import read_truth
 
     cam = free_tcp_base(1)
     with harness_process(tmp_path, "--clock", "lockstep", "--seed", "5", camera_base_port=cam) as hp:
         config = _config(tmp_path, hp.base_port, cam, mission__hover_init_s="40", mission__t_max_s="1",
-                         planner__policy='"lawnmower"')
+                         mission__init_sweep_deg="0", planner__policy='"lawnmower"')
         proc = _companion(config)
         out, _ = proc.communicate(timeout=180)
     assert proc.returncode == 0 and "Traceback" not in out, out
