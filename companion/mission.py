@@ -421,7 +421,7 @@ class Mission:
                 here = self._plan_start()[0]
                 goal = here if altitude_m is None else Pose(here.x_m, here.y_m, altitude_m, here.yaw_rad)
                 yaw0 = here.yaw_rad if yaw0 is None else yaw0
-            if sweep_rad and at is None and yaw0 is not None:
+            if sweep_rad and yaw0 is not None:  # a hover (a move to ``at`` sets no yaw0)
                 phase = min(max((self.t_s + dt - t_start) / limit_s, 0.0), 1.0)
                 goal = Pose(goal.x_m, goal.y_m, goal.z_m, yaw0 + sweep_rad * (1.0 - abs(2.0 * phase - 1.0)))
             await self.offboard.send(goal, self.tracker.with_shift_rate((0.0, 0.0, 0.0), dt), dt)

@@ -20,7 +20,6 @@ import itertools
 import os
 import platform
 import time
-from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +34,7 @@ from sitl_harness.campaign import (
     Configuration,
     ResultRow,
     SummaryRow,
+    commits_flown,
     summarise_rows,
 )
 from sitl_harness.experiment import ExperimentConfig, PartResults, Section, distinct_rows
@@ -397,7 +397,7 @@ def _commit_lines(rows: Sequence[ResultRow], commit: str) -> list[str]:
     """The report's commit line: the code that wrote it, and, when its measured runs (completed or invalid: those
     with a summary) were flown by other code (a campaign resumed after a change, or runs of a version that did not
     record theirs), the commits of those runs with their counts."""
-    flown = Counter(r.commit for r in rows if r.status in ("ok", "invalid"))
+    flown = commits_flown(rows)
     if set(flown) <= {commit}:
         return [f"- commit: {commit}"]
     parts = [f"{c or 'not recorded'} ({n} run{'s' if n != 1 else ''})" for c, n in flown.most_common()]

@@ -33,7 +33,7 @@ from sitl_harness.campaign.report import (
     summarise_rows,
     write_summary,
 )
-from sitl_harness.campaign.results import MISLOCALISED_M, CollisionsFile, ResultRow, ResultsFile
+from sitl_harness.campaign.results import MISLOCALISED_M, CollisionsFile, ResultRow, ResultsFile, commits_flown
 
 __all__ = [
     "MISLOCALISED_M",
@@ -50,6 +50,7 @@ __all__ = [
     "ResultRow",
     "ResultsFile",
     "SummaryRow",
+    "commits_flown",
     "default_timeout_s",
     "execute_run",
     "format_summary",

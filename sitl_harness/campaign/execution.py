@@ -47,7 +47,14 @@ from typing import IO, Any
 
 from sitl_harness.campaign.grid import CampaignConfig, CampaignError, CampaignRun, plan
 from sitl_harness.campaign.report import SummaryRow, plot_boxplots, summarise_rows, write_summary
-from sitl_harness.campaign.results import MISLOCALISED_M, CollisionsFile, ResultRow, ResultsFile, check_resume
+from sitl_harness.campaign.results import (
+    MISLOCALISED_M,
+    CollisionsFile,
+    ResultRow,
+    ResultsFile,
+    check_resume,
+    commits_flown,
+)
 from sitl_harness.provenance import code_commit
 
 __all__ = ["CampaignResult", "MissionInterrupted", "execute_run", "other_code_warning", "run_campaign"]
@@ -399,8 +406,7 @@ def other_code_warning(recorded: Iterable[ResultRow], commit: str) -> str | None
     """The warning a campaign resumed by other code prints: how many recorded runs (with a summary) another commit,
     or a version that did not record its commit, flew; None when this commit flew them all. The summary and the
     experiment's report then mix the versions (the report names them), so the user may choose another ``--out``."""
-    other = Counter(r.commit or "not recorded" for r in recorded
-                    if r.status in ("ok", "invalid") and r.commit != commit)
+    other = Counter({c or "not recorded": n for c, n in commits_flown(recorded).items() if c != commit})
     if not other:
         return None
     flown = ", ".join(f"{c} ({n})" for c, n in other.most_common())

@@ -23,7 +23,8 @@ import json
 import math
 import os
 import threading
-from collections.abc import Sequence
+from collections import Counter
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -31,7 +32,7 @@ from typing import Any
 from sitl_harness.campaign.grid import CampaignConfig, CampaignError, Configuration
 
 __all__ = ["COLLISION_COLUMNS", "MISLOCALISED_M", "CollisionsFile", "ResultRow", "ResultsFile", "check_resume",
-           "collision_records"]
+           "collision_records", "commits_flown"]
 
 #: A UAV whose estimate was ever this far from the truth, m, was mislocalised: the cells it marked explored and the
 #: positions it shared were metres off, and its own margins from the map were measured from the wrong place.
@@ -128,6 +129,12 @@ class ResultRow:
 
 
 _COLUMNS = [f.name for f in fields(ResultRow)]
+
+
+def commits_flown(rows: Iterable[ResultRow]) -> Counter[str]:
+    """How many of the measured runs (completed or invalid: those with a summary) each commit flew; ``""`` for
+    runs that did not record theirs (a version before the ``commit`` column)."""
+    return Counter(r.commit for r in rows if r.status in ("ok", "invalid"))
 
 
 def _append_csv(path: Path, columns: Sequence[str], records: Sequence[dict[str, str]]) -> None:
