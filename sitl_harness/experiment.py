@@ -48,8 +48,8 @@ from sitl_harness.campaign import (
     Configuration,
     Grid,
     ResultRow,
-    ResultsFile,
     plan,
+    read_results,
     run_campaign,
 )
 
@@ -346,7 +346,7 @@ def collect(config: ExperimentConfig) -> list[tuple[Section, list[PartResults]]]
             campaign = campaign_config(config, part)
             specs = plan(campaign)
             path = campaign.out / "results.csv"
-            recorded = ResultsFile(path).rows() if path.exists() else {}
+            recorded = read_results(path)
             rows = tuple(recorded[s.run_id] for s in specs if s.run_id in recorded)
             results.append(PartResults(part, tuple(dict.fromkeys(s.config for s in specs)), rows))
         out.append((section, results))

@@ -33,7 +33,14 @@ from sitl_harness.campaign.report import (
     summarise_rows,
     write_summary,
 )
-from sitl_harness.campaign.results import MISLOCALISED_M, CollisionsFile, ResultRow, ResultsFile, commits_flown
+from sitl_harness.campaign.results import (
+    MISLOCALISED_M,
+    CollisionsFile,
+    ResultRow,
+    ResultsFile,
+    commits_flown,
+    read_results,
+)
 
 __all__ = [
     "MISLOCALISED_M",
@@ -56,6 +63,7 @@ __all__ = [
     "format_summary",
     "plan",
     "plot_boxplots",
+    "read_results",
     "run_campaign",
     "scenario_label",
     "summarise_rows",

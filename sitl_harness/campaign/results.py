@@ -32,7 +32,7 @@ from typing import Any
 from sitl_harness.campaign.grid import CampaignConfig, CampaignError, Configuration
 
 __all__ = ["COLLISION_COLUMNS", "MISLOCALISED_M", "CollisionsFile", "ResultRow", "ResultsFile", "check_resume",
-           "collision_records", "commits_flown"]
+           "collision_records", "commits_flown", "read_results"]
 
 #: A UAV whose estimate was ever this far from the truth, m, was mislocalised: the cells it marked explored and the
 #: positions it shared were metres off, and its own margins from the map were measured from the wrong place.
@@ -149,6 +149,35 @@ def _append_csv(path: Path, columns: Sequence[str], records: Sequence[dict[str, 
         os.fsync(f.fileno())
 
 
+def read_results(path: Path) -> dict[str, ResultRow]:
+    """The rows of a results.csv by run id, read without changing the file; for a run recorded twice
+    (``--retry-failed``), the later row.
+
+    A file of an older version (its columns a prefix of today's) reads with the missing columns empty, and a last
+    line cut short by a crash is left out, as :class:`ResultsFile` would upgrade and cut them: a report is written
+    from another code's record (a campaign still flying, a snapshot's) without touching it.
+
+    Raises
+    ------
+    CampaignError
+        When the file is not a results.csv of this version or an older one.
+    """
+    if not path.exists() or path.stat().st_size == 0:
+        return {}
+    with path.open(newline="", encoding="utf-8") as f:
+        text = f.read()
+    complete = text[:text.rfind("\n") + 1]
+    reader = csv.DictReader(complete.splitlines(keepends=True))
+    old = reader.fieldnames
+    if not old or list(old) != _COLUMNS[:len(old)]:
+        raise CampaignError(f"{path}: its columns are not those of a campaign's results.csv")
+    try:
+        return {row.run_id: row for row in (ResultRow.from_csv({c: rec.get(c) or "" for c in _COLUMNS})
+                                             for rec in reader)}
+    except ValueError as err:
+        raise CampaignError(f"{path}: {err}") from err
+
+
 class ResultsFile:
     """``results.csv``: read the rows recorded so far, append rows one at a time (flushed).
 
@@ -193,23 +222,14 @@ class ResultsFile:
         os.replace(tmp, self.path)
 
     def rows(self) -> dict[str, ResultRow]:
-        """The recorded rows by run id; for a run recorded twice (``--retry-failed``), the later row.
+        """The recorded rows by run id (:func:`read_results`).
 
         Raises
         ------
         CampaignError
             When the file is not a results.csv of this version.
         """
-        if not self.path.exists() or self.path.stat().st_size == 0:
-            return {}
-        with self.path.open(newline="") as f:
-            reader = csv.DictReader(f)
-            if reader.fieldnames != _COLUMNS:
-                raise CampaignError(f"{self.path}: its columns are not those of a campaign's results.csv")
-            try:
-                return {row.run_id: row for row in map(ResultRow.from_csv, reader)}
-            except ValueError as err:
-                raise CampaignError(f"{self.path}: {err}") from err
+        return read_results(self.path)
 
     def append(self, row: ResultRow) -> None:
         """Append one row and flush it to disk."""

@@ -489,6 +489,29 @@ def test_an_older_results_csv_is_upgraded_and_resumed(tmp_path: Path) -> None:
     assert (s.collided, s.uavs_lost, s.uav_flights) == (2, 3, 3)  # the old run collided; its losses unknown
 
 
+def test_an_older_results_csv_is_read_without_changing_it(tmp_path: Path) -> None:
+    """A report reads another code's record (a campaign still flying, a snapshot's) as that code would, and leaves
+    its bytes alone: no upgrade of the columns, no cut of a line being written."""
+    old_columns = campaign_results._COLUMNS[:campaign_results._COLUMNS.index("uavs_lost")]
+    old = ResultRow("s1-u3-informed-B-P1-r00", "s1", 3, "informed", "B", "P1", 0, "ok", found=True,
+                    time_to_find_s=12.0, collisions=2)
+    path = tmp_path / "results.csv"
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=old_columns, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerow(old.to_csv())
+        f.write("s1-u3-informed-B-P1-r01,s1,3,inf")  # the next row, half written
+    before = path.read_bytes()
+    rows = campaign_results.read_results(path)
+    assert path.read_bytes() == before
+    assert list(rows) == [old.run_id] and rows[old.run_id].time_to_find_s == 12.0
+    assert rows[old.run_id].uavs_lost is None and rows[old.run_id].commit == ""  # unknown, as when upgraded
+    assert ResultsFile(path).rows() == rows  # what the campaign itself reads once it has upgraded the file
+    path.write_text("x,y\n1,2\n")
+    with pytest.raises(CampaignError, match="columns"):
+        campaign_results.read_results(path)
+
+
 def test_missing_dask_is_a_clear_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "distributed", None)
     cfg = CampaignConfig(**{**config(tmp_path, fake()).__dict__, "dask_address": "tcp://127.0.0.1:8786"})
