@@ -1,10 +1,12 @@
 """The approach to a landing: over clear floor, then down to where the autopilot's own landing takes over.
 
-The map gives a spot clear of obstacles under the descent (:meth:`companion.world.KnownMap.landing_spot`); the UAV
-moves there through the estimate, lowers to :data:`LANDING_CHECK_ALTITUDE_M` and checks with the down ranger
-that the floor, not furniture, is under it, probing rings of points around when it is not (the estimate was off,
-or the map lacks the furniture). It then descends through the estimate to :data:`LANDING_HANDOVER_ALTITUDE_M`,
-where the mission commands the autopilot's landing. Every move is a guarded hold of the mission (:class:`Flight`).
+The map gives spots clear of obstacles under the descent (:meth:`companion.world.KnownMap.landing_spots`); the
+UAV moves through the estimate to the nearest one a straight level path reaches clear of the map, and chooses
+again when a relocalisation puts the map in the way of that path. It lowers to :data:`LANDING_CHECK_ALTITUDE_M`
+and checks with the down ranger that the floor, not furniture, is under it, probing rings of points around when it
+is not (the estimate was off, or the map lacks the furniture). It then descends through the estimate to
+:data:`LANDING_HANDOVER_ALTITUDE_M`, where the mission commands the autopilot's landing. Every move is a guarded
+hold of the mission (:class:`Flight`).
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ import logging
 import math
 from collections.abc import Callable
 from typing import Protocol
+
+import numpy as np
 
 from companion.actions import Pose
 from companion.sensing import DOWN, Telemetry
@@ -23,8 +27,11 @@ __all__ = [
     "FLOOR_PROBE_POINTS",
     "FLOOR_PROBE_RINGS_M",
     "LANDING_CHECK_ALTITUDE_M",
+    "LANDING_CHOICES",
     "LANDING_CLEARANCE_M",
     "LANDING_HANDOVER_ALTITUDE_M",
+    "LANDING_LATTICE_M",
+    "LANDING_SPOTS_TRIED",
     "Flight",
     "Landing",
 ]
@@ -43,6 +50,15 @@ LANDING_CHECK_ALTITUDE_M = 1.3
 #: own landing takes over only for the last of it (its drifting descent from 1.3 m met a wall or a shelf in 2 of
 #: 9 team missions), m.
 LANDING_HANDOVER_ALTITUDE_M = 0.2
+#: The spots tried for a straight path are the map's landing columns thinned to one per square of this side, m, the
+#: nearest :data:`LANDING_SPOTS_TRIED` of them; when none is reachable the UAV lands where it is (the floor check
+#: then probes around it).
+LANDING_LATTICE_M = 0.25
+LANDING_SPOTS_TRIED = 400
+#: The spot is chosen at most this many times: again each time the path from the estimate to it meets the map (a
+#: relocalisation; seen: a UAV 1.2 m off chose a spot across a partition from its true position, relocalised on the
+#: way, and flew on to the spot, diagonally into the partition, where no beam saw it).
+LANDING_CHOICES = 4
 log = logging.getLogger(__name__)
 
 
@@ -77,13 +93,18 @@ class Landing:
         The autopilot's altitude and the down ranger.
     known_map : KnownMap
     clearance : LevelClearance
+        The map's clearance in 3-D, up to at least ``LANDING_CLEARANCE_M / 2`` (the probes for clear floor).
+    horizontal : LevelClearance
+        The map's horizontal clearance (the path to the landing spot, at the altitude of the search).
     """
 
-    def __init__(self, flight: Flight, telemetry: Telemetry, known_map: KnownMap, clearance: LevelClearance) -> None:
+    def __init__(self, flight: Flight, telemetry: Telemetry, known_map: KnownMap, clearance: LevelClearance,
+                 horizontal: LevelClearance) -> None:
         self._flight = flight
         self._telemetry = telemetry
         self._known_map = known_map
         self._clearance = clearance
+        self._horizontal = horizontal
 
     async def approach(self) -> None:
         """Move over clear floor and descend to :data:`LANDING_HANDOVER_ALTITUDE_M` over it."""
@@ -91,23 +112,64 @@ class Landing:
         await self._lower_to(LANDING_HANDOVER_ALTITUDE_M, spot)
 
     async def _to_landing_spot(self) -> Pose:
-        """Move over clear floor first when furniture is under (or beside) the descent from here; returns the spot."""
-        pose = self._flight.pose()
-        margin_m = min(LANDING_CLEARANCE_M + 2.0 * self._flight.sigma_max_m(), 1.5)
-        x, y = self._known_map.landing_spot(pose.x_m, pose.y_m, pose.z_m + 0.1, margin_m)
-        spot = Pose(x, y, pose.z_m, pose.yaw_rad)
-        if math.hypot(x - pose.x_m, y - pose.y_m) < 0.05:
-            return spot
-        log.info("landing spot: moving %.2f m to (%.2f, %.2f) m, clear of obstacles",
-                 math.hypot(x - pose.x_m, y - pose.y_m), x, y)
-        await self._fly_to(spot, 20.0)
+        """Move to the spot :meth:`_reachable_spot` gives, choosing again (at most :data:`LANDING_CHOICES` times in
+        all) when the path from the estimate to it meets the map on the way; returns the spot."""
+        for _ in range(LANDING_CHOICES):
+            pose = self._flight.pose()
+            spot = self._reachable_spot(pose)
+            if math.hypot(spot.x_m - pose.x_m, spot.y_m - pose.y_m) < 0.05:
+                return spot
+            log.info("landing spot: moving %.2f m to (%.2f, %.2f) m, clear of obstacles",
+                     math.hypot(spot.x_m - pose.x_m, spot.y_m - pose.y_m), spot.x_m, spot.y_m)
+            await self._fly_to(spot, 20.0, until_blocked=True)
+            if self._path_clear(self._flight.pose(), spot):
+                return spot
+            log.info("landing spot: the map is in the way from the estimate now: choosing again")
         return spot
 
-    async def _fly_to(self, point: Pose, limit_s: float) -> None:
-        """Hold ``point`` until the estimate is within 0.15 m of it, or for ``limit_s``."""
+    def _path_radius_m(self) -> float:
+        """The clearance a straight path to a landing spot keeps from the map: half the landing's plus the
+        estimate's largest sigma, m, at most the horizontal clearance's cap."""
+        return min(LANDING_CLEARANCE_M / 2.0 + self._flight.sigma_max_m(), self._horizontal.cap_m)
+
+    def _path_clear(self, pose: Pose, spot: Pose) -> bool:
+        """Whether the level segment from ``pose`` to ``spot`` keeps :meth:`_path_radius_m` from the map, or, from a
+        start closer than that, comes no closer than the start (less a voxel): a UAV beside a wall may move away
+        from it or along it."""
+        a, b = (pose.x_m, pose.y_m, pose.z_m), (spot.x_m, spot.y_m, pose.z_m)
+        start_m = float(self._horizontal.at(np.array([a]))[0])
+        return self._horizontal.segment_min(a, b) >= min(self._path_radius_m(), start_m - self._known_map.voxel_m)
+
+    def _reachable_spot(self, pose: Pose) -> Pose:
+        """The nearest landing spot clear of obstacles under the descent (:meth:`KnownMap.landing_spots`, a margin
+        of :data:`LANDING_CLEARANCE_M` plus twice the estimate's sigma, at most 1.5 m) that a straight level path
+        from ``pose`` reaches (:meth:`_path_clear`), among the nearest :data:`LANDING_SPOTS_TRIED` on a
+        :data:`LANDING_LATTICE_M` lattice; ``pose`` itself when its own column qualifies or no spot is reachable.
+        """
+        margin_m = min(LANDING_CLEARANCE_M + 2.0 * self._flight.sigma_max_m(), 1.5)
+        spots = self._known_map.landing_spots(pose.x_m, pose.y_m, pose.z_m + 0.1, margin_m)
+        here = Pose(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad)
+        if len(spots) == 0 or (spots[0, 0] == pose.x_m and spots[0, 1] == pose.y_m):
+            return here
+        _, first = np.unique(np.floor(spots / LANDING_LATTICE_M), axis=0, return_index=True)
+        for x, y in spots[np.sort(first)[:LANDING_SPOTS_TRIED]]:
+            spot = Pose(float(x), float(y), pose.z_m, pose.yaw_rad)
+            if self._path_clear(pose, spot):
+                return spot
+        log.info("landing spot: none within reach of a straight path clear of the map: landing here")
+        return here
+
+    async def _fly_to(self, point: Pose, limit_s: float, until_blocked: bool = False) -> None:
+        """Hold ``point`` until the estimate is within 0.15 m of it, for ``limit_s``, or (``until_blocked``) until
+        the path from the estimate to it meets the map (:meth:`_path_clear`)."""
         pose = self._flight.pose
-        await self._flight.hold(lambda: math.hypot(pose().x_m - point.x_m, pose().y_m - point.y_m) < 0.15,
-                                limit_s, at=point)
+
+        def done() -> bool:
+            p = pose()
+            return (math.hypot(p.x_m - point.x_m, p.y_m - point.y_m) < 0.15
+                    or (until_blocked and not self._path_clear(p, point)))
+
+        await self._flight.hold(done, limit_s, at=point)
 
     async def _to_clear_floor(self, spot: Pose) -> Pose:
         """Before landing, lower to :data:`LANDING_CHECK_ALTITUDE_M` over the spot and make sure the floor is under

@@ -148,7 +148,8 @@ class Mission:
         self.telemetry = Telemetry(self.ekf, config.localisation.ranger_max_m)
         self.tracker = PlanTracker(self.speeds, config.mission.brake_m_s2)  # every reference sent
         self.reflex = Reflex(config, self.speeds, self.world.horizontal)
-        self.landing = Landing(self, self.telemetry, self.world.known_map, self.world.clearance)
+        self.landing = Landing(self, self.telemetry, self.world.known_map, self.world.clearance,
+                               self.world.horizontal)
         self.phase = "take-off"  # the flight phase (companion.flightlog.PHASES)
 
     @property

@@ -212,13 +212,13 @@ class KnownMap:
         """Clearance of one point, metres (see :attr:`clearance_field_m`)."""
         return float(self.clearance_at(np.array([[x_m, y_m, z_m]]))[0])
 
-    def landing_spot(self, x_m: float, y_m: float, top_m: float, margin_m: float) -> tuple[float, float]:
-        r"""The nearest point to (x, y) where a UAV can descend from ``top_m`` to the floor with ``margin_m`` spare.
+    def landing_spots(self, x_m: float, y_m: float, top_m: float, margin_m: float) -> np.ndarray:
+        r"""The floor columns where a UAV can descend from ``top_m`` to the floor with ``margin_m`` spare, nearest
+        to (x, y) first.
 
         A floor column is blocked when any voxel of it below ``top_m`` is occupied; its clearance is the
         2-D distance transform of the blocked columns (walls beyond the hall count as blocked),
-        :math:`c = (\sqrt{D} - 1/2) v`; the answer is the centre of the nearest column with
-        :math:`c \ge` ``margin_m`` (x, y itself when its own column qualifies, or when none does).
+        :math:`c = (\sqrt{D} - 1/2) v`; a column qualifies when :math:`c \ge` ``margin_m``.
 
         Parameters
         ----------
@@ -231,8 +231,9 @@ class KnownMap:
 
         Returns
         -------
-        (float, float)
-            World x, y of the landing spot, m.
+        numpy.ndarray, shape (n, 2)
+            World x, y of the qualifying columns' centres, m, by distance from (x, y); (x, y) itself first when
+            its own column qualifies. Empty when none does.
         """
         v = self.voxel_m
         k = max(1, min(self.shape[2], math.ceil(top_m / v)))
@@ -241,13 +242,12 @@ class KnownMap:
         clear = (np.sqrt(_kernels.squared_edt(padded)[1:-1, 1:-1, 0]) - 0.5) * v
         ok = clear >= margin_m
         (idx, inside) = self.voxel_index(np.array([[x_m, y_m, 0.0]]))
-        if not ok.any() or (inside[0] and ok[idx[0, 0], idx[0, 1]]):
-            return x_m, y_m
         ii, jj = np.nonzero(ok)
-        cx = self.origin_m[0] + (ii + 0.5) * v
-        cy = self.origin_m[1] + (jj + 0.5) * v
-        best = int(np.argmin((cx - x_m) ** 2 + (cy - y_m) ** 2))
-        return float(cx[best]), float(cy[best])
+        spots = np.column_stack([self.origin_m[0] + (ii + 0.5) * v, self.origin_m[1] + (jj + 0.5) * v])
+        spots = spots[np.argsort((spots[:, 0] - x_m) ** 2 + (spots[:, 1] - y_m) ** 2, kind="stable")]
+        if inside[0] and ok[idx[0, 0], idx[0, 1]]:
+            spots = np.vstack([[x_m, y_m], spots])
+        return spots
 
     # ----------------------------------------------------------------------------------------
     # segments and rays
@@ -359,7 +359,7 @@ class KnownMap:
         self.raycast(centre, ahead, 1.0)
         for n_rays in (1, PARALLEL_MIN_RAYS):
             self.raycast_batch(np.tile(centre, (n_rays, 1)), np.tile(ahead, (n_rays, 1)), 1.0)
-        self.landing_spot(float(centre[0]), float(centre[1]), 1.0, self.voxel_m)
+        self.landing_spots(float(centre[0]), float(centre[1]), 1.0, self.voxel_m)
 
     def raycast_analytic(
         self, origins_m: np.ndarray, directions: np.ndarray, max_range_m: float

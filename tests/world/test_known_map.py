@@ -214,7 +214,7 @@ km.raycast_batch(np.tile([0.0, 0.0, 1.0], (2000, 1)), np.broadcast_to([1.0, 0.0,
 km.raycast(row[0], (1, 0, 0), 4)
 km.is_occupied(row)
 km.segment_free(row[0], (1.0, 0.0, 1.0))
-km.landing_spot(0, 0, 1.0, 0.5)
+km.landing_spots(0, 0, 1.0, 0.5)
 kernels = (_kernels.raycast_one, _kernels.raycast_many_serial, _kernels.raycast_many, _kernels.points_occupied,
            _kernels.squared_edt)
 print([len(k.signatures) for k in kernels])
