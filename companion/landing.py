@@ -34,6 +34,8 @@ __all__ = [
     "LANDING_SPOTS_TRIED",
     "Flight",
     "Landing",
+    "path_clear",
+    "reachable_spot",
 ]
 #: Land only where nothing is closer than this plus twice the estimate's sigma to the descent column (UAV
 #: half-size 0.25 m and some), m.
@@ -60,6 +62,39 @@ LANDING_SPOTS_TRIED = 400
 #: way, and flew on to the spot, diagonally into the partition, where no beam saw it).
 LANDING_CHOICES = 4
 log = logging.getLogger(__name__)
+
+
+def path_clear(horizontal: LevelClearance, pose: Pose, spot: Pose, sigma_m: float) -> bool:
+    """Whether the level segment from ``pose`` to ``spot`` keeps half of :data:`LANDING_CLEARANCE_M` plus the
+    estimate's largest position sigma ``sigma_m`` (m) from the map (at most the clearance's cap), or, from a start
+    closer than that, comes no closer than the start less a voxel: a UAV beside a wall may move away from it or
+    along it.
+
+    ``horizontal`` is the map's horizontal clearance (the path is flown at the search's altitude).
+    """
+    a, b = (pose.x_m, pose.y_m, pose.z_m), (spot.x_m, spot.y_m, pose.z_m)
+    radius_m = min(LANDING_CLEARANCE_M / 2.0 + sigma_m, horizontal.cap_m)
+    start_m = float(horizontal.at(np.array([a]))[0])
+    return horizontal.segment_min(a, b) >= min(radius_m, start_m - horizontal.map.voxel_m)
+
+
+def reachable_spot(known_map: KnownMap, horizontal: LevelClearance, pose: Pose, sigma_m: float) -> Pose:
+    """The nearest landing spot clear of obstacles under the descent (:meth:`KnownMap.landing_spots`, a margin of
+    :data:`LANDING_CLEARANCE_M` plus twice the estimate's sigma ``sigma_m``, at most 1.5 m) that a straight level
+    path from ``pose`` reaches (:func:`path_clear`), among the nearest :data:`LANDING_SPOTS_TRIED` on a
+    :data:`LANDING_LATTICE_M` lattice; ``pose`` itself when its own column qualifies or no spot is reachable."""
+    margin_m = min(LANDING_CLEARANCE_M + 2.0 * sigma_m, 1.5)
+    spots = known_map.landing_spots(pose.x_m, pose.y_m, pose.z_m + 0.1, margin_m)
+    here = Pose(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad)
+    if len(spots) == 0 or (spots[0, 0] == pose.x_m and spots[0, 1] == pose.y_m):
+        return here
+    _, first = np.unique(np.floor(spots / LANDING_LATTICE_M), axis=0, return_index=True)
+    for x, y in spots[np.sort(first)[:LANDING_SPOTS_TRIED]]:
+        spot = Pose(float(x), float(y), pose.z_m, pose.yaw_rad)
+        if path_clear(horizontal, pose, spot, sigma_m):
+            return spot
+    log.info("landing spot: none within reach of a straight path clear of the map: landing here")
+    return here
 
 
 class Flight(Protocol):
@@ -112,62 +147,30 @@ class Landing:
         await self._lower_to(LANDING_HANDOVER_ALTITUDE_M, spot)
 
     async def _to_landing_spot(self) -> Pose:
-        """Move to the spot :meth:`_reachable_spot` gives, choosing again (at most :data:`LANDING_CHOICES` times in
+        """Move to the spot :func:`reachable_spot` gives, choosing again (at most :data:`LANDING_CHOICES` times in
         all) when the path from the estimate to it meets the map on the way; returns the spot."""
         for _ in range(LANDING_CHOICES):
             pose = self._flight.pose()
-            spot = self._reachable_spot(pose)
+            spot = reachable_spot(self._known_map, self._horizontal, pose, self._flight.sigma_max_m())
             if math.hypot(spot.x_m - pose.x_m, spot.y_m - pose.y_m) < 0.05:
                 return spot
             log.info("landing spot: moving %.2f m to (%.2f, %.2f) m, clear of obstacles",
                      math.hypot(spot.x_m - pose.x_m, spot.y_m - pose.y_m), spot.x_m, spot.y_m)
             await self._fly_to(spot, 20.0, until_blocked=True)
-            if self._path_clear(self._flight.pose(), spot):
+            if path_clear(self._horizontal, self._flight.pose(), spot, self._flight.sigma_max_m()):
                 return spot
             log.info("landing spot: the map is in the way from the estimate now: choosing again")
         return spot
 
-    def _path_radius_m(self) -> float:
-        """The clearance a straight path to a landing spot keeps from the map: half the landing's plus the
-        estimate's largest sigma, m, at most the horizontal clearance's cap."""
-        return min(LANDING_CLEARANCE_M / 2.0 + self._flight.sigma_max_m(), self._horizontal.cap_m)
-
-    def _path_clear(self, pose: Pose, spot: Pose) -> bool:
-        """Whether the level segment from ``pose`` to ``spot`` keeps :meth:`_path_radius_m` from the map, or, from a
-        start closer than that, comes no closer than the start (less a voxel): a UAV beside a wall may move away
-        from it or along it."""
-        a, b = (pose.x_m, pose.y_m, pose.z_m), (spot.x_m, spot.y_m, pose.z_m)
-        start_m = float(self._horizontal.at(np.array([a]))[0])
-        return self._horizontal.segment_min(a, b) >= min(self._path_radius_m(), start_m - self._known_map.voxel_m)
-
-    def _reachable_spot(self, pose: Pose) -> Pose:
-        """The nearest landing spot clear of obstacles under the descent (:meth:`KnownMap.landing_spots`, a margin
-        of :data:`LANDING_CLEARANCE_M` plus twice the estimate's sigma, at most 1.5 m) that a straight level path
-        from ``pose`` reaches (:meth:`_path_clear`), among the nearest :data:`LANDING_SPOTS_TRIED` on a
-        :data:`LANDING_LATTICE_M` lattice; ``pose`` itself when its own column qualifies or no spot is reachable.
-        """
-        margin_m = min(LANDING_CLEARANCE_M + 2.0 * self._flight.sigma_max_m(), 1.5)
-        spots = self._known_map.landing_spots(pose.x_m, pose.y_m, pose.z_m + 0.1, margin_m)
-        here = Pose(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad)
-        if len(spots) == 0 or (spots[0, 0] == pose.x_m and spots[0, 1] == pose.y_m):
-            return here
-        _, first = np.unique(np.floor(spots / LANDING_LATTICE_M), axis=0, return_index=True)
-        for x, y in spots[np.sort(first)[:LANDING_SPOTS_TRIED]]:
-            spot = Pose(float(x), float(y), pose.z_m, pose.yaw_rad)
-            if self._path_clear(pose, spot):
-                return spot
-        log.info("landing spot: none within reach of a straight path clear of the map: landing here")
-        return here
-
     async def _fly_to(self, point: Pose, limit_s: float, until_blocked: bool = False) -> None:
         """Hold ``point`` until the estimate is within 0.15 m of it, for ``limit_s``, or (``until_blocked``) until
-        the path from the estimate to it meets the map (:meth:`_path_clear`)."""
+        the path from the estimate to it meets the map (:func:`path_clear`)."""
         pose = self._flight.pose
 
         def done() -> bool:
             p = pose()
             return (math.hypot(p.x_m - point.x_m, p.y_m - point.y_m) < 0.15
-                    or (until_blocked and not self._path_clear(p, point)))
+                    or (until_blocked and not path_clear(self._horizontal, p, point, self._flight.sigma_max_m())))
 
         await self._flight.hold(done, limit_s, at=point)
 
