@@ -103,6 +103,11 @@ class Telemetry:
                 flog.ekf(t, {"x_m": x, "y_m": y, "z_m": z, "yaw_rad": yaw,
                              "covariance": ekf.covariance.tolist(),
                              "innovations": [_innovation(i) for i in getattr(upd, "innovations", ())]})
+                if self.odometry is not None:
+                    o = self.odometry
+                    flog.autopilot(t, {"odom_t_s": o.t_s, "n_m": o.n_m, "e_m": o.e_m, "d_m": o.d_m,
+                                       "vn_m_s": o.vn_m_s, "ve_m_s": o.ve_m_s, "vd_m_s": o.vd_m_s,
+                                       "yaw_ned_rad": self.attitude[2]})
         while next_att is not None:
             self.attitude = (next_att.roll_rad, next_att.pitch_rad, next_att.yaw_ned_rad)
             next_att = next(att, None)

@@ -22,6 +22,8 @@ topic                           schema                     content
 ``p/faults``                    uav_search.Fault           JSON: t_s, kind, detail (flushed at once)
 ``p/planner``                   uav_search.PlannerStep     JSON: t_s and a free-form dict
 ``p/phase``                     uav_search.Phase           JSON: t_s, phase (one of :data:`PHASES`), at each change
+``p/autopilot``                 uav_search.AutopilotOdom.  JSON: the autopilot's own odometry at each ranger set:
+                                                           NED position, velocity and yaw in its drifting frame
 ==============================  =========================  ====================================================
 
 Metadata records: ``config`` (the configuration flattened to ``"section.key": str``), ``mission`` (seed,

@@ -10,6 +10,7 @@ from companion.localisation.rangers import RANGER_GEOMETRY
 
 __all__ = [
     "ACTION_SCHEMA",
+    "AUTOPILOT_SCHEMA",
     "EKF_SCHEMA",
     "FAULT_AUTOPILOT",
     "FAULT_CAMERA",
@@ -52,6 +53,21 @@ EKF_SCHEMA: dict[str, Any] = {
         "innovations": {"type": "array", "items": {"type": "object"}, "description": "one entry per ranger reading"},
     },
     "required": ["t_s", "x_m", "y_m", "z_m", "yaw_rad", "covariance"],
+}
+#: JSON schema of ``p/autopilot``.
+AUTOPILOT_SCHEMA: dict[str, Any] = {
+    "title": "uav_search.AutopilotOdometry",
+    "description": "The autopilot's own odometry (LOCAL_POSITION_NED and ATTITUDE's yaw, in its drifting NED frame) "
+                   "as it stood at a ranger set: what its position and velocity loops hold, beside the estimate",
+    "type": "object",
+    "properties": {
+        "t_s": {"type": "number", "description": "mission time of the ranger set, s"},
+        "odom_t_s": {"type": "number", "description": "the odometry sample's own time, s"},
+        "n_m": {"type": "number"}, "e_m": {"type": "number"}, "d_m": {"type": "number"},
+        "vn_m_s": {"type": "number"}, "ve_m_s": {"type": "number"}, "vd_m_s": {"type": "number"},
+        "yaw_ned_rad": {"type": "number", "description": "NED yaw (0 = north, clockwise), rad"},
+    },
+    "required": ["t_s", "odom_t_s", "n_m", "e_m", "d_m", "vn_m_s", "ve_m_s", "vd_m_s", "yaw_ned_rad"],
 }
 #: JSON schema of ``p/actions``.
 ACTION_SCHEMA: dict[str, Any] = {

@@ -44,6 +44,7 @@ from companion.flightlog.messages import (
 from companion.flightlog.schema import (
     ACTION_SCHEMA,
     ACTION_SOURCES,
+    AUTOPILOT_SCHEMA,
     EKF_SCHEMA,
     FAULT_SCHEMA,
     MESH_SCHEMA,
@@ -108,7 +109,7 @@ class FlightLog(McapFile):
             "pose": f"{p}/pose", "odometry": f"{p}/odometry", "tf": "/tf", "camera": f"{p}/camera/jpeg",
             "explored": f"{p}/explored", "detections": f"{p}/detections", "log": f"{p}/log", "ekf": f"{p}/ekf",
             "actions": f"{p}/actions", "faults": f"{p}/faults", "planner": f"{p}/planner",
-            "mesh": f"{p}/mesh", "phase": f"{p}/phase",
+            "mesh": f"{p}/mesh", "phase": f"{p}/phase", "autopilot": f"{p}/autopilot",
             **{f"ranger/{n}": f"{p}/ranger/{n}" for n in RANGER_ORIENTATIONS},
         }
         self.body_frame = f"{uav_name}/base_link"
@@ -130,6 +131,7 @@ class FlightLog(McapFile):
         self._planner = foxglove.Channel(self.topics["planner"], schema=PLANNER_SCHEMA, context=ctx)
         self._mesh = foxglove.Channel(self.topics["mesh"], schema=MESH_SCHEMA, context=ctx)
         self._phase = foxglove.Channel(self.topics["phase"], schema=PHASE_SCHEMA, context=ctx)
+        self._autopilot = foxglove.Channel(self.topics["autopilot"], schema=AUTOPILOT_SCHEMA, context=ctx)
 
         self._start(config_dict, seed, version, uav_name)
 
@@ -300,6 +302,12 @@ class FlightLog(McapFile):
         Numpy values and dataclasses (e.g. ``RangerInnovation``) are converted; non-finite floats become null.
         """
         self._json("ekf", self._ekf, t_s, state)
+
+    def autopilot(self, t_s: float, odometry: Mapping[str, Any]) -> None:
+        """Log the autopilot's own odometry as it stood at the ranger set of ``t_s`` (:data:`AUTOPILOT_SCHEMA`):
+        keys odom_t_s, n_m, e_m, d_m, vn_m_s, ve_m_s, vd_m_s, yaw_ned_rad. Beside the truth it shows the drift the
+        autopilot does not see (a velocity it believes held while the airframe moves on)."""
+        self._json("autopilot", self._autopilot, t_s, odometry)
 
     def action(self, t_s: float, step: int, action: str, source: str, reason: str = "") -> None:
         """Log the action executed at a step; ``source`` is ``"planner"``, ``"reflex"`` or ``"policy"``."""

@@ -38,6 +38,8 @@ def write_mission(fl: FlightLog) -> None:
         fl.explored(t, (13, 12), 1.0, (-6.0, -2.5), [0, 13, 14 + k])
         fl.ekf(t, {"x_m": 0.1 * k, "y_m": -1.0, "z_m": 1.5, "yaw_rad": math.pi / 2,
                    "covariance": np.diag([0.04, 0.05, 0.01]), "innovations": [{"name": "forward", "innov": 0.01}]})
+        fl.autopilot(t, {"odom_t_s": t - 0.01, "n_m": -1.0, "e_m": 0.1 * k, "d_m": -1.5, "vn_m_s": 0.0,
+                         "ve_m_s": 0.2, "vd_m_s": 0.0, "yaw_ned_rad": 0.0})
         fl.action(t, k, "Forward", "planner", "max Q")
         fl.planner(t, {"episodes": np.int64(500), "q": [1.0, float("nan")]})
         fl.log_line(t, logging.INFO, f"step {k}")
@@ -57,14 +59,15 @@ def test_round_trip(tmp_path: Path) -> None:
         **{f"/uav0/ranger/{n}": N_STEPS for n in ("forward", "back", "left", "right", "up", "down")},
         "/uav0/camera/jpeg": 4,  # 1 Hz of mission time over 3.5 s at 2 Hz: t = 1, 2, 3, 4
         "/uav0/explored": N_STEPS, "/uav0/ekf": N_STEPS, "/uav0/actions": N_STEPS, "/uav0/planner": N_STEPS,
-        "/uav0/log": N_STEPS, "/uav0/detections": 1, "/uav0/faults": 1,
+        "/uav0/log": N_STEPS, "/uav0/detections": 1, "/uav0/faults": 1, "/uav0/autopilot": N_STEPS,
     }
     schemas = {"/uav0/pose": "foxglove.PoseInFrame", "/uav0/odometry": "foxglove.Odometry",
                "/tf": "foxglove.FrameTransform", "/uav0/ranger/up": "foxglove.LaserScan",
                "/uav0/camera/jpeg": "foxglove.CompressedImage", "/uav0/explored": "foxglove.Grid",
                "/uav0/detections": "foxglove.SceneUpdate", "/uav0/log": "foxglove.Log",
                "/uav0/ekf": "uav_search.EkfState", "/uav0/actions": "uav_search.Action",
-               "/uav0/faults": "uav_search.Fault", "/uav0/planner": "uav_search.PlannerStep"}
+               "/uav0/faults": "uav_search.Fault", "/uav0/planner": "uav_search.PlannerStep",
+               "/uav0/autopilot": "uav_search.AutopilotOdometry"}
 
     factory = DecoderFactory()
     decoders = {}
@@ -122,6 +125,7 @@ def test_round_trip(tmp_path: Path) -> None:
     assert decoded["/uav0/actions"][2] == {"t_s": 2.0, "step": 2, "action": "Forward", "source": "planner",
                                           "reason": "max Q"}
     assert decoded["/uav0/planner"][0]["q"] == [1.0, None]
+    assert decoded["/uav0/autopilot"][3]["ve_m_s"] == 0.2 and decoded["/uav0/autopilot"][3]["e_m"] == pytest.approx(0.3)
     assert decoded["/uav0/faults"][0]["kind"] == "link_loss"
 
     assert metadata["mission"]["seed"] == "7" and metadata["mission"]["version"] == "0.1.0"

@@ -77,6 +77,14 @@ def test_companion_flies_a_lockstep_mission_and_logs_it(tmp_path: Path) -> None:
     assert times == sorted(times) and 25.0 < times[-1] * 1e-9 < 60.0  # simulated time, landing included
     assert "config" in log.metadata and log.metadata["mission"]["seed"] == "3"
     assert not log.topic("/uav0/faults")
+    # the autopilot's own odometry beside each ranger set: its velocity is what moved its position
+    ap = [m.message for m in log.topic("/uav0/autopilot")]
+    assert len(ap) == counts["/uav0/pose"]
+    t, ne, v = (np.array([[a[k] for k in keys] for a in ap]) for keys in (("odom_t_s",), ("n_m", "e_m"),
+                                                                         ("vn_m_s", "ve_m_s")))
+    moved = np.linalg.norm(ne[-1] - ne[0])
+    integrated = np.linalg.norm((0.5 * (v[1:] + v[:-1]) * np.diff(t, axis=0)).sum(axis=0))
+    assert moved > 1.0 and abs(integrated - moved) < 0.1 * moved, (moved, integrated)
 
 
 @pytest.fixture(scope="module")
