@@ -28,6 +28,7 @@ from sitl_harness.options import (
 from sitl_harness.sensors import OdometryNoise
 
 if TYPE_CHECKING:
+    from sitl_harness.companions import MissionSpec
     from sitl_harness.live_sinks import LiveOptions, LiveServer
     from sitl_harness.server import HarnessConfig
 
@@ -135,7 +136,7 @@ def _serve(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from sitl_harness.companions import NO_REPORT, MissionSpec
+    from sitl_harness.companions import NO_REPORT
     from sitl_harness.run import run_mission
     from sitl_harness.summary import print_summary
 
@@ -143,8 +144,11 @@ def _run(args: argparse.Namespace) -> int:
     if isinstance(config, int):
         return config
     out = Path(args.out) if args.out else Path("logs") / f"run-{time.strftime('%Y%m%d-%H%M%S')}-seed{args.seed}"
-    spec = MissionSpec(strategy=args.strategy, reward=args.reward, policy=args.policy, t_max_s=args.t_max_s,
-                       localiser=args.localiser)
+    try:
+        spec = _mission_spec(args, config)
+    except ValueError as err:
+        print(f"sitl-harness: {err}", file=sys.stderr)
+        return 2
     try:
         summary = run_mission(config, spec, out, warm=not args.skip_warm_up, live=_live(args))
     except (ValueError, OSError) as err:
@@ -158,6 +162,16 @@ def _run(args: argparse.Namespace) -> int:
     if not summary["valid"]:
         return 3
     return 0 if all(o["outcome"] != NO_REPORT for o in summary["uavs"]) else 1  # a crash is an outcome
+
+
+def _mission_spec(args: argparse.Namespace, config: HarnessConfig) -> MissionSpec:
+    """`run`'s options for the companions, checked (:func:`~sitl_harness.companions.check_companion_set`)."""
+    from sitl_harness.companions import MissionSpec, check_companion_set
+
+    spec = MissionSpec(strategy=args.strategy, reward=args.reward, policy=args.policy, t_max_s=args.t_max_s,
+                       localiser=args.localiser, companion_set=tuple(args.companion_set))
+    check_companion_set(config, spec)
+    return spec
 
 
 def _replay(args: argparse.Namespace) -> int:
@@ -282,6 +296,9 @@ def _run_options(r: argparse.ArgumentParser) -> None:
     r.add_argument("--t-max-s", type=T_MAX_S, default=600.0, help="mission time limit t_max, s (at least 1)")
     r.add_argument("--policy", choices=("lawnmower", "abt"), default="abt", help="the companions' planner.policy")
     r.add_argument("--localiser", choices=("mcl", "ekf"), default="mcl", help="the companions' localisation.method")
+    r.add_argument("--companion-set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="another key of every companion's configuration, VALUE in TOML (e.g. "
+                        "mission.reflex_latency_s=0.5; repeatable); recorded in summary.json's config")
     r.add_argument("--out", default=None, help="folder for summary.json and the logs (default logs/run-<time>-seed<N>)")
     r.add_argument("--skip-warm-up", action="store_true",
                    help="do not build the compiled code first (a campaign builds it once for all its missions)")
@@ -315,7 +332,8 @@ def check_run_options(argv: Sequence[str]) -> None:
     """
     r = _RaisingParser(prog="sitl-harness run")
     _run_options(r)
-    _harness_config(r.parse_args(list(argv)))
+    args = r.parse_args(list(argv))
+    _mission_spec(args, _harness_config(args))
 
 
 def build_parser() -> argparse.ArgumentParser:

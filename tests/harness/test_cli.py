@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 from pathlib import Path
@@ -9,6 +10,7 @@ from pathlib import Path
 import cv2
 import pytest
 
+from companion.config import MissionConfig
 from tests.conftest import ROOT, SCENARIO_ONE
 
 
@@ -104,6 +106,21 @@ BAD_INPUTS = [
      "sitl-harness campaign: mission s1-u3-informed-B-P1-r00: --net-loss 2.0: must be a probability within 0 .. 1"),
     ("campaign -- speed 0", ("campaign", "--scenario", S1, "--out", "{tmp}/out", "--", "--speed", "0"),
      "sitl-harness campaign: mission s1-u3-informed-B-P1-r00: argument --speed: '0': must be > 0"),
+    ("run companion-set unknown key", ("run", "--scenario", S1, "--out", "{tmp}/out", "--companion-set",
+                                        "mission.reflex_lag_s=0.5"),
+     "sitl-harness: <dump>: mission.reflex_lag_s = 0.5: unknown key (known: "
+     + ", ".join(f.name for f in dataclasses.fields(MissionConfig)) + ")"),
+    ("run companion-set harness key", ("run", "--scenario", S1, "--out", "{tmp}/out", "--companion-set",
+                                        "mission.seed=3"),
+     "sitl-harness: --companion-set mission.seed: the harness sets it (ports, files, identity, clock, seed and the "
+     "experiment's knobs come from `run`'s own options)"),
+    ("run companion-set no value", ("run", "--scenario", S1, "--out", "{tmp}/out", "--companion-set",
+                                     "mission.reflex_latency_s"),
+     "sitl-harness: --companion-set 'mission.reflex_latency_s': not SECTION.KEY=VALUE (e.g. "
+     "mission.reflex_latency_s=0.5)"),
+    ("campaign -- companion-set out of range", ("campaign", "--scenario", S1, "--out", "{tmp}/out", "--",
+                                                 "--companion-set", "mission.reflex_latency_s=9"),
+     "sitl-harness campaign: mission s1-u3-informed-B-P1-r00: <dump>: mission.reflex_latency_s = 9: must be <= 2.0"),
     # the companion keeps a scenario's [network] table as it is; every harness command reads it, and refuses it first
     ("serve bad network table", ("serve", "--scenario", "{tmp}/badnet.toml", "--uavs", "9"),
      "sitl-harness: {tmp}/badnet.toml: network.loss = 1.5: must be a probability within 0 .. 1"),

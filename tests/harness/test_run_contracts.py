@@ -23,10 +23,10 @@ from sitl_harness.server import HarnessConfig
 from tests.conftest import SCENARIO_ONE
 
 
-def _write(tmp_path: Path, uav: int = 1) -> Path:
+def _write(tmp_path: Path, uav: int = 1, companion_set: tuple[str, ...] = ()) -> Path:
     cfg = HarnessConfig(SCENARIO_ONE, n_uavs=2, clock="lockstep", seed=7, base_port=20000, camera_base_port=21000,
                         relay_base_port=22000, mesh_base_port=23000)
-    spec = MissionSpec(strategy="divided", reward="B", policy="abt", t_max_s=120)
+    spec = MissionSpec(strategy="divided", reward="B", policy="abt", t_max_s=120, companion_set=companion_set)
     key = tmp_path / "mesh.key"
     key.write_text("00" * 32)
     return companion_config(cfg, spec, uav, tmp_path, key, "m1")
@@ -51,6 +51,15 @@ def test_the_configuration_the_harness_writes_loads_as_the_intended_values(tmp_p
         "mesh.mission_id": "m1",
         "log.dir": str(tmp_path / "uav1"), "log.result_file": str(result_file(tmp_path, 1)),
     }  # and every other key its default
+
+
+def test_companion_set_tunes_every_companion_as_its_board_would_be(tmp_path: Path) -> None:
+    """``--companion-set`` keys reach the configuration beside the harness's own, in their TOML types; the rest
+    keeps its default."""
+    settings = ("mission.reflex_latency_s=0.5", "mission.d_c_m=[0.3, 0.3, 0.4]", "log.level = DEBUG")
+    got, plain = _flat(load_config(_write(tmp_path, companion_set=settings))), _flat(load_config(_write(tmp_path)))
+    assert {k: v for k, v in got.items() if v != plain[k]} == {
+        "mission.reflex_latency_s": 0.5, "mission.d_c_m": [0.3, 0.3, 0.4], "log.level": "DEBUG"}
 
 
 def test_a_key_the_companion_no_longer_knows_fails_at_the_harness(tmp_path: Path,
