@@ -148,7 +148,8 @@ class Landing:
 
     async def _to_landing_spot(self) -> Pose:
         """Move to the spot :func:`reachable_spot` gives, choosing again (at most :data:`LANDING_CHOICES` times in
-        all) when the path from the estimate to it meets the map on the way; returns the spot."""
+        all) when the path from the estimate to it meets the map on the way; returns the spot (where the UAV is
+        when the last choice's path met the map too)."""
         for _ in range(LANDING_CHOICES):
             pose = self._flight.pose()
             spot = reachable_spot(self._known_map, self._horizontal, pose, self._flight.sigma_max_m())
@@ -160,7 +161,9 @@ class Landing:
             if path_clear(self._horizontal, self._flight.pose(), spot, self._flight.sigma_max_m()):
                 return spot
             log.info("landing spot: the map is in the way from the estimate now: choosing again")
-        return spot
+        log.info("landing spot: chosen %d times, the map still in the way: landing here", LANDING_CHOICES)
+        here = self._flight.pose()
+        return Pose(here.x_m, here.y_m, here.z_m, here.yaw_rad)
 
     async def _fly_to(self, point: Pose, limit_s: float, until_blocked: bool = False) -> None:
         """Hold ``point`` until the estimate is within 0.15 m of it, for ``limit_s``, or (``until_blocked``) until

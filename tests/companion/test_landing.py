@@ -130,3 +130,14 @@ def test_a_uav_beside_a_wall_moves_away_from_it(world: tuple[KnownMap, LevelClea
     land(world, flight)
     spot = flight.moves[0][1]
     assert spot.y_m > p.y_m + 0.3 and path_min_m(horizontal, p, spot) > 0.3
+
+
+def test_a_path_that_keeps_meeting_the_map_ends_in_a_landing_where_the_uav_is(
+        world: tuple[KnownMap, LevelClearance, LevelClearance]) -> None:
+    """Every choice's move is cut by a relocalisation across the wall: after the last the UAV lands where it is,
+    not at a spot the map stands in front of."""
+    south = Pose(-4.65, 2.25, 1.6, 0.0)
+    flight = FakeFlight(south, jumps=(NORTH_OF_WALL, south, NORTH_OF_WALL, south))
+    land(world, flight)
+    assert len({xy(m[1]) for m in flight.moves[:4]}) == 2  # the south spot and the north one, in turn
+    assert {xy(m[1]) for m in flight.moves[4:]} == {xy(south)}  # then down where it is
