@@ -85,16 +85,15 @@ def reachable_spot(known_map: KnownMap, horizontal: LevelClearance, pose: Pose, 
     :data:`LANDING_LATTICE_M` lattice; ``pose`` itself when its own column qualifies or no spot is reachable."""
     margin_m = min(LANDING_CLEARANCE_M + 2.0 * sigma_m, 1.5)
     spots = known_map.landing_spots(pose.x_m, pose.y_m, pose.z_m + 0.1, margin_m)
-    here = Pose(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad)
     if len(spots) == 0 or (spots[0, 0] == pose.x_m and spots[0, 1] == pose.y_m):
-        return here
+        return pose
     _, first = np.unique(np.floor(spots / LANDING_LATTICE_M), axis=0, return_index=True)
     for x, y in spots[np.sort(first)[:LANDING_SPOTS_TRIED]]:
         spot = Pose(float(x), float(y), pose.z_m, pose.yaw_rad)
         if path_clear(horizontal, pose, spot, sigma_m):
             return spot
     log.info("landing spot: none within reach of a straight path clear of the map: landing here")
-    return here
+    return pose
 
 
 class Flight(Protocol):
@@ -162,8 +161,7 @@ class Landing:
                 return spot
             log.info("landing spot: the map is in the way from the estimate now: choosing again")
         log.info("landing spot: chosen %d times, the map still in the way: landing here", LANDING_CHOICES)
-        here = self._flight.pose()
-        return Pose(here.x_m, here.y_m, here.z_m, here.yaw_rad)
+        return self._flight.pose()
 
     async def _fly_to(self, point: Pose, limit_s: float, until_blocked: bool = False) -> None:
         """Hold ``point`` until the estimate is within 0.15 m of it, for ``limit_s``, or (``until_blocked``) until

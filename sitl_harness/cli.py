@@ -145,12 +145,7 @@ def _run(args: argparse.Namespace) -> int:
         return config
     out = Path(args.out) if args.out else Path("logs") / f"run-{time.strftime('%Y%m%d-%H%M%S')}-seed{args.seed}"
     try:
-        spec = _mission_spec(args, config)
-    except ValueError as err:
-        print(f"sitl-harness: {err}", file=sys.stderr)
-        return 2
-    try:
-        summary = run_mission(config, spec, out, warm=not args.skip_warm_up, live=_live(args))
+        summary = run_mission(config, _mission_spec(args, config), out, warm=not args.skip_warm_up, live=_live(args))
     except (ValueError, OSError) as err:
         print(f"sitl-harness: {err}", file=sys.stderr)
         return 2

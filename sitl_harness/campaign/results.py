@@ -149,6 +149,11 @@ def _append_csv(path: Path, columns: Sequence[str], records: Sequence[dict[str, 
         os.fsync(f.fileno())
 
 
+def _known_columns(names: Sequence[str] | None) -> bool:
+    """Whether a results.csv header is this version's or an older one's (a prefix of today's columns)."""
+    return bool(names) and list(names) == _COLUMNS[:len(names)]
+
+
 def read_results(path: Path) -> dict[str, ResultRow]:
     """The rows of a results.csv by run id, read without changing the file; for a run recorded twice
     (``--retry-failed``), the later row.
@@ -168,11 +173,10 @@ def read_results(path: Path) -> dict[str, ResultRow]:
         text = f.read()
     complete = text[:text.rfind("\n") + 1]
     reader = csv.DictReader(complete.splitlines(keepends=True))
-    old = reader.fieldnames
-    if not old or list(old) != _COLUMNS[:len(old)]:
+    if not _known_columns(reader.fieldnames):
         raise CampaignError(f"{path}: its columns are not those of a campaign's results.csv")
-    try:
-        return {row.run_id: row for row in (ResultRow.from_csv({c: rec.get(c) or "" for c in _COLUMNS})
+    try:  # a column the header lacks reads empty; a row shorter than its header is still refused (None)
+        return {row.run_id: row for row in (ResultRow.from_csv({c: rec.get(c, "") for c in _COLUMNS})
                                              for rec in reader)}
     except ValueError as err:
         raise CampaignError(f"{path}: {err}") from err
@@ -209,7 +213,7 @@ class ResultsFile:
         with self.path.open(newline="") as f:
             reader = csv.DictReader(f)
             old = reader.fieldnames
-            if not old or len(old) >= len(_COLUMNS) or list(old) != _COLUMNS[:len(old)]:
+            if not _known_columns(old) or len(old) == len(_COLUMNS):
                 return  # today's file, empty, or not a results.csv at all (rows() refuses the last)
             records = list(reader)
         tmp = self.path.with_name(self.path.name + ".upgrade")
