@@ -510,6 +510,9 @@ def test_an_older_results_csv_is_read_without_changing_it(tmp_path: Path) -> Non
     path.write_text("x,y\n1,2\n")
     with pytest.raises(CampaignError, match="columns"):
         campaign_results.read_results(path)
+    path.write_text(",".join(campaign_results._COLUMNS) + "\ns1-u3-informed-B-P1-r00,s1,3\n")  # a row cut short
+    with pytest.raises(CampaignError, match="no column"):
+        campaign_results.read_results(path)
 
 
 def test_missing_dask_is_a_clear_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
