@@ -89,6 +89,7 @@ class KnownMap:
                 occ[rng[0][0] : rng[0][1], rng[1][0] : rng[1][1], rng[2][0] : rng[2][1]] = 1
         self.occupancy = np.ascontiguousarray(occ)
         self._clearance: np.ndarray | None = None
+        self._column_clearance: dict[int, np.ndarray] = {}  # floor columns' clearance, by the layers they keep free
         self._boxes_min = np.array([b.min_m for b in self.boxes], dtype=float).reshape(-1, 3)
         self._boxes_max = np.array([b.max_m for b in self.boxes], dtype=float).reshape(-1, 3)
 
@@ -236,11 +237,7 @@ class KnownMap:
             its own column qualifies. Empty when none does.
         """
         v = self.voxel_m
-        k = max(1, min(self.shape[2], math.ceil(top_m / v)))
-        padded = np.ones((self.shape[0] + 2, self.shape[1] + 2, 1), dtype=np.uint8)
-        padded[1:-1, 1:-1, 0] = (self.occupancy[:, :, :k] != 0).any(axis=2)
-        clear = (np.sqrt(_kernels.squared_edt(padded)[1:-1, 1:-1, 0]) - 0.5) * v
-        ok = clear >= margin_m
+        ok = self._floor_column_clearance(max(1, min(self.shape[2], math.ceil(top_m / v)))) >= margin_m
         (idx, inside) = self.voxel_index(np.array([[x_m, y_m, 0.0]]))
         ii, jj = np.nonzero(ok)
         spots = np.column_stack([self.origin_m[0] + (ii + 0.5) * v, self.origin_m[1] + (jj + 0.5) * v])
@@ -248,6 +245,17 @@ class KnownMap:
         if inside[0] and ok[idx[0, 0], idx[0, 1]]:
             spots = np.vstack([[x_m, y_m], spots])
         return spots
+
+    def _floor_column_clearance(self, k: int) -> np.ndarray:
+        """Each floor column's clearance from the columns blocked in their lowest ``k`` layers, m, shape (nx, ny)
+        (:meth:`landing_spots`; computed once per ``k``: the map never changes, and a landing asks a few times)."""
+        clear = self._column_clearance.get(k)
+        if clear is None:
+            padded = np.ones((self.shape[0] + 2, self.shape[1] + 2, 1), dtype=np.uint8)
+            padded[1:-1, 1:-1, 0] = (self.occupancy[:, :, :k] != 0).any(axis=2)
+            clear = (np.sqrt(_kernels.squared_edt(padded)[1:-1, 1:-1, 0]) - 0.5) * self.voxel_m
+            self._column_clearance[k] = clear
+        return clear
 
     # ----------------------------------------------------------------------------------------
     # segments and rays
