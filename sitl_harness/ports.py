@@ -58,9 +58,9 @@ def _free_bases(counts: Sequence[int], kind: int, host: str) -> list[int]:
     that bind them later report the clash (``OSError``) rather than share a port.
     """
     rng = random.Random()  # which free port a mission gets changes nothing it computes: not seeded
-    low, high = ephemeral_range()
+    ephemeral = ephemeral_range()
     with contextlib.ExitStack() as held:
-        return [_bind_run(count, kind, host, held, rng, (low, high)) for count in counts]
+        return [_bind_run(count, kind, host, held, rng, ephemeral) for count in counts]
 
 
 def _draw(rng: random.Random, count: int, low: int, high: int) -> int:

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import pytest
 
-from sitl_harness import ports
 from sitl_harness.ports import LOWEST_PORT, ephemeral_range, free_tcp_base, free_udp_bases
 
 
@@ -36,8 +35,8 @@ def test_an_unreadable_range_falls_back_to_ianas(tmp_path: Path) -> None:
 
 def test_a_range_that_covers_every_port_lets_the_kernel_choose(monkeypatch: pytest.MonkeyPatch) -> None:
     """Where the ephemeral range leaves no port outside it, the runs come from the kernel's probe, still free."""
-    monkeypatch.setattr(ports, "ephemeral_range", lambda: (1024, 65535))
-    for base in ports.free_udp_bases([3] * 5):
+    monkeypatch.setattr("sitl_harness.ports.ephemeral_range", lambda: (1024, 65535))
+    for base in free_udp_bases([3] * 5):
         for k in range(3):
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
                 s.bind(("127.0.0.1", base + k))
