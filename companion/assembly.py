@@ -31,7 +31,7 @@ from companion.policy import LawnmowerPolicy, Policy
 from companion.reflex import PEER_MOVE_MAX_M
 from companion.strategy import Strategy
 from companion.vision import CameraIntrinsics, SimCameraSource, VideoCaptureSource
-from companion.world import HORIZONTAL_SLAB_M, ExplorationGrid, KnownMap, LevelClearance, Scenario, StartPose
+from companion.world import HORIZONTAL_SLAB_M, BeamFan, ExplorationGrid, KnownMap, LevelClearance, Scenario, StartPose
 from companion.world import load_scenario as load_scenario_file
 
 __all__ = [
@@ -167,20 +167,21 @@ def make_policy(cfg: CompanionConfig, world: World, speeds: ActionSpeeds, lockst
 def default_localiser(cfg: CompanionConfig, known_map: KnownMap, start: StartPose) -> Localiser:
     """The localiser of ``[localisation]``, started at ``start``: the map-based EKF, or the particle filter."""
     loc = cfg.localisation
+    beam = BeamFan(loc.ranger_fov_deg, loc.ranger_fan_rays)
     if loc.method == "mcl":
         return ParticleLocaliser(known_map, (start.x_m, start.y_m), start.yaw_rad,
                                  config=MclConfig(particles=loc.particles, initial_sigma_m=loc.initial_sigma_m,
                                                   initial_yaw_sigma_deg=loc.initial_yaw_sigma_deg,
                                                   odom_drift_sigma_m=loc.odom_drift_sigma_m,
                                                   odom_drift_yaw_sigma_deg=loc.odom_drift_yaw_sigma_deg,
-                                                  ranger_max_m=loc.ranger_max_m, seed=cfg.mission.seed))
+                                                  ranger_max_m=loc.ranger_max_m, beam=beam, seed=cfg.mission.seed))
     return RangerEkf(known_map, (start.x_m, start.y_m), start.yaw_rad,
                      config=EkfConfig(initial_sigma_m=loc.initial_sigma_m,
                                       initial_yaw_sigma_deg=loc.initial_yaw_sigma_deg,
                                       odom_drift_sigma_m=loc.odom_drift_sigma_m,
                                       odom_drift_yaw_sigma_deg=loc.odom_drift_yaw_sigma_deg,
                                       ranger_sigma_m=loc.ranger_sigma_m, gate_sigma=loc.gate_sigma,
-                                      ranger_max_m=loc.ranger_max_m))
+                                      ranger_max_m=loc.ranger_max_m, beam=beam))
 
 
 def default_link(cfg: CompanionConfig) -> MavsdkLink:

@@ -25,7 +25,6 @@ from sitl_harness.options import (
     integer,
     real,
 )
-from sitl_harness.sensors import OdometryNoise
 
 if TYPE_CHECKING:
     from sitl_harness.companions import MissionSpec
@@ -36,6 +35,15 @@ __all__ = ["OptionError", "build_parser", "check_run_options", "main"]
 
 #: Camera image sides, px (the companion's ``camera.width_px`` and ``height_px`` range).
 _IMAGE_PX = integer(ge=16, le=8192)
+_RAYS = integer(ge=1, le=99)
+
+
+def _fan_rays(text: str) -> int:
+    """A ranger fan's sub-rays: odd (one on the axis), 1 .. 99."""
+    n = _RAYS(text)
+    if n % 2 == 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be odd (one sub-ray on the axis)")
+    return n
 
 
 def _harness_config(args: argparse.Namespace) -> HarnessConfig:
@@ -46,10 +54,11 @@ def _harness_config(args: argparse.Namespace) -> HarnessConfig:
     ValueError
         Naming the option, or the scenario file and key, and the value (:class:`ScenarioError` is one).
     """
-    from companion.world import load_scenario
+    from companion.world import BeamFan, load_scenario
     from sitl_harness.camera import CameraModel
     from sitl_harness.net_options import net_config_from_args
     from sitl_harness.netspec import scenario_network
+    from sitl_harness.sensors import TRUTH_FAN, OdometryNoise
     from sitl_harness.server import HarnessConfig
     from sitl_harness.sim import SimConfig
 
@@ -66,7 +75,10 @@ def _harness_config(args: argparse.Namespace) -> HarnessConfig:
         raise ValueError(f"--target {args.target}: the scenario's targets are {sorted(scenario.targets)}")
     noise = OdometryNoise(args.odom_init_sigma_m, args.odom_drift_sigma_m, args.odom_drift_yaw_sigma_deg)
     sim = SimConfig(physics=args.physics, odometry=noise, ranger_max_m=args.ranger_max_m,
-                    ranger_noise_m=args.ranger_noise_m, params=params)
+                    ranger_noise_m=args.ranger_noise_m, ranger_fan=BeamFan(
+                        TRUTH_FAN.fov_deg if args.ranger_fov_deg is None else args.ranger_fov_deg,
+                        TRUTH_FAN.rays if args.ranger_fan_rays is None else args.ranger_fan_rays),
+                    params=params)
     return HarnessConfig(
         scenario=Path(args.scenario), n_uavs=args.uavs, clock=args.clock, seed=args.seed,
         log_dir=Path(args.log_dir) if getattr(args, "log_dir", None) else None, base_port=args.base_port,
@@ -268,6 +280,11 @@ def _world_options(s: argparse.ArgumentParser, clock: str, ports: int | None = N
     s.add_argument("--ranger-max-m", type=real(gt=0.0, le=100.0), default=4.0,
                    help="ranger range, m: > 0 and <= 100, as the companion's localisation.ranger_max_m")
     s.add_argument("--ranger-noise-m", type=NON_NEGATIVE, default=0.01)
+    s.add_argument("--ranger-fov-deg", type=real(ge=0.0, lt=180.0), default=None,
+                   help="each horizontal ranger's field of view, deg (default: the VL53L1X's 27; 0: a single ray), "
+                        "as the companion's localisation.ranger_fov_deg")
+    s.add_argument("--ranger-fan-rays", type=_fan_rays, default=None,
+                   help="sub-rays sampling it, odd (default 7); the reading is their nearest return")
     s.add_argument("--camera-base-port", type=PORT_OR_ZERO, default=5600 if ports is None else 0,
                    help="UAV i's camera on TCP this + i (serve: 0 turns them off; run: 0 picks free ports)")
     s.add_argument("--camera-hz", type=real(gt=0.0, le=120.0), default=10.0,

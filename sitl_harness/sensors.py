@@ -1,7 +1,8 @@
 """Simulated sensors, computed from ground truth with the paper's noise, every one seeded.
 
 * :class:`OdometryDrift`: the autopilot's GPS-denied odometry as a drifting rigid transform of truth.
-* :class:`RangerArray`: six single-beam laser rangers (forward, back, left, right, up, down).
+* :class:`RangerArray`: six laser rangers (forward, back, left, right, up, down), each the nearest return over
+  its field of view (:class:`~companion.world.BeamFan`).
 
 Truth is handed in as local-NED-of-the-world quantities (north = world +y, east = world +x).
 """
@@ -13,7 +14,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RANGERS", "OdometryDrift", "OdometryNoise", "RangerArray", "RangerSpec"]
+from companion.world import BeamFan
+
+__all__ = ["RANGERS", "TRUTH_FAN", "OdometryDrift", "OdometryNoise", "RangerArray", "RangerSpec"]
+
+#: The simulated rangers' field of view: the VL53L1X's 27 deg in 7 sub-rays (4.5 deg apart: a flat wall reads within
+#: 0.1 % of the continuous cone's nearest return).
+TRUTH_FAN = BeamFan(rays=7)
 
 
 @dataclass(frozen=True)
@@ -158,7 +165,10 @@ RANGERS: tuple[RangerSpec, ...] = (
 
 
 class RangerArray:
-    """Six rangers per UAV, ray cast against the known map and the other UAVs (spheres).
+    """Six rangers per UAV, cast against the known map and the other UAVs (spheres).
+
+    Each horizontal ranger reads the nearest return over its fan (:class:`~companion.world.BeamFan`: the
+    VL53L1X's 27 deg, finely sampled by default); the up and down rangers are single rays.
 
     Parameters
     ----------
@@ -172,6 +182,8 @@ class RangerArray:
         Readings are clipped below at this distance.
     uav_radius_m : float
         Radius of the sphere that stands for another UAV's frame.
+    fan : BeamFan
+        The rangers' field of view (``BeamFan(0.0, 1)``: single rays).
     """
 
     def __init__(
@@ -181,12 +193,14 @@ class RangerArray:
         ranger_noise_m: float = 0.01,
         min_range_m: float = 0.02,
         uav_radius_m: float = 0.15,
+        fan: BeamFan = TRUTH_FAN,
     ) -> None:
         self.known_map = known_map
         self.ranger_max_m = ranger_max_m
         self.ranger_noise_m = ranger_noise_m
         self.min_range_m = min_range_m
         self.uav_radius_m = uav_radius_m
+        self.fan = fan
         self._dirs_frd = np.array([r.dir_frd for r in RANGERS])
         self._noisy = np.array([r.name != "down" for r in RANGERS])
 
@@ -216,23 +230,28 @@ class RangerArray:
         origin_enu = np.array([pos_ned_m[1], pos_ned_m[0], -pos_ned_m[2]])
         dirs_enu = dirs_ned[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
         origins = np.repeat(origin_enu[None, :], 6, axis=0)
-        ranges = np.array(self.known_map.raycast_batch(origins, dirs_enu, self.ranger_max_m), dtype=float)
+        ranges = np.array(self.fan.cast(self.known_map.raycast_batch, origins, dirs_enu, self.ranger_max_m),
+                          dtype=float)
         if len(others_ned_m):
-            ranges = np.minimum(ranges, self._hit_uavs(np.asarray(pos_ned_m), dirs_ned, others_ned_m))
+            subs_enu = self.fan.sub_rays(dirs_enu)  # (6, k, 3)
+            subs_ned = subs_enu[..., [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
+            to_uavs = self._hit_uavs(np.asarray(pos_ned_m), subs_ned.reshape(-1, 3), others_ned_m)
+            ranges = np.minimum(ranges, to_uavs.reshape(6, -1).min(axis=1))
         hit = ranges < self.ranger_max_m
         noise = rng.normal(0.0, self.ranger_noise_m, 6) * self._noisy
         ranges = np.where(hit, ranges + noise, self.ranger_max_m)
         return np.clip(ranges, self.min_range_m, self.ranger_max_m)
 
     def _hit_uavs(self, origin: np.ndarray, dirs: np.ndarray, others: np.ndarray) -> np.ndarray:
-        r"""Ray-sphere distance to the nearest other UAV, inf where a beam misses them all.
+        r"""Ray-sphere distance to the nearest other UAV for unit rays ``dirs`` (M, 3), inf where a ray misses them
+        all; shape (M,).
 
         For a ray :math:`o + t d` (unit d) and a sphere (c, r): with :math:`m = c - o`,
         :math:`t_{ca} = m\cdot d`, :math:`h^2 = |m|^2 - t_{ca}^2`; hit at
         :math:`t = t_{ca} - \sqrt{r^2 - h^2}` when :math:`h^2 \le r^2` and :math:`t > 0`.
         """
         m = np.asarray(others) - origin  # (K, 3)
-        tca = dirs @ m.T  # (6, K)
+        tca = dirs @ m.T  # (M, K)
         h2 = (m * m).sum(axis=1)[None, :] - tca * tca
         r2 = self.uav_radius_m**2
         t = tca - np.sqrt(np.maximum(r2 - h2, 0.0))

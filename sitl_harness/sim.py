@@ -15,12 +15,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion.frames import enu_to_ned, wrap_pi, yaw_enu_to_ned
-from companion.world import KnownMap, Scenario
+from companion.world import BeamFan, KnownMap, Scenario
 from sitl_harness.control import Controller, ControllerParams, NavState, Setpoint
 from sitl_harness.flightstack import Demand, FlightStack, NavEstimate, SetpointTarget
 from sitl_harness.params import ParamTable
 from sitl_harness.physics import QuadParams, QuadState, make_physics
-from sitl_harness.sensors import OdometryDrift, OdometryNoise, RangerArray
+from sitl_harness.sensors import TRUTH_FAN, OdometryDrift, OdometryNoise, RangerArray
 
 __all__ = ["SimConfig", "Simulation", "Vehicle"]
 
@@ -39,6 +39,9 @@ class SimConfig:
         Commander, position loops, drift and collision checks run every ``outer_div`` ticks.
     odometry : OdometryNoise
     ranger_max_m, ranger_noise_m : float
+    ranger_fan : BeamFan
+        The rangers' field of view (:data:`~sitl_harness.sensors.TRUTH_FAN`: the VL53L1X's 27 deg; ``BeamFan(0, 1)``:
+        single rays).
     frame_m : float
         UAV frame size: two UAVs closer than this collide; the map is checked on a disk of this diameter.
     params : dict
@@ -51,6 +54,7 @@ class SimConfig:
     odometry: OdometryNoise = field(default_factory=OdometryNoise)
     ranger_max_m: float = 4.0
     ranger_noise_m: float = 0.01
+    ranger_fan: BeamFan = TRUTH_FAN
     frame_m: float = 0.3
     params: dict[str, float] = field(default_factory=dict)
 
@@ -192,7 +196,7 @@ class Simulation:
         self.ticks = 0
         self.on_event = on_event
         self.rangers = RangerArray(self.known_map, self.config.ranger_max_m, self.config.ranger_noise_m,
-                                   uav_radius_m=self.config.frame_m / 2)
+                                   uav_radius_m=self.config.frame_m / 2, fan=self.config.ranger_fan)
         root = np.random.default_rng(np.random.SeedSequence(seed))
         starts = scenario.starts_for(n_uavs)
         self._spawned: list[tuple[float, float]] = []

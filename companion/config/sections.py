@@ -64,6 +64,10 @@ def _check_device(device: int | str) -> str | None:
     return None if device.strip() else "a device URL / path must not be empty"
 
 
+def _check_odd(n: int) -> str | None:
+    return None if n % 2 == 1 else "must be odd (one sub-ray on the axis)"
+
+
 def _check_host(host: str) -> str | None:
     return None if re.fullmatch(r"[A-Za-z0-9.\-:]+", host) else "must be a host name or IP address"
 
@@ -199,6 +203,11 @@ class LocalisationConfig:
     gate_sigma: float = opt(3.0, "Mahalanobis gate on ranger innovations, standard deviations", gt=0.0, le=100.0)
     ranger_max_m: float = opt(4.0, "ranger maximum range: a reading at or beyond it means nothing in range, m",
                                gt=0.0, le=100.0)
+    ranger_fov_deg: float = opt(27.0, "each horizontal ranger's field of view, as the sensor's (the VL53L1X's 27 deg): "
+                                "the range model is the nearest return over it; 0: a single ray along the axis, deg",
+                                ge=0.0, lt=180.0)
+    ranger_fan_rays: int = opt(3, "sub-rays sampling that field of view in the range model, odd", ge=1, le=99,
+                               check=_check_odd)
     method: str = opt("mcl", "mcl: Monte Carlo localisation (particles scored on the rangers against the map); "
                        "ekf: the map-based EKF with its relocaliser (docs/LOCALISATION.md)", choices=("mcl", "ekf"))
     particles: int = opt(1000, "method = mcl: number of particles", ge=10, le=100_000)

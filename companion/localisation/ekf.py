@@ -59,10 +59,11 @@ on x, y, yaw (the exponential correlation is only an approximation of the autopi
 
 Update (rangers against the map)
 --------------------------------
-For each horizontal ranger i the expected range is ray cast in the known map from the estimated
+For each horizontal ranger i the expected range is cast in the known map from the estimated
 pose, the beam direction being the body direction rotated by roll, pitch (ATTITUDE) and the
 *estimated* yaw: :math:`h_i(\mathbf{x}) = \mathrm{raycast}(p(\mathbf{x}), R(\phi, \theta, \psi)\,
-d_i)`. The Jacobian is a numerical central difference over (x, y, yaw), taken along the columns
+d_i)`, the nearest return over the ranger's field of view (``beam``, :class:`~companion.world.BeamFan`), as
+the sensor reads it. The Jacobian is a numerical central difference over (x, y, yaw), taken along the columns
 L_c of the Cholesky factor of P (floored at ``jac_step_m`` / ``jac_step_yaw_deg``) with the step
 gamma = sqrt(3) standard deviations -- the divided-difference (central-difference Kalman filter)
 linearisation, so that a corner or an edge *inside the uncertainty* shows up in the slope and in the
@@ -129,6 +130,7 @@ from companion.localisation.altitude import DownRangerAltitude
 from companion.localisation.rangers import HORIZONTAL_RANGERS, RANGER_GEOMETRY, beam_dirs_enu, ranger_index
 from companion.localisation.relocaliser import FLAT_KEYS, OdometrySample, Relocaliser, RelocaliserConfig
 from companion.localisation.types import RangerInnovation, RangerUpdate
+from companion.world.beams import MODEL_FAN, BeamFan
 
 __all__ = ["EkfConfig", "RangerEkf"]
 
@@ -169,6 +171,8 @@ class EkfConfig:
         Ranger noise standard deviation used in R, m (sensor noise plus model error).
     ranger_max_m : float
         Ranger maximum range, m: a reading at or beyond it means "nothing within range".
+    beam : BeamFan
+        The rangers' field of view in the range model (the sensor's: the nearest return over it).
     max_range_sigma_m : float
         Standard deviation of the soft "range >= max" update, m.
     gate_sigma : float
@@ -202,6 +206,7 @@ class EkfConfig:
     initial_yaw_sigma_deg: float = 3.0
     ranger_sigma_m: float = 0.03
     ranger_max_m: float = 4.0
+    beam: BeamFan = MODEL_FAN
     max_range_sigma_m: float = 0.3
     gate_sigma: float = 3.0
     jac_step_m: float = 0.01
@@ -361,7 +366,7 @@ class RangerEkf:
                  start_z_m: float = 0.0, config: EkfConfig | None = None) -> None:
         self.config = config or EkfConfig()
         self.known_map = known_map
-        self._raycast = known_map.raycast_batch  # type: ignore[attr-defined]
+        self._raycast = self.config.beam.bind(known_map.raycast_batch)  # type: ignore[attr-defined]
         self._ekf = _OdometryEKF()
         self.last_update: RangerUpdate | None = None
         self.n_range_updates = 0

@@ -18,7 +18,8 @@ Predict (odometry increment (f, r, dpsi_o) in the odometry's own body frame, as 
 
 with white w of variance ``white_frac`` s^2 dt (s the configured drift per sqrt(s)); in the air only.
 
-Update (each horizontal ranger i with a reading z_i; h_ij the range ray cast from particle j)::
+Update (each horizontal ranger i with a reading z_i; h_ij the range cast from particle j: the nearest return
+over the ranger's field of view, ``beam``, as the sensor reads it (:class:`~companion.world.BeamFan`))::
 
     z_i <  max:  l_ij = exp(-(z_i - h_ij)^2 / (2 sigma_hit^2)) + eps_short [z_i < h_ij] + eps_rand
     z_i >= max:  l_ij = 1 if h_ij >= max else eps_rand + exp(-(max - h_ij)^2 / (2 sigma_max^2))
@@ -62,6 +63,7 @@ from companion.frames import odometry_body_increment, wrap_pi
 from companion.localisation.altitude import DownRangerAltitude
 from companion.localisation.rangers import HORIZONTAL_RANGERS, RANGER_GEOMETRY, beam_dirs_enu, ranger_index
 from companion.localisation.types import RangerInnovation, RangerUpdate
+from companion.world.beams import MODEL_FAN, BeamFan
 
 __all__ = ["MclConfig", "ParticleLocaliser"]
 
@@ -85,6 +87,7 @@ class MclConfig:
     eps_short: float = 0.1
     eps_rand: float = 0.02
     ranger_max_m: float = 4.0
+    beam: BeamFan = MODEL_FAN
     resample_frac: float = 0.5
     jitter_m: float = 0.01
     jitter_yaw_deg: float = 0.2
@@ -118,6 +121,7 @@ class ParticleLocaliser:
                  config: MclConfig | None = None) -> None:
         self.config = cfg = config or MclConfig()
         self.known_map = known_map
+        self._raycast = cfg.beam.bind(known_map.raycast_batch)  # type: ignore[attr-defined]
         self._rng = np.random.default_rng(cfg.seed)
         n = cfg.particles
         s, sy = cfg.initial_sigma_m, math.radians(cfg.initial_yaw_sigma_deg)
@@ -231,7 +235,7 @@ class ParticleLocaliser:
         extra = beam_dirs_enu(roll_rad, pitch_rad, float(mean_before[2]))[0]
         directions[n * nh] = extra[_UP]
         directions[n * nh + 1] = extra[_DOWN]
-        rays = self.known_map.raycast_batch(origins, directions, cfg.ranger_max_m)
+        rays = self._raycast(origins, directions, cfg.ranger_max_m)
         h = rays[: n * nh].reshape(n, nh)
         max_r = cfg.ranger_max_m - 1e-6
         log_w = np.log(np.maximum(self._w, 1e-300))

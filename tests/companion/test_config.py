@@ -245,7 +245,7 @@ def test_every_field_has_a_unit_or_is_dimensionless() -> None:
                      "offboard_retry_max", "mode", "target_tag_ids", "seed", "gate_sigma", "source", "host", "port",
                      "device", "policy", "reward_option", "strategy", "episodes_per_step", "discount", "ucb_c",
                      "max_depth", "share_confidence", "enabled", "team_size", "peers", "key_file", "dir", "keep_n",
-                     "level", "mission_id", "method", "particles", "result_file"}
+                     "level", "mission_id", "method", "particles", "result_file", "ranger_fan_rays"}
     for cls in SECTIONS.values():
         for f in dataclasses.fields(cls):
             assert f.name in dimensionless or f.name.endswith(units), f.name

@@ -242,9 +242,9 @@ def test_the_hover_flies_out_the_odometry_drift_without_chasing_the_estimate(tmp
     assert not [e for e in events if "crash" in e["event"]], events
 
 
-def _fly_and_land(tmp_path: Path, world: Path) -> tuple[np.ndarray, list[dict], str]:
-    """A 40 s lawnmower flight from start 0 over ``world`` without odometry noise, and its landing; the truth (t, x,
-    y, z, yaw) rows, the harness's events and the companion's console."""
+def _fly_and_land(tmp_path: Path, world: Path, t_max_s: float) -> tuple[np.ndarray, list[dict], str]:
+    """A ``t_max_s`` lawnmower flight from start 0 over ``world`` without odometry noise, and its landing; the truth
+    (t, x, y, z, yaw) rows, the harness's events and the companion's console."""
     from sitl_harness.truthlog import read_truth
 
     tmp_path.mkdir()
@@ -252,7 +252,8 @@ def _fly_and_land(tmp_path: Path, world: Path) -> tuple[np.ndarray, list[dict], 
     with harness_process(tmp_path, "--clock", "lockstep", "--seed", "3", "--odom-init-sigma-m", "0",
                          "--odom-drift-sigma-m", "0", "--odom-drift-yaw-sigma-deg", "0", camera_base_port=cam,
                          scenario=world) as hp:
-        proc = _companion(_config(tmp_path, hp.base_port, cam, mission__t_max_s="40", planner__policy='"lawnmower"'))
+        proc = _companion(_config(tmp_path, hp.base_port, cam, mission__t_max_s=str(t_max_s),
+                                  planner__policy='"lawnmower"'))
         out, _ = proc.communicate(timeout=180)
     assert proc.returncode == 0 and "Traceback" not in out, out
     poses, events = read_truth(next(hp.log_dir.glob("*.mcap")))
@@ -262,19 +263,20 @@ def _fly_and_land(tmp_path: Path, world: Path) -> tuple[np.ndarray, list[dict], 
 def test_landing_probes_for_clear_floor_when_furniture_is_not_on_the_map(tmp_path: Path) -> None:
     """A crate that the companion's map lacks stands where the mission lands: the down ranger sees it under the UAV,
     so the companion probes around for clear floor and lands beside it, not on it. The crate is put where the same
-    flight without it touched down (7-8 m from the start: the rangers do not see it at take-off), so that the test
-    does not hang on one seed's path."""
+    flight without it touched down (8-9 m from the start: the rangers do not see it at take-off), so that the test
+    does not hang on one seed's path. The flight lasts 44 s: it must not pass over the crate long before its landing
+    (a crate under the UAV changes its path), which at 36 s and at 40 s it did."""
     chunks = re.split(r"(?m)^(?=\[\[)", SCENARIO_ONE.read_text())  # the header, then one [[table]] each
     starts = [c for c in chunks if c.startswith("[[starts]]")]
     bare = tmp_path / "hall.toml"  # start 0 only: the harness refuses a start inside the crate
     bare.write_text("".join(c for c in chunks if c not in starts[1:]))
-    truth, _, _ = _fly_and_land(tmp_path / "bare", bare)
+    truth, _, _ = _fly_and_land(tmp_path / "bare", bare, t_max_s=44.0)
     x0, y0 = truth[-1, 1:3]
     half = (0.7, 0.7)  # a 1.4 m square crate, 0.5 m tall, centred on the bare flight's touchdown
     world = tmp_path / "hall_with_a_crate.toml"  # the harness's world: the same and one more box
     world.write_text(bare.read_text() + '\n[[furniture]]\nname = "crate"\nkind = "crate"\n'
                      f'center_m = [{x0:.3f}, {y0:.3f}]\nsize_m = [{2 * half[0]}, {2 * half[1]}]\nheight_m = 0.5\n')
-    truth, events, out = _fly_and_land(tmp_path / "crate", world)
+    truth, events, out = _fly_and_land(tmp_path / "crate", world, t_max_s=44.0)
     assert "probing for clear floor" in out and "landing: clear floor at" in out, out
     assert not [e for e in events if "crash" in e["event"]], events
     x, y, z = truth[-1, 1:4]  # on the ground, off the crate (with the UAV's own radius, 0.15 m)

@@ -9,15 +9,16 @@ import numpy as np
 
 from companion.localisation import EkfConfig, RangerEkf, beam_dirs_enu
 from companion.world import KnownMap
+from sitl_harness.sensors import TRUTH_FAN
 
 MAX_R = 4.0
 
 
 def truth_ranges(km: KnownMap, x: float, y: float, z: float, yaw: float, roll: float = 0.0,
                  pitch: float = 0.0) -> np.ndarray:
-    """Noise-free six ranges at a true pose (what the harness's rangers read, without peers)."""
+    """Noise-free six ranges at a true pose (what the harness's rangers read, their fan included, without peers)."""
     dirs = beam_dirs_enu(roll, pitch, yaw)[0]
-    return km.raycast_batch(np.repeat([[x, y, z]], 6, axis=0), dirs, MAX_R)
+    return TRUTH_FAN.cast(km.raycast_batch, np.repeat([[x, y, z]], 6, axis=0), dirs, MAX_R)
 
 
 def make_ekf(km: KnownMap, xy: tuple[float, float], yaw: float, z: float = 1.3, **cfg: float) -> RangerEkf:

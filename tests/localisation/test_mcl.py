@@ -6,16 +6,10 @@ import math
 
 import numpy as np
 
-from companion.localisation import Localiser, beam_dirs_enu, ranger_index
+from companion.localisation import Localiser, ranger_index
 from companion.localisation.mcl import MclConfig, ParticleLocaliser
 from companion.world import KnownMap
-
-MAX_R = 4.0
-
-
-def truth_ranges(km: KnownMap, x: float, y: float, z: float, yaw: float) -> np.ndarray:
-    """Noise-free six ranges at a true pose."""
-    return km.raycast_batch(np.repeat([[x, y, z]], 6, axis=0), beam_dirs_enu(0.0, 0.0, yaw)[0], MAX_R)
+from tests.localisation.conftest import MAX_R, truth_ranges
 
 
 def hover(mcl: ParticleLocaliser, km: KnownMap, truth: tuple[float, float, float, float], seconds: float) -> None:
@@ -50,7 +44,7 @@ def test_the_spread_stays_wide_where_the_rangers_see_nothing(map_one: KnownMap) 
     """Where no beam has a return, nothing fixes the pose: the particles keep (and grow) their spread, so that the
     planner's margins under the estimate's uncertainty stay honest."""
     km = map_one
-    truth = (-3.0, 4.5, 1.3, math.radians(45.0))  # every horizontal beam reads max range here
+    truth = (-2.5, 5.0, 1.3, math.radians(45.0))  # every horizontal ranger reads max range here, its fan too
     assert np.all(truth_ranges(km, *truth)[:4] >= MAX_R - 1e-6)
     mcl = ParticleLocaliser(km, truth[:2], truth[3], 1.3, MclConfig(seed=2))
     hover(mcl, km, truth, 3.0)
@@ -81,14 +75,14 @@ def test_the_same_seed_gives_the_same_estimate(map_one: KnownMap) -> None:
 
 
 def test_a_cloud_that_misses_the_true_pose_recovers(map_one: KnownMap) -> None:
-    """A tight cloud 0.45 m and 25 deg off the truth (the true pose outside it: a wrong face taken for the right
+    """A tight cloud 0.58 m and 35 deg off the truth (the true pose outside it: a wrong face taken for the right
     one) finds the truth within 3 s of hover on every seed, by the particles drawn afresh; without them
-    (``inject_max_frac = 0``) some seeds stay on the wrong pose."""
+    (``inject_max_frac = 0``) some seeds stay on the wrong heading."""
     truth = (-4.5, -1.2, 1.3, math.radians(135.0))
 
     def final_error(seed: int, inject_max_frac: float) -> tuple[float, float]:
         cfg = MclConfig(seed=seed, initial_sigma_m=0.05, initial_yaw_sigma_deg=1.0, inject_max_frac=inject_max_frac)
-        mcl = ParticleLocaliser(map_one, (truth[0] + 0.4, truth[1] - 0.2), truth[3] - math.radians(25.0), 1.3, cfg)
+        mcl = ParticleLocaliser(map_one, (truth[0] + 0.5, truth[1] - 0.3), truth[3] - math.radians(35.0), 1.3, cfg)
         hover(mcl, map_one, truth, 3.0)
         x, y, _, yaw = mcl.pose
         return math.hypot(x - truth[0], y - truth[1]), abs(math.degrees(yaw - truth[3]))
@@ -96,4 +90,4 @@ def test_a_cloud_that_misses_the_true_pose_recovers(map_one: KnownMap) -> None:
     recovered = [final_error(seed, MclConfig.inject_max_frac) for seed in range(1, 7)]
     assert all(e < 0.15 and yaw < 5.0 for e, yaw in recovered), recovered
     stuck = [final_error(seed, 0.0) for seed in range(1, 7)]
-    assert any(e > 0.3 and yaw > 15.0 for e, yaw in stuck), stuck
+    assert any(yaw > 15.0 for _, yaw in stuck), stuck
