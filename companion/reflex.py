@@ -123,7 +123,9 @@ class Reflex:
         alike after take-off, often more; seen: two UAVs 13 s into the search, their estimates 0.6 and 2.3 m off,
         met at the same altitude, 2.1 m apart by their shared positions). A vertical parting that would meet another
         peer's altitude (:meth:`vertical_onto_peer`; seen: two UAVs parting downwards from a third met each other),
-        or that the altitude band's edge holds, becomes :meth:`_apart`."""
+        within the same grown zone (seen: a UAV 2.5 m off, sigma 0.8 m, between a peer above and one below, each
+        2.4-2.7 m away by its estimate: it parted down from one and up from the other on alternate steps, and met
+        the lower one, 0.3 m away in truth), or that the altitude band's edge holds, becomes :meth:`_apart`."""
         m = self._mission
         peers = _shared_positions(peer_table)
         safety_m = self._mesh.peer_safety_m + min(PEER_SIGMAS * sigma_max_m, PEER_SIGMA_GROWTH_MAX_M)
@@ -139,7 +141,7 @@ class Reflex:
         why = f"peer uav {hit[1]} at {math.hypot(px - pose.x_m, py - pose.y_m):.2f} m"
         action = Action(hit[0].lower())
         others = {pid: p for pid, p in peer_table.items() if pid != hit[1]}
-        meets = self.vertical_onto_peer(pose, action, others, now_s)
+        meets = self.vertical_onto_peer(pose, action, others, now_s, safety_m)
         if meets is not None or action is Action.HOVER:
             why = f"{why}; {_onto(action, meets) if meets is not None else 'no room to part vertically'}"
             return self._apart(pose, (px, py), sigma_max_m, why)
@@ -170,13 +172,14 @@ class Reflex:
         return Avoidance(Action.HOVER, why, True)
 
     def vertical_onto_peer(self, pose: Pose, action: Action, peer_table: dict[int, PeerInfo],
-                           now_s: float | None = None) -> int | None:
-        """The peer nearby that ``action`` would climb or descend onto
+                           now_s: float | None = None, safety_m: float | None = None) -> int | None:
+        """The peer within ``safety_m`` (default ``mesh.peer_safety_m``) that ``action`` would climb or descend onto
         (:func:`~companion.planner.avoidance.vertical_move_meets_peer`, each peer's band and zone grown by how far
         it may have flown since its shared position, :func:`_ages`); None when it may be flown."""
         climb_m = apply_action(pose, action, self._speeds).z_m - pose.z_m
+        zone_m = self._mesh.peer_safety_m if safety_m is None else safety_m
         return vertical_move_meets_peer(pose.x_m, pose.y_m, pose.z_m, climb_m, _shared_positions(peer_table),
-                                        self._mesh.peer_safety_m, self._mesh.peer_altitude_band_m,
+                                        zone_m, self._mesh.peer_altitude_band_m,
                                         _ages(peer_table, now_s), self._speeds.v_z_m_s, self._speeds.v_x_m_s)
 
     def make_room(self, pose: Pose, action: Action, peer_table: dict[int, PeerInfo], sigma_max_m: float,

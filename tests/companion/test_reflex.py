@@ -61,6 +61,20 @@ def test_an_uncertain_estimate_parts_from_a_peer_farther_away(map_one: KnownMap)
     assert _reflex(map_one, 1).from_peers(here, peer, 0.6, 10.0).action is Action.GO_DOWN
 
 
+def test_an_uncertain_uav_between_two_peers_holds_instead_of_parting_towards_either(map_one: KnownMap) -> None:
+    """uav1, its estimate 0.8 m uncertain (a 2.5 m zone), has uav0 0.4 m above it and uav2 0.4 m below, 2.3 and
+    2.4 m away by its estimate: a descent from uav0 meets uav2's altitude and a climb from uav2 meets uav0's, so
+    it hovers, on every step (seen, scenario two seed 19: it parted down and up on alternate steps and met uav2,
+    0.3 m away in truth). Converged (sigma 0.1 m), both peers are outside its zone and it flies on."""
+    here = Pose(0.0, 2.0, 1.7, 0.0)
+    peers = {0: _peer(0, -2.3, 2.0, 2.1, 10.0), 2: _peer(2, 2.4, 2.0, 1.3, 10.0)}
+    for near_x in (-2.3, -2.45):  # uav0 the nearer, then uav2: the answer does not flip
+        peers[0] = _peer(0, near_x, 2.0, 2.1, 10.0)
+        held = _reflex(map_one, 1).from_peers(here, peers, 0.8, 10.0)
+        assert held.action is Action.HOVER, held
+    assert _reflex(map_one, 1).from_peers(here, peers, 0.1, 10.0) is None
+
+
 def test_a_climb_onto_a_peer_above_becomes_a_move_that_makes_room(map_one: KnownMap) -> None:
     """uav0 0.9 m below uav2 and 0.2 m behind it wants to climb: it does not (their gap stays) but backs away from
     uav2, and the climb is flown once they are apart. Seen (scenario two, seed 9017): a hover instead left the two
