@@ -40,6 +40,22 @@ def test_bad_parameter_override_is_an_error() -> None:
     assert r.returncode == 2 and "COM_OF_LOSS_T=fast" in r.stderr
 
 
+def test_the_rangers_field_of_view_reaches_the_simulator() -> None:
+    """``--ranger-fov-deg`` / ``--ranger-fan-rays`` set the simulated rangers' fan (default: the VL53L1X's 27 deg in
+    7 sub-rays); 0 deg is the single ray."""
+    from companion.world import BeamFan
+    from sitl_harness.cli import _harness_config, build_parser
+    from sitl_harness.sensors import TRUTH_FAN
+
+    def fan(*extra: str) -> BeamFan:
+        args = build_parser().parse_args(["serve", "--scenario", str(SCENARIO_ONE), *extra])
+        return _harness_config(args).sim.ranger_fan
+
+    assert fan() == TRUTH_FAN == BeamFan(27.0, 7)
+    assert fan("--ranger-fov-deg", "0").single
+    assert fan("--ranger-fov-deg", "20", "--ranger-fan-rays", "5") == BeamFan(20.0, 5)
+
+
 def test_map_renders_a_png(tmp_path: Path) -> None:
     out = tmp_path / "one.png"
     r = run_cli("map", str(SCENARIO_ONE), "--png", str(out))
@@ -73,6 +89,10 @@ BAD_INPUTS = [
     ("map voxel 0.0001", ("map", "{tmp}/tiny.toml", "--png", "{tmp}/out.png"),
      "sitl-harness: {tmp}/tiny.toml: grid.voxel_m = 0.0001: the known map would have 120000 x 130000 x 30000 = "
      "4.68e+14 voxels, more than 100,000,000: this hall needs grid.voxel_m >= 0.017"),
+    ("run even ranger fan", ("run", "--scenario", S1, "--out", "{tmp}/out", "--ranger-fan-rays", "4"),
+     "sitl-harness run: error: argument --ranger-fan-rays: '4': must be odd (one sub-ray on the axis)"),
+    ("serve ranger fov 180", ("serve", "--scenario", S1, "--ranger-fov-deg", "180"),
+     "sitl-harness serve: error: argument --ranger-fov-deg: '180': must be < 180"),
     ("map png folder", ("map", S1, "--png", "{tmp}/folder"),
      "sitl-harness map: error: argument --png: '{tmp}/folder': a folder, not an image file"),
     ("map png no extension", ("map", S1, "--png", "{tmp}/out"),
