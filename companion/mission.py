@@ -145,7 +145,9 @@ class Mission:
         self.policy: Policy | None = None  # built once the clock is known
         self.result = MissionResult(Outcome.FAILED)
         self.clock = MissionClock(self.fault)
-        self.telemetry = Telemetry(self.ekf, config.localisation.ranger_max_m)
+        self._team_starts = self.world.scenario.starts_for(config.mesh.team_size)
+        self.telemetry = Telemetry(self.ekf, config.localisation.ranger_max_m,
+                                   math.radians(config.localisation.ranger_fov_deg) / 2.0, self._peer_positions)
         self.tracker = PlanTracker(self.speeds, config.mission.brake_m_s2)  # every reference sent
         self.reflex = Reflex(config, self.speeds, self.world.horizontal)
         self.landing = Landing(self, self.telemetry, self.world.known_map, self.world.clearance,
@@ -489,6 +491,20 @@ class Mission:
         return False
 
     # ------------------------------------------------------------------ sensing
+    def _peer_positions(self) -> np.ndarray:
+        """The peers' latest shared positions (x, y, altitude), shape (K, 3), m; a peer not heard yet stands at its
+        start in the scenario (start j for peer j, as the team is laid out; seen: before the first messages, on the
+        ground, two peers in the side fans took the particles 0.85 m off); (0, 3) without a mesh."""
+        mesh = self.sharing.mesh
+        if mesh is None:
+            return np.zeros((0, 3))
+        heard = {pid: (p.latest.x_m, p.latest.y_m, p.latest.altitude_m) for pid, p in mesh.peers().items()}
+        starts = self._team_starts
+        own = self.cfg.uav.index
+        at = [heard.get(j, (s.x_m, s.y_m, s.z_m)) for j, s in enumerate(starts) if j != own] + \
+            [xyz for pid, xyz in heard.items() if pid >= len(starts)]
+        return np.array(at, dtype=float).reshape(-1, 3)
+
     def _ingest(self) -> None:
         """Feed queued telemetry to the localiser in time order (:meth:`Telemetry.ingest`); the clock follows it."""
         self.telemetry.ingest(self.link.drain(), self.flog, self.clock.sample_at)

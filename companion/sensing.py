@@ -24,17 +24,32 @@ from companion.actions import Pose
 from companion.flightlog import FlightLog
 from companion.frames import yaw_ned_to_enu
 from companion.link import AttitudeSample, OdometrySample, RangerSample
-from companion.localisation import RANGER_INDEX_BY_ORIENTATION, Localiser, ranger_index
+from companion.localisation import RANGER_INDEX_BY_ORIENTATION, Localiser, beams_on_peers, ranger_index
 from companion.planner.avoidance import ClosingSpeeds
 from companion.vision import Frame, TagDetector, footprint_cells, tag_world_position
 from companion.vision import Pose as CameraPose
 from companion.world import ExplorationGrid, Hall, KnownMap
 
-__all__ = ["DOWN", "FLOOR_TOLERANCE_M", "Lookout", "Sighting", "Telemetry"]
+__all__ = [
+    "DOWN",
+    "FLOOR_TOLERANCE_M",
+    "PEER_BEAM_BAND_M",
+    "PEER_BEAM_MARGIN_M",
+    "PEER_BEAM_MARGIN_MAX_M",
+    "Lookout",
+    "Sighting",
+    "Telemetry",
+]
 #: The floor is under the UAV when the down ranger reads at least the autopilot's altitude less this, m.
 FLOOR_TOLERANCE_M = 0.15
 #: Index of the down ranger in a ranger set.
 DOWN = ranger_index("down")
+#: A ranger within this (plus twice the estimate's largest sigma, at most PEER_BEAM_MARGIN_MAX_M) of a peer's shared
+#: position may be reading the peer, m: the localiser does not use it (:func:`beams_on_peers`).
+PEER_BEAM_MARGIN_M = 0.3
+PEER_BEAM_MARGIN_MAX_M = 1.0
+#: A peer this close in altitude stands in the horizontal beams (its frame's radius and the altitudes' error), m.
+PEER_BEAM_BAND_M = 0.3
 log = logging.getLogger(__name__)
 
 
@@ -46,6 +61,11 @@ class Telemetry:
     localiser : Localiser
     ranger_max_m : float
         The rangers' maximum range (the closing speeds ignore max-range readings), m.
+    half_fov_rad : float
+        Half the rangers' field of view, rad.
+    peers : callable, optional
+        ``peers() -> (K, 3)``: the peers' latest shared positions (x, y, altitude), m. A ranger that may be reading
+        a peer is not fed to the localiser (the map has no peers in it); the reflex reads it.
 
     Attributes
     ----------
@@ -59,8 +79,11 @@ class Telemetry:
         The speed towards what each ranger sees (the reflex).
     """
 
-    def __init__(self, localiser: Localiser, ranger_max_m: float) -> None:
+    def __init__(self, localiser: Localiser, ranger_max_m: float, half_fov_rad: float = 0.0,
+                 peers: Callable[[], np.ndarray] | None = None) -> None:
         self.localiser = localiser
+        self._half_fov_rad = half_fov_rad
+        self._peers = peers
         self.odometry: OdometrySample | None = None
         self.attitude = (0.0, 0.0, 0.0)
         self.ranges = np.full(6, np.nan)
@@ -96,7 +119,7 @@ class Telemetry:
             else:
                 self.closing.update(t, item)
                 self.ranges = item
-                upd = ekf.update_rangers(t, item, self.attitude[0], self.attitude[1])
+                upd = ekf.update_rangers(t, self._off_peers(item), self.attitude[0], self.attitude[1])
                 x, y, z, yaw = ekf.pose
                 flog.rangers(t, item)
                 flog.pose(t, x, y, z, yaw, ekf.covariance)
@@ -111,6 +134,19 @@ class Telemetry:
         while next_att is not None:
             self.attitude = (next_att.roll_rad, next_att.pitch_rad, next_att.yaw_ned_rad)
             next_att = next(att, None)
+
+    def _off_peers(self, ranges_m: np.ndarray) -> np.ndarray:
+        """The readings for the localiser: a horizontal ranger that may be reading a peer (:func:`beams_on_peers`,
+        the peers' shared positions ``PEER_BEAM_MARGIN_M`` plus twice the estimate's largest sigma off) is nan, not
+        used; the reflex keeps every raw reading."""
+        peers = self._peers() if self._peers is not None else None
+        if peers is None or len(peers) == 0:
+            return ranges_m
+        x, y, z, yaw = self.localiser.pose
+        sigma_m = math.sqrt(max(float(np.linalg.eigvalsh(self.localiser.covariance[:2, :2])[-1]), 0.0))
+        on_peer = beams_on_peers(ranges_m, x, y, yaw, z, peers, self._half_fov_rad,
+                                 PEER_BEAM_MARGIN_M + min(2.0 * sigma_m, PEER_BEAM_MARGIN_MAX_M), PEER_BEAM_BAND_M)
+        return np.where(on_peer, np.nan, ranges_m)
 
     def _group_rangers(self, samples: list[RangerSample]) -> list[tuple[float, np.ndarray]]:
         """DISTANCE_SENSOR messages -> complete six-ranger sets (forward, back, left, right, up, down)."""

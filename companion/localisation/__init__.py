@@ -15,6 +15,7 @@ from companion.localisation.rangers import (
     RANGER_INDEX_BY_ORIENTATION,
     RangerGeometry,
     beam_dirs_enu,
+    beams_on_peers,
     ranger_index,
 )
 from companion.localisation.relocaliser import Relocaliser, RelocaliserConfig
@@ -35,5 +36,6 @@ __all__ = [
     "Relocaliser",
     "RelocaliserConfig",
     "beam_dirs_enu",
+    "beams_on_peers",
     "ranger_index",
 ]

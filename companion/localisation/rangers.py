@@ -23,6 +23,7 @@ __all__ = [
     "RANGER_INDEX_BY_ORIENTATION",
     "RangerGeometry",
     "beam_dirs_enu",
+    "beams_on_peers",
     "ranger_index",
 ]
 
@@ -112,4 +113,52 @@ def beam_dirs_enu(roll_rad: float, pitch_rad: float, yaw_enu_rad: np.ndarray | f
     out[:, :, 0] = c * d1[None, :, 0] + s * d1[None, :, 1]
     out[:, :, 1] = s * d1[None, :, 0] - c * d1[None, :, 1]
     out[:, :, 2] = -d1[None, :, 2]
+    return out
+
+
+def beams_on_peers(ranges_m: np.ndarray, x_m: float, y_m: float, yaw_rad: float, altitude_m: float,
+                   peers_m: np.ndarray, half_fov_rad: float, margin_m: float, band_m: float) -> np.ndarray:
+    r"""Which horizontal rangers may be reading a peer rather than the map: shape (6,) bool (the up and down rangers
+    never are).
+
+    Ranger i (beam axis :math:`a_i`, world yaw) sees peer j (horizontal distance :math:`d_j`, bearing
+    :math:`b_j`, altitude within ``band_m`` of the UAV's) when the peer lies in its field of view widened by the
+    position uncertainty, and the reading is no farther than the peer::
+
+        |wrap(b_j - a_i)| <= half_fov + atan2(margin, d_j)   and   r_i <= d_j + margin
+
+    The map has no peers in it: a localiser that scores such a reading against the map takes the peer for a wall
+    (seen: on the ground before take-off, two peers 2.8 and 3.9 m away in the left and right fans; the particles
+    settled 0.85 m off with sigma 0.02 m, and the UAV flew 4-7 m off its estimate until it met a bookshelf).
+
+    Parameters
+    ----------
+    ranges_m : array_like, shape (6,)
+        The readings, in the order of :data:`RANGER_GEOMETRY`, m.
+    x_m, y_m, yaw_rad, altitude_m : float
+        The UAV's estimated pose (world ENU) and altitude, m / rad.
+    peers_m : array_like, shape (K, 3)
+        The peers' shared positions (x, y, altitude), m (K may be 0).
+    half_fov_rad : float
+        Half the rangers' field of view, rad.
+    margin_m : float
+        How far off the peers' and the UAV's positions may be, m.
+    band_m : float
+        A peer this close in altitude stands in the horizontal beams, m.
+    """
+    out = np.zeros(6, dtype=bool)
+    peers = np.asarray(peers_m, dtype=float).reshape(-1, 3)
+    if peers.shape[0] == 0:
+        return out
+    r = np.asarray(ranges_m, dtype=float).reshape(6)
+    dx, dy = peers[:, 0] - x_m, peers[:, 1] - y_m
+    d = np.hypot(dx, dy)
+    level = np.abs(peers[:, 2] - altitude_m) <= band_m
+    bearing = np.arctan2(dy, dx)
+    dirs = beam_dirs_enu(0.0, 0.0, yaw_rad)[0]
+    for i in HORIZONTAL_RANGERS:
+        axis = math.atan2(dirs[i, 1], dirs[i, 0])
+        off = np.abs((bearing - axis + math.pi) % (2.0 * math.pi) - math.pi)
+        inside = level & (off <= half_fov_rad + np.arctan2(margin_m, np.maximum(d, 1e-9)))
+        out[i] = bool(np.any(inside & (r[i] <= d + margin_m)))
     return out
