@@ -63,7 +63,7 @@ from companion.mesh_link import MeshLink, load_key
 from companion.offboard import MissionAbort, Offboard
 from companion.outcome import MissionResult, Outcome
 from companion.policy import Policy
-from companion.reflex import Avoidance, Reflex, push_m_s
+from companion.reflex import Avoidance, Reflex, push_m_s, shared_positions
 from companion.sensing import Lookout, Telemetry
 from companion.service import ServiceNotifier
 from companion.sharing import Observation, Sharing
@@ -381,8 +381,8 @@ class Mission:
         return self.reflex.from_peers(self.pose(), mesh.peers(), self.sigma_max_m(), self.t_s)
 
     def sigma_max_m(self) -> float:
-        """The estimate's largest position standard deviation (its x, y covariance's largest eigenvalue), m."""
-        return math.sqrt(float(np.linalg.eigvalsh(self.ekf.covariance[:2, :2])[-1]))
+        """The estimate's largest position standard deviation (:meth:`Telemetry.sigma_max_m`), m."""
+        return self.telemetry.sigma_max_m()
 
     def _peer_found(self) -> bool:
         """A peer's detection heard over the mesh ends this UAV's search."""
@@ -498,7 +498,7 @@ class Mission:
         mesh = self.sharing.mesh
         if mesh is None:
             return np.zeros((0, 3))
-        heard = {pid: (p.latest.x_m, p.latest.y_m, p.latest.altitude_m) for pid, p in mesh.peers().items()}
+        heard = shared_positions(mesh.peers())
         starts = self._team_starts
         own = self.cfg.uav.index
         at = [heard.get(j, (s.x_m, s.y_m, s.z_m)) for j, s in enumerate(starts) if j != own] + \

@@ -42,7 +42,8 @@ from companion.sensing import DOWN, FLOOR_TOLERANCE_M, Telemetry
 from companion.world import LevelClearance
 
 __all__ = ["PEER_AGE_MAX_S", "PEER_MOVE_MAX_M", "PEER_MOVE_RADIUS_M", "PEER_SIGMAS", "PEER_SIGMA_GROWTH_MAX_M",
-           "PUSH_MAX_M_S", "Avoidance", "Reflex", "push_m_s"]
+           "PUSH_MAX_M_S", "Avoidance", "Reflex", "push_m_s",
+           "shared_positions"]
 #: A peer's avoidance move is flown only when its straight path, with the braking after it, keeps this clearance
 #: from the map plus twice the estimate's largest position sigma (at most PEER_MOVE_MAX_M); otherwise the UAV
 #: hovers and leaves the way out to the peer, which avoids it too (seen: two Forward away from a peer under a door's
@@ -127,7 +128,7 @@ class Reflex:
         2.4-2.7 m away by its estimate: it parted down from one and up from the other on alternate steps, and met
         the lower one, 0.3 m away in truth), or that the altitude band's edge holds, becomes :meth:`_apart`."""
         m = self._mission
-        peers = _shared_positions(peer_table)
+        peers = shared_positions(peer_table)
         safety_m = self._mesh.peer_safety_m + min(PEER_SIGMAS * sigma_max_m, PEER_SIGMA_GROWTH_MAX_M)
         hit = peer_avoidance_action(pose.x_m, pose.y_m, pose.z_m, pose.yaw_rad, peers, safety_m,
                                     self._mesh.peer_altitude_band_m, own_id=self._own_id,
@@ -178,7 +179,7 @@ class Reflex:
         it may have flown since its shared position, :func:`_ages`); None when it may be flown."""
         climb_m = apply_action(pose, action, self._speeds).z_m - pose.z_m
         zone_m = self._mesh.peer_safety_m if safety_m is None else safety_m
-        return vertical_move_meets_peer(pose.x_m, pose.y_m, pose.z_m, climb_m, _shared_positions(peer_table),
+        return vertical_move_meets_peer(pose.x_m, pose.y_m, pose.z_m, climb_m, shared_positions(peer_table),
                                         zone_m, self._mesh.peer_altitude_band_m,
                                         _ages(peer_table, now_s), self._speeds.v_z_m_s, self._speeds.v_x_m_s)
 
@@ -209,7 +210,7 @@ def _onto(action: Action, peer_id: int) -> str:
     return f"{action.value} would meet uav {peer_id}'s altitude"
 
 
-def _shared_positions(peer_table: dict[int, PeerInfo]) -> dict[int, tuple[float, float, float]]:
+def shared_positions(peer_table: dict[int, PeerInfo]) -> dict[int, tuple[float, float, float]]:
     """Each heard peer's latest shared (x_m, y_m, altitude_m)."""
     return {pid: (p.latest.x_m, p.latest.y_m, p.latest.altitude_m)
             for pid, p in peer_table.items() if p.latest is not None}

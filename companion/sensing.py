@@ -135,6 +135,10 @@ class Telemetry:
             self.attitude = (next_att.roll_rad, next_att.pitch_rad, next_att.yaw_ned_rad)
             next_att = next(att, None)
 
+    def sigma_max_m(self) -> float:
+        """The localiser's largest position standard deviation (its x, y covariance's largest eigenvalue), m."""
+        return math.sqrt(max(float(np.linalg.eigvalsh(self.localiser.covariance[:2, :2])[-1]), 0.0))
+
     def _off_peers(self, ranges_m: np.ndarray) -> np.ndarray:
         """The readings for the localiser: a horizontal ranger that may be reading a peer (:func:`beams_on_peers`,
         the peers' shared positions ``PEER_BEAM_MARGIN_M`` plus twice the estimate's largest sigma off) is nan, not
@@ -143,7 +147,7 @@ class Telemetry:
         if peers is None or len(peers) == 0:
             return ranges_m
         x, y, z, yaw = self.localiser.pose
-        sigma_m = math.sqrt(max(float(np.linalg.eigvalsh(self.localiser.covariance[:2, :2])[-1]), 0.0))
+        sigma_m = self.sigma_max_m()
         on_peer = beams_on_peers(ranges_m, x, y, yaw, z, peers, self._half_fov_rad,
                                  PEER_BEAM_MARGIN_M + min(2.0 * sigma_m, PEER_BEAM_MARGIN_MAX_M), PEER_BEAM_BAND_M)
         return np.where(on_peer, np.nan, ranges_m)

@@ -90,7 +90,8 @@ class BeamFan:
         out[:, :, 0] = c * d[:, None, 0] - s * d[:, None, 1]
         out[:, :, 1] = s * d[:, None, 0] + c * d[:, None, 1]
         out[:, :, 2] = d[:, None, 2]
-        out[~self.fans_out(d)] = d[~self.fans_out(d), None, :]
+        axial = ~self.fans_out(d)
+        out[axial] = d[axial, None, :]
         return out
 
     def cast(self, raycast: Raycast, origins_m: np.ndarray, directions: np.ndarray, max_range_m: float) -> np.ndarray:
